@@ -1,0 +1,133 @@
+"""Element laws of the overhead contact line, NumPy float64, vectorised over elements.
+
+Cable: the elastic catenary of paper Eq. (1) in the corrected form of the element notes,
+rewritten so that no difference of nearly equal numbers is formed (short, taut elements
+make ln(Tj + f6) - ln(Ti - f3) a difference of two almost equal logarithms) and nothing is
+divided by the weight w. The Warp kernels evaluate the same expressions (kernels/cable.py).
+
+Sign convention (paper Fig. 3): f = (f1, f2, f3) is the force the support at node I applies
+to the element, l = x_J - x_I. The element then acts on node I with -f and on node J with
+f - (0, 0, w*l0): the pair carries the element's weight.
+
+Truss (dropper): paper Eq. (4) with E_t*A_t = k*l_t0, so that the tension is
+k*(|l| - l_t0) for a dropper of spring rate k ("tensile rigidity", N/m) and zero in
+compression (slack).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+_PHI_SERIES = 1.0e-2
+
+
+def log1p_ratio(a):
+    """phi(a) = ln(1 + a)/a, smooth through a = 0 (series below 1e-2, error < 1e-13)."""
+    a = np.asarray(a, dtype=float)
+    small = np.abs(a) < _PHI_SERIES
+    safe = np.where(small, 1.0, a)
+    series = 1.0 - a * (1 / 2 - a * (1 / 3 - a * (1 / 4 - a * (1 / 5 - a / 6))))
+    return np.where(small, series, np.log1p(safe) / safe)
+
+
+def _cable_terms(f, l0, EA, w):
+    f1, f2, f3 = f[..., 0], f[..., 1], f[..., 2]
+    s = w * l0
+    h2 = f1 * f1 + f2 * f2
+    Ti = np.sqrt(h2 + f3 * f3)
+    f6 = s - f3
+    Tj = np.sqrt(h2 + f6 * f6)
+    # Ti - f3 and Tj + f6 without cancellation when the end force is steep
+    Ti_m = np.where(f3 > 0.0, h2 / (Ti + f3), Ti - f3)
+    Tj_p = np.where(f6 < 0.0, h2 / (Tj - f6), Tj + f6)
+    S = Ti + Tj
+    c = 1.0 + (s - 2.0 * f3) / S
+    Gw = l0 * c * log1p_ratio(s * c / Ti_m) / Ti_m  # = G / w
+    return f1, f2, f3, s, Ti, f6, Tj, Ti_m, Tj_p, S, Gw
+
+
+def cable_lengths(f, l0, EA, w):
+    """Relative nodal distances l = x_J - x_I of catenary elements under end force f (Eq. 1)."""
+    f1, f2, f3, s, Ti, f6, Tj, Ti_m, Tj_p, S, Gw = _cable_terms(f, l0, EA, w)
+    e = l0 / EA
+    lx = -f1 * (e + Gw)
+    ly = -f2 * (e + Gw)
+    lz = -f3 * e + 0.5 * s * e + l0 * (s - 2.0 * f3) / S
+    return np.stack([lx, ly, lz], axis=-1)
+
+
+def cable_flexibility(f, l0, EA, w):
+    """F = dl/df (Eq. 2, 3x3 per element, symmetric) and dl/dl0 (3 per element)."""
+    f1, f2, f3, s, Ti, f6, Tj, Ti_m, Tj_p, S, Gw = _cable_terms(f, l0, EA, w)
+    e = l0 / EA
+    A = Tj * Tj_p
+    B = Ti * Ti_m
+    P = l0 * ((2.0 * f3 - s) + f3 * (s - 2.0 * f3) / S - Tj) / (A * B)  # (dG/df1)/(w f1)
+    Q = l0 * (s - 2.0 * f3) / (S * Ti * Tj)  # (dG/df3)/w
+    F = np.empty(f.shape[:-1] + (3, 3))
+    F[..., 0, 0] = -e - Gw - f1 * f1 * P
+    F[..., 1, 1] = -e - Gw - f2 * f2 * P
+    F[..., 2, 2] = -e - l0 / Tj - f3 * Q
+    F[..., 0, 1] = F[..., 1, 0] = -f1 * f2 * P
+    F[..., 0, 2] = F[..., 2, 0] = -f1 * Q
+    F[..., 1, 2] = F[..., 2, 1] = -f2 * Q
+    g = 1.0 / EA + 1.0 / Tj
+    dl_dl0 = np.stack([-f1 * g, -f2 * g, f6 * g], axis=-1)
+    return F, dl_dl0
+
+
+def cable_straight_guess(l, l0, EA, w):
+    """End force of a straight elastic bar with the element's chord: a Newton start."""
+    L = np.linalg.norm(l, axis=-1)
+    T = np.maximum(EA * (L / l0 - 1.0), 1.0e-3 * EA)
+    f = -(T / L)[..., None] * l
+    f[..., 2] += 0.5 * w * l0
+    return f
+
+
+def cable_forces(l, l0, EA, w, f_guess=None, rtol=1e-10, max_iter=50):
+    """Solve Eq. (1) for the end force f given the distances l: Newton on the flexibility.
+
+    Stops once the last Newton correction is below rtol of the tension, which (quadratic
+    convergence) leaves the force exact to rounding. Raises if an element does not converge.
+    """
+    l = np.asarray(l, dtype=float)
+    f = cable_straight_guess(l, l0, EA, w) if f_guess is None else np.array(f_guess, dtype=float)
+    for _ in range(max_iter):
+        r = cable_lengths(f, l0, EA, w) - l
+        F, _ = cable_flexibility(f, l0, EA, w)
+        df = -np.linalg.solve(F, r[..., None])[..., 0]
+        # keep the Newton step from flipping the tension (cables cannot push)
+        step = np.linalg.norm(df, axis=-1)
+        T = np.linalg.norm(f, axis=-1)
+        lim = np.minimum(1.0, 0.5 * T / np.maximum(step, 1e-300))
+        f = f + df * lim[..., None]
+        if np.all(step <= rtol * T):
+            return f, _ + 1
+    bad = int(np.argmax(step / T))
+    raise ArithmeticError(f"cable element {bad} did not converge in {max_iter} Newton iterations")
+
+
+def cable_stiffness(f, l0, EA, w):
+    """K_C = F^-1 = df/dl (3x3) and K_CL = df/dl0 (3) of Eq. (3)."""
+    F, dl_dl0 = cable_flexibility(f, l0, EA, w)
+    K = np.linalg.inv(F)
+    return K, -np.einsum("...ij,...j->...i", K, dl_dl0)
+
+
+def truss_tension(l, l0, k, bilateral=False):
+    """Dropper tension k*(|l| - l0); zero in compression unless bilateral (TCUD feasibility)."""
+    L = np.linalg.norm(l, axis=-1)
+    t = k * (L - l0)
+    return t if bilateral else np.maximum(t, 0.0)
+
+
+def truss_stiffness(l, l0, k, bilateral=False):
+    """d(t e)/dl (3x3) and d(t e)/dl0 (3) of Eq. (5): the force on node I is t*e, on J -t*e."""
+    L = np.linalg.norm(l, axis=-1)
+    e = l / L[..., None]
+    taut = (L > l0) | bilateral
+    ee = e[..., :, None] * e[..., None, :]
+    K = k[..., None, None] * (ee + (1.0 - l0 / L)[..., None, None] * (np.eye(3) - ee))
+    K = np.where(taut[..., None, None], K, 0.0)
+    dl0 = np.where(taut[..., None], -k[..., None] * e, 0.0)
+    return K, dl0

@@ -1,0 +1,206 @@
+"""The one finite-element mesh of the static (TCUD) and the dynamic stage.
+
+Node order: contact-wire nodes by x (anchors included), then messenger nodes at the same
+x stations, then the steady-arm hinges. Wire nodes sit at every anchor, support and dropper
+station; each interval between stations is split into equal elements no longer than
+`max_element_length_m`. Droppers are trusses (contact-wire node I, messenger node J);
+steady arms are cable elements (hinge I, registration node J).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import GRAVITY, Catenary
+
+# Status of a nodal coordinate in the TCUD system (element notes, section 3).
+FREE = 0  # unknown coordinate, equilibrium equation kept
+PRESCRIBED = 1  # design value, equilibrium equation kept (an unstrained length takes its place)
+HINGE = 2  # unknown coordinate, no equation (support reaction): steady-arm hinge height
+FIXED = 3  # design value, no equation (support reaction)
+
+CONTACT_WIRE, MESSENGER, STEADY_ARM = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class Mesh:
+    catenary: Catenary
+    X_design: np.ndarray  # (n, 3) design geometry: the TCUD start
+    status: np.ndarray  # (n, 3) FREE / PRESCRIBED / HINGE / FIXED
+    contact_wire_nodes: np.ndarray  # (nc,) by x
+    messenger_nodes: np.ndarray  # (nc,) same stations
+    cable_nodes: np.ndarray  # (mc, 2) I, J
+    cable_EA: np.ndarray  # (mc,) N
+    cable_w: np.ndarray  # (mc,) weight per unstrained length, N/m
+    cable_group: np.ndarray  # (mc,) CONTACT_WIRE / MESSENGER / STEADY_ARM
+    cable_tension_guess: np.ndarray  # (mc,) N, for the first unstrained lengths
+    truss_nodes: np.ndarray  # (md, 2) contact-wire node I, messenger node J
+    truss_k: np.ndarray  # (md,) N/m
+    truss_w: np.ndarray  # (md,) weight per unstrained length, N/m (lumped half at each end)
+    dropper_span: np.ndarray  # (md,) 1-based
+    dropper_index: np.ndarray  # (md,) 1-based
+    clamp_mass: np.ndarray  # (n,) kg, lumped
+    support_x: np.ndarray  # (ns,)
+    support_node: np.ndarray  # (ns,) registration node on the contact wire
+    support_messenger_node: np.ndarray  # (ns,)
+    support_arm: np.ndarray  # (ns,) cable index of the steady arm
+    tension_cable: np.ndarray  # (2,) first element of each wire, tension at its node I (the anchor)
+    tension_value: np.ndarray  # (2,) N
+
+    @property
+    def n_nodes(self) -> int:
+        return self.X_design.shape[0]
+
+    @property
+    def n_cables(self) -> int:
+        return self.cable_nodes.shape[0]
+
+    @property
+    def n_trusses(self) -> int:
+        return self.truss_nodes.shape[0]
+
+    @property
+    def free_nodes(self) -> np.ndarray:
+        """Nodes that move in the static and dynamic stage (no coordinate FIXED or HINGE)."""
+        return np.flatnonzero(np.all((self.status == FREE) | (self.status == PRESCRIBED), axis=1))
+
+    def dropper_element(self, span: int, index: int) -> int:
+        hit = np.flatnonzero((self.dropper_span == span) & (self.dropper_index == index))
+        return int(hit[0])
+
+    def span_of_x(self, x: float) -> int:
+        return int(np.clip(math.floor(x / self.catenary.span_length_m), 0, self.catenary.spans - 1)) + 1
+
+
+def _stations(c: Catenary):
+    """x stations: anchors, supports, droppers; kind 0 anchor, 1 support, 2 dropper."""
+    st = [(-c.anchor_offset_m, 0, -1, -1), (c.length_m + c.anchor_offset_m, 0, -1, -1)]
+    for s in range(c.spans + 1):
+        st.append((c.support_x(s), 1, s, -1))
+    for span in range(1, c.spans + 1):
+        for i in range(1, len(c.dropper_positions_m) + 1):
+            st.append((c.dropper_x(span, i), 2, span, i))
+    st.sort(key=lambda t: t[0])
+    return st
+
+
+def registration_load(c: Catenary, X, status, cw, reg, clamp):
+    """Pull-off and vertical load a steady arm must carry, from the design geometry.
+
+    Straight wire between the nearest height-prescribed neighbours: a start for the hinge
+    height and arm length, so that TCUD's Newton begins close to the stiff arm's solution."""
+    T, w = c.contact_wire.tension_N, c.contact_wire.weight_N_per_m
+    held = np.flatnonzero(status[cw, 2] != FREE)  # contact-wire nodes with known height
+    ypin = np.flatnonzero(status[cw, 1] != FREE)
+    pull, lift = np.zeros(len(reg)), np.zeros(len(reg))
+    for k, node in enumerate(reg):
+        for pins, out, comp in ((held, lift, 2), (ypin, pull, 1)):
+            j = int(np.searchsorted(pins, node))
+            left, right = cw[pins[j - 1]], cw[pins[j + 1]]
+            kink = ((X[node, comp] - X[left, comp]) / (X[node, 0] - X[left, 0])
+                    + (X[node, comp] - X[right, comp]) / (X[right, 0] - X[node, 0]))
+            out[k] = T * kink * (np.sign(X[node, 1]) if comp == 1 and X[node, 1] != 0 else 1.0)
+        lift[k] += w * 0.5 * (X[cw[held[np.searchsorted(held, node) + 1]], 0]
+                              - X[cw[held[np.searchsorted(held, node) - 1]], 0]) + GRAVITY * clamp[node]
+    lift += 0.5 * c.steady_arm.mass_kg * GRAVITY
+    return np.maximum(pull, 1.0), lift
+
+
+def build_mesh(c: Catenary, max_element_length_m: float | None = None) -> Mesh:
+    h = c.max_element_length_m if max_element_length_m is None else max_element_length_m
+    st = _stations(c)
+    xs, key = [], []  # node x, station tuple (or None for subdivision nodes)
+    for a, b in zip(st[:-1], st[1:]):
+        n = max(1, math.ceil((b[0] - a[0]) / h - 1e-9))
+        xs.extend(a[0] + (b[0] - a[0]) * np.arange(n) / n)
+        key.extend([a] + [None] * (n - 1))
+    xs.append(st[-1][0])
+    key.append(st[-1])
+    xs = np.asarray(xs)
+    nc = xs.size
+    L, H = c.span_length_m, c.contact_wire_height_m
+    ns = c.spans + 1
+
+    # design contact wire: stagger linear between supports, height minus pre-sag
+    sx = np.array([c.support_x(s) for s in range(ns)])
+    y_cw = np.interp(xs, sx, [c.stagger(s) for s in range(ns)])
+    y_m = np.interp(xs, sx, [np.sign(c.stagger(s)) * c.messenger_stagger_m for s in range(ns)])
+    key_x = [0.0] + list(c.dropper_positions_m) + [L]
+    key_sag = [0.0] + list(c.dropper_presag_m) + [0.0]
+    local = np.clip(xs, 0.0, c.length_m) % L
+    local[xs >= c.length_m] = L
+    z_cw = H - np.interp(local, key_x, key_sag)
+    z_cw[(xs < 0) | (xs > c.length_m)] = H
+    # messenger start: a parabola carrying both wires' weight
+    sag_m = (c.contact_wire.weight_N_per_m + c.messenger.weight_N_per_m) * L**2 / (8 * c.messenger.tension_N)
+    xi = local / L
+    z_m = H + c.encumbrance_m - 4.0 * sag_m * xi * (1.0 - xi)
+    z_m[(xs < 0) | (xs > c.length_m)] = H + c.encumbrance_m
+
+    cw = np.arange(nc)
+    ms = nc + np.arange(nc)
+    hinges = 2 * nc + np.arange(ns)
+    n = 2 * nc + ns
+    X = np.zeros((n, 3))
+    X[cw] = np.stack([xs, y_cw, z_cw], axis=1)
+    X[ms] = np.stack([xs, y_m, z_m], axis=1)
+    status = np.full((n, 3), FREE, dtype=np.int8)
+    status[cw, 0] = PRESCRIBED
+    status[ms, 0] = PRESCRIBED
+    for end in (0, nc - 1):
+        status[cw[end]] = FIXED
+        status[ms[end]] = FIXED
+
+    clamp = np.zeros(n)
+    dnodes, dspan, didx = [], [], []
+    sup_node = np.zeros(ns, dtype=int)
+    for k, t in enumerate(key):
+        if t is None:
+            continue
+        if t[1] == 2:  # dropper: contact wire height prescribed, clamps lumped
+            status[cw[k], 2] = PRESCRIBED
+            dnodes.append((cw[k], ms[k]))
+            dspan.append(t[2])
+            didx.append(t[3])
+            clamp[cw[k]] += c.dropper.contact_clamp_kg
+            clamp[ms[k]] += c.dropper.messenger_clamp_kg
+        elif t[1] == 1:  # support: registration point by the steady arm, messenger fixed in y, z
+            status[cw[k], 1:] = PRESCRIBED
+            status[ms[k], 1:] = FIXED
+            sup_node[t[2]] = k
+
+    arm = c.steady_arm
+    arm_w = arm.mass_kg * GRAVITY / arm.length_m
+    reg = cw[sup_node]
+    pull_N, lift_N = registration_load(c, X, status, cw, reg, clamp)
+    pull = np.where(X[reg, 1] >= 0.0, 1.0, -1.0)  # the arm pulls away from the track centre
+    X[hinges] = np.stack([X[reg, 0], X[reg, 1] + pull * arm.length_m,
+                          X[reg, 2] + arm.length_m * lift_N / pull_N], axis=1)
+    status[hinges] = FIXED
+    status[hinges, 2] = HINGE
+
+    cw_el = np.stack([cw[:-1], cw[1:]], axis=1)
+    ms_el = np.stack([ms[:-1], ms[1:]], axis=1)
+    arm_el = np.stack([hinges, cw[sup_node]], axis=1)
+    cable_nodes = np.concatenate([cw_el, ms_el, arm_el])
+    m_w, a_w = nc - 1, ns
+    group = np.concatenate([np.full(m_w, CONTACT_WIRE), np.full(m_w, MESSENGER), np.full(a_w, STEADY_ARM)])
+    EA = np.concatenate([np.full(m_w, c.contact_wire.axial_rigidity_N), np.full(m_w, c.messenger.axial_rigidity_N),
+                         np.full(a_w, arm.axial_rigidity_N)])
+    w = np.concatenate([np.full(m_w, c.contact_wire.weight_N_per_m), np.full(m_w, c.messenger.weight_N_per_m),
+                        np.full(a_w, arm_w)])
+    T_guess = np.concatenate([np.full(m_w, c.contact_wire.tension_N), np.full(m_w, c.messenger.tension_N),
+                              np.hypot(pull_N, lift_N)])
+    dn = np.asarray(dnodes, dtype=int).reshape(-1, 2)
+    return Mesh(
+        catenary=c, X_design=X, status=status, contact_wire_nodes=cw, messenger_nodes=ms,
+        cable_nodes=cable_nodes, cable_EA=EA, cable_w=w, cable_group=group, cable_tension_guess=T_guess,
+        truss_nodes=dn, truss_k=np.full(len(dn), c.dropper.stiffness_N_per_m),
+        truss_w=np.full(len(dn), c.dropper.linear_mass_kg_per_m * GRAVITY),
+        dropper_span=np.asarray(dspan, dtype=int), dropper_index=np.asarray(didx, dtype=int),
+        clamp_mass=clamp, support_x=sx, support_node=cw[sup_node], support_messenger_node=ms[sup_node],
+        support_arm=2 * m_w + np.arange(ns), tension_cable=np.array([0, m_w]),
+        tension_value=np.array([c.contact_wire.tension_N, c.messenger.tension_N]),
+    )

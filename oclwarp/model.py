@@ -1,0 +1,297 @@
+"""Typed, immutable descriptions of a simple catenary and a lumped-mass pantograph.
+
+Everything is in SI units. Each numeric field carries its allowed range in the dataclass
+metadata; `validate` checks a whole description and names the offending field. Values whose
+provenance is weak are listed in docs/model.md (see ../shared/reference/model-parameters.md).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+GRAVITY = 9.81
+
+
+class ModelError(ValueError):
+    """A model description, defect or option is outside its allowed range."""
+
+
+def _f(default, lo, hi, doc=""):
+    return field(default=default, metadata={"range": (lo, hi), "doc": doc})
+
+
+def _nested(factory):
+    return field(default_factory=factory)
+
+
+@dataclass(frozen=True)
+class WireProperties:
+    linear_mass_kg_per_m: float = _f(1.35, 0.05, 20.0)
+    tension_N: float = _f(22000.0, 1000.0, 100000.0)
+    youngs_modulus_Pa: float = _f(1.0e11, 1.0e9, 5.0e11)
+    area_m2: float = _f(150e-6, 1e-6, 1e-3)
+
+    @property
+    def axial_rigidity_N(self) -> float:
+        return self.youngs_modulus_Pa * self.area_m2
+
+    @property
+    def weight_N_per_m(self) -> float:
+        return self.linear_mass_kg_per_m * GRAVITY
+
+
+def _messenger():
+    return WireProperties(1.08, 16000.0, 0.97e11, 120e-6)
+
+
+@dataclass(frozen=True)
+class DropperProperties:
+    linear_mass_kg_per_m: float = _f(0.117, 0.0, 5.0)
+    stiffness_N_per_m: float = _f(200e3, 1e3, 1e8, "spring rate in tension; slack in compression")
+    contact_clamp_kg: float = _f(0.195, 0.0, 5.0, "clamp on the contact wire (assignment unverified)")
+    messenger_clamp_kg: float = _f(0.165, 0.0, 5.0, "clamp on the messenger (assignment unverified)")
+
+
+@dataclass(frozen=True)
+class SteadyArm:
+    """A hinged arm from a pole-side point to the contact wire at each support (a cable element)."""
+
+    length_m: float = _f(1.0, 0.2, 5.0, "horizontal length, hinge to registration point (assumed)")
+    mass_kg: float = _f(1.0, 0.0, 20.0, "assumed")
+    axial_rigidity_N: float = _f(1.0e7, 1.0e4, 1.0e10, "assumed: stiff tube")
+
+
+@dataclass(frozen=True)
+class Catenary:
+    spans: int = _f(10, 1, 200)
+    span_length_m: float = _f(55.0, 10.0, 100.0)
+    dropper_positions_m: tuple = (4.5, 10.25, 16.0, 21.75, 27.5, 33.25, 39.0, 44.75, 50.5)
+    dropper_presag_m: tuple = (0.0, 0.024, 0.041, 0.052, 0.055, 0.052, 0.041, 0.024, 0.0)
+    encumbrance_m: float = _f(1.2, 0.3, 3.0)
+    contact_wire_height_m: float = _f(5.3, 3.0, 8.0)
+    stagger_m: float = _f(0.2, 0.0, 0.4, "contact wire, alternating sign from support to support")
+    messenger_stagger_m: float = _f(0.2, 0.0, 0.4, "assumed equal to the contact wire's")
+    anchor_offset_m: float = _f(10.0, 1.0, 100.0, "anchors beyond the first and last support (assumed)")
+    contact_wire: WireProperties = _nested(WireProperties)
+    messenger: WireProperties = _nested(_messenger)
+    dropper: DropperProperties = _nested(DropperProperties)
+    steady_arm: SteadyArm = _nested(SteadyArm)
+    rayleigh_alpha_per_s: float = _f(0.0125, 0.0, 10.0, "mass-proportional damping (unverified)")
+    rayleigh_beta_s: float = _f(1.0e-4, 0.0, 1.0e-2, "stiffness-proportional damping (unverified)")
+    max_element_length_m: float = _f(0.5, 0.02, 10.0, "mesh: longest wire element")
+
+    @property
+    def length_m(self) -> float:
+        return self.spans * self.span_length_m
+
+    def support_x(self, index: int) -> float:
+        return index * self.span_length_m
+
+    def dropper_x(self, span: int, index: int) -> float:
+        """x of dropper `index` (1-based) in span `span` (1-based)."""
+        return (span - 1) * self.span_length_m + self.dropper_positions_m[index - 1]
+
+    def stagger(self, support_index: int) -> float:
+        return self.stagger_m * (1.0 if support_index % 2 == 0 else -1.0)
+
+
+@dataclass(frozen=True)
+class Pantograph:
+    """Three-level lumped-mass pantograph: lower frame m1, upper frame m2, head m3."""
+
+    lower_frame_mass_kg: float = _f(6.0, 0.1, 100.0)
+    upper_frame_mass_kg: float = _f(9.0, 0.1, 100.0)
+    head_mass_kg: float = _f(7.5, 0.1, 100.0)
+    lower_frame_stiffness_N_per_m: float = _f(160.0, 0.0, 1e6, "k1, to the car body")
+    upper_frame_stiffness_N_per_m: float = _f(15500.0, 1.0, 1e7, "k2")
+    head_stiffness_N_per_m: float = _f(7000.0, 1.0, 1e7, "k3")
+    lower_frame_damping_N_s_per_m: float = _f(100.0, 0.0, 1e5, "c1, the frame damper")
+    upper_frame_damping_N_s_per_m: float = _f(0.0, 0.0, 1e5, "c2")
+    head_damping_N_s_per_m: float = _f(0.0, 0.0, 1e5, "c3")
+    contact_stiffness_N_per_m: float = _f(50000.0, 1e3, 1e7, "penalty spring, unilateral")
+    uplift_static_N: float = _f(70.0, 0.0, 1000.0, "EN 50367 AC target: F = 0.00097 v^2 + 70 (v in km/h)")
+    uplift_aero_N_s2_per_m2: float = _f(0.00097 * 3.6**2, 0.0, 1.0)
+
+    def uplift_force_N(self, speed_m_s: float) -> float:
+        return self.uplift_aero_N_s2_per_m2 * speed_m_s**2 + self.uplift_static_N
+
+
+@dataclass(frozen=True)
+class Model:
+    name: str = "en50318"
+    catenary: Catenary = _nested(Catenary)
+    pantograph: Pantograph = _nested(Pantograph)
+
+    def __post_init__(self):
+        validate(self)
+
+    def with_spans(self, spans: int) -> "Model":
+        return dataclasses.replace(self, catenary=dataclasses.replace(self.catenary, spans=int(spans)))
+
+
+def validate(obj, path: str = "") -> None:
+    """Check every field of a (nested) description against its range; raise ModelError."""
+    for fld in dataclasses.fields(obj):
+        name = f"{path}{fld.name}"
+        value = getattr(obj, fld.name)
+        if dataclasses.is_dataclass(value):
+            validate(value, name + ".")
+            continue
+        rng = fld.metadata.get("range")
+        if rng is not None:
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ModelError(f"{name} = {value!r} is not a finite number (allowed {rng[0]} .. {rng[1]})")
+            if fld.type in ("int", int) and int(value) != value:
+                raise ModelError(f"{name} = {value!r} must be an integer in {rng[0]} .. {rng[1]}")
+            if not rng[0] <= value <= rng[1]:
+                raise ModelError(f"{name} = {value!r} is out of range: allowed {rng[0]} .. {rng[1]}")
+    if isinstance(obj, Catenary):
+        _validate_droppers(obj, path)
+
+
+def _validate_droppers(c: Catenary, path: str) -> None:
+    pos, sag = c.dropper_positions_m, c.dropper_presag_m
+    if len(pos) < 1 or len(pos) != len(sag):
+        raise ModelError(f"{path}dropper_positions_m and {path}dropper_presag_m must have the same length >= 1 "
+                         f"(got {len(pos)} and {len(sag)})")
+    prev = 0.0
+    for i, x in enumerate(pos):
+        if not (isinstance(x, (int, float)) and prev < x < c.span_length_m):
+            raise ModelError(f"{path}dropper_positions_m[{i}] = {x!r} must increase strictly within "
+                             f"(0, span_length_m = {c.span_length_m})")
+        prev = x
+    for i, z in enumerate(sag):
+        if not (isinstance(z, (int, float)) and -0.5 <= z <= 0.5):
+            raise ModelError(f"{path}dropper_presag_m[{i}] = {z!r} is out of range: allowed -0.5 .. 0.5 m")
+
+
+PRESETS = {
+    "en50318": lambda: Model(name="en50318", catenary=Catenary(spans=10)),
+    "seed18": lambda: Model(name="seed18", catenary=Catenary(spans=18)),
+}
+
+
+def _from_dict(cls, data: dict, path: str):
+    if not isinstance(data, dict):
+        raise ModelError(f"{path.rstrip('.') or 'model'} must be a table")
+    names = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = set(data) - set(names)
+    if unknown:
+        raise ModelError(f"unknown field(s) {', '.join(sorted(path + u for u in unknown))}; "
+                         f"allowed: {', '.join(sorted(names))}")
+    kwargs = {}
+    for key, value in data.items():
+        fld = names[key]
+        default = fld.default_factory() if fld.default_factory is not dataclasses.MISSING else fld.default
+        if dataclasses.is_dataclass(default):
+            kwargs[key] = _from_dict(type(default), value, f"{path}{key}.")
+        elif isinstance(default, tuple):
+            if not isinstance(value, list):
+                raise ModelError(f"{path}{key} must be a list of numbers")
+            kwargs[key] = tuple(value)
+        else:
+            kwargs[key] = value
+    if cls is Model:
+        return Model(**kwargs)
+    obj = cls(**kwargs)
+    validate(obj, path)
+    return obj
+
+
+def model_from_dict(data: dict) -> Model:
+    return _from_dict(Model, data, "")
+
+
+def model_to_dict(obj) -> dict:
+    return dataclasses.asdict(obj)
+
+
+def load_model(name_or_path: str, spans: int | None = None) -> Model:
+    """A built-in preset by name or a description from a TOML file; `spans` overrides."""
+    if name_or_path in PRESETS:
+        model = PRESETS[name_or_path]()
+    else:
+        path = Path(name_or_path)
+        if path.suffix != ".toml" or not path.is_file():
+            raise ModelError(f"--model {name_or_path!r}: not a preset ({', '.join(PRESETS)}) "
+                             f"nor an existing .toml file")
+        try:
+            data = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise ModelError(f"{path}: invalid TOML: {exc}") from None
+        model = model_from_dict(data)
+    if spans is not None:
+        model = model.with_spans(spans)
+    return model
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def model_to_toml(model: Model) -> str:
+    lines: list[str] = []
+
+    def emit(table: dict, prefix: str):
+        scalars = {k: v for k, v in table.items() if not isinstance(v, dict)}
+        if prefix:
+            lines.append(f"\n[{prefix}]")
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in scalars.items())
+        for k, v in table.items():
+            if isinstance(v, dict):
+                emit(v, f"{prefix}.{k}" if prefix else k)
+
+    emit(model_to_dict(model), "")
+    return "\n".join(lines).lstrip() + "\n"
+
+
+def save_model(model: Model, path: str | Path) -> None:
+    from .io import atomic_write_text
+
+    atomic_write_text(Path(path), model_to_toml(model))
+
+
+@dataclass(frozen=True)
+class Defect:
+    """A local dropper defect: the contact-wire point of dropper `dropper` in span `span`
+    (both 1-based) sits dz_m off its design height (negative: lower, more sag)."""
+
+    span: int
+    dropper: int
+    dz_m: float
+
+    @classmethod
+    def parse(cls, text: str) -> "Defect":
+        parts = text.split(":")
+        try:
+            span, dropper, dz_mm = int(parts[0]), int(parts[1]), float(parts[2])
+            if len(parts) != 3:
+                raise ValueError
+        except (ValueError, IndexError):
+            raise ModelError(f"--defect {text!r}: expected SPAN:DROPPER:DZ_MM, e.g. 10:9:-5") from None
+        return cls(span, dropper, dz_mm / 1000.0)
+
+    def check(self, catenary: Catenary) -> None:
+        n = len(catenary.dropper_positions_m)
+        if not 1 <= self.span <= catenary.spans:
+            raise ModelError(f"defect span = {self.span} is out of range: allowed 1 .. {catenary.spans}")
+        if not 1 <= self.dropper <= n:
+            raise ModelError(f"defect dropper = {self.dropper} is out of range: allowed 1 .. {n}")
+        if not (math.isfinite(self.dz_m) and abs(self.dz_m) <= 0.1):
+            raise ModelError(f"defect dz_mm = {self.dz_m * 1e3:g} is out of range: allowed -100 .. 100")

@@ -1,0 +1,189 @@
+"""TCUD shape-finding (paper section II.C, Eqs. 6-11) with local dropper defects.
+
+Unknowns: the FREE nodal coordinates, the steady-arm hinge heights and the unstrained length
+of every element. Equations: equilibrium of every FREE and PRESCRIBED coordinate plus the two
+anchor tensions. The prescribed coordinates are the design along-track positions of the wire
+nodes, the contact-wire heights at droppers (pre-sag, Eq. 8, plus the defect dz, Eq. 7) and the
+registration points' stagger and height (docs/model.md counts why the system is square).
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from . import elements as el
+from .equilibrium import assemble
+from .io import atomic_savez
+from .mesh import FIXED, FREE, HINGE, PRESCRIBED, Mesh, build_mesh, registration_load
+from .model import Defect, Model, ModelError
+
+log = logging.getLogger("oclwarp.tcud")
+
+
+class ShapeError(RuntimeError):
+    """The design cannot be met: names the element and the reason."""
+
+
+@dataclass
+class Shape:
+    """A TCUD solution: the equilibrium configuration under dead load."""
+
+    mesh: Mesh
+    X: np.ndarray  # (n, 3) positions, m
+    cable_l0: np.ndarray  # (mc,) unstrained lengths, m
+    truss_l0: np.ndarray  # (md,)
+    cable_force: np.ndarray  # (mc, 3) end force at node I, N
+    truss_tension: np.ndarray  # (md,) N
+    defects: tuple = ()
+    converged: bool = True
+    residual_history: list = field(default_factory=list)
+    wall_s: float = 0.0
+
+    @property
+    def iterations(self) -> int:
+        return len(self.residual_history) - 1
+
+    @property
+    def max_residual_N(self) -> float:
+        return self.residual_history[-1]
+
+    def contact_wire_height(self, node):
+        return self.X[node, 2]
+
+    def save(self, path) -> None:
+        m = self.mesh
+        atomic_savez(
+            path, X=self.X, cable_l0=self.cable_l0, truss_l0=self.truss_l0, cable_force=self.cable_force,
+            truss_tension=self.truss_tension, cable_nodes=m.cable_nodes, cable_group=m.cable_group,
+            cable_EA=m.cable_EA, cable_w=m.cable_w, truss_nodes=m.truss_nodes, truss_k=m.truss_k,
+            contact_wire_nodes=m.contact_wire_nodes, messenger_nodes=m.messenger_nodes,
+            support_node=m.support_node, dropper_span=m.dropper_span, dropper_index=m.dropper_index,
+            status=m.status, defects=np.array([(d.span, d.dropper, d.dz_m) for d in self.defects]).reshape(-1, 3),
+            residual_history=np.asarray(self.residual_history),
+        )
+
+
+def _design_targets(mesh: Mesh, defects) -> np.ndarray:
+    X = mesh.X_design.copy()
+    c = mesh.catenary
+    for d in defects:
+        d.check(c)
+        node = mesh.truss_nodes[mesh.dropper_element(d.span, d.dropper), 0]
+        X[node, 2] += d.dz_m
+    if defects:  # restart the stiff steady arms from the loads the defects put on them
+        reg = mesh.support_node
+        pull, lift = registration_load(c, X, mesh.status, mesh.contact_wire_nodes, reg, mesh.clamp_mass)
+        hinges = mesh.cable_nodes[mesh.support_arm, 0]
+        X[hinges, 2] = X[reg, 2] + c.steady_arm.length_m * lift / pull
+    return X
+
+
+def _initial_lengths(mesh: Mesh, X):
+    lc = np.linalg.norm(X[mesh.cable_nodes[:, 1]] - X[mesh.cable_nodes[:, 0]], axis=1)
+    cable_l0 = lc / (1.0 + mesh.cable_tension_guess / mesh.cable_EA)
+    truss_l0 = np.linalg.norm(X[mesh.truss_nodes[:, 1]] - X[mesh.truss_nodes[:, 0]], axis=1) - 1e-3
+    return cable_l0, truss_l0
+
+
+def solve_shape(model: Model, defects=(), *, mesh: Mesh | None = None, tol_N: float = 1e-7,
+                max_iter: int = 30, guess: "Shape | None" = None) -> Shape:
+    """Newton iterations on Eq. (11) from the design geometry (or a warm-start shape)."""
+    t0 = time.perf_counter()
+    defects = tuple(defects)
+    mesh = build_mesh(model.catenary) if mesh is None else mesh
+    X = _design_targets(mesh, defects)
+    U = np.zeros_like(X)  # Newton moves U, so the chords keep full precision (equilibrium.chords)
+    if guess is not None:
+        moves = (mesh.status == FREE) | (mesh.status == HINGE)
+        U[moves] = guess.X[moves] - X[moves]
+        cable_l0, truss_l0, f = guess.cable_l0.copy(), guess.truss_l0.copy(), guess.cable_force.copy()
+    else:
+        cable_l0, truss_l0 = _initial_lengths(mesh, X)
+        f = None
+    st = mesh.status.ravel()
+    rows = np.flatnonzero((st == FREE) | (st == PRESCRIBED))
+    xcols = np.flatnonzero((st == FREE) | (st == HINGE))
+    mc, md = mesh.n_cables, mesh.n_trusses
+    nT = len(mesh.tension_value)
+    if rows.size + nT != xcols.size + mc + md:
+        raise ShapeError(f"TCUD system is not square: {rows.size + nT} equations, "
+                         f"{xcols.size + mc + md} unknowns")
+    history = []
+    converged = False
+    for it in range(max_iter + 1):
+        b = assemble(mesh, X, cable_l0, truss_l0, f, U=U, bilateral=True)
+        f = b.cable_force
+        R = np.concatenate([b.residual.ravel()[rows], b.tension - mesh.tension_value])
+        history.append(float(np.abs(R).max()))
+        log.info("TCUD iteration %d: max residual %.3e N", it, history[-1])
+        if history[-1] <= tol_N:
+            converged = True
+            break
+        if it == max_iter:
+            break
+        J = sp.bmat([[b.K_G[rows][:, xcols], b.K_L[rows]],
+                     [b.dT_dX[:, xcols], b.dT_dl0]], format="csc")
+        try:
+            delta = spla.splu(J).solve(-R)
+        except RuntimeError as exc:
+            raise ShapeError(f"TCUD Jacobian is singular ({exc}): check the design") from None
+        U, cable_l0, truss_l0 = _line_search(mesh, X, U, cable_l0, truss_l0, f, xcols, rows, delta, history[-1])
+    shape = Shape(mesh=mesh, X=X + U, cable_l0=cable_l0, truss_l0=truss_l0, cable_force=f,
+                  truss_tension=b.truss_tension, defects=defects, converged=converged,
+                  residual_history=history, wall_s=time.perf_counter() - t0)
+    if not converged:
+        raise ShapeError(f"TCUD did not converge in {max_iter} iterations "
+                         f"(max residual {history[-1]:.3e} N): the design is likely infeasible")
+    check_feasible(shape)
+    return shape
+
+
+def _line_search(mesh, X, U, cable_l0, truss_l0, f, xcols, rows, delta, r0):
+    """Backtrack the Newton step while it raises the residual (far from the solution only)."""
+    mc = mesh.n_cables
+    dl0 = delta[xcols.size:]
+    l0 = np.concatenate([cable_l0, truss_l0])
+    alpha = 1.0
+    shrink = dl0 < -0.5 * l0  # never let an element length collapse
+    if shrink.any():
+        alpha = min(1.0, float(np.min(0.5 * l0[shrink] / -dl0[shrink])))
+    for _ in range(12):
+        Uf = U.ravel().copy()
+        Uf[xcols] += alpha * delta[:xcols.size]
+        trial = (Uf.reshape(-1, 3), cable_l0 + alpha * dl0[:mc], truss_l0 + alpha * dl0[mc:])
+        try:
+            b = assemble(mesh, X, trial[1], trial[2], f, U=trial[0], bilateral=True, jacobian=False)
+            r = float(np.abs(np.concatenate([b.residual.ravel()[rows], b.tension - mesh.tension_value])).max())
+        except ArithmeticError:
+            r = np.inf
+        if r < r0 or r < 1e-6:
+            break
+        alpha *= 0.5
+    return trial
+
+
+def check_feasible(shape: Shape) -> None:
+    """A dropper in compression or an element with a non-positive length cannot be built."""
+    mesh = shape.mesh
+    bad = np.flatnonzero(shape.truss_tension <= 0.0)
+    if bad.size:
+        k = int(bad[np.argmin(shape.truss_tension[bad])])
+        span, idx = int(mesh.dropper_span[k]), int(mesh.dropper_index[k])
+        dz = [d.dz_m for d in shape.defects if (d.span, d.dropper) == (span, idx)]
+        why = (f" with its defect dz = {dz[0] * 1e3:+.1f} mm" if dz else "")
+        raise ShapeError(
+            f"infeasible design: dropper {idx} of span {span} would have to push "
+            f"(tension {shape.truss_tension[k]:.1f} N < 0){why}; a dropper goes slack in compression, "
+            f"so the contact wire cannot be held at that height. "
+            f"{bad.size} dropper(s) affected in all.")
+    if np.any(shape.cable_l0 <= 0) or np.any(shape.truss_l0 <= 0):
+        raise ShapeError("infeasible design: an element would need a non-positive unstrained length")
+
+
+def healthy_shape(model: Model, **kw) -> Shape:
+    return solve_shape(model, (), **kw)
