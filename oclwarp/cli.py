@@ -69,10 +69,6 @@ def cmd_shape(args):
     if args.out:
         shape.save(args.out)
         log.info("shape saved to %s", args.out)
-    if args.png:
-        from viz.static import render_shape  # pyvista only when a picture is asked for
-
-        render_shape(shape, args.png)
     rep = shape_report(shape)
     text = (f"TCUD {model.name}: {model.catenary.spans} spans, converged={rep['converged']} in "
             f"{rep['iterations']} iterations, max residual {rep['max_residual_N']:.2e} N, "
@@ -101,7 +97,6 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("shape", help="TCUD shape-finding of the overhead contact line")
     _common(p)
     p.add_argument("--out", help="save the shape (.npz) for the dynamic stage")
-    p.add_argument("--png", help="render the static configuration to a PNG (pyvista)")
     p.set_defaults(func=cmd_shape)
     p = sub.add_parser("elasticity", help="static elasticity of one span")
     _common(p)

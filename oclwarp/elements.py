@@ -92,7 +92,7 @@ def cable_forces(l, l0, EA, w, f_guess=None, rtol=1e-10, max_iter=50):
     """
     l = np.asarray(l, dtype=float)
     f = cable_straight_guess(l, l0, EA, w) if f_guess is None else np.array(f_guess, dtype=float)
-    for _ in range(max_iter):
+    for it in range(max_iter):
         r = cable_lengths(f, l0, EA, w) - l
         F, _ = cable_flexibility(f, l0, EA, w)
         df = -np.linalg.solve(F, r[..., None])[..., 0]
@@ -102,7 +102,7 @@ def cable_forces(l, l0, EA, w, f_guess=None, rtol=1e-10, max_iter=50):
         lim = np.minimum(1.0, 0.5 * T / np.maximum(step, 1e-300))
         f = f + df * lim[..., None]
         if np.all(step <= rtol * T):
-            return f, _ + 1
+            return f, it + 1
     bad = int(np.argmax(step / T))
     raise ArithmeticError(f"cable element {bad} did not converge in {max_iter} Newton iterations")
 

@@ -1,0 +1,1 @@
+"""Warp kernels of oclwarp: arithmetic only; the host code in oclwarp/ orchestrates."""

@@ -1,0 +1,51 @@
+"""The command line: JSON contracts, saved shapes, clear errors (exit 2, no traceback)."""
+import json
+
+import numpy as np
+import pytest
+
+from oclwarp.cli import main
+
+
+def run(capsys, *argv):
+    rc = main(list(argv))
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def test_shape_json(capsys, tmp_path):
+    out = tmp_path / "s.npz"
+    rc, stdout, _ = run(capsys, "shape", "--model", "en50318", "--spans", "3", "--defect", "2:4:-5",
+                        "--out", str(out), "--json")
+    assert rc == 0
+    rep = json.loads(stdout)
+    assert rep["converged"] and rep["max_residual_N"] < 1e-6
+    assert len(rep["droppers"]) == 27 and len(rep["supports"]) == 4
+    d = [x for x in rep["droppers"] if (x["span"], x["index"]) == (2, 4)][0]
+    assert d["presag_mm"] == pytest.approx(52.0 + 5.0, abs=0.01)
+    assert all(abs(s["presag_mm"]) < 0.01 for s in rep["supports"])
+    z = np.load(out)
+    assert z["X"].shape[1] == 3 and z["truss_l0"].size == 27
+    assert list(tmp_path.iterdir()) == [out]  # nothing half-written left beside it
+
+
+def test_elasticity_json(capsys):
+    rc, stdout, _ = run(capsys, "elasticity", "--spans", "3", "--span", "2", "--force", "50", "--json")
+    rep = json.loads(stdout)
+    assert rc == 0 and rep["force_N"] == 50
+    kinds = [p["kind"] for p in rep["points"]]
+    assert kinds == ["support"] + ["dropper"] * 9 + ["support"]
+    assert [p["index"] for p in rep["points"]][1:10] == list(range(1, 10))
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["shape", "--defect", "5:12:-3"], "dropper"),
+    (["shape", "--spans", "0"], "catenary.spans"),
+    (["shape", "--defect", "5:5:-10"], "dropper 5 of span 5"),
+    (["elasticity", "--span", "40"], "--span"),
+    (["shape", "--model", "missing.toml"], "missing.toml"),
+])
+def test_bad_input_is_a_clear_error(capsys, argv, needle):
+    rc, stdout, err = run(capsys, *argv)
+    assert rc == 2 and stdout == ""
+    assert needle in err and "Traceback" not in err

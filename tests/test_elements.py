@@ -1,0 +1,117 @@
+"""Element laws: closed-form elastic catenary, finite-difference Jacobians, round trips."""
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from oclwarp import elements as el
+
+EA, W = 1.5e7, 1.35 * 9.81  # contact wire
+
+
+def irvine(H, V, s, EA, w):
+    """Elastic catenary (Irvine 1981) from node I: support force on the element (-H, 0, V)."""
+    Ti = np.hypot(H, V)
+    Ts = np.hypot(H, V - w * s)
+    x = H * s / EA + H / w * (np.arcsinh(V / H) - np.arcsinh((V - w * s) / H))
+    z = (Ts - Ti) / w - (V * s - 0.5 * w * s * s) / EA
+    return np.array([x, 0.0, z])
+
+
+@pytest.mark.parametrize("H,V,L0", [(22000.0, 400.0, 55.0), (22000.0, -3000.0, 55.0), (500.0, 200.0, 10.0),
+                                    (16000.0, 1.0, 0.5)])
+def test_lengths_match_elastic_catenary(H, V, L0):
+    l = el.cable_lengths(np.array([-H, 0.0, V]), L0, EA, W)
+    ref = irvine(H, V, L0, EA, W)
+    assert np.abs(l - ref).max() / np.linalg.norm(ref) < 1e-9
+
+
+def test_level_span_sag_and_end_forces():
+    """One 55 m cable between two level supports: solve the end forces from the chord, compare
+    with the closed form (H from a scalar root, V = half the weight) and its mid-span sag."""
+    L0, span = 55.0, 55.0 + 22000.0 / EA * 55.0
+    f, _ = el.cable_forces(np.array([span, 0.0, 0.0]), L0, EA, W, rtol=1e-13)
+    H = brentq(lambda H: irvine(H, 0.5 * W * L0, L0, EA, W)[0] - span, 1e3, 1e5, xtol=1e-12, rtol=1e-15)
+    assert abs(-f[0] - H) / H < 1e-9
+    assert abs(f[2] - 0.5 * W * L0) / (0.5 * W * L0) < 1e-9
+    assert abs(f[1]) < 1e-9 * H
+    # the first half of the cable is itself an element under the same end force: its end is mid-span
+    mid = el.cable_lengths(f, 0.5 * L0, EA, W)
+    sag_ref = -irvine(H, 0.5 * W * L0, 0.5 * L0, EA, W)[2]
+    assert abs(-mid[2] - sag_ref) / sag_ref < 1e-9
+    assert 0.2 < sag_ref < 0.3  # w L^2 / 8H = 0.227 m for a sanity bound
+
+
+def _random_cables(n=20, seed=1):
+    rng = np.random.default_rng(seed)
+    l0 = rng.uniform(0.3, 60.0, n)
+    H = rng.uniform(200.0, 30000.0, n)
+    V = rng.uniform(-0.5, 1.5, n) * W * l0 + rng.uniform(-200, 200, n)
+    ang = rng.uniform(0, 2 * np.pi, n)
+    f = np.stack([-H * np.cos(ang), -H * np.sin(ang), V], axis=1)
+    return f, l0
+
+
+def test_flexibility_against_finite_differences():
+    f, l0 = _random_cables()
+    F, dl_dl0 = el.cable_flexibility(f, l0, EA, W)
+    for i in range(3):
+        h = 1e-6 * np.linalg.norm(f, axis=1)
+        d = np.zeros_like(f)
+        d[:, i] = h
+        fd = (el.cable_lengths(f + d, l0, EA, W) - el.cable_lengths(f - d, l0, EA, W)) / (2 * h[:, None])
+        assert np.abs(fd - F[:, :, i]).max() / np.abs(F).max() < 1e-6
+    h = 1e-6 * l0
+    fd = (el.cable_lengths(f, l0 + h, EA, W) - el.cable_lengths(f, l0 - h, EA, W)) / (2 * h[:, None])
+    assert np.abs(fd - dl_dl0).max() / np.abs(dl_dl0).max() < 1e-6
+    assert np.allclose(F, np.swapaxes(F, 1, 2), rtol=0, atol=1e-15 * np.abs(F).max())
+
+
+def test_stiffness_against_finite_differences():
+    f, l0 = _random_cables(8, seed=2)
+    l = el.cable_lengths(f, l0, EA, W)
+    K, KL = el.cable_stiffness(f, l0, EA, W)
+    for i in range(3):
+        h = 1e-7 * np.linalg.norm(l, axis=1)
+        d = np.zeros_like(l)
+        d[:, i] = h
+        fp, _ = el.cable_forces(l + d, l0, EA, W, f)
+        fm, _ = el.cable_forces(l - d, l0, EA, W, f)
+        fd = (fp - fm) / (2 * h[:, None])
+        err = np.abs(fd - K[:, :, i]).max(axis=1) / np.abs(K).max(axis=(1, 2))
+        assert err.max() < 1e-6
+    h = 1e-7 * l0
+    fd = (el.cable_forces(l, l0 + h, EA, W, f)[0] - el.cable_forces(l, l0 - h, EA, W, f)[0]) / (2 * h[:, None])
+    assert (np.abs(fd - KL).max(axis=1) / np.abs(KL).max(axis=1)).max() < 1e-6
+
+
+def test_forces_distances_forces_round_trip():
+    f, l0 = _random_cables(50, seed=3)
+    l = el.cable_lengths(f, l0, EA, W)
+    g, iters = el.cable_forces(l, l0, EA, W)  # from the straight-bar guess
+    assert np.abs(g - f).max() / np.abs(f).max() < 1e-9
+    assert iters < 50
+
+
+def test_phi_is_smooth_across_series_switch():
+    a = np.array([-1.0000001e-2, -0.99999e-2, 0.99999e-2, 1.0000001e-2, 1e-9, -1e-9])
+    assert np.allclose(el.log1p_ratio(a), np.log1p(a) / a, rtol=1e-13)
+
+
+def test_truss_slack_and_stiffness_fd():
+    rng = np.random.default_rng(4)
+    l = rng.normal(size=(10, 3))
+    L = np.linalg.norm(l, axis=1)
+    l0 = L * rng.uniform(0.9, 1.1, 10)
+    k = np.full(10, 2e5)
+    t = el.truss_tension(l, l0, k)
+    assert np.all(t[L <= l0] == 0.0) and np.all(t[L > l0] > 0.0)
+    assert np.allclose(el.truss_tension(l, l0, k, bilateral=True), k * (L - l0))
+    K, Kl = el.truss_stiffness(l, l0, k)
+    force = lambda l, l0: (el.truss_tension(l, l0, k) / np.linalg.norm(l, axis=1))[:, None] * l
+    for i in range(3):
+        d = np.zeros_like(l)
+        d[:, i] = 1e-7
+        fd = (force(l + d, l0) - force(l - d, l0)) / 2e-7
+        assert np.abs(fd - K[:, :, i]).max() / 2e5 < 1e-6
+    fd = (force(l, l0 + 1e-7) - force(l, l0 - 1e-7)) / 2e-7
+    assert np.abs(fd - Kl).max() / 2e5 < 1e-6

@@ -1,0 +1,87 @@
+"""TCUD shape-finding: design pre-sag, defects, symmetry, equilibrium, infeasible designs."""
+import numpy as np
+import pytest
+
+from oclwarp.equilibrium import assemble
+from oclwarp.mesh import FREE, PRESCRIBED
+from oclwarp.model import Defect, load_model
+from oclwarp.tcud import ShapeError, solve_shape
+
+from conftest import shape_of
+
+
+def _dropper_heights(shape):
+    return shape.X[shape.mesh.truss_nodes[:, 0], 2]
+
+
+def test_converges_fast_with_small_residual(healthy):
+    assert healthy.converged
+    assert healthy.iterations <= 10
+    assert healthy.max_residual_N < 1e-6
+    h = healthy.residual_history
+    assert h[-1] < 1e-6 * h[0]
+
+
+def test_equilibrium_residual_recomputed(healthy):
+    """Recompute the balance from scratch (no warm start): every equation < 1e-6 N, tensions held."""
+    m = healthy.mesh
+    b = assemble(m, healthy.X, healthy.cable_l0, healthy.truss_l0, None, bilateral=True, jacobian=False)
+    st = m.status
+    kept = (st == FREE) | (st == PRESCRIBED)
+    assert np.abs(b.residual[kept]).max() < 1e-6
+    assert np.allclose(b.tension, m.tension_value, rtol=0, atol=1e-6)
+
+
+def test_presag_equals_design(healthy):
+    c = healthy.mesh.catenary
+    H = c.contact_wire_height_m
+    presag = H - _dropper_heights(healthy)
+    design = np.asarray(c.dropper_presag_m)[healthy.mesh.dropper_index - 1]
+    assert np.abs(presag - design).max() < 1e-5  # 0.01 mm
+    reg = healthy.X[healthy.mesh.support_node, 2]
+    assert np.abs(reg - H).max() < 1e-5
+
+
+def test_all_droppers_taut(healthy):
+    assert np.all(healthy.truss_tension > 0.0)
+
+
+@pytest.mark.parametrize("span,dropper,dz_mm", [(5, 5, -5.0), (5, 1, -10.0), (4, 3, 10.0)])
+def test_defect_moves_only_its_dropper(healthy, span, dropper, dz_mm):
+    d = Defect(span, dropper, dz_mm * 1e-3)
+    s = shape_of(defects=(d,))
+    dz = _dropper_heights(s) - _dropper_heights(healthy)
+    k = s.mesh.dropper_element(span, dropper)
+    assert abs(dz[k] - d.dz_m) < 1e-5
+    others = np.delete(dz, k)
+    assert np.abs(others).max() < 1e-5
+    # the defect shortens (dz > 0) or lengthens its own dropper most: by dz plus the messenger's
+    # own deflection under the changed dropper force
+    dl = s.truss_l0 - healthy.truss_l0
+    assert np.sign(dl[k]) == -np.sign(d.dz_m) and abs(dl[k]) > abs(d.dz_m)
+    assert np.argmax(np.abs(dl)) == k
+
+
+def test_symmetric_span_gives_symmetric_droppers(healthy):
+    m = healthy.mesh
+    for span in (5, 6):
+        l0 = np.array([healthy.truss_l0[m.dropper_element(span, i)] for i in range(1, 10)])
+        assert np.abs(l0 - l0[::-1]).max() < 1e-6
+        assert np.all(np.diff(l0[:5]) < 0)  # shortest at mid-span
+
+
+def test_steady_arms_carry_pull_off(healthy):
+    m = healthy.mesh
+    f = healthy.cable_force[m.support_arm]
+    assert np.all(np.linalg.norm(f, axis=1) > 10.0)
+
+
+def test_infeasible_defect_names_the_dropper():
+    with pytest.raises(ShapeError, match=r"dropper 5 of span 5.*dz = -10.0 mm"):
+        solve_shape(load_model("en50318"), [Defect(5, 5, -0.010)])
+
+
+def test_seed18_converges():
+    s = shape_of("seed18")
+    assert s.converged and s.max_residual_N < 1e-6
+    assert s.mesh.catenary.spans == 18
