@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import math
@@ -32,11 +33,12 @@ def _model_and_defects(args):
 
 
 def _emit(args, payload: dict, text: str):
+    out = getattr(args, "stdout", sys.stdout)
     if args.json:
-        json.dump(payload, sys.stdout, indent=2, allow_nan=False)
-        sys.stdout.write("\n")
+        json.dump(payload, out, indent=2, allow_nan=False)
+        out.write("\n")
     else:
-        print(text)
+        print(text, file=out)
 
 
 def shape_report(shape) -> dict:
@@ -116,8 +118,11 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr,
                         format="%(name)s: %(message)s")
+    args.stdout = sys.stdout
     try:
-        args.func(args)
+        # libraries (Warp's start-up banner) print to stdout: keep it for our report alone
+        with contextlib.redirect_stdout(sys.stderr):
+            args.func(args)
     except (ModelError, ShapeError) as exc:
         print(f"oclwarp: error: {exc}", file=sys.stderr)
         return 2

@@ -49,3 +49,31 @@ def test_bad_input_is_a_clear_error(capsys, argv, needle):
     rc, stdout, err = run(capsys, *argv)
     assert rc == 2 and stdout == ""
     assert needle in err and "Traceback" not in err
+
+
+def test_simulate_json_and_npz(capsys, tmp_path):
+    out = tmp_path / "run.npz"
+    rc, stdout, _ = run(capsys, "simulate", "--spans", "2", "--speed", "320", "--device", "cpu",
+                        "--out", str(out), "--json")
+    assert rc == 0
+    rep = json.loads(stdout)
+    assert rep["speed_kmh"] == pytest.approx(320.0)
+    assert rep["uplift_force_N"] == pytest.approx(0.00097 * 320**2 + 70)
+    assert rep["section_m"] == [0.0, 110.0] and rep["steps"] > 10000 and rep["device"] == "cpu"
+    assert set(rep["stats"]) == {"mean_N", "std_N", "max_N", "min_N", "stat_max_N", "stat_min_N",
+                                 "contact_loss_pct", "max_uplift_mm"}
+    assert 80.0 < rep["stats"]["mean_N"] < 169.3
+    z = np.load(out)
+    assert z["contact_force_N"].shape == z["t_s"].shape == z["x_m"].shape
+    assert z["uplift_support_m"].shape == (z["t_s"].size, 3)
+    assert np.median(np.diff(z["t_s"])) <= 1e-3 * (1 + 1e-9)  # >= 1 kHz
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["simulate", "--speed", "900", "--device", "cpu"], "speed"),
+    (["simulate", "--speed", "300", "--device", "cpu", "--dt", "0.01"], "stability limit"),
+    (["simulate", "--speed", "300", "--device", "gpu"], "--device"),
+])
+def test_simulate_bad_input(capsys, argv, needle):
+    rc, stdout, err = run(capsys, *argv)
+    assert rc == 2 and stdout == "" and needle in err

@@ -1,0 +1,196 @@
+"""Warp kernels of the overhead contact line: element forces and the explicit node update.
+
+`make(dtype)` builds the kernels for one precision (wp.float32 or wp.float64) from this one
+source. Every array carries the instance index b first; the topology arrays are shared.
+The cable law is the same stable form as oclwarp/elements.py (see its docstring).
+"""
+
+import functools
+
+import warp as wp
+
+
+@functools.lru_cache(maxsize=None)
+def make(dtype):
+    vec3 = wp.types.vector(3, dtype)
+    zero = dtype(0.0)
+    one = dtype(1.0)
+    two = dtype(2.0)
+    half = dtype(0.5)
+
+    @wp.func
+    def log1p_ratio(a: dtype):
+        # ln(1 + a)/a; the series keeps it exact where the log would cancel
+        if wp.abs(a) < dtype(1.0e-2):
+            return one - a * (half - a * (dtype(1.0 / 3.0) - a * (dtype(0.25) - a * (dtype(0.2) - a / dtype(6.0)))))
+        return wp.log(one + a) / a
+
+    @wp.func
+    def cable_flex(f: vec3, l0: dtype, EA: dtype, w: dtype):
+        """Chord l(f) and the symmetric flexibility F = dl/df (as 6 entries) of paper Eqs. (1)-(2)."""
+        f1 = f[0]
+        f2 = f[1]
+        f3 = f[2]
+        s = w * l0
+        h2 = f1 * f1 + f2 * f2
+        Ti = wp.sqrt(h2 + f3 * f3)
+        f6 = s - f3
+        Tj = wp.sqrt(h2 + f6 * f6)
+        Ti_m = Ti - f3
+        if f3 > zero:
+            Ti_m = h2 / (Ti + f3)
+        Tj_p = Tj + f6
+        if f6 < zero:
+            Tj_p = h2 / (Tj - f6)
+        S = Ti + Tj
+        c = one + (s - two * f3) / S
+        Gw = l0 * c * log1p_ratio(s * c / Ti_m) / Ti_m
+        e = l0 / EA
+        l = vec3(-f1 * (e + Gw), -f2 * (e + Gw), -f3 * e + half * s * e + l0 * (s - two * f3) / S)
+        P = l0 * ((two * f3 - s) + f3 * (s - two * f3) / S - Tj) / (Tj * Tj_p * Ti * Ti_m)
+        Q = l0 * (s - two * f3) / (S * Ti * Tj)
+        F00 = -e - Gw - f1 * f1 * P
+        F11 = -e - Gw - f2 * f2 * P
+        F22 = -e - l0 / Tj - f3 * Q
+        F01 = -f1 * f2 * P
+        F02 = -f1 * Q
+        F12 = -f2 * Q
+        return l, F00, F11, F22, F01, F02, F12
+
+    @wp.func
+    def sym3_solve(F00: dtype, F11: dtype, F22: dtype, F01: dtype, F02: dtype, F12: dtype, r: vec3):
+        """F^-1 r for a symmetric 3x3 F (cofactors: no pivoting needed, F is definite)."""
+        C00 = F11 * F22 - F12 * F12
+        C01 = F02 * F12 - F01 * F22
+        C02 = F01 * F12 - F02 * F11
+        C11 = F00 * F22 - F02 * F02
+        C12 = F01 * F02 - F00 * F12
+        C22 = F00 * F11 - F01 * F01
+        det = F00 * C00 + F01 * C01 + F02 * C02
+        return vec3(C00 * r[0] + C01 * r[1] + C02 * r[2],
+                    C01 * r[0] + C11 * r[1] + C12 * r[2],
+                    C02 * r[0] + C12 * r[1] + C22 * r[2]) / det
+
+    @wp.kernel(module="unique")
+    def eval_cables(
+        nodes: wp.array2d(dtype=wp.int32),  # (mc, 2)
+        EA: wp.array(dtype=dtype),
+        w: wp.array(dtype=dtype),
+        l0: wp.array2d(dtype=dtype),  # (B, mc)
+        chord_ref: wp.array2d(dtype=vec3),  # (B, mc) x_J - x_I of the reference configuration
+        u: wp.array2d(dtype=vec3),  # (B, n) displacements
+        v: wp.array2d(dtype=vec3),
+        beta: dtype,
+        newton_iters: int,
+        active: wp.array(dtype=wp.int32),  # (B,) 0 once an instance has diverged
+        f_in: wp.array2d(dtype=vec3),  # (B, mc) end force at I: the Newton's warm start
+        f_out: wp.array2d(dtype=vec3),  # (B, mc) its solution (may alias f_in)
+        end_force: wp.array2d(dtype=vec3),  # (B, 2 m) force of element e on its node I (2e), J (2e+1)
+    ):
+        b, e = wp.tid()
+        if active[b] == 0:
+            return
+        i = nodes[e, 0]
+        j = nodes[e, 1]
+        le = l0[b, e]
+        ea = EA[e]
+        we = w[e]
+        l = chord_ref[b, e] + (u[b, j] - u[b, i])
+        f = f_in[b, e]
+        l_f, F00, F11, F22, F01, F02, F12 = cable_flex(f, le, ea, we)
+        for it in range(newton_iters):
+            df = sym3_solve(F00, F11, F22, F01, F02, F12, l - l_f)
+            # a cable cannot push: never let one step flip the end force
+            T = wp.length(f)
+            step = wp.length(df)
+            if step > half * T:
+                df = df * (half * T / step)
+            f = f + df
+            l_f, F00, F11, F22, F01, F02, F12 = cable_flex(f, le, ea, we)
+        f_out[b, e] = f
+        # stiffness-proportional damping: beta * K * (v_J - v_I), K = F^-1
+        fd = beta * sym3_solve(F00, F11, F22, F01, F02, F12, v[b, j] - v[b, i])
+        ft = f + fd
+        end_force[b, 2 * e] = -ft
+        end_force[b, 2 * e + 1] = ft - vec3(zero, zero, we * le)
+
+    @wp.kernel(module="unique")
+    def eval_droppers(
+        nodes: wp.array2d(dtype=wp.int32),  # (md, 2) contact wire I, messenger J
+        k: wp.array(dtype=dtype),
+        w: wp.array(dtype=dtype),
+        l0: wp.array2d(dtype=dtype),
+        chord_ref: wp.array2d(dtype=vec3),
+        u: wp.array2d(dtype=vec3),
+        v: wp.array2d(dtype=vec3),
+        beta: dtype,
+        offset: int,  # first end-force slot of the droppers: 2 * n_cables
+        active: wp.array(dtype=wp.int32),
+        tension: wp.array2d(dtype=dtype),  # (B, md) out
+        end_force: wp.array2d(dtype=vec3),
+    ):
+        b, e = wp.tid()
+        if active[b] == 0:
+            return
+        i = nodes[e, 0]
+        j = nodes[e, 1]
+        l = chord_ref[b, e] + (u[b, j] - u[b, i])
+        L = wp.length(l)
+        n = l / L
+        t = k[e] * (L - l0[b, e])
+        if t < zero:  # slack: a dropper carries no compression, and no damping force
+            t = zero
+        else:
+            t = t + beta * k[e] * wp.dot(n, v[b, j] - v[b, i])
+        tension[b, e] = t
+        wt = vec3(zero, zero, -half * w[e] * l0[b, e])
+        end_force[b, offset + 2 * e] = t * n + wt
+        end_force[b, offset + 2 * e + 1] = -t * n + wt
+
+    @wp.kernel(module="unique")
+    def integrate_nodes(
+        incidence_start: wp.array(dtype=wp.int32),  # (n + 1,) CSR into incidence
+        incidence: wp.array(dtype=wp.int32),  # end-force slots acting on each node
+        moving: wp.array(dtype=wp.int32),  # (n,) 1 where the node is free
+        cw_index: wp.array(dtype=wp.int32),  # (n,) position along the contact wire, -1 elsewhere
+        inv_mass: wp.array2d(dtype=dtype),  # (B, n)
+        weight: wp.array(dtype=dtype),  # (n,) lumped clamp weight, N
+        alpha: dtype,
+        dt: dtype,
+        contact_segment: wp.array(dtype=wp.int32),  # (B,) contact-wire element under the head
+        contact_share: wp.array(dtype=dtype),  # (B,) xi of the contact point in that element
+        contact_force: wp.array(dtype=dtype),  # (B,) N, upward on the wire
+        end_force: wp.array2d(dtype=vec3),
+        active: wp.array(dtype=wp.int32),
+        u_in: wp.array2d(dtype=vec3),
+        v_in: wp.array2d(dtype=vec3),
+        u_out: wp.array2d(dtype=vec3),
+        v_out: wp.array2d(dtype=vec3),
+        blown: wp.array(dtype=wp.int32),  # (B,) set to 1 on NaN or runaway displacement
+        max_displacement: dtype,
+    ):
+        b, i = wp.tid()
+        if active[b] == 0 or moving[i] == 0:
+            return
+        F = vec3(zero, zero, -weight[i])
+        for q in range(incidence_start[i], incidence_start[i + 1]):
+            F = F + end_force[b, incidence[q]]
+        c = cw_index[i]
+        k = contact_segment[b]
+        if c >= 0 and k >= 0:
+            xi = contact_share[b]
+            if c == k:
+                F = F + vec3(zero, zero, (one - xi) * contact_force[b])
+            if c == k + 1:
+                F = F + vec3(zero, zero, xi * contact_force[b])
+        vi = v_in[b, i]
+        # central difference (leapfrog): v at half steps, damping on the lagged velocity
+        vn = vi + dt * (inv_mass[b, i] * F - alpha * vi)
+        un = u_in[b, i] + dt * vn
+        v_out[b, i] = vn
+        u_out[b, i] = un
+        if not (wp.length(un) < max_displacement):  # also true for NaN
+            blown[b] = 1
+
+    return dict(vec3=vec3, eval_cables=eval_cables, eval_droppers=eval_droppers,
+                integrate_nodes=integrate_nodes, cable_flex=cable_flex, sym3_solve=sym3_solve)

@@ -1,0 +1,55 @@
+"""Contact-force analysis: EN 50318-style statistics over an analysis section.
+
+The raw contact force (>= 1 kHz, each sample the mean over its solver steps) is low-passed at
+20 Hz with a zero-phase Butterworth filter and taken at 200 Hz (paper §III.B); the statistics
+are over the samples whose pantograph position lies in the section.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy import signal
+
+CUTOFF_HZ = 20.0
+STATS_RATE_HZ = 200.0
+
+
+def central_section(spans: int, span_length_m: float) -> tuple[float, float]:
+    """The central two spans (the EN 50318 analysis section of the 10-span model)."""
+    c = 0.5 * spans * span_length_m
+    half = span_length_m if spans >= 2 else 0.5 * span_length_m
+    return c - half, c + half
+
+
+def lowpass(force: np.ndarray, rate_hz: float, cutoff_hz: float = CUTOFF_HZ) -> np.ndarray:
+    """Zero-phase 4th-order Butterworth low-pass (forward-backward, so order 8 in effect)."""
+    sos = signal.butter(4, cutoff_hz, fs=rate_hz, output="sos")
+    n = np.shape(force)[-1]
+    return signal.sosfiltfilt(sos, force, axis=-1, padlen=min(n - 1, 3 * (2 * len(sos) + 1)))
+
+
+def filtered_at_stats_rate(t, x, force, rate_hz):
+    """Low-passed force taken at 200 Hz, with the matching times and positions."""
+    step = max(1, int(round(rate_hz / STATS_RATE_HZ)))
+    f = lowpass(force, rate_hz)
+    return t[::step], x[::step], f[::step]
+
+
+def contact_stats(t, x, force, rate_hz, section, uplift_support=None, support_x=None) -> dict:
+    """Statistics of one run: mean, std, max, min, mean +- 3 sigma (N), contact loss (% of raw
+    samples in the section with no contact), maximum uplift of the registration points inside the
+    section over the whole run (mm)."""
+    x0, x1 = section
+    ts, xs, fs = filtered_at_stats_rate(t, x, force, rate_hz)
+    sel = (xs >= x0) & (xs <= x1)
+    if not sel.any():
+        raise ValueError(f"no samples inside the analysis section [{x0}, {x1}] m")
+    f = fs[sel]
+    mean, std = float(f.mean()), float(f.std())
+    raw = force[(x >= x0) & (x <= x1)]
+    out = {"mean_N": mean, "std_N": std, "max_N": float(f.max()), "min_N": float(f.min()),
+           "stat_max_N": mean + 3 * std, "stat_min_N": mean - 3 * std,
+           "contact_loss_pct": float(100.0 * np.mean(raw <= 0.0))}
+    if uplift_support is not None:
+        inside = (support_x >= x0) & (support_x <= x1)
+        out["max_uplift_mm"] = float(1e3 * np.max(uplift_support[:, inside])) if inside.any() else float("nan")
+    return out

@@ -1,0 +1,237 @@
+"""Batched explicit dynamics of pantograph and overhead contact line on Warp (CPU or CUDA).
+
+The texture follows Newton's split: `BatchModel.build` turns TCUD shapes into flat device
+arrays (topology shared, one row per instance), a `BatchState` holds what changes in time, and
+`ExplicitSolver.step(state_in, state_out, dt)` advances every instance by one central-difference
+step (in place allowed). `run_batch` strings steps into samples and chunks, captures them as a
+CUDA graph on the GPU and streams the samples back to the host.
+
+State precision: displacements u from each instance's own TCUD configuration and per-element
+reference chords, so float32 keeps sub-millimetre accuracy over a kilometre-long section.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+wp.config.quiet = True  # stdout belongs to the CLI's JSON
+
+from kernels import ocl, pantograph as pk
+
+from . import elements as el
+from .equilibrium import node_masses
+from .mesh import Mesh
+from .model import GRAVITY, ModelError, Pantograph
+
+log = logging.getLogger("oclwarp.engine")
+
+MAX_DISPLACEMENT_M = 2.0  # a node further than this from its TCUD position: diverged
+MAX_FORCE_N = 1.0e5  # a contact force above this: diverged
+
+
+def _dtype(precision: int):
+    if precision not in (32, 64):
+        raise ModelError(f"precision {precision} is out of range: allowed 32 or 64")
+    return wp.float32 if precision == 32 else wp.float64
+
+
+def pantograph_params(p: Pantograph) -> np.ndarray:
+    return np.array([p.lower_frame_mass_kg, p.upper_frame_mass_kg, p.head_mass_kg,
+                     p.lower_frame_stiffness_N_per_m, p.upper_frame_stiffness_N_per_m, p.head_stiffness_N_per_m,
+                     p.lower_frame_damping_N_s_per_m, p.upper_frame_damping_N_s_per_m, p.head_damping_N_s_per_m,
+                     p.contact_stiffness_N_per_m])
+
+
+def stable_step(mesh: Mesh, shape, pantographs, beta: float) -> tuple[float, float]:
+    """Critical step of central differences with stiffness damping, and the bound on omega.
+
+    omega_max from Gershgorin on M^-1 K (each element adds twice its largest stiffness
+    eigenvalue to both its nodes), with the contact spring and the pantograph springs;
+    dt_crit = (2/omega) (sqrt(1 + xi^2) - xi), xi = beta omega / 2 (Belytschko)."""
+    K, _ = el.cable_stiffness(shape.cable_force, shape.cable_l0, mesh.cable_EA, mesh.cable_w)
+    rho_c = np.abs(np.linalg.eigvalsh(K)).max(axis=1)
+    lam = np.zeros(mesh.n_nodes)
+    for nodes, rho in ((mesh.cable_nodes, rho_c), (mesh.truss_nodes, mesh.truss_k)):
+        np.add.at(lam, nodes[:, 0], 2.0 * rho)
+        np.add.at(lam, nodes[:, 1], 2.0 * rho)
+    m = node_masses(mesh, shape.cable_l0, shape.truss_l0)
+    kc = max(p.contact_stiffness_N_per_m for p in pantographs)
+    lam[mesh.contact_wire_nodes] += 2.0 * kc
+    moving = mesh.free_nodes
+    w2 = float(np.max(lam[moving] / m[moving]))
+    for p in pantographs:
+        pp = pantograph_params(p)
+        w2 = max(w2, 2 * (pp[3] + pp[4]) / pp[0], 2 * (pp[4] + pp[5]) / pp[1], (2 * pp[5] + 2 * kc) / pp[2])
+    omega = math.sqrt(w2)
+    xi = 0.5 * beta * omega
+    return 2.0 / omega * (math.sqrt(1.0 + xi * xi) - xi), omega
+
+
+def _incidence(mesh: Mesh):
+    """CSR node -> end-force slots (2e for node I, 2e+1 for node J; droppers after the cables)."""
+    ends = np.concatenate([mesh.cable_nodes, mesh.truss_nodes]).ravel()  # slot s acts on ends[s]
+    order = np.argsort(ends, kind="stable")
+    start = np.zeros(mesh.n_nodes + 1, dtype=np.int32)
+    np.add.at(start, ends + 1, 1)
+    return np.cumsum(start).astype(np.int32), order.astype(np.int32)
+
+
+@dataclass
+class BatchModel:
+    """Device arrays of B catenary instances that share one mesh."""
+
+    mesh: Mesh
+    device: str
+    precision: int
+    B: int
+    alpha: float
+    beta: float
+    arrays: dict = field(default_factory=dict)
+    X: np.ndarray | None = None  # (B, n, 3) float64 reference configuration of every instance
+    x_start: np.ndarray | None = None
+    speed: np.ndarray | None = None
+    uplift: np.ndarray | None = None
+    params: np.ndarray | None = None
+
+    @property
+    def dtype(self):
+        return _dtype(self.precision)
+
+    @property
+    def vec3(self):
+        return ocl.make(self.dtype)["vec3"]
+
+    @staticmethod
+    def build(mesh: Mesh, shapes, *, x_start, speed, uplift, params, device="cpu", precision=64,
+              alpha=None, beta=None) -> "BatchModel":
+        """shapes: one TCUD Shape per instance (on `mesh`); x_start, speed (m/s), uplift (N): (B,);
+        params: (B, 10) pantograph parameters (kernels/pantograph.py)."""
+        B = len(shapes)
+        c = mesh.catenary
+        bm = BatchModel(mesh=mesh, device=device, precision=precision, B=B,
+                        alpha=c.rayleigh_alpha_per_s if alpha is None else alpha,
+                        beta=c.rayleigh_beta_s if beta is None else beta)
+        dt_, vec3 = bm.dtype, bm.vec3
+        X = np.stack([s.X for s in shapes])
+        bm.X = X
+        bm.x_start, bm.speed = np.asarray(x_start, float), np.asarray(speed, float)
+        bm.uplift, bm.params = np.asarray(uplift, float), np.asarray(params, float).reshape(B, pk.N_PARAMS)
+        cable_l0 = np.stack([s.cable_l0 for s in shapes])
+        truss_l0 = np.stack([s.truss_l0 for s in shapes])
+        ci, cj = mesh.cable_nodes.T
+        ti, tj = mesh.truss_nodes.T
+        masses = np.stack([node_masses(mesh, s.cable_l0, s.truss_l0) for s in shapes])
+        moving = np.zeros(mesh.n_nodes, dtype=np.int32)
+        moving[mesh.free_nodes] = 1
+        cw_index = np.full(mesh.n_nodes, -1, dtype=np.int32)
+        cw_index[mesh.contact_wire_nodes] = np.arange(mesh.contact_wire_nodes.size)
+        start, inc = _incidence(mesh)
+        H = c.contact_wire_height_m
+        a = dict(
+            cable_nodes=wp.array(mesh.cable_nodes.astype(np.int32), dtype=wp.int32, device=device),
+            cable_EA=wp.array(mesh.cable_EA, dtype=dt_, device=device),
+            cable_w=wp.array(mesh.cable_w, dtype=dt_, device=device),
+            cable_l0=wp.array(cable_l0, dtype=dt_, device=device),
+            cable_chord=wp.array(X[:, cj] - X[:, ci], dtype=vec3, device=device),
+            truss_nodes=wp.array(mesh.truss_nodes.astype(np.int32), dtype=wp.int32, device=device),
+            truss_k=wp.array(mesh.truss_k, dtype=dt_, device=device),
+            truss_w=wp.array(mesh.truss_w, dtype=dt_, device=device),
+            truss_l0=wp.array(truss_l0, dtype=dt_, device=device),
+            truss_chord=wp.array(X[:, tj] - X[:, ti], dtype=vec3, device=device),
+            incidence_start=wp.array(start, dtype=wp.int32, device=device),
+            incidence=wp.array(inc, dtype=wp.int32, device=device),
+            moving=wp.array(moving, dtype=wp.int32, device=device),
+            cw_index=wp.array(cw_index, dtype=wp.int32, device=device),
+            inv_mass=wp.array(np.where(masses > 0, 1.0 / np.maximum(masses, 1e-300), 0.0), dtype=dt_, device=device),
+            weight=wp.array(GRAVITY * mesh.clamp_mass, dtype=dt_, device=device),
+            cw_x=wp.array(mesh.X_design[mesh.contact_wire_nodes, 0], dtype=dt_, device=device),
+            cw_nodes=wp.array(mesh.contact_wire_nodes.astype(np.int32), dtype=wp.int32, device=device),
+            cw_zeta=wp.array(X[:, mesh.contact_wire_nodes, 2] - H, dtype=dt_, device=device),
+            support_nodes=wp.array(mesh.support_node.astype(np.int32), dtype=wp.int32, device=device),
+            x_start=wp.array(bm.x_start, dtype=dt_, device=device),
+            speed=wp.array(bm.speed, dtype=dt_, device=device),
+            uplift=wp.array(bm.uplift, dtype=dt_, device=device),
+            params=wp.array(bm.params, dtype=dt_, device=device),
+        )
+        bm.arrays = a
+        bm.cable_force0 = np.stack([s.cable_force for s in shapes])
+        return bm
+
+
+@dataclass
+class BatchState:
+    u: wp.array  # (B, n) vec3 displacement from the instance's TCUD configuration, m
+    v: wp.array  # (B, n) vec3 velocity (at half steps), m/s
+    cable_force: wp.array  # (B, mc) vec3 end force at node I (warm start of the element Newton)
+    y: wp.array  # (B, 3) pantograph displacements, m
+    yd: wp.array  # (B, 3)
+    step: wp.array  # (B,) int steps taken
+    force_sum: wp.array  # (B,) contact force summed over the current sample
+    active: wp.array  # (B,) int, 0 once diverged
+    blown: wp.array  # (B,) int, set by the kernels on NaN / runaway
+    diverged_at: wp.array  # (B,) int step, -1 while healthy
+
+    @staticmethod
+    def initial(bm: BatchModel, U=None, y=None) -> "BatchState":
+        B, n, d, dev = bm.B, bm.mesh.n_nodes, bm.dtype, bm.device
+        U = np.zeros((B, n, 3)) if U is None else U
+        y = np.zeros((B, 3)) if y is None else y
+        return BatchState(
+            u=wp.array(U, dtype=bm.vec3, device=dev), v=wp.zeros((B, n), dtype=bm.vec3, device=dev),
+            cable_force=wp.array(bm.cable_force0, dtype=bm.vec3, device=dev),
+            y=wp.array(y, dtype=d, device=dev), yd=wp.zeros((B, 3), dtype=d, device=dev),
+            step=wp.zeros(B, dtype=wp.int32, device=dev), force_sum=wp.zeros(B, dtype=d, device=dev),
+            active=wp.ones(B, dtype=wp.int32, device=dev), blown=wp.zeros(B, dtype=wp.int32, device=dev),
+            diverged_at=wp.full(B, -1, dtype=wp.int32, device=dev))
+
+
+class ExplicitSolver:
+    """Central differences with lumped masses; one `step` launches five small kernels."""
+
+    def __init__(self, bm: BatchModel, newton_iters: int = 2):
+        self.bm = bm
+        self.k = ocl.make(bm.dtype)
+        self.p = pk.make(bm.dtype)
+        self.newton_iters = int(newton_iters)
+        B, dev = bm.B, bm.device
+        mesh = bm.mesh
+        self.end_force = wp.zeros((B, 2 * (mesh.n_cables + mesh.n_trusses)), dtype=bm.vec3, device=dev)
+        self.dropper_tension = wp.zeros((B, mesh.n_trusses), dtype=bm.dtype, device=dev)
+        self.segment = wp.full(B, -1, dtype=wp.int32, device=dev)
+        self.share = wp.zeros(B, dtype=bm.dtype, device=dev)
+        self.contact_force = wp.zeros(B, dtype=bm.dtype, device=dev)
+
+    def step(self, state_in: BatchState, state_out: BatchState, dt: float) -> None:
+        """Advance every active instance by dt. state_out may be state_in; the run's status flags
+        (active, blown, diverged_at) live in state_in."""
+        bm, a, d = self.bm, self.bm.arrays, self.bm.dtype
+        mesh, B, dev = bm.mesh, bm.B, bm.device
+        s, o = state_in, state_out
+        dt_ = d(dt)
+        wp.launch(self.p["contact"], dim=B, device=dev, inputs=[
+            a["cw_x"], a["cw_nodes"], a["cw_zeta"], s.u, s.y, a["x_start"], a["speed"], s.step, dt_, a["params"],
+            s.active, self.segment, self.share, self.contact_force])
+        wp.launch(self.k["eval_cables"], dim=(B, mesh.n_cables), device=dev, inputs=[
+            a["cable_nodes"], a["cable_EA"], a["cable_w"], a["cable_l0"], a["cable_chord"], s.u, s.v,
+            d(bm.beta), self.newton_iters, s.active, s.cable_force, o.cable_force, self.end_force])
+        wp.launch(self.k["eval_droppers"], dim=(B, mesh.n_trusses), device=dev, inputs=[
+            a["truss_nodes"], a["truss_k"], a["truss_w"], a["truss_l0"], a["truss_chord"], s.u, s.v,
+            d(bm.beta), 2 * mesh.n_cables, s.active, self.dropper_tension, self.end_force])
+        wp.launch(self.k["integrate_nodes"], dim=(B, mesh.n_nodes), device=dev, inputs=[
+            a["incidence_start"], a["incidence"], a["moving"], a["cw_index"], a["inv_mass"], a["weight"],
+            d(bm.alpha), dt_, self.segment, self.share, self.contact_force, self.end_force, s.active,
+            s.u, s.v, o.u, o.v, s.blown, d(MAX_DISPLACEMENT_M)])
+        wp.launch(self.p["integrate_pantograph"], dim=B, device=dev, inputs=[
+            a["params"], a["uplift"], self.contact_force, dt_, s.active, s.y, s.yd, s.step, s.force_sum,
+            o.y, o.yd, o.step, o.force_sum])
+
+    def sample(self, state: BatchState, dt: float, steps_per_sample: int, buffers: dict) -> None:
+        bm, a = self.bm, self.bm.arrays
+        wp.launch(self.p["sample"], dim=bm.B, device=bm.device, inputs=[
+            steps_per_sample, buffers["force"].shape[1], a["x_start"], a["speed"], bm.dtype(dt), state.step,
+            state.y, state.force_sum, a["support_nodes"], state.u, state.blown, bm.dtype(MAX_FORCE_N),
+            state.active, buffers["force"], buffers["x"], buffers["head"], buffers["frame"], buffers["uplift"], state.diverged_at])

@@ -1,0 +1,335 @@
+"""One call from model and scenarios to contact-force results: `simulate(model, scenarios)`.
+
+Each scenario is one instance of the batch: its own defects (hence TCUD shape), speed, uplift
+force and pantograph. The pantograph starts at rest in static contact `lead_spans` spans ahead
+of the analysis section and runs at constant speed until just past it.
+"""
+from __future__ import annotations
+
+import concurrent.futures
+import functools
+import logging
+import math
+import multiprocessing
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from . import analysis
+from .engine import BatchModel, BatchState, ExplicitSolver, pantograph_params, stable_step
+from .io import atomic_savez
+from .mesh import build_mesh
+from .model import Defect, Model, ModelError, Pantograph
+from .statics import contact_wire_point_load, static_equilibrium
+from .tcud import solve_shape
+
+log = logging.getLogger("oclwarp.simulate")
+
+SAFETY = 0.9  # fraction of the critical step
+END_MARGIN_M = 10.0  # run this far past the section so the zero-phase filter has data
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One instance: SI units. uplift_N None: the pantograph's uplift law at this speed."""
+
+    speed_m_s: float
+    defects: tuple = ()
+    uplift_N: float | None = None
+    pantograph: Pantograph | None = None
+
+    def check(self, model: Model) -> None:
+        if not 0.0 <= self.speed_m_s <= 150.0:
+            raise ModelError(f"speed {self.speed_m_s * 3.6:g} km/h is out of range: allowed 0 .. 540 km/h")
+        for d in self.defects:
+            d.check(model.catenary)
+        if self.uplift_N is not None and not 0.0 <= self.uplift_N <= 1000.0:
+            raise ModelError(f"uplift {self.uplift_N:g} N is out of range: allowed 0 .. 1000 N")
+
+
+@dataclass
+class Run:
+    """The outputs of one instance (samples at `rate_hz`)."""
+
+    scenario: Scenario
+    uplift_N: float
+    t_s: np.ndarray
+    x_m: np.ndarray  # pantograph position
+    contact_force_N: np.ndarray  # raw, each sample the mean over its solver steps
+    head_m: np.ndarray  # head height minus the design contact-wire height H
+    frame_m: np.ndarray  # lower-frame displacement from where its spring k1 is unloaded
+    uplift_support_m: np.ndarray  # (samples, supports) registration-point uplift
+    diverged_at_s: float | None
+    stats: dict | None
+
+
+@dataclass
+class SimulationResult:
+    runs: list
+    dt_s: float
+    dt_limit_s: float
+    steps: int
+    rate_hz: float
+    wall_s: float
+    engine_wall_s: float  # the time stepping alone (host preparation excluded)
+    device: str
+    precision: int
+    section_m: tuple
+    support_x_m: np.ndarray
+    positions: dict = field(default_factory=dict)  # instance -> (n_snapshots, n_nodes, 3) node positions
+    positions_t_s: np.ndarray | None = None
+    final_u_m: np.ndarray | None = None  # (B, n, 3) displacements from the TCUD shapes at the end
+    final_v_m_s: np.ndarray | None = None  # (B, n, 3) velocities (half step) at the end
+    final_y_m: np.ndarray | None = None  # (B, 3) pantograph displacements at the end
+    final_yd_m_s: np.ndarray | None = None  # (B, 3) their velocities (half step)
+
+    def save(self, path) -> None:
+        """npz: per-instance arrays with a leading axis of length B, dropped for a single run."""
+        r = self.runs
+        rows = (lambda a: a[0]) if len(r) == 1 else (lambda a: a)
+        stack = lambda name: rows(np.stack([getattr(q, name) for q in r]))
+        atomic_savez(
+            path, t_s=r[0].t_s, x_m=stack("x_m"), contact_force_N=stack("contact_force_N"), head_m=stack("head_m"),
+            frame_m=stack("frame_m"), uplift_support_m=stack("uplift_support_m"),
+            support_x_m=self.support_x_m, speed_m_s=rows(np.array([q.scenario.speed_m_s for q in r])),
+            uplift_N=rows(np.array([q.uplift_N for q in r])), dt_s=self.dt_s, rate_hz=self.rate_hz,
+            section_m=np.array(self.section_m),
+            diverged_at_s=rows(np.array([np.nan if q.diverged_at_s is None else q.diverged_at_s for q in r])))
+
+
+def default_device() -> str:
+    wp.init()
+    return "cuda:0" if wp.is_cuda_available() else "cpu"
+
+
+def static_contact(shape, x0, F0, p):
+    """Static start of one instance: wire displacements U, pantograph y and contact force.
+
+    Pantograph statics give Fc = F0 - k1 (z(Fc) + Fc (1/kc + 1/k3 + 1/k2)), z the wire height
+    minus H at x0. Two nonlinear static solves (at F0, then at the force this predicts) and the
+    secant through them; the wire's response between two so close forces is linear to
+    rounding. Depends on this instance only, so a batch equals its single runs."""
+    mesh = shape.mesh
+    cw = mesh.contact_wire_nodes
+    xs = mesh.X_design[cw, 0]
+    H = mesh.catenary.contact_wire_height_m
+    k1, k2, k3, kc = p[3], p[4], p[5], p[9]
+    comp = 1.0 / kc + 1.0 / k3 + 1.0 / k2
+
+    def wire(F):
+        X, _ = static_equilibrium(shape, contact_wire_point_load(mesh, x0, F))
+        return X - shape.X, float(np.interp(x0, xs, X[cw, 2])) - H
+
+    fa = F0
+    Ua, za = wire(fa)
+    fb = max((F0 - k1 * za) / (1.0 + k1 * comp), 1e-3)
+    if abs(fb - fa) < 1e-9 * max(F0, 1.0):
+        fb = 0.99 * fa
+    Ub, zb = wire(fb)
+    slope = (zb - za) / (fb - fa)
+    Fc = (F0 - k1 * (za - slope * fa)) / (1.0 + k1 * (slope + comp))
+    if Fc <= 0.0:
+        raise ModelError(f"uplift force {F0:.1f} N cannot hold the pantograph against the wire")
+    w = (Fc - fa) / (fb - fa)
+    U = Ua + w * (Ub - Ua)
+    y3 = za + slope * (Fc - fa) + Fc / kc
+    return U, np.array([y3 + Fc / k3 + Fc / k2, y3 + Fc / k3, y3]), Fc
+
+
+def defect_key(defects) -> tuple:
+    return tuple(sorted(defects, key=lambda d: (d.span, d.dropper)))
+
+
+def _static_contact_job(job):
+    return static_contact(*job)
+
+
+def _map(fn, items, workers):
+    """Host preparation (TCUD, static starts) over processes: each item is independent."""
+    items = list(items)
+    workers = min(workers or os.cpu_count() or 1, len(items))
+    if workers <= 1 or len(items) < 4 or "fork" not in multiprocessing.get_all_start_methods():
+        return [fn(x) for x in items]
+    # fork: the children run NumPy/SciPy only and never touch the parent's CUDA context, and
+    # unlike spawn it needs no __main__ guard in the user's script
+    ctx = multiprocessing.get_context("fork")
+    with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        return list(pool.map(fn, items, chunksize=max(1, len(items) // (4 * workers))))
+
+
+def simulate(model: Model, scenarios, *, device: str | None = None, precision: int = 64, dt_s: float | None = None,
+             section_m: tuple | None = None, lead_spans: float = 3.0, duration_s: float | None = None,
+             rate_hz: float = 1000.0, pantograph: bool = True, damping: bool = True, record: dict | None = None,
+             position_rate_hz: float = 50.0, newton_iters: int = 2, poison: tuple = (), shapes: dict | None = None,
+             start_state=None, workers: int | None = None) -> SimulationResult:
+    """Run a batch of scenarios (one instance each) on one model.
+
+    record: {instance: True} to keep node positions of those instances at `position_rate_hz`.
+    poison: instances whose initial state is set to NaN (a test hook for divergence isolation).
+    shapes: cache {defects tuple: Shape} reused across calls.
+    workers: processes for the host preparation (default: all cores; 1 keeps it in-process)."""
+    t_wall = time.perf_counter()
+    scenarios = list(scenarios)
+    if not scenarios:
+        raise ModelError("no scenarios: give at least one")
+    for s in scenarios:
+        s.check(model)
+    if not 500.0 <= rate_hz <= 20000.0:
+        raise ModelError(f"rate_hz {rate_hz:g} is out of range: allowed 500 .. 20000 (>= 1 kHz recommended)")
+    device = default_device() if device is None else device
+    c = model.catenary
+    mesh = build_mesh(c)
+    shapes = {} if shapes is None else shapes
+    keys = [defect_key(s.defects) for s in scenarios]
+    todo = list(dict.fromkeys(k for k in keys if k not in shapes))
+    shapes.update(zip(todo, _map(functools.partial(solve_shape, model), todo, workers)))
+    inst_shape = [shapes[k] for k in keys]
+    pantos = [s.pantograph or model.pantograph for s in scenarios]
+    params = np.stack([pantograph_params(p) for p in pantos])
+    uplift = np.array([p.uplift_force_N(s.speed_m_s) if s.uplift_N is None else s.uplift_N
+                       for s, p in zip(scenarios, pantos)])
+    section = tuple(section_m) if section_m is not None else analysis.central_section(c.spans, c.span_length_m)
+    if not (0.0 <= section[0] < section[1] <= c.length_m):
+        raise ModelError(f"section_m {section} is out of range: allowed 0 <= x0 < x1 <= {c.length_m:g} m")
+    x0 = max(section[0] - lead_spans * c.span_length_m, 0.0)
+    speed = np.array([s.speed_m_s for s in scenarios])
+    if duration_s is None:
+        if speed.min() <= 0.0:
+            raise ModelError("speed 0 needs duration_s")
+        duration_s = (section[1] + END_MARGIN_M - x0) / speed.min()
+    if not 0.0 < duration_s <= 600.0:
+        raise ModelError(f"duration {duration_s:g} s is out of range: allowed 0 .. 600 s")
+
+    alpha = c.rayleigh_alpha_per_s if damping else 0.0
+    beta = c.rayleigh_beta_s if damping else 0.0
+    limit, omega = stable_step(mesh, inst_shape[0], pantos, beta)
+    limit *= SAFETY
+    n_sub = max(1, math.ceil(1.0 / (rate_hz * limit)))
+    if dt_s is None:
+        dt_s = 1.0 / (rate_hz * n_sub)
+    else:
+        if dt_s > limit:
+            raise ModelError(f"dt {dt_s:.3e} s is above the stability limit {limit:.3e} s "
+                             f"({SAFETY:g} x critical step, omega_max {omega:.0f} rad/s)")
+        n_sub = max(1, round(1.0 / (rate_hz * dt_s)))
+        rate_hz = 1.0 / (n_sub * dt_s)
+    n_samples = max(1, math.ceil(duration_s * rate_hz))
+
+    # start: static contact at x0 (or the bare TCUD shape when there is no pantograph)
+    B = len(scenarios)
+    U0 = np.zeros((B, mesh.n_nodes, 3))
+    y0 = np.zeros((B, 3))
+    if pantograph:
+        # identical instances share their static start
+        start_keys = [(keys[b], float(uplift[b]), tuple(params[b])) for b in range(B)]
+        todo = list(dict.fromkeys(start_keys))
+        jobs = [(shapes[k[0]], x0, k[1], np.array(k[2])) for k in todo]
+        starts = dict(zip(todo, _map(_static_contact_job, jobs, workers)))
+        for b, k in enumerate(start_keys):
+            U0[b], y0[b], _ = starts[k]
+        x_start = np.full(B, x0)
+    else:
+        uplift = np.zeros(B)
+        x_start = np.full(B, -1e6)  # far outside the wire: never in contact
+        speed = np.zeros(B)
+    bm = BatchModel.build(mesh, inst_shape, x_start=x_start, speed=speed, uplift=uplift, params=params,
+                          device=device, precision=precision, alpha=alpha, beta=beta)
+    for b in poison:
+        U0[b] = np.nan
+    if start_state is not None:
+        U0, V0 = start_state
+    state = BatchState.initial(bm, U0, y0)
+    if start_state is not None:
+        state.v.assign(wp.array(V0, dtype=bm.vec3, device=device))
+    solver = ExplicitSolver(bm, newton_iters)
+
+    record = record or {}
+    position_every = max(1, int(round(rate_hz / position_rate_hz))) if record else 0
+    chunk = position_every if record else min(n_samples, 500)
+    t_engine = time.perf_counter()
+    out = _stream(solver, state, dt_s, n_sub, n_samples, chunk, record, position_every)
+    wp.synchronize_device(device)
+    engine_wall = time.perf_counter() - t_engine
+    t = (np.arange(n_samples) + 1) * n_sub * dt_s
+    diverged = state.diverged_at.numpy()
+    runs = []
+    for b, s in enumerate(scenarios):
+        f, x, head, frame, up = (out[k][b] for k in ("force", "x", "head", "frame", "uplift"))
+        div = None
+        if diverged[b] >= 0:
+            div = diverged[b] * dt_s
+            k = max(0, diverged[b] // n_sub - 1)
+            for arr in (f, x, head, frame, up):
+                arr[k:] = np.nan
+            log.warning("instance %d diverged at t = %.4f s (x = %.1f m); the others carry on",
+                        b, div, x0 + speed[b] * div)
+        stats = None
+        if pantograph and div is None:
+            try:
+                stats = analysis.contact_stats(t, x, f, rate_hz, section, up, mesh.support_x)
+            except ValueError as exc:
+                log.warning("instance %d: %s", b, exc)
+        runs.append(Run(s, float(uplift[b]), t, x, f, head, frame, up, div, stats))
+    res = SimulationResult(runs=runs, dt_s=dt_s, dt_limit_s=limit, steps=n_samples * n_sub, rate_hz=rate_hz,
+                           wall_s=time.perf_counter() - t_wall, engine_wall_s=engine_wall, device=str(device), precision=precision,
+                           section_m=section, support_x_m=mesh.support_x.copy(),
+                           positions={b: np.stack(out["positions"][b]) + bm.X[b] for b in record},
+                           positions_t_s=np.asarray(out["position_t"]) if record else None,
+                           final_u_m=state.u.numpy().astype(np.float64), final_v_m_s=state.v.numpy().astype(np.float64),
+                           final_y_m=state.y.numpy().astype(np.float64),
+                           final_yd_m_s=state.yd.numpy().astype(np.float64))
+    return res
+
+
+def _stream(solver, state, dt, n_sub, n_samples, chunk, record, position_every):
+    """Advance sample by sample; every `chunk` samples copy the sample buffers (and positions) home.
+
+    On CUDA one sample (n_sub steps plus the sampling kernel) is a captured graph."""
+    bm = solver.bm
+    dev, B, ns = bm.device, bm.B, bm.mesh.support_node.size
+    buf = {"force": wp.zeros((B, chunk), dtype=bm.dtype, device=dev),
+           "x": wp.zeros((B, chunk), dtype=bm.dtype, device=dev),
+           "head": wp.zeros((B, chunk), dtype=bm.dtype, device=dev),
+           "frame": wp.zeros((B, chunk), dtype=bm.dtype, device=dev),
+           "uplift": wp.zeros((B, chunk, ns), dtype=bm.dtype, device=dev)}
+    host = {k: [] for k in buf}
+    positions = {b: [] for b in record}
+    position_t = []
+
+    def one_sample():
+        for _ in range(n_sub):
+            solver.step(state, state, dt)
+        solver.sample(state, dt, n_sub, buf)
+
+    graph = None
+    if wp.get_device(dev).is_cuda:
+        with wp.ScopedCapture(device=dev) as cap:
+            one_sample()
+        graph = cap.graph
+    if record:  # the start configuration is the first snapshot
+        u = state.u.numpy()
+        for b in record:
+            positions[b].append(u[b].astype(np.float64))
+        position_t.append(0.0)
+    done = 0
+    while done < n_samples:
+        n = min(chunk, n_samples - done)
+        for _ in range(n):
+            if graph is not None:
+                wp.capture_launch(graph)
+            else:
+                one_sample()
+        for k in buf:
+            host[k].append(buf[k].numpy()[:, :n].astype(np.float64))
+        done += n
+        if record and done % position_every == 0:
+            u = state.u.numpy()
+            for b in record:
+                positions[b].append(u[b].astype(np.float64))
+            position_t.append(done * n_sub * dt)
+    out = {k: np.concatenate(v, axis=1) for k, v in host.items()}
+    out.update(positions=positions, position_t=position_t)
+    return out

@@ -1,0 +1,162 @@
+"""The Warp engine: rest, energy, momentum balance, quasi-static uplift, precision, batching,
+divergence isolation, stability limit. Small models keep each run to seconds on the CPU."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from oclwarp.energy import kinetic_energy, potential_energy
+from oclwarp.equilibrium import assemble, node_masses
+from oclwarp.model import Defect, ModelError, load_model
+from oclwarp.simulate import Scenario, simulate
+from oclwarp.statics import contact_wire_point_load, static_equilibrium
+from oclwarp.tcud import solve_shape
+
+from conftest import shape_of
+
+CPU = "cpu"
+
+
+def _accel(shape, U):
+    mesh = shape.mesh
+    b = assemble(mesh, shape.X, shape.cable_l0, shape.truss_l0, shape.cable_force, U=U, jacobian=False)
+    a = b.residual / node_masses(mesh, shape.cable_l0, shape.truss_l0)[:, None]
+    fixed = np.ones(mesh.n_nodes, bool)
+    fixed[mesh.free_nodes] = False
+    a[fixed] = 0.0
+    return a
+
+
+def test_tcud_shape_stays_at_rest():
+    m = load_model("en50318", 3)
+    r = simulate(m, [Scenario(0.0)], device=CPU, pantograph=False, damping=False, duration_s=2.0)
+    assert np.abs(r.final_v_m_s).max() < 1e-4
+    assert np.abs(r.final_u_m).max() < 5e-5
+
+
+def test_energy_is_conserved_without_damping():
+    """Release the wire from its static shape under a 300 N mid-span push; 1 s of free vibration."""
+    m = load_model("en50318", 3)
+    shape = shape_of("en50318", 3)
+    X1, _ = static_equilibrium(shape, contact_wire_point_load(shape.mesh, 82.5, 300.0))
+    U0 = X1 - shape.X
+    dt = 1.0e-4
+    V0 = -0.5 * dt * _accel(shape, U0)  # leapfrog start: v at t = -dt/2
+    r = simulate(m, [Scenario(0.0)], device=CPU, pantograph=False, damping=False, duration_s=1.0, dt_s=dt,
+                 start_state=(U0[None], V0[None]))
+    U1 = r.final_u_m[0]
+    V1 = r.final_v_m_s[0] + 0.5 * dt * _accel(shape, U1)  # v at the last full step
+    E_rest = potential_energy(shape, np.zeros_like(U0))
+    E0 = potential_energy(shape, U0) - E_rest
+    E1 = potential_energy(shape, U1) + kinetic_energy(shape, V1) - E_rest
+    assert kinetic_energy(shape, V1) > 0.2 * E0  # it did move
+    assert abs(E1 - E0) / E0 < 1e-4
+
+
+@pytest.fixture(scope="module")
+def run250():
+    m = load_model("en50318", 3)
+    return simulate(m, [Scenario(250 / 3.6)], device=CPU, shapes={})
+
+
+def test_momentum_balance_of_the_pantograph(run250):
+    """Over the whole run: mean Fc = F0 - k1 mean(y1) - c1 mean(dy1/dt) - d(momentum)/T."""
+    run = run250.runs[0]
+    p = load_model("en50318").pantograph
+    T = run.t_s[-1]
+    frame_rate = (run.frame_m[-1] - run.frame_m[0]) / T
+    masses = np.array([p.lower_frame_mass_kg, p.upper_frame_mass_kg, p.head_mass_kg])
+    momentum_rate = masses @ run250.final_yd_m_s[0] / T  # started at rest
+    predicted = run.uplift_N - p.lower_frame_stiffness_N_per_m * run.frame_m.mean() \
+        - p.lower_frame_damping_N_s_per_m * frame_rate - momentum_rate
+    assert abs(run.contact_force_N.mean() - predicted) < 0.01 * predicted
+    assert abs(run.contact_force_N.mean() - run.uplift_N) > 0.01 * run.uplift_N  # k1 term matters
+
+
+def test_stats_are_plausible(run250):
+    s = run250.runs[0].stats
+    assert 0.8 * 130.6 < s["mean_N"] < 130.6
+    assert 5.0 < s["std_N"] < 60.0
+    assert s["min_N"] > 0 and s["contact_loss_pct"] == 0.0
+    assert 10.0 < s["max_uplift_mm"] < 120.0
+
+
+def test_slow_pantograph_lifts_wire_by_static_elasticity():
+    """10 km/h from the first support to mid-span: dynamic uplift = static response within 5 %."""
+    m = load_model("en50318", 2)
+    m = dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, max_element_length_m=1.0))
+    shape = solve_shape(m)  # 1 m elements: the quasi-static check needs no finer mesh
+    r = simulate(m, [Scenario(10 / 3.6)], device=CPU, section_m=(0.0, 40.0), lead_spans=0.0,
+                 duration_s=27.5 / (10 / 3.6), shapes={(): shape})
+    run = r.runs[0]
+    pk = m.pantograph.contact_stiffness_N_per_m
+    k = int(np.argmin(np.abs(run.x_m - 27.5)))
+    x, Fc = run.x_m[k], run.contact_force_N[k]
+    cw = shape.mesh.contact_wire_nodes
+    xs = shape.mesh.X_design[cw, 0]
+    H = m.catenary.contact_wire_height_m
+    uplift_dyn = (run.head_m[k] - Fc / pk) - (np.interp(x, xs, shape.X[cw, 2]) - H)
+    Xs, _ = static_equilibrium(shape, contact_wire_point_load(shape.mesh, x, Fc))
+    uplift_static = np.interp(x, xs, Xs[cw, 2] - shape.X[cw, 2])
+    assert uplift_static > 0.02
+    assert abs(uplift_dyn - uplift_static) < 0.05 * uplift_static
+
+
+def test_float32_matches_float64():
+    m = load_model("en50318", 3)
+    shapes = {}
+    s64 = simulate(m, [Scenario(320 / 3.6)], device=CPU, precision=64, shapes=shapes).runs[0].stats
+    s32 = simulate(m, [Scenario(320 / 3.6)], device=CPU, precision=32, shapes=shapes).runs[0].stats
+    for key in ("mean_N", "std_N", "max_N", "min_N", "stat_max_N", "max_uplift_mm"):
+        assert abs(s32[key] - s64[key]) < 0.005 * abs(s64[key]), key
+
+
+def _short(m, scenarios, **kw):
+    return simulate(m, scenarios, device=CPU, duration_s=0.25, section_m=(27.5, 137.5), **kw)
+
+
+def test_identical_instances_identical_results():
+    m = load_model("en50318", 3)
+    r = _short(m, [Scenario(300 / 3.6, (Defect(2, 5, -0.005),))] * 3)
+    f = np.stack([q.contact_force_N for q in r.runs])
+    assert np.array_equal(f[0], f[1]) and np.array_equal(f[0], f[2])
+    assert np.array_equal(r.final_u_m[0], r.final_u_m[2])
+
+
+def test_mixed_batch_equals_single_runs():
+    m = load_model("en50318", 3)
+    shapes = {}
+    sc = [Scenario(250 / 3.6), Scenario(320 / 3.6, (Defect(2, 3, -0.005),)), Scenario(280 / 3.6, (), 150.0)]
+    batch = _short(m, sc, shapes=shapes)
+    for b, s in enumerate(sc):
+        single = _short(m, [s], shapes=shapes)
+        assert np.array_equal(single.runs[0].contact_force_N, batch.runs[b].contact_force_N)
+        assert np.array_equal(single.final_u_m[0], batch.final_u_m[b])
+    assert not np.array_equal(batch.runs[0].contact_force_N, batch.runs[1].contact_force_N)
+
+
+def test_nan_instance_is_flagged_and_isolated():
+    m = load_model("en50318", 3)
+    shapes = {}
+    sc = [Scenario(300 / 3.6)] * 3
+    clean = _short(m, sc, shapes=shapes)
+    poisoned = _short(m, sc, shapes=shapes, poison=(1,))
+    assert poisoned.runs[1].diverged_at_s is not None
+    assert np.isnan(poisoned.runs[1].contact_force_N[-1])
+    for b in (0, 2):
+        assert poisoned.runs[b].diverged_at_s is None
+        assert np.array_equal(poisoned.runs[b].contact_force_N, clean.runs[b].contact_force_N)
+
+
+def test_step_above_stability_limit_is_refused():
+    m = load_model("en50318", 2)
+    with pytest.raises(ModelError, match=r"stability limit \d\.\d+e-0\d s"):
+        simulate(m, [Scenario(80.0)], device=CPU, dt_s=1e-3, duration_s=0.01)
+
+
+def test_bad_scenario_values():
+    m = load_model("en50318", 2)
+    with pytest.raises(ModelError, match="speed"):
+        simulate(m, [Scenario(-1.0)], device=CPU)
+    with pytest.raises(ModelError, match="precision"):
+        simulate(m, [Scenario(50.0)], device=CPU, precision=16, duration_s=0.01)
