@@ -71,6 +71,12 @@ def cmd_shape(args):
     if args.out:
         shape.save(args.out)
         log.info("shape saved to %s", args.out)
+    if args.png:
+        from viz.static import render_shape  # pyvista only when a picture is asked for
+
+        healthy = solve_shape(model) if defects else None
+        render_shape(shape, args.png, healthy=healthy)
+        log.info("picture written to %s", args.png)
     rep = shape_report(shape)
     text = (f"TCUD {model.name}: {model.catenary.spans} spans, converged={rep['converged']} in "
             f"{rep['iterations']} iterations, max residual {rep['max_residual_N']:.2e} N, "
@@ -93,24 +99,36 @@ def cmd_elasticity(args):
     _emit(args, rep, "\n".join(lines))
 
 
+def cmd_view(args):
+    from viz.rerun_log import view
+
+    view(args.file, serve=args.serve)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="oclwarp", description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
     p = sub.add_parser("shape", help="TCUD shape-finding of the overhead contact line")
     _common(p)
     p.add_argument("--out", help="save the shape (.npz) for the dynamic stage")
+    p.add_argument("--png", help="render the configuration off-screen to a PNG (pyvista)")
     p.set_defaults(func=cmd_shape)
     p = sub.add_parser("elasticity", help="static elasticity of one span")
     _common(p)
     p.add_argument("--span", type=int, required=True, help="span, counted from 1")
     p.add_argument("--force", type=float, default=100.0, help="static vertical probe force, N")
     p.set_defaults(func=cmd_elasticity)
-    try:
-        from .simulate_cli import add_commands
-    except ImportError:  # pragma: no cover - engine commands not present
-        pass
-    else:
-        add_commands(sub, _common)
+    from .analyse_cli import add_commands as add_analyse
+    from .simulate_cli import add_commands as add_simulate
+
+    add_simulate(sub, _common)
+    add_analyse(sub)
+    p = sub.add_parser("view", help="open a rerun recording (.rrd) or a run (.npz) in the rerun viewer")
+    p.add_argument("file", help="FILE.rrd, or run.npz (its force traces)")
+    p.add_argument("--serve", action="store_true", help="serve to a web browser instead of a native window")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("-v", "--verbose", action="store_true")
+    p.set_defaults(func=cmd_view)
     return ap
 
 

@@ -81,6 +81,7 @@ class SimulationResult:
     support_x_m: np.ndarray
     positions: dict = field(default_factory=dict)  # instance -> (n_snapshots, n_nodes, 3) node positions
     positions_t_s: np.ndarray | None = None
+    shapes: list = field(default_factory=list)  # the TCUD shape of every instance
     final_u_m: np.ndarray | None = None  # (B, n, 3) displacements from the TCUD shapes at the end
     final_v_m_s: np.ndarray | None = None  # (B, n, 3) velocities (half step) at the end
     final_y_m: np.ndarray | None = None  # (B, 3) pantograph displacements at the end
@@ -279,7 +280,7 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
                            positions={b: np.stack(out["positions"][b]) + bm.X[b] for b in record},
                            positions_t_s=np.asarray(out["position_t"]) if record else None,
                            final_u_m=state.u.numpy().astype(np.float64), final_v_m_s=state.v.numpy().astype(np.float64),
-                           final_y_m=state.y.numpy().astype(np.float64),
+                           shapes=inst_shape, final_y_m=state.y.numpy().astype(np.float64),
                            final_yd_m_s=state.yd.numpy().astype(np.float64))
     return res
 

@@ -1,0 +1,83 @@
+"""Defect localisation from a contact-force trace (beyond the paper).
+
+A defective dropper leaves a local disturbance in a force pattern that otherwise repeats span
+after span: the dropper-interval component 'breaks' (paper §IV) and a local peak appears just
+ahead of the dropper. The detector predicts the healthy force at every position, from a
+healthy reference trace of the same line when one is given, else from the same trace one and
+two spans before and after (median, so that a defect in one span does not spoil the prediction
+of the others), and looks for where the measured force departs from that prediction.
+
+anomaly(x): moving RMS, over one dropper interval, of the 20 Hz force minus its prediction.
+location: the position of the anomaly's maximum. score: that maximum over the anomaly's median
+level in the searched section (plus a floor of `floor_N`): a healthy trace scores about 1-3.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from .stats import filtered_at_stats_rate
+
+DROPPER_INTERVAL_M = 5.75
+
+
+@dataclass(frozen=True)
+class Detection:
+    flagged: bool
+    location_m: float | None
+    score: float
+    x_m: np.ndarray  # positions of the anomaly curve
+    anomaly_N: np.ndarray
+
+
+def _predict_from_neighbours(x, f, span_m):
+    """Median of the force one and two spans away (NaN where none is recorded)."""
+    preds = []
+    for k in (-2, -1, 1, 2):
+        xs = x + k * span_m
+        inside = (xs >= x[0]) & (xs <= x[-1])
+        p = np.full_like(f, np.nan)
+        p[inside] = np.interp(xs[inside], x, f)
+        preds.append(p)
+    preds = np.stack(preds)
+    ok = np.sum(np.isfinite(preds), axis=0) >= 2
+    out = np.full_like(f, np.nan)
+    out[ok] = np.nanmedian(preds[:, ok], axis=0)
+    return out
+
+
+def locate_defect(x, force, rate_hz, *, section=None, reference=None, span_m=55.0, threshold=4.0,
+                  floor_N=0.5, window_m=DROPPER_INTERVAL_M) -> Detection:
+    """x, force: raw trace (>= 200 Hz) of a pantograph at constant speed; reference: (x, force) of
+    a healthy run of the same line, or None. section: (x0, x1) searched (default: the whole trace
+    minus one span at each end)."""
+    t = np.arange(len(x)) / rate_hz
+    _, xs, fs = filtered_at_stats_rate(t, np.asarray(x, float), np.asarray(force, float), rate_hz)
+    order = np.argsort(xs)
+    xs, fs = xs[order], fs[order]
+    if reference is not None:
+        xr, fr = reference
+        tr = np.arange(len(xr)) / rate_hz
+        _, xr_s, fr_s = filtered_at_stats_rate(tr, np.asarray(xr, float), np.asarray(fr, float), rate_hz)
+        pred = np.interp(xs, xr_s, fr_s, left=np.nan, right=np.nan)
+    else:
+        pred = _predict_from_neighbours(xs, fs, span_m)
+    r = fs - pred
+    dx = float(np.median(np.diff(xs)))
+    width = max(1, int(round(window_m / dx)))
+    good = np.isfinite(r)
+    ms = ndimage.uniform_filter1d(np.where(good, r, 0.0) ** 2, width) / \
+        np.maximum(ndimage.uniform_filter1d(good.astype(float), width), 1e-9)
+    rms = np.sqrt(np.maximum(ms, 0.0))  # the running mean may round below zero
+    rms[~good] = np.nan
+    x0, x1 = section if section is not None else (xs[0] + span_m, xs[-1] - span_m)
+    sel = (xs >= x0) & (xs <= x1) & np.isfinite(rms)
+    if not sel.any():
+        return Detection(False, None, 0.0, xs, rms)
+    a = rms[sel]
+    k = int(np.argmax(a))
+    score = float(a[k] / (np.median(a) + floor_N))
+    flagged = score >= threshold
+    return Detection(flagged, float(xs[sel][k]) if flagged else None, score, xs, rms)

@@ -1,0 +1,104 @@
+"""Analysis on signals with known answers: statistics, PSD peaks, SPWVD ridges, the detector."""
+import numpy as np
+import pytest
+
+from oclwarp.analysis import contact_stats, lowpass
+from oclwarp.analysis.detector import locate_defect
+from oclwarp.analysis.psd import find_peaks, welch_psd
+from oclwarp.analysis.spwvd import spwvd, wvd
+
+FS = 1000.0
+V = 320 / 3.6
+
+
+def _line_force(x, bump_at=None, bump_N=0.0):
+    """A synthetic contact force with span (55 m) and dropper-interval (5.75 m) periodicity."""
+    local = x % 55.0  # droppers repeat span by span
+    f = 150 + 30 * np.cos(2 * np.pi * x / 55.0) + 8 * np.cos(2 * np.pi * (local - 4.5) / 5.75)
+    if bump_at is not None:
+        f += bump_N * np.exp(-0.5 * ((x - bump_at) / 1.5) ** 2)
+    return f
+
+
+def test_stats_of_a_known_signal():
+    t = np.arange(0, 4, 1 / FS)
+    x = V * t
+    f = 120 + 40 * np.sin(2 * np.pi * x / 25.0) + 5 * np.sin(2 * np.pi * 80 * t)  # 80 Hz is filtered out
+    up = np.zeros((t.size, 3))
+    up[:, 1] = 0.03 * np.sin(t)
+    s = contact_stats(t, x, f, FS, (50.0, 300.0), up, np.array([0.0, 100.0, 400.0]))
+    assert s["mean_N"] == pytest.approx(120, abs=0.5)
+    assert s["std_N"] == pytest.approx(40 / np.sqrt(2), rel=0.01)
+    assert s["max_N"] == pytest.approx(160, abs=0.5) and s["min_N"] == pytest.approx(80, abs=0.5)
+    assert s["stat_max_N"] == pytest.approx(s["mean_N"] + 3 * s["std_N"])
+    assert s["contact_loss_pct"] == 0.0
+    assert s["max_uplift_mm"] == pytest.approx(30.0, abs=0.01)
+    f2 = f.copy()
+    f2[(x >= 100) & (x < 125)] = 0.0  # 25 m of 250 m without contact
+    assert contact_stats(t, x, f2, FS, (50.0, 300.0))["contact_loss_pct"] == pytest.approx(10.0, abs=0.2)
+
+
+def test_lowpass_is_zero_phase():
+    t = np.arange(0, 5, 1 / FS)
+    x = np.sin(2 * np.pi * 2.0 * t)
+    y = lowpass(x + 0.5 * np.sin(2 * np.pi * 100 * t), FS)
+    assert np.abs(y - x)[500:-500].max() < 0.01
+
+
+def test_psd_finds_span_and_dropper_wavelengths():
+    x = np.arange(0, 550, V / FS)
+    spec = welch_psd(_line_force(x), FS, V)
+    peaks = find_peaks(spec)
+    near = {p.near: p for p in peaks}
+    assert near["span"].wavelength_m == pytest.approx(55.0, rel=0.05)
+    # span-periodic droppers: the component sits on the span harmonic nearest 55/5.75 = 9.57
+    assert near["dropper interval"].wavelength_m == pytest.approx(5.75, rel=0.06)
+    assert spec.spatial_frequency_per_m[np.argmax(spec.power)] == pytest.approx(1 / 55.0, rel=0.05)
+
+
+def test_spwvd_tone_ridge_within_one_bin():
+    fs, t = 200.0, np.arange(4000) / 200.0
+    tf = spwvd(np.cos(2 * np.pi * 15.5 * t), fs)
+    ridge = tf.frequency_hz[np.argmax(tf.power[400:-400], axis=1)]
+    assert np.abs(ridge - 15.5).max() <= fs / (2 * 256)
+
+
+def test_spwvd_chirp_follows_instantaneous_frequency():
+    fs, t = 200.0, np.arange(6000) / 200.0
+    T = t[-1]
+    x = np.cos(2 * np.pi * (5 * t + 0.5 * (20 / T) * t**2))  # 5 -> 25 Hz
+    tf = spwvd(x, fs)
+    ridge = tf.frequency_hz[np.argmax(tf.power, axis=1)]
+    inst = 5 + 20 * t / T
+    assert np.abs(ridge - inst)[600:-600].max() < 0.5
+
+
+def test_spwvd_suppresses_cross_terms():
+    fs, t = 200.0, np.arange(4000) / 200.0
+    x = np.cos(2 * np.pi * 10 * t) + np.cos(2 * np.pi * 30 * t)
+    ratios = []
+    for tf in (spwvd(x, fs), wvd(x, fs)):
+        P = tf.power[400:-400]
+        k_mid, k_auto = (np.argmin(np.abs(tf.frequency_hz - f)) for f in (20, 10))
+        ratios.append(np.abs(P[:, k_mid]).max() / np.abs(P[:, k_auto]).max())
+    assert ratios[0] < 0.05 < 1.0 < ratios[1]
+
+
+def test_spwvd_chunks_do_not_change_the_result():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=3000)
+    a = spwvd(x, 200.0, chunk=512).power
+    b = spwvd(x, 200.0, chunk=10000).power
+    assert np.allclose(a, b, atol=1e-9 * np.abs(b).max())
+
+
+@pytest.mark.parametrize("use_reference", [True, False])
+def test_detector_locates_a_local_disturbance(use_reference):
+    x = np.arange(0, 550, V / FS)
+    healthy = _line_force(x)
+    sick = _line_force(x, bump_at=300.0, bump_N=15.0)
+    ref = (x, healthy) if use_reference else None
+    d = locate_defect(x, sick, FS, reference=ref, section=(110, 440))
+    assert d.flagged and abs(d.location_m - 300.0) < 5.75
+    h = locate_defect(x, healthy + 0.3 * np.sin(2 * np.pi * x / 7.3), FS, reference=ref, section=(110, 440))
+    assert not h.flagged

@@ -1,0 +1,77 @@
+"""Pictures: the rerun recording read back with rerun's own reader; pyvista PNG size and content.
+No display and no network needed (rerun analytics off, pyvista off-screen)."""
+import os
+from collections import Counter
+
+import numpy as np
+import pytest
+
+os.environ["RERUN_ANALYTICS"] = "off"
+
+from oclwarp.model import Defect, load_model  # noqa: E402
+from oclwarp.simulate import Scenario, simulate  # noqa: E402
+
+from conftest import shape_of  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def recorded():
+    m = load_model("en50318", 3)
+    sc = [Scenario(320 / 3.6, (Defect(2, 1, -0.005),)), Scenario(320 / 3.6)]
+    return simulate(m, sc, device="cpu", duration_s=0.3, section_m=(27.5, 137.5), record={0: True, 1: True})
+
+
+def test_rerun_recording_holds_entities_and_samples(recorded, tmp_path):
+    rr = pytest.importorskip("rerun")
+    from viz.rerun_log import log_run
+
+    path = tmp_path / "run.rrd"
+    info = log_run(recorded, [0, 1], path)
+    assert info["bytes"] == path.stat().st_size > 0
+    rows = Counter()
+    for ch in rr.chunk.RrdReader(path).stream().to_chunks():
+        rows[ch.entity_path] += ch.num_rows
+    n_samples = recorded.runs[0].t_s.size
+    n_snap = len(recorded.positions_t_s)
+    for p in ("instance_0/", "instance_1/"):
+        for e in ("ocl/contact_wire", "ocl/messenger", "ocl/droppers", "ocl/steady_arms", "ocl/pantograph_head"):
+            assert rows[f"/{p}{e}"] == n_snap
+        assert rows[f"/{p}force/raw"] == rows[f"/{p}force/filtered_20Hz"] == n_samples
+        assert rows[f"/{p}pantograph/head_height_mm"] == n_samples
+        assert sum(1 for k in rows if k.startswith(f"/{p}uplift/")) == 4
+    assert list(tmp_path.iterdir()) == [path]  # no temporary file left behind
+
+
+def test_shape_png_shows_the_wires(tmp_path):
+    pytest.importorskip("pyvista")
+    from PIL import Image
+
+    from viz.static import render_shape
+
+    shape = shape_of("en50318", 3, (Defect(2, 1, -0.005),))
+    path = tmp_path / "shape.png"
+    render_shape(shape, path, window_size=(800, 500), healthy=shape_of("en50318", 3))
+    img = np.asarray(Image.open(path).convert("RGB")).astype(int)
+    assert img.shape == (500, 800, 3)
+    top = img[:250]
+    orange = (np.abs(top - [230, 120, 30]).sum(axis=2) < 60).sum()  # contact wire
+    blue = (np.abs(top - [70, 130, 220]).sum(axis=2) < 60).sum()  # messenger
+    red = (np.abs(img - [230, 30, 30]).sum(axis=2) < 60).sum()  # the defective dropper
+    assert orange > 100 and blue > 100 and red > 20
+    assert (np.abs(img - 255).sum(axis=2) > 30).mean() < 0.5  # mostly background
+
+
+def test_analysis_pngs(tmp_path):
+    pytest.importorskip("matplotlib")
+    from oclwarp.analyse_cli import analyse
+
+    x = np.arange(0, 440, 320 / 3.6 / 1000)
+    t = np.arange(x.size) / 1000.0
+    f = 150 + 30 * np.cos(2 * np.pi * x / 55) + 8 * np.cos(2 * np.pi * (x % 55 - 4.5) / 5.75)
+    f += 20 * np.exp(-0.5 * ((x - 250) / 1.5) ** 2)
+    npz = tmp_path / "trace.npz"
+    np.savez(npz, t_s=t, x_m=x, contact_force_N=f, speed_kmh=320.0)
+    rep = analyse(str(npz), png_dir=tmp_path / "png")
+    assert rep["detector"]["flagged"] and abs(rep["detector"]["location_m"] - 250) < 5.75
+    for name in ("force.png", "psd.png", "spwvd.png"):
+        assert (tmp_path / "png" / name).stat().st_size > 10_000

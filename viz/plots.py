@@ -1,0 +1,79 @@
+"""Matplotlib pictures of a contact-force analysis (off-screen, Agg)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def analysis_pngs(out_dir, t, x, f, rate, speed, section, spec, peaks, det, dpi=110) -> list[Path]:
+    """force.png (raw and 20 Hz against position), psd.png (marked wavelengths), spwvd.png."""
+    from oclwarp.analysis import filtered_at_stats_rate
+    from oclwarp.analysis.detector import DROPPER_INTERVAL_M
+    from oclwarp.analysis.spwvd import spwvd
+    from oclwarp.io import atomic_write_bytes
+
+    plt = _plt()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ts, xs, fs = filtered_at_stats_rate(t, x, f, rate)
+    written = []
+
+    def save(fig, name):
+        import io
+
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=dpi)
+        plt.close(fig)
+        atomic_write_bytes(out / name, buf.getvalue())
+        written.append(out / name)
+
+    fig, ax = plt.subplots(figsize=(11, 4))
+    ax.plot(x, f, lw=0.5, color="0.6", label="raw")
+    ax.plot(xs, fs, lw=1.2, color="C0", label="0-20 Hz")
+    ax.axvspan(*section, color="C2", alpha=0.08, label="analysis section")
+    if det.flagged:
+        ax.axvline(det.location_m, color="C3", ls="--", label=f"detected defect {det.location_m:.1f} m")
+    ax.set_xlabel("pantograph position (m)")
+    ax.set_ylabel("contact force (N)")
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    save(fig, "force.png")
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    sel = spec.frequency_hz > 0
+    ax.semilogy(spec.spatial_frequency_per_m[sel], spec.power[sel], lw=1)
+    for p in peaks:
+        if p.near:
+            ax.axvline(1 / p.wavelength_m, color="C3", ls=":")
+            ax.annotate(f"{p.near}\n{p.wavelength_m:.2f} m", (1 / p.wavelength_m, p.power), fontsize=8)
+    ax.set_xlim(0, 0.5)
+    ax.set_xlabel("spatial frequency (1/m)")
+    ax.set_ylabel("PSD (N²/Hz)")
+    fig.tight_layout()
+    save(fig, "psd.png")
+
+    inside = (xs >= section[0] - 55) & (xs <= section[1] + 55)
+    tf = spwvd(fs[inside] - fs[inside].mean(), 200.0, time_window=51, lag_window=255)  # 0.25 s, 1.3 s
+    fig, ax = plt.subplots(figsize=(11, 4))
+    keep = tf.frequency_hz <= 30
+    ax.pcolormesh(xs[inside], tf.frequency_hz[keep], np.maximum(tf.power[:, keep].T, 0), shading="auto",
+                  cmap="viridis")
+    ax.axhline(speed / DROPPER_INTERVAL_M, color="w", ls="--", lw=0.8, label="dropper interval")
+    if det.flagged:
+        ax.axvline(det.location_m, color="C3", ls="--", label="detected defect")
+    ax.set_xlabel("pantograph position (m)")
+    ax.set_ylabel("frequency (Hz)")
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    save(fig, "spwvd.png")
+    return written

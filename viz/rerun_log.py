@@ -1,0 +1,180 @@
+"""rerun recordings of a run: 3-D wire motion with the force traces on one timeline.
+
+Entity tree of instance k (prefix "instance_k/" when several instances are logged):
+  ocl/contact_wire, ocl/messenger, ocl/droppers, ocl/steady_arms   LineStrips3D per snapshot
+  ocl/pantograph_head, ocl/contact_point                           Points3D per snapshot
+  force/raw, force/filtered_20Hz                                   Scalars (N)
+  pantograph/head_height_mm                                        Scalars (mm above H)
+  uplift/support_<s>                                               Scalars (mm)
+Motion is shown exaggerated: every node is drawn at its TCUD position plus `exaggeration`
+times its displacement, so millimetres on a 55 m span become visible. Everything is sent with
+`send_columns`: one call per entity, not one per sample.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+CONTACT_WIRE_COLOR = (230, 120, 30)
+MESSENGER_COLOR = (70, 130, 220)
+DROPPER_COLOR = (160, 160, 160)
+DEFECT_COLOR = (230, 30, 30)
+ARM_COLOR = (40, 170, 80)
+
+
+def _rr():
+    os.environ.setdefault("RERUN_ANALYTICS", "off")  # no network from a logger
+    import rerun as rr
+
+    return rr
+
+
+def blueprint(prefixes):
+    import rerun.blueprint as rrb
+
+    views = []
+    for p in prefixes:
+        views.append(rrb.Horizontal(
+            rrb.Spatial3DView(origin=f"{p}ocl", name=f"{p or 'line'} (exaggerated motion)"),
+            rrb.Vertical(rrb.TimeSeriesView(origin=f"{p}force", name="contact force (N)"),
+                         rrb.TimeSeriesView(origin=f"{p}pantograph", name="head height (mm)"),
+                         rrb.TimeSeriesView(origin=f"{p}uplift", name="steady-arm uplift (mm)")),
+            column_shares=[3, 2]))
+    return rrb.Blueprint(rrb.Vertical(*views) if len(views) > 1 else views[0], collapse_panels=True)
+
+
+def _strips(P, pairs):
+    """(snapshots, n, 3) positions -> per snapshot, one 2-point strip per node pair."""
+    return P[:, pairs]  # (snapshots, m, 2, 3)
+
+
+def log_instance(rec, res, b, shape, prefix="", exaggeration=20.0):
+    rr = _rr()
+    from oclwarp.analysis import lowpass
+
+    run = res.runs[b]
+    mesh = shape.mesh
+    H = mesh.catenary.contact_wire_height_m
+    if b not in res.positions:
+        raise ValueError(f"instance {b} has no recorded node positions (simulate(..., record={{{b}: True}}))")
+    P = res.positions[b]  # (snapshots, n, 3)
+    X = shape.X
+    D = X[None] + exaggeration * (P - X[None])
+    ts = rr.TimeColumn("time", duration=res.positions_t_s)
+    ns = len(res.positions_t_s)
+    cw, ms = mesh.contact_wire_nodes, mesh.messenger_nodes
+    for name, nodes, color in (("contact_wire", cw, CONTACT_WIRE_COLOR), ("messenger", ms, MESSENGER_COLOR)):
+        cols = rr.LineStrips3D.columns(strips=list(D[:, nodes]), colors=[color] * ns, radii=[0.02] * ns)
+        rec.send_columns(f"{prefix}ocl/{name}", indexes=[ts], columns=cols)
+    defective = {(d.span, d.dropper) for d in run.scenario.defects}
+    dcol = [DEFECT_COLOR if (s, i) in defective else DROPPER_COLOR
+            for s, i in zip(mesh.dropper_span, mesh.dropper_index)]
+    arms = mesh.cable_nodes[mesh.support_arm]
+    for name, pairs, colors in (("droppers", mesh.truss_nodes, dcol), ("steady_arms", arms, [ARM_COLOR] * len(arms))):
+        S = _strips(D, pairs)
+        m = len(pairs)
+        cols = rr.LineStrips3D.columns(strips=list(S.reshape(ns * m, 2, 3)), colors=list(colors) * ns,
+                                       radii=[0.01] * (ns * m)).partition([m] * ns)
+        rec.send_columns(f"{prefix}ocl/{name}", indexes=[ts], columns=cols)
+
+    # pantograph head and contact point at each snapshot (exaggerated like the wire)
+    t = run.t_s
+    k = np.clip(np.searchsorted(t, res.positions_t_s), 0, t.size - 1)
+    xp, head = run.x_m[k], run.head_m[k]
+    xs = mesh.X_design[cw, 0]
+    z_shape = np.interp(xp, xs, X[cw, 2])
+    y_wire = np.interp(xp, xs, X[cw, 1])
+    z_wire = np.array([np.interp(x, xs, Pi[cw, 2]) for x, Pi in zip(xp, P)])
+    z_head = H + head
+    for name, z, color, r in (("pantograph_head", z_head, (20, 20, 20), 0.08),
+                              ("contact_point", z_wire, (250, 200, 0), 0.05)):
+        pts = np.stack([xp, y_wire, z_shape + exaggeration * (z - z_shape)], axis=1)
+        cols = rr.Points3D.columns(positions=pts, colors=[color] * ns, radii=[r] * ns)
+        rec.send_columns(f"{prefix}ocl/{name}", indexes=[ts], columns=cols)
+
+    # time series on the same timeline, at the sample rate
+    tt = rr.TimeColumn("time", duration=t)
+    ok = np.isfinite(run.contact_force_N)
+    f = run.contact_force_N
+    series = {"force/raw": f, "force/filtered_20Hz": np.where(ok, lowpass(np.where(ok, f, 0.0), res.rate_hz), np.nan),
+              "pantograph/head_height_mm": 1e3 * run.head_m}
+    for s, sx in enumerate(res.support_x_m):
+        series[f"uplift/support_{s:02d}_x{sx:.0f}m"] = 1e3 * run.uplift_support_m[:, s]
+    for path, y in series.items():
+        rec.send_columns(f"{prefix}{path}", indexes=[tt], columns=rr.Scalars.columns(scalars=y))
+
+
+def log_run(res, instances, path, shapes=None, exaggeration=20.0) -> dict:
+    """Write a recording of one or several instances (side by side) to `path`, atomically.
+    shapes: {instance: Shape}; recomputed from the run's model when not given."""
+    rr = _rr()
+    instances = [instances] if np.isscalar(instances) else list(instances)
+    if shapes is None:
+        shapes = res.shapes
+    t0 = time.perf_counter()
+    prefixes = [f"instance_{b}/" if len(instances) > 1 else "" for b in instances]
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent or ".", prefix=path.name + ".", suffix=".tmp")
+    os.close(fd)
+    try:
+        rec = rr.RecordingStream("oclwarp")
+        rec.save(tmp, default_blueprint=blueprint(prefixes))
+        for b, p in zip(instances, prefixes):
+            log_instance(rec, res, b, shapes[b], prefix=p, exaggeration=exaggeration)
+        rec.flush()
+        rec.disconnect()
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return {"path": str(path), "bytes": path.stat().st_size, "log_s": time.perf_counter() - t0}
+
+
+def log_trace_npz(npz_path, rrd_path) -> dict:
+    """A recording of the force traces of any run .npz (t_s, x_m, contact_force_N [, head_m])."""
+    rr = _rr()
+    from oclwarp.analysis import lowpass
+
+    z = np.load(npz_path)
+    t = z["t_s"]
+    F = np.atleast_2d(z["contact_force_N"])
+    rate = 1.0 / float(np.median(np.diff(t)))
+    path = Path(rrd_path)
+    rec = rr.RecordingStream("oclwarp")
+    rec.save(str(path))
+    tt = rr.TimeColumn("time", duration=t)
+    for b, f in enumerate(F):
+        p = f"instance_{b}/" if len(F) > 1 else ""
+        rec.send_columns(f"{p}force/raw", indexes=[tt], columns=rr.Scalars.columns(scalars=f))
+        rec.send_columns(f"{p}force/filtered_20Hz", indexes=[tt], columns=rr.Scalars.columns(scalars=lowpass(f, rate)))
+        rec.send_columns(f"{p}pantograph/position_m", indexes=[tt],
+                         columns=rr.Scalars.columns(scalars=np.atleast_2d(z["x_m"])[b]))
+    rec.flush()
+    rec.disconnect()
+    return {"path": str(path), "bytes": path.stat().st_size}
+
+
+def view(path, serve=False) -> None:
+    """Open a recording in the rerun viewer; where no display exists, serve it to a browser."""
+    import subprocess
+    import sys
+
+    p = Path(path)
+    if not p.is_file():
+        from oclwarp.model import ModelError
+
+        raise ModelError(f"{path}: no such file")
+    if p.suffix == ".npz":
+        rrd = p.with_suffix(".rrd")
+        log_trace_npz(p, rrd)
+        p = rrd
+    headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or sys.platform == "darwin")
+    cmd = [sys.executable, "-m", "rerun", str(p)]
+    if serve or headless:
+        cmd.insert(3, "--serve-web")
+        print(f"serving {p} to a browser (rerun --serve-web); Ctrl-C stops", file=sys.stderr)
+    subprocess.run(cmd, check=False)
