@@ -140,6 +140,21 @@ def static_contact(shape, x0, F0, p):
     return U, np.array([y3 + Fc / k3 + Fc / k2, y3 + Fc / k3, y3]), Fc
 
 
+def run_plan(c, slowest_m_s, section_m=None, lead_spans=3.0, duration_s=None):
+    """Analysis section, start position and duration of a run (shared by the reference solver)."""
+    section = tuple(section_m) if section_m is not None else analysis.central_section(c.spans, c.span_length_m)
+    if not (0.0 <= section[0] < section[1] <= c.length_m):
+        raise ModelError(f"section_m {section} is out of range: allowed 0 <= x0 < x1 <= {c.length_m:g} m")
+    x0 = max(section[0] - lead_spans * c.span_length_m, 0.0)
+    if duration_s is None:
+        if slowest_m_s <= 0.0:
+            raise ModelError("speed 0 needs duration_s")
+        duration_s = (section[1] + END_MARGIN_M - x0) / slowest_m_s
+    if not 0.0 < duration_s <= 600.0:
+        raise ModelError(f"duration {duration_s:g} s is out of range: allowed 0 .. 600 s")
+    return section, x0, duration_s
+
+
 def defect_key(defects) -> tuple:
     return tuple(sorted(defects, key=lambda d: (d.span, d.dropper)))
 
@@ -192,17 +207,8 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
     params = np.stack([pantograph_params(p) for p in pantos])
     uplift = np.array([p.uplift_force_N(s.speed_m_s) if s.uplift_N is None else s.uplift_N
                        for s, p in zip(scenarios, pantos)])
-    section = tuple(section_m) if section_m is not None else analysis.central_section(c.spans, c.span_length_m)
-    if not (0.0 <= section[0] < section[1] <= c.length_m):
-        raise ModelError(f"section_m {section} is out of range: allowed 0 <= x0 < x1 <= {c.length_m:g} m")
-    x0 = max(section[0] - lead_spans * c.span_length_m, 0.0)
     speed = np.array([s.speed_m_s for s in scenarios])
-    if duration_s is None:
-        if speed.min() <= 0.0:
-            raise ModelError("speed 0 needs duration_s")
-        duration_s = (section[1] + END_MARGIN_M - x0) / speed.min()
-    if not 0.0 < duration_s <= 600.0:
-        raise ModelError(f"duration {duration_s:g} s is out of range: allowed 0 .. 600 s")
+    section, x0, duration_s = run_plan(c, speed.min(), section_m, lead_spans, duration_s)
 
     alpha = c.rayleigh_alpha_per_s if damping else 0.0
     beta = c.rayleigh_beta_s if damping else 0.0

@@ -1,0 +1,169 @@
+"""Newmark average-acceleration integration of pantograph and OCL, float64, SciPy sparse LU.
+
+Per step, Newton iterations on the coupled residual of the free wire coordinates and the three
+pantograph coordinates:
+  M a + alpha M v + beta K_t v - F(u) - N^T Fc = 0          (wire)
+  m_p a_p + C_p v_p + K_p y - F0 e_1 + Fc e_3 = 0             (pantograph)
+with a = 4/dt^2 (u - u_n) - 4/dt v_n - a_n, v = 2/dt (u - u_n) - v_n, F the nodal forces of
+equilibrium.assemble (unilateral droppers), K_t = -dF/du its analytic tangent and
+Fc = kc max(0, y3 - w) the penalty contact on the contact wire under the head (linear shape
+functions N). The damping tangent's own dependence on u is left out of the Jacobian (it only
+slows Newton a little). Shares the model, mesh, element laws and static start with the engine;
+shares none of its kernels.
+"""
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .. import analysis
+from ..engine import pantograph_params
+from ..equilibrium import assemble, node_masses
+from ..model import Model, ModelError
+from ..simulate import Run, Scenario, run_plan, static_contact
+from ..statics import free_dofs
+from ..tcud import solve_shape
+
+log = logging.getLogger("oclwarp.reference")
+
+
+def _contact(mesh, xs, x, U, y3, zeta):
+    """Contact-wire element under the head, shape functions, penalty gap (negative: overlap)."""
+    cw = mesh.contact_wire_nodes
+    if x <= xs[0] or x >= xs[-1]:
+        return None
+    k = int(np.searchsorted(xs, x, side="right") - 1)
+    xi = (x - xs[k]) / (xs[k + 1] - xs[k])
+    w = (1 - xi) * (zeta[k] + U[cw[k], 2]) + xi * (zeta[k + 1] + U[cw[k + 1], 2])
+    return (cw[k], cw[k + 1]), (1 - xi, xi), w - y3
+
+
+def simulate_reference(model: Model, scenario: Scenario, *, dt_s: float = 2.5e-4, rate_hz: float = 1000.0,
+                       section_m=None, lead_spans: float = 3.0, duration_s: float | None = None,
+                       tol_N: float = 1e-5, max_iter: int = 40, shape=None) -> Run:
+    """One run of the implicit reference; samples at rate_hz are point values at step ends."""
+    t_wall = time.perf_counter()
+    scenario.check(model)
+    c = model.catenary
+    shape = solve_shape(model, scenario.defects) if shape is None else shape
+    mesh = shape.mesh
+    p = scenario.pantograph or model.pantograph
+    pp = pantograph_params(p)
+    F0 = p.uplift_force_N(scenario.speed_m_s) if scenario.uplift_N is None else scenario.uplift_N
+    section, x0, duration = run_plan(c, scenario.speed_m_s, section_m, lead_spans, duration_s)
+    per_sample = max(1, round(1.0 / (rate_hz * dt_s)))
+    dt = 1.0 / (rate_hz * per_sample)
+    n_samples = int(np.ceil(duration * rate_hz))
+    U, y, _ = static_contact(shape, x0, F0, pp)
+    dofs = free_dofs(mesh)
+    nd = dofs.size
+    m_node = node_masses(mesh, shape.cable_l0, shape.truss_l0)
+    M = np.repeat(m_node, 3)[dofs]
+    m_p = pp[:3]
+    K_p = np.array([[pp[3] + pp[4], -pp[4], 0.0], [-pp[4], pp[4] + pp[5], -pp[5]], [0.0, -pp[5], pp[5]]])
+    C_p = np.array([[pp[6] + pp[7], -pp[7], 0.0], [-pp[7], pp[7] + pp[8], -pp[8]], [0.0, -pp[8], pp[8]]])
+    kc = pp[9]
+    alpha, beta = c.rayleigh_alpha_per_s, c.rayleigh_beta_s
+    H = c.contact_wire_height_m
+    xs = mesh.X_design[mesh.contact_wire_nodes, 0]
+    zeta = shape.X[mesh.contact_wire_nodes, 2] - H
+    pos = {int(d) // 3: i for i, d in enumerate(dofs) if d % 3 == 2}  # node -> row of its z
+    u = U.ravel()[dofs].copy()
+    v, a = np.zeros(nd), np.zeros(nd)
+    vp, ap = np.zeros(3), np.zeros(3)
+    f = shape.cable_force
+    out = {k: np.empty(n_samples) for k in ("force", "x", "head", "frame")}
+    uplift = np.empty((n_samples, mesh.support_node.size))
+    iters = 0
+    Ufull = U.copy()
+    def residual(u, y, xp, Kd, un, vn, an, yn, vpn, apn, f, jacobian):
+        """Coupled residual (and its Jacobian) at the trial state u, y."""
+        a = 4 / dt**2 * (u - un) - 4 / dt * vn - an
+        v = 2 / dt * (u - un) - vn
+        ap = 4 / dt**2 * (y - yn) - 4 / dt * vpn - apn
+        vp = 2 / dt * (y - yn) - vpn
+        Ufull.ravel()[dofs] = u
+        b = assemble(mesh, shape.X, shape.cable_l0, shape.truss_l0, f, U=Ufull)
+        Kt = -b.K_G[dofs][:, dofs]
+        r_w = M * a + alpha * M * v + beta * (Kd @ v) - b.residual.ravel()[dofs]
+        r_p = m_p * ap + C_p @ vp + K_p @ y - np.array([F0, 0.0, 0.0])
+        con = _contact(mesh, xs, xp, Ufull, y[2], zeta)
+        rows, cols, vals = [], [], []
+        fc = 0.0
+        if con is not None and con[2] < 0.0:
+            (ia, ib), (na, nb), gap = con
+            fc = -kc * gap
+            r_p[2] += fc
+            ra, rb = pos[ia], pos[ib]
+            r_w[ra] -= na * fc
+            r_w[rb] -= nb * fc
+            # d fc / d u_z(a, b) = -kc N, d fc / d y3 = kc
+            for r_, n_ in ((ra, na), (rb, nb)):
+                for c_, m_ in ((ra, na), (rb, nb)):
+                    rows.append(r_)
+                    cols.append(c_)
+                    vals.append(kc * n_ * m_)
+                rows += [r_, nd + 2]
+                cols += [nd + 2, r_]
+                vals += [-kc * n_, -kc * n_]
+            rows.append(nd + 2)
+            cols.append(nd + 2)
+            vals.append(kc)
+        R = np.concatenate([r_w, r_p])
+        J = None
+        if jacobian:
+            J_w = sp.diags(M * (4 / dt**2 + 2 * alpha / dt)) + Kt + (2 * beta / dt) * Kd
+            J_p = np.diag(m_p * 4 / dt**2) + 2 / dt * C_p + K_p
+            J = sp.bmat([[J_w, None], [None, sp.csr_matrix(J_p)]], format="csr")
+            if vals:
+                J = J + sp.csr_matrix((vals, (rows, cols)), shape=J.shape)
+        return R, J, fc, b.cable_force, (a, v, ap, vp), Kt
+
+    b0 = assemble(mesh, shape.X, shape.cable_l0, shape.truss_l0, f, U=U)
+    Kt_start = -b0.K_G[dofs][:, dofs]
+    for step in range(n_samples * per_sample):
+        t1 = (step + 1) * dt
+        xp = x0 + scenario.speed_m_s * t1
+        prev = (u.copy(), v.copy(), a.copy(), y.copy(), vp.copy(), ap.copy())
+        # the damping matrix is the tangent at the step's start: a dropper going slack inside
+        # the step would otherwise switch its damping force off discontinuously
+        Kd = Kt_start
+        R, J, fc, f, kin, _ = residual(u, y, xp, Kd, *prev, f, True)
+        for it in range(max_iter):
+            d = spla.splu(J.tocsc()).solve(-R)
+            # backtrack while the step raises the residual: a dropper or the contact switching
+            # between slack and taut makes full Newton steps cycle
+            r0, lam = float(np.abs(R).max()), 1.0
+            while True:
+                R1, J1, fc1, f1, kin1, Kt1 = residual(u + lam * d[:nd], y + lam * d[nd:], xp, Kd, *prev, f, True)
+                if float(np.abs(R1).max()) < r0 or lam < 1 / 64:
+                    break
+                lam *= 0.5
+            u, y = u + lam * d[:nd], y + lam * d[nd:]
+            R, J, fc, f, kin, Kt_start = R1, J1, fc1, f1, kin1, Kt1
+            iters += 1
+            if float(np.abs(R).max()) < tol_N or lam * float(np.abs(d).max()) < 1e-11:
+                break
+        else:
+            kbad = int(np.argmax(np.abs(R)))
+            log.warning("stalled at dof %s (node %s) of %d, residual %s", kbad, dofs[kbad] // 3 if kbad < nd else "panto", nd, R[kbad])
+            raise ModelError(f"reference solver: Newton did not converge at t = {t1:.4f} s "
+                             f"(residual {np.abs(R).max():.2e} N); use a smaller dt_s")
+        a, v, ap, vp = kin
+        if (step + 1) % per_sample == 0:
+            k = (step + 1) // per_sample - 1
+            out["force"][k], out["x"][k], out["head"][k], out["frame"][k] = fc, xp, y[2], y[0]
+            uplift[k] = Ufull[mesh.support_node, 2]
+    t = (np.arange(n_samples) + 1) / rate_hz
+    stats = analysis.contact_stats(t, out["x"], out["force"], rate_hz, section, uplift, mesh.support_x)
+    log.info("reference: %d steps, %d Newton iterations, %.1f s", n_samples * per_sample, iters,
+             time.perf_counter() - t_wall)
+    run = Run(scenario, float(F0), t, out["x"], out["force"], out["head"], out["frame"], uplift, None, stats)
+    run.wall_s = time.perf_counter() - t_wall
+    run.newton_iterations = iters
+    run.dt_s = dt
+    return run
