@@ -119,10 +119,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", type=float, default=100.0, help="static vertical probe force, N")
     p.set_defaults(func=cmd_elasticity)
     from .analyse_cli import add_commands as add_analyse
+    from .montecarlo_cli import add_commands as add_montecarlo
     from .simulate_cli import add_commands as add_simulate
 
     add_simulate(sub, _common)
     add_analyse(sub)
+    add_montecarlo(sub, _common)
     p = sub.add_parser("view", help="open a rerun recording (.rrd) or a run (.npz) in the rerun viewer")
     p.add_argument("file", help="FILE.rrd, or run.npz (its force traces)")
     p.add_argument("--serve", action="store_true", help="serve to a web browser instead of a native window")

@@ -98,12 +98,13 @@ def simulate_reference(model: Model, scenario: Scenario, *, dt_s: float = 2.5e-4
             (ia, ib), (na, nb), gap = con
             fc = -kc * gap
             r_p[2] += fc
-            ra, rb = pos[ia], pos[ib]
-            r_w[ra] -= na * fc
-            r_w[rb] -= nb * fc
+            # contact-wire nodes that move (an anchor at the end of the wire does not)
+            moving = [(pos[i], n_) for i, n_ in ((ia, na), (ib, nb)) if i in pos]
+            for r_, n_ in moving:
+                r_w[r_] -= n_ * fc
             # d fc / d u_z(a, b) = -kc N, d fc / d y3 = kc
-            for r_, n_ in ((ra, na), (rb, nb)):
-                for c_, m_ in ((ra, na), (rb, nb)):
+            for r_, n_ in moving:
+                for c_, m_ in moving:
                     rows.append(r_)
                     cols.append(c_)
                     vals.append(kc * n_ * m_)

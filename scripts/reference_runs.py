@@ -1,0 +1,60 @@
+"""Warp engine (CPU) against the implicit Newmark reference, same model and run, side by side.
+
+    python scripts/reference_runs.py --model en50318 --speeds 250 320 --out docs/measurements/reference_en50318.json
+
+For each speed: both solvers' statistics, the correlation of their 20 Hz traces, each wall time
+and their ratio, measured one after the other in this one process.
+"""
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from oclwarp.analysis import lowpass  # noqa: E402
+from oclwarp.model import load_model  # noqa: E402
+from oclwarp.reference import simulate_reference  # noqa: E402
+from oclwarp.simulate import Scenario, simulate  # noqa: E402
+from oclwarp.tcud import solve_shape  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--model", default="en50318")
+    ap.add_argument("--spans", type=int, default=None)
+    ap.add_argument("--speeds", type=float, nargs="+", default=[250.0, 320.0])
+    ap.add_argument("--dt-ref", type=float, default=2.5e-4)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--out", default="reference.json")
+    a = ap.parse_args()
+    m = load_model(a.model, a.spans)
+    shape = solve_shape(m)
+    simulate(m, [Scenario(80.0)], device=a.device, shapes={(): shape}, duration_s=0.01)  # compile
+    rows = []
+    for v in a.speeds:
+        sc = Scenario(v / 3.6)
+        t = time.perf_counter()
+        e = simulate(m, [sc], device=a.device, shapes={(): shape})
+        te = time.perf_counter() - t
+        t = time.perf_counter()
+        r = simulate_reference(m, sc, dt_s=a.dt_ref, shape=shape)
+        tr = time.perf_counter() - t
+        fe, fr = lowpass(e.runs[0].contact_force_N, 1000.0), lowpass(r.contact_force_N, 1000.0)
+        sel = (e.runs[0].x_m >= e.section_m[0]) & (e.runs[0].x_m <= e.section_m[1])
+        row = {"model": a.model, "speed_kmh": v, "engine": e.runs[0].stats, "reference": r.stats,
+               "rel_diff": {k: (r.stats[k] - x) / x for k, x in e.runs[0].stats.items() if x},
+               "corr_20Hz_section": float(np.corrcoef(fe[sel], fr[sel])[0, 1]),
+               "engine_dt_s": e.dt_s, "engine_steps": e.steps, "engine_wall_s": te, "engine_device": e.device,
+               "reference_dt_s": r.dt_s, "reference_newton_iterations": r.newton_iterations,
+               "reference_wall_s": tr, "wall_ratio_reference_over_engine": tr / te}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    Path(a.out).write_text(json.dumps(rows, indent=1))
+
+
+if __name__ == "__main__":
+    main()

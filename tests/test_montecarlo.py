@@ -1,0 +1,51 @@
+"""Monte Carlo: a reproducible sampler, resume after interruption, failures recorded."""
+import dataclasses
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from oclwarp.model import load_model, save_model
+from oclwarp.montecarlo import DzDistribution, report_pngs, run_study, sample_defects
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    m = load_model("en50318", 3)
+    return dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, max_element_length_m=1.0))
+
+
+def test_sampler_is_deterministic(small):
+    dz = DzDistribution.parse("normal:-5:2")
+    a = sample_defects(small, 50, seed=7, dz=dz, defects_per_line=2)
+    b = sample_defects(small, 50, seed=7, dz=dz, defects_per_line=2)
+    c = sample_defects(small, 50, seed=8, dz=dz, defects_per_line=2)
+    assert a == b and a != c
+    assert all(len(s) == 2 and s[0] != s[1] for s in a)
+    assert {d.span for s in a for d in s} <= {1, 2, 3}
+
+
+def test_interrupted_study_resumes_to_the_same_table(small, tmp_path):
+    dz = DzDistribution.parse("choice:-3,-4,-30")  # -30 mm is infeasible at every dropper
+    sets = sample_defects(small, 6, seed=3, dz=dz)
+    full = tmp_path / "full.parquet"
+    run_study(small, sets, full, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False, workers=1)
+    cut = tmp_path / "cut.parquet"
+    s1 = run_study(small, sets, cut, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False,
+                   workers=1, stop_after_batches=1)
+    assert not s1["complete"] and not cut.exists()
+    s2 = run_study(small, sets, cut, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False, workers=1)
+    assert s2["complete"] and s2["batches_run_now"] == 2
+    a, b = pq.read_table(full).to_pydict(), pq.read_table(cut).to_pydict()
+    assert a == b and a["sample"] == list(range(6))
+    status = a["status"]
+    assert any(s == "ok" for s in status) and any(s != "ok" for s in status)
+    for s, drops, dzs in zip(status, a["defect_dropper"], a["defect_dz_mm"]):
+        if s != "ok":
+            assert "infeasible" in s and dzs[0] == pytest.approx(-30.0)
+    ok = [i for i, s in enumerate(status) if s == "ok"]
+    assert all(np.isfinite(a["local_peak_N"][i]) for i in ok)
+    pics = report_pngs(full, tmp_path / "png")
+    assert all(p.stat().st_size > 5000 for p in pics)
+    with pytest.raises(Exception, match="other settings"):
+        run_study(small, sets, full, speed_m_s=70.0, batch=2, device="cpu", progress=False, workers=1)

@@ -1,0 +1,35 @@
+"""The Warp engine against the independent implicit (Newmark) reference on a short model."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from oclwarp.analysis import lowpass
+from oclwarp.model import load_model
+from oclwarp.reference import simulate_reference
+from oclwarp.simulate import Scenario, simulate
+from oclwarp.tcud import solve_shape
+
+
+def _agreement(m, speed_kmh, dt_ref):
+    shape = solve_shape(m)
+    sc = Scenario(speed_kmh / 3.6)
+    e = simulate(m, [sc], device="cpu", shapes={(): shape}).runs[0]
+    r = simulate_reference(m, sc, dt_s=dt_ref, shape=shape)
+    worst = max(abs(r.stats[k] - v) / abs(v) for k, v in e.stats.items() if k != "contact_loss_pct")
+    a, b = lowpass(e.contact_force_N, 1000.0), lowpass(r.contact_force_N, 1000.0)
+    corr = np.corrcoef(a[100:], b[100:])[0, 1]
+    return worst, corr
+
+
+def test_engine_agrees_with_implicit_reference_short_model():
+    m = load_model("en50318", 2)
+    m = dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, max_element_length_m=1.0))
+    worst, corr = _agreement(m, 300.0, 5e-4)
+    assert worst < 0.02 and corr > 0.99
+
+
+@pytest.mark.slow
+def test_engine_agrees_with_implicit_reference_3_spans():
+    worst, corr = _agreement(load_model("en50318", 3), 320.0, 2.5e-4)
+    assert worst < 0.02 and corr > 0.99
