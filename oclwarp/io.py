@@ -8,10 +8,23 @@ from pathlib import Path
 import numpy as np
 
 
-def _atomic(path: Path, write) -> None:
+def _umask_mode() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+def atomic_path(path: Path):
+    """A temporary sibling of `path` (same folder, so os.replace is atomic), with the usual mode."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
+    os.fchmod(fd, _umask_mode())  # mkstemp makes 0600; a result file should read like any other
+    return fd, tmp
+
+
+def _atomic(path: Path, write) -> None:
+    fd, tmp = atomic_path(path)
     try:
         with os.fdopen(fd, "wb") as fh:
             write(fh)

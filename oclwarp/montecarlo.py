@@ -139,9 +139,10 @@ def _write_parquet(table, path: Path) -> None:
 
 def run_study(model: Model, defect_sets: list, out: str | Path, *, speed_m_s: float, batch: int = 256,
               device=None, precision: int = 32, workers=None, progress=True, stop_after_batches=None,
-              study: dict | None = None) -> dict:
+              study: dict | None = None, rerun_samples=(), rerun_dir=None) -> dict:
     """Run (or resume) a study; returns a summary. stop_after_batches: stop early (a test hook
-    that stands for an interrupted run)."""
+    that stands for an interrupted run). rerun_samples: sample numbers whose wire motion is
+    written to rerun recordings rerun_dir/sample_NNNNNN.rrd."""
     import pyarrow as pa
 
     if not 1 <= batch <= 65536:
@@ -191,8 +192,14 @@ def run_study(model: Model, defect_sets: list, out: str | Path, *, speed_m_s: fl
         shapes = {key: s for key, (s, _) in solved.items() if s is not None}
         rows = {i: {"status": solved[defect_key(defect_sets[i])][1] or "ok"} for i in idx}
         if ok:
+            record = {j: True for j, i in enumerate(ok) if i in set(rerun_samples)}
             res = simulate(model, [Scenario(speed_m_s, defect_sets[i]) for i in ok], device=device,
-                           precision=precision, shapes=shapes, workers=workers)
+                           precision=precision, shapes=shapes, workers=workers, record=record)
+            if record:
+                from viz.rerun_log import log_run  # rerun only when recordings are asked for
+
+                for j in record:
+                    log_run(res, j, Path(rerun_dir) / f"sample_{ok[j]:06d}.rrd")
             for i, run in zip(ok, res.runs):
                 row = rows[i]
                 if run.diverged_at_s is not None or run.stats is None:

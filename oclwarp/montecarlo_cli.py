@@ -22,10 +22,19 @@ def cmd_montecarlo(args):
                                      args.defects_per_line)
     summary = run_study(model, defect_sets, args.out, speed_m_s=args.speed / 3.6, batch=args.batch,
                         device=_device(args.device), precision=args.precision, progress=not args.json,
-                        study=study)
+                        study=study, rerun_samples=_samples(args.rerun_samples), rerun_dir=args.rerun_dir)
     text = (f"{summary['samples']} samples in {summary['batches']} batches -> {summary['out']} "
             f"({summary['wall_s']:.1f} s; complete: {summary['complete']})")
     _emit(args, summary, text)
+
+
+def _samples(text):
+    if not text:
+        return ()
+    try:
+        return tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise ModelError(f"--rerun-samples {text!r}: expected sample numbers like 0,5,17") from None
 
 
 def cmd_report(args):
@@ -53,6 +62,8 @@ def add_commands(sub, common):
     p.add_argument("--device", default=None)
     p.add_argument("--precision", type=int, default=32, choices=(32, 64))
     p.add_argument("--out", default="results.parquet")
+    p.add_argument("--rerun-samples", default="", metavar="N,N,...", help="samples to record for the viewer")
+    p.add_argument("--rerun-dir", default="recordings", help="where their .rrd files go")
     p.set_defaults(func=cmd_montecarlo)
     p = sub.add_parser("report", help="pictures and summary of a montecarlo table")
     p.add_argument("table")

@@ -29,7 +29,9 @@ def test_interrupted_study_resumes_to_the_same_table(small, tmp_path):
     dz = DzDistribution.parse("choice:-3,-4,-30")  # -30 mm is infeasible at every dropper
     sets = sample_defects(small, 6, seed=3, dz=dz)
     full = tmp_path / "full.parquet"
-    run_study(small, sets, full, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False, workers=1)
+    run_study(small, sets, full, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False, workers=1,
+              rerun_samples=(0, 3), rerun_dir=tmp_path / "rrd")
+    assert sorted(p.name for p in (tmp_path / "rrd").iterdir()) == ["sample_000000.rrd", "sample_000003.rrd"]
     cut = tmp_path / "cut.parquet"
     s1 = run_study(small, sets, cut, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False,
                    workers=1, stop_after_batches=1)

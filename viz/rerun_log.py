@@ -13,7 +13,6 @@ times its displacement, so millimetres on a 55 m span become visible. Everything
 from __future__ import annotations
 
 import os
-import tempfile
 import time
 from pathlib import Path
 
@@ -112,13 +111,15 @@ def log_run(res, instances, path, shapes=None, exaggeration=20.0) -> dict:
     """Write a recording of one or several instances (side by side) to `path`, atomically.
     shapes: {instance: Shape}; recomputed from the run's model when not given."""
     rr = _rr()
+    from oclwarp.io import atomic_path
+
     instances = [instances] if np.isscalar(instances) else list(instances)
     if shapes is None:
         shapes = res.shapes
     t0 = time.perf_counter()
     prefixes = [f"instance_{b}/" if len(instances) > 1 else "" for b in instances]
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent or ".", prefix=path.name + ".", suffix=".tmp")
+    fd, tmp = atomic_path(path)
     os.close(fd)
     try:
         rec = rr.RecordingStream("oclwarp")
