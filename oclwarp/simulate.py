@@ -120,16 +120,16 @@ def static_contact(shape, x0, F0, p):
     k1, k2, k3, kc = p[3], p[4], p[5], p[9]
     comp = 1.0 / kc + 1.0 / k3 + 1.0 / k2
 
-    def wire(F):
-        X, _ = static_equilibrium(shape, contact_wire_point_load(mesh, x0, F))
-        return X - shape.X, float(np.interp(x0, xs, X[cw, 2])) - H
+    def wire(F, start=None):
+        X, b = static_equilibrium(shape, contact_wire_point_load(mesh, x0, F), start=start)
+        return X - shape.X, float(np.interp(x0, xs, X[cw, 2])) - H, b.cable_force
 
     fa = F0
-    Ua, za = wire(fa)
+    Ua, za, fca = wire(fa)
     fb = max((F0 - k1 * za) / (1.0 + k1 * comp), 1e-3)
     if abs(fb - fa) < 1e-9 * max(F0, 1.0):
         fb = 0.99 * fa
-    Ub, zb = wire(fb)
+    Ub, zb, _ = wire(fb, start=(Ua, fca))  # a few newtons away: two Newton iterations
     slope = (zb - za) / (fb - fa)
     Fc = (F0 - k1 * (za - slope * fa)) / (1.0 + k1 * (slope + comp))
     if Fc <= 0.0:

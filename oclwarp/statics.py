@@ -20,12 +20,13 @@ def free_dofs(mesh) -> np.ndarray:
     return (3 * mesh.free_nodes[:, None] + np.arange(3)).ravel()
 
 
-def static_equilibrium(shape: Shape, load: np.ndarray | None = None, *, tol_N=1e-7, max_iter=60):
-    """Positions under the dead load plus `load` (n, 3), starting at the TCUD configuration."""
+def static_equilibrium(shape: Shape, load: np.ndarray | None = None, *, tol_N=1e-7, max_iter=60, start=None):
+    """Positions under the dead load plus `load` (n, 3), starting at the TCUD configuration or at
+    `start` = (U, cable forces) of a nearby solution."""
     mesh = shape.mesh
     dofs = free_dofs(mesh)
-    U = np.zeros_like(shape.X)
-    f = shape.cable_force
+    U = np.zeros_like(shape.X) if start is None else start[0].copy()
+    f = shape.cable_force if start is None else start[1]
     for it in range(max_iter + 1):
         b = assemble(mesh, shape.X, shape.cable_l0, shape.truss_l0, f, U=U, extra_load=load)
         f = b.cable_force

@@ -75,3 +75,17 @@ def test_analysis_pngs(tmp_path):
     assert rep["detector"]["flagged"] and abs(rep["detector"]["location_m"] - 250) < 5.75
     for name in ("force.png", "psd.png", "spwvd.png"):
         assert (tmp_path / "png" / name).stat().st_size > 10_000
+
+
+def test_any_run_npz_becomes_a_recording(tmp_path):
+    rr = pytest.importorskip("rerun")
+    from viz.rerun_log import log_trace_npz
+
+    t = np.arange(2000) / 1000.0
+    npz = tmp_path / "trace.npz"
+    np.savez(npz, t_s=t, x_m=88.9 * t, contact_force_N=150 + 20 * np.sin(10 * t))
+    info = log_trace_npz(npz, tmp_path / "trace.rrd")
+    rows = Counter()
+    for ch in rr.chunk.RrdReader(info["path"]).stream().to_chunks():
+        rows[ch.entity_path] += ch.num_rows
+    assert rows["/force/raw"] == rows["/force/filtered_20Hz"] == rows["/pantograph/position_m"] == 2000

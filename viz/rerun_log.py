@@ -12,6 +12,7 @@ times its displacement, so millimetres on a 55 m span become visible. Everything
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from pathlib import Path
@@ -107,36 +108,42 @@ def log_instance(rec, res, b, shape, prefix="", exaggeration=20.0):
         rec.send_columns(f"{prefix}{path}", indexes=[tt], columns=rr.Scalars.columns(scalars=y))
 
 
-def log_run(res, instances, path, shapes=None, exaggeration=20.0) -> dict:
-    """Write a recording of one or several instances (side by side) to `path`, atomically.
-    shapes: {instance: Shape}; recomputed from the run's model when not given."""
+@contextlib.contextmanager
+def _recording(path, default_blueprint=None):
+    """A recording stream saving to a temporary sibling of `path`, moved into place on success."""
     rr = _rr()
     from oclwarp.io import atomic_path
 
-    instances = [instances] if np.isscalar(instances) else list(instances)
-    if shapes is None:
-        shapes = res.shapes
-    t0 = time.perf_counter()
-    prefixes = [f"instance_{b}/" if len(instances) > 1 else "" for b in instances]
     path = Path(path)
     fd, tmp = atomic_path(path)
     os.close(fd)
     try:
         rec = rr.RecordingStream("oclwarp")
-        rec.save(tmp, default_blueprint=blueprint(prefixes))
-        for b, p in zip(instances, prefixes):
-            log_instance(rec, res, b, shapes[b], prefix=p, exaggeration=exaggeration)
+        rec.save(tmp, default_blueprint=default_blueprint)
+        yield rec
         rec.flush()
         rec.disconnect()
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    return {"path": str(path), "bytes": path.stat().st_size, "log_s": time.perf_counter() - t0}
+
+
+def log_run(res, instances, path, shapes=None, exaggeration=20.0) -> dict:
+    """Write a recording of one or several instances (side by side) to `path`, atomically.
+    shapes: {instance: Shape}; the run's own shapes when not given."""
+    instances = [instances] if np.isscalar(instances) else list(instances)
+    shapes = res.shapes if shapes is None else shapes
+    t0 = time.perf_counter()
+    prefixes = [f"instance_{b}/" if len(instances) > 1 else "" for b in instances]
+    with _recording(path, blueprint(prefixes)) as rec:
+        for b, p in zip(instances, prefixes):
+            log_instance(rec, res, b, shapes[b], prefix=p, exaggeration=exaggeration)
+    return {"path": str(path), "bytes": Path(path).stat().st_size, "log_s": time.perf_counter() - t0}
 
 
 def log_trace_npz(npz_path, rrd_path) -> dict:
-    """A recording of the force traces of any run .npz (t_s, x_m, contact_force_N [, head_m])."""
+    """A recording of the force traces of any run .npz (t_s, x_m, contact_force_N)."""
     rr = _rr()
     from oclwarp.analysis import lowpass
 
@@ -144,19 +151,15 @@ def log_trace_npz(npz_path, rrd_path) -> dict:
     t = z["t_s"]
     F = np.atleast_2d(z["contact_force_N"])
     rate = 1.0 / float(np.median(np.diff(t)))
-    path = Path(rrd_path)
-    rec = rr.RecordingStream("oclwarp")
-    rec.save(str(path))
     tt = rr.TimeColumn("time", duration=t)
-    for b, f in enumerate(F):
-        p = f"instance_{b}/" if len(F) > 1 else ""
-        rec.send_columns(f"{p}force/raw", indexes=[tt], columns=rr.Scalars.columns(scalars=f))
-        rec.send_columns(f"{p}force/filtered_20Hz", indexes=[tt], columns=rr.Scalars.columns(scalars=lowpass(f, rate)))
-        rec.send_columns(f"{p}pantograph/position_m", indexes=[tt],
-                         columns=rr.Scalars.columns(scalars=np.atleast_2d(z["x_m"])[b]))
-    rec.flush()
-    rec.disconnect()
-    return {"path": str(path), "bytes": path.stat().st_size}
+    with _recording(rrd_path) as rec:
+        for b, f in enumerate(F):
+            p = f"instance_{b}/" if len(F) > 1 else ""
+            series = {"force/raw": f, "force/filtered_20Hz": lowpass(f, rate),
+                      "pantograph/position_m": np.atleast_2d(z["x_m"])[b]}
+            for name, y in series.items():
+                rec.send_columns(f"{p}{name}", indexes=[tt], columns=rr.Scalars.columns(scalars=y))
+    return {"path": str(rrd_path), "bytes": Path(rrd_path).stat().st_size}
 
 
 def view(path, serve=False) -> None:
