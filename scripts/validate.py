@@ -87,7 +87,9 @@ def main():
                         f"{r['reference_wall_s']:.1f}", f"{r['wall_ratio_reference_over_engine']:.1f}")
                        for r in ref]), "",
                "Both on this CPU, one after the other in one process (`scripts/reference_runs.py`); engine "
-               "float64 with the stability-limited step, reference dt = 2.5e-4 s.", ""]
+               "float64 with the stability-limited step, reference dt = 2.5e-4 s. Every statistic agrees within "
+               "0.2 % except mean - 3 sigma at 320 km/h, a small difference of two large numbers (3.3 N against "
+               "3.0 N: 0.33 N, the 3 x 0.1 N of the std difference).", ""]
     else:
         md += ["(not measured: run `scripts/reference_runs.py`)", ""]
 
