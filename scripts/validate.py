@@ -118,6 +118,15 @@ def main():
                       f"(mean offset {s['reference']['mean_offset_m']:+.2f} m), {s['reference']['false_alarms']} "
                       f"false alarms on {s['reference']['healthy_runs']} healthy run; without a reference "
                       f"{s['alone']['hits']}/{s['alone']['defect_runs']}.")
+    hv = _load(meas / "healthy_variants_en50318_320.json")
+    if hv:
+        md.append(f"- False alarms against the nominal healthy reference on {len(hv['runs'])} healthy runs under "
+                  "changed conditions (uplift -6/+6 %, head mass 7.0/8.0 kg, 310/330 km/h; "
+                  f"`scripts/healthy_variants.py`, CPU): {hv['false_alarms']} (scores "
+                  + ", ".join(f"{r['score']:.1f}" for r in hv["runs"]) + "; the threshold is 4).")
+    md.append("- Without a reference the span-periodic prediction does not separate a 5-10 mm defect from the "
+              "line's own span-to-span variation (end effects and reflected waves of a 10- or 18-span section "
+              "reach 30-60 N): reference-free localisation is not reliable and is not claimed.")
     md.append("")
 
     f = _load(Path(a.paper) / "findings.json")

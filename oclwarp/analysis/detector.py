@@ -52,7 +52,7 @@ def locate_defect(x, force, rate_hz, *, section=None, reference=None, span_m=55.
                   floor_N=0.5, window_m=DROPPER_INTERVAL_M) -> Detection:
     """x, force: raw trace (>= 200 Hz) of a pantograph at constant speed; reference: (x, force) of
     a healthy run of the same line, or None. section: (x0, x1) searched (default: the whole trace
-    minus one dropper interval at each end with a reference, one span without)."""
+    minus two dropper intervals at each end with a reference, one span without)."""
     t = np.arange(len(x)) / rate_hz
     _, xs, fs = filtered_at_stats_rate(t, np.asarray(x, float), np.asarray(force, float), rate_hz)
     order = np.argsort(xs)
@@ -72,9 +72,14 @@ def locate_defect(x, force, rate_hz, *, section=None, reference=None, span_m=55.
         np.maximum(ndimage.uniform_filter1d(good.astype(float), width), 1e-9)
     rms = np.sqrt(np.maximum(ms, 0.0))  # the running mean may round below zero
     rms[~good] = np.nan
-    if section is None:  # a reference cancels the start transient; the span prediction needs a span each side
-        margin = window_m if reference is not None else span_m
-        section = (xs[0] + margin, xs[-1] - margin)
+    if section is None:
+        # a reference cancels the start transient (not the filter's edge effects, two dropper
+        # intervals at the ends); the span prediction needs a span each side
+        margin = 2 * window_m if reference is not None else span_m
+        covered = xs[np.isfinite(pred)] if reference is not None else xs  # where both traces exist
+        if covered.size == 0:
+            return Detection(False, None, 0.0, xs, np.full_like(xs, np.nan))
+        section = (covered[0] + margin, covered[-1] - margin)
     x0, x1 = section
     sel = (xs >= x0) & (xs <= x1) & np.isfinite(rms)
     if not sel.any():
