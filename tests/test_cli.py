@@ -77,3 +77,12 @@ def test_simulate_json_and_npz(capsys, tmp_path):
 def test_simulate_bad_input(capsys, argv, needle):
     rc, stdout, err = run(capsys, *argv)
     assert rc == 2 and stdout == "" and needle in err
+
+
+def test_simulate_writes_a_rerun_recording(capsys, tmp_path):
+    pytest.importorskip("rerun")
+    rrd = tmp_path / "run.rrd"
+    rc, stdout, _ = run(capsys, "simulate", "--spans", "2", "--speed", "250", "--device", "cpu", "--defect", "1:1:-5",
+                        "--rerun", str(rrd), "--json")
+    assert rc == 0 and json.loads(stdout)["stats"]["max_N"] > 0
+    assert rrd.stat().st_size > 100_000
