@@ -18,7 +18,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-wp.config.quiet = True  # stdout belongs to the CLI's JSON
+# Warp's banner and module-load lines would fill the logs (and stdout belongs to the CLI's JSON)
+if hasattr(wp, "LOG_WARNING"):
+    wp.config.log_level = wp.LOG_WARNING
+else:  # Warp before 1.19
+    wp.config.quiet = True
 
 from kernels import ocl, pantograph as pk
 
