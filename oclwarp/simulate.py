@@ -144,7 +144,7 @@ def run_plan(c, slowest_m_s, section_m=None, lead_spans=3.0, duration_s=None):
     """Analysis section, start position and duration of a run (shared by the reference solver)."""
     section = tuple(section_m) if section_m is not None else analysis.central_section(c.spans, c.span_length_m)
     if not (0.0 <= section[0] < section[1] <= c.length_m):
-        raise ModelError(f"section_m {section} is out of range: allowed 0 <= x0 < x1 <= {c.length_m:g} m")
+        raise ModelError(f"section_m (--section) {section} is out of range: allowed 0 <= x0 < x1 <= {c.length_m:g} m")
     x0 = max(section[0] - lead_spans * c.span_length_m, 0.0)
     if duration_s is None:
         if slowest_m_s <= 0.0:
@@ -194,7 +194,7 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
     for s in scenarios:
         s.check(model)
     if not 500.0 <= rate_hz <= 20000.0:
-        raise ModelError(f"rate_hz {rate_hz:g} is out of range: allowed 500 .. 20000 (>= 1 kHz recommended)")
+        raise ModelError(f"rate_hz (--rate) {rate_hz:g} is out of range: allowed 500 .. 20000 (>= 1 kHz recommended)")
     device = default_device() if device is None else device
     c = model.catenary
     mesh = build_mesh(c)
