@@ -71,32 +71,9 @@ def make(dtype):
                     C01 * r[0] + C11 * r[1] + C12 * r[2],
                     C02 * r[0] + C12 * r[1] + C22 * r[2]) / det
 
-    @wp.kernel(module="unique")
-    def eval_cables(
-        nodes: wp.array2d(dtype=wp.int32),  # (mc, 2)
-        EA: wp.array(dtype=dtype),
-        w: wp.array(dtype=dtype),
-        l0: wp.array2d(dtype=dtype),  # (B, mc)
-        chord_ref: wp.array2d(dtype=vec3),  # (B, mc) x_J - x_I of the reference configuration
-        u: wp.array2d(dtype=vec3),  # (B, n) displacements
-        v: wp.array2d(dtype=vec3),
-        beta: dtype,
-        newton_iters: int,
-        active: wp.array(dtype=wp.int32),  # (B,) 0 once an instance has diverged
-        f_in: wp.array2d(dtype=vec3),  # (B, mc) end force at I: the Newton's warm start
-        f_out: wp.array2d(dtype=vec3),  # (B, mc) its solution (may alias f_in)
-        end_force: wp.array2d(dtype=vec3),  # (B, 2 m) force of element e on its node I (2e), J (2e+1)
-    ):
-        b, e = wp.tid()
-        if active[b] == 0:
-            return
-        i = nodes[e, 0]
-        j = nodes[e, 1]
-        le = l0[b, e]
-        ea = EA[e]
-        we = w[e]
-        l = chord_ref[b, e] + (u[b, j] - u[b, i])
-        f = f_in[b, e]
+    @wp.func
+    def cable_step(f: vec3, l: vec3, dv: vec3, le: dtype, ea: dtype, we: dtype, beta: dtype, newton_iters: int):
+        """End force at I for chord l (warm-started Newton on Eq. 1) and its damping force."""
         l_f, F00, F11, F22, F01, F02, F12 = cable_flex(f, le, ea, we)
         for it in range(newton_iters):
             df = sym3_solve(F00, F11, F22, F01, F02, F12, l - l_f)
@@ -107,45 +84,63 @@ def make(dtype):
                 df = df * (half * T / step)
             f = f + df
             l_f, F00, F11, F22, F01, F02, F12 = cable_flex(f, le, ea, we)
-        f_out[b, e] = f
         # stiffness-proportional damping: beta * K * (v_J - v_I), K = F^-1
-        fd = beta * sym3_solve(F00, F11, F22, F01, F02, F12, v[b, j] - v[b, i])
-        ft = f + fd
-        end_force[b, 2 * e] = -ft
-        end_force[b, 2 * e + 1] = ft - vec3(zero, zero, we * le)
+        return f, beta * sym3_solve(F00, F11, F22, F01, F02, F12, dv)
 
     @wp.kernel(module="unique")
-    def eval_droppers(
-        nodes: wp.array2d(dtype=wp.int32),  # (md, 2) contact wire I, messenger J
-        k: wp.array(dtype=dtype),
-        w: wp.array(dtype=dtype),
-        l0: wp.array2d(dtype=dtype),
-        chord_ref: wp.array2d(dtype=vec3),
-        u: wp.array2d(dtype=vec3),
+    def eval_elements(
+        cable_nodes: wp.array2d(dtype=wp.int32),  # (mc, 2)
+        cable_EA: wp.array(dtype=dtype),
+        cable_w: wp.array(dtype=dtype),
+        cable_l0: wp.array2d(dtype=dtype),  # (B, mc)
+        cable_chord: wp.array2d(dtype=vec3),  # (B, mc) x_J - x_I of the reference configuration
+        truss_nodes: wp.array2d(dtype=wp.int32),  # (md, 2) contact wire I, messenger J
+        truss_k: wp.array(dtype=dtype),
+        truss_w: wp.array(dtype=dtype),
+        truss_l0: wp.array2d(dtype=dtype),
+        truss_chord: wp.array2d(dtype=vec3),
+        u: wp.array2d(dtype=vec3),  # (B, n) displacements
         v: wp.array2d(dtype=vec3),
         beta: dtype,
-        offset: int,  # first end-force slot of the droppers: 2 * n_cables
-        active: wp.array(dtype=wp.int32),
-        tension: wp.array2d(dtype=dtype),  # (B, md) out
-        end_force: wp.array2d(dtype=vec3),
+        newton_iters: int,
+        active: wp.array(dtype=wp.int32),  # (B,) 0 once an instance has diverged
+        f_in: wp.array2d(dtype=vec3),  # (B, mc) cable end force at I: the Newton's warm start
+        f_out: wp.array2d(dtype=vec3),  # (B, mc) its solution (may alias f_in)
+        tension: wp.array2d(dtype=dtype),  # (B, md) dropper tensions, out
+        end_force: wp.array2d(dtype=vec3),  # (B, 2 m) force of element e on its node I (2e), J (2e+1)
     ):
+        # one launch for both element kinds: cables 0 .. mc-1, then the droppers
         b, e = wp.tid()
         if active[b] == 0:
             return
-        i = nodes[e, 0]
-        j = nodes[e, 1]
-        l = chord_ref[b, e] + (u[b, j] - u[b, i])
-        L = wp.length(l)
-        n = l / L
-        t = k[e] * (L - l0[b, e])
-        if t < zero:  # slack: a dropper carries no compression, and no damping force
-            t = zero
+        mc = cable_nodes.shape[0]
+        if e < mc:
+            i = cable_nodes[e, 0]
+            j = cable_nodes[e, 1]
+            le = cable_l0[b, e]
+            we = cable_w[e]
+            l = cable_chord[b, e] + (u[b, j] - u[b, i])
+            f, fd = cable_step(f_in[b, e], l, v[b, j] - v[b, i], le, cable_EA[e], we, beta, newton_iters)
+            f_out[b, e] = f
+            ft = f + fd
+            end_force[b, 2 * e] = -ft
+            end_force[b, 2 * e + 1] = ft - vec3(zero, zero, we * le)
         else:
-            t = t + beta * k[e] * wp.dot(n, v[b, j] - v[b, i])
-        tension[b, e] = t
-        wt = vec3(zero, zero, -half * w[e] * l0[b, e])
-        end_force[b, offset + 2 * e] = t * n + wt
-        end_force[b, offset + 2 * e + 1] = -t * n + wt
+            d = e - mc
+            i = truss_nodes[d, 0]
+            j = truss_nodes[d, 1]
+            l = truss_chord[b, d] + (u[b, j] - u[b, i])
+            L = wp.length(l)
+            n = l / L
+            t = truss_k[d] * (L - truss_l0[b, d])
+            if t < zero:  # slack: a dropper carries no compression, and no damping force
+                t = zero
+            else:
+                t = t + beta * truss_k[d] * wp.dot(n, v[b, j] - v[b, i])
+            tension[b, d] = t
+            wt = vec3(zero, zero, -half * truss_w[d] * truss_l0[b, d])
+            end_force[b, 2 * e] = t * n + wt
+            end_force[b, 2 * e + 1] = -t * n + wt
 
     @wp.kernel(module="unique")
     def integrate_nodes(
@@ -192,5 +187,5 @@ def make(dtype):
         if not (wp.length(un) < max_displacement):  # also true for NaN
             blown[b] = 1
 
-    return dict(vec3=vec3, eval_cables=eval_cables, eval_droppers=eval_droppers,
-                integrate_nodes=integrate_nodes, cable_flex=cable_flex, sym3_solve=sym3_solve)
+    return dict(vec3=vec3, eval_elements=eval_elements, integrate_nodes=integrate_nodes, cable_flex=cable_flex,
+                sym3_solve=sym3_solve)

@@ -21,6 +21,30 @@ def make(dtype):
     zero = dtype(0.0)
     one = dtype(1.0)
 
+    @wp.func
+    def contact_point(cw_x: wp.array(dtype=dtype), cw_nodes: wp.array(dtype=wp.int32),
+                      cw_zeta: wp.array2d(dtype=dtype), u: wp.array2d(dtype=vec3), b: int, x: dtype, y3: dtype,
+                      kc: dtype):
+        """Contact-wire element under the head at x, its shape-function share and the penalty force."""
+        nc = cw_x.shape[0]
+        if x <= cw_x[0] or x >= cw_x[nc - 1]:
+            return int(-1), zero, zero
+        lo = int(0)  # binary search: cw_x[lo] <= x < cw_x[hi]
+        hi = nc - 1
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if cw_x[mid] <= x:
+                lo = mid
+            else:
+                hi = mid
+        xi = (x - cw_x[lo]) / (cw_x[hi] - cw_x[lo])
+        z = (one - xi) * (cw_zeta[b, lo] + u[b, cw_nodes[lo]][2]) + xi * (cw_zeta[b, hi] + u[b, cw_nodes[hi]][2])
+        gap = z - y3
+        fc = zero
+        if gap < zero:  # unilateral: the spring only pushes
+            fc = -kc * gap
+        return lo, xi, fc
+
     @wp.kernel(module="unique")
     def contact(
         cw_x: wp.array(dtype=dtype),  # (nc,) reference x of the contact-wire nodes (shared)
@@ -38,30 +62,13 @@ def make(dtype):
         share: wp.array(dtype=dtype),  # out (B,)
         force: wp.array(dtype=dtype),  # out (B,) N, compression only
     ):
+        # the contact of the start state; each step then evaluates the next one itself
         b = wp.tid()
         if active[b] == 0:
             return
         x = x_start[b] + speed[b] * (dt * dtype(step[b]))
-        nc = cw_x.shape[0]
-        if x <= cw_x[0] or x >= cw_x[nc - 1]:
-            segment[b] = -1
-            force[b] = zero
-            return
-        lo = int(0)  # binary search: cw_x[lo] <= x < cw_x[hi]
-        hi = nc - 1
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            if cw_x[mid] <= x:
-                lo = mid
-            else:
-                hi = mid
-        xi = (x - cw_x[lo]) / (cw_x[hi] - cw_x[lo])
-        z = (one - xi) * (cw_zeta[b, lo] + u[b, cw_nodes[lo]][2]) + xi * (cw_zeta[b, hi] + u[b, cw_nodes[hi]][2])
-        gap = z - y[b, 2]
-        fc = zero
-        if gap < zero:  # unilateral: the spring only pushes
-            fc = -params[b, 9] * gap
-        segment[b] = lo
+        k, xi, fc = contact_point(cw_x, cw_nodes, cw_zeta, u, b, x, y[b, 2], params[b, 9])
+        segment[b] = k
         share[b] = xi
         force[b] = fc
 
@@ -80,6 +87,14 @@ def make(dtype):
         yd_out: wp.array2d(dtype=dtype),
         step_out: wp.array(dtype=wp.int32),
         force_sum_out: wp.array(dtype=dtype),
+        cw_x: wp.array(dtype=dtype),  # for the next step's contact (see `contact`)
+        cw_nodes: wp.array(dtype=wp.int32),
+        cw_zeta: wp.array2d(dtype=dtype),
+        u_next: wp.array2d(dtype=vec3),  # the wire after this step's node update
+        x_start: wp.array(dtype=dtype),
+        speed: wp.array(dtype=dtype),
+        segment: wp.array(dtype=wp.int32),  # in: this step's contact; out: the next step's
+        share: wp.array(dtype=dtype),
     ):
         b = wp.tid()
         if active[b] == 0:
@@ -105,7 +120,14 @@ def make(dtype):
         y_out[b, 1] = y2 + dt * v2
         y_out[b, 2] = y3 + dt * v3
         force_sum_out[b] = force_sum[b] + force[b]
-        step_out[b] = step[b] + 1
+        n1 = step[b] + 1
+        step_out[b] = n1
+        # the next step's contact, from the state this step leaves (saves a launch per step)
+        x = x_start[b] + speed[b] * (dt * dtype(n1))
+        k, xi, fc = contact_point(cw_x, cw_nodes, cw_zeta, u_next, b, x, y3 + dt * v3, params[b, 9])
+        segment[b] = k
+        share[b] = xi
+        force[b] = fc
 
     @wp.kernel(module="unique")
     def sample(

@@ -194,7 +194,7 @@ class BatchState:
 
 
 class ExplicitSolver:
-    """Central differences with lumped masses; one `step` launches five small kernels."""
+    """Central differences with lumped masses; one `step` launches three small kernels."""
 
     def __init__(self, bm: BatchModel, newton_iters: int = 2):
         self.bm = bm
@@ -209,29 +209,34 @@ class ExplicitSolver:
         self.share = wp.zeros(B, dtype=bm.dtype, device=dev)
         self.contact_force = wp.zeros(B, dtype=bm.dtype, device=dev)
 
+    def prepare(self, state: BatchState, dt: float) -> None:
+        """Evaluate the contact of the start state (each step then evaluates its successor's)."""
+        bm, a, d = self.bm, self.bm.arrays, self.bm.dtype
+        wp.launch(self.p["contact"], dim=bm.B, device=bm.device, inputs=[
+            a["cw_x"], a["cw_nodes"], a["cw_zeta"], state.u, state.y, a["x_start"], a["speed"], state.step, d(dt),
+            a["params"], state.active, self.segment, self.share, self.contact_force])
+
     def step(self, state_in: BatchState, state_out: BatchState, dt: float) -> None:
-        """Advance every active instance by dt. state_out may be state_in; the run's status flags
-        (active, blown, diverged_at) live in state_in."""
+        """Advance every active instance by dt: three launches (elements, nodes, pantograph and
+        the next contact). Call `prepare` once on the start state. state_out may be state_in;
+        the run's status flags (active, blown, diverged_at) live in state_in."""
         bm, a, d = self.bm, self.bm.arrays, self.bm.dtype
         mesh, B, dev = bm.mesh, bm.B, bm.device
         s, o = state_in, state_out
         dt_ = d(dt)
-        wp.launch(self.p["contact"], dim=B, device=dev, inputs=[
-            a["cw_x"], a["cw_nodes"], a["cw_zeta"], s.u, s.y, a["x_start"], a["speed"], s.step, dt_, a["params"],
-            s.active, self.segment, self.share, self.contact_force])
-        wp.launch(self.k["eval_cables"], dim=(B, mesh.n_cables), device=dev, inputs=[
-            a["cable_nodes"], a["cable_EA"], a["cable_w"], a["cable_l0"], a["cable_chord"], s.u, s.v,
-            d(bm.beta), self.newton_iters, s.active, s.cable_force, o.cable_force, self.end_force])
-        wp.launch(self.k["eval_droppers"], dim=(B, mesh.n_trusses), device=dev, inputs=[
+        wp.launch(self.k["eval_elements"], dim=(B, mesh.n_cables + mesh.n_trusses), device=dev, inputs=[
+            a["cable_nodes"], a["cable_EA"], a["cable_w"], a["cable_l0"], a["cable_chord"],
             a["truss_nodes"], a["truss_k"], a["truss_w"], a["truss_l0"], a["truss_chord"], s.u, s.v,
-            d(bm.beta), 2 * mesh.n_cables, s.active, self.dropper_tension, self.end_force])
+            d(bm.beta), self.newton_iters, s.active, s.cable_force, o.cable_force, self.dropper_tension,
+            self.end_force])
         wp.launch(self.k["integrate_nodes"], dim=(B, mesh.n_nodes), device=dev, inputs=[
             a["incidence_start"], a["incidence"], a["moving"], a["cw_index"], a["inv_mass"], a["weight"],
             d(bm.alpha), dt_, self.segment, self.share, self.contact_force, self.end_force, s.active,
             s.u, s.v, o.u, o.v, s.blown, d(MAX_DISPLACEMENT_M)])
         wp.launch(self.p["integrate_pantograph"], dim=B, device=dev, inputs=[
             a["params"], a["uplift"], self.contact_force, dt_, s.active, s.y, s.yd, s.step, s.force_sum,
-            o.y, o.yd, o.step, o.force_sum])
+            o.y, o.yd, o.step, o.force_sum, a["cw_x"], a["cw_nodes"], a["cw_zeta"], o.u, a["x_start"], a["speed"],
+            self.segment, self.share])
 
     def sample(self, state: BatchState, dt: float, steps_per_sample: int, buffers: dict) -> None:
         bm, a = self.bm, self.bm.arrays

@@ -311,6 +311,7 @@ def _stream(solver, state, dt, n_sub, n_samples, chunk, record, position_every):
             solver.step(state, state, dt)
         solver.sample(state, dt, n_sub, buf)
 
+    solver.prepare(state, dt)
     graph = None
     if wp.get_device(dev).is_cuda:
         with wp.ScopedCapture(device=dev) as cap:
