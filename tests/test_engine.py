@@ -160,3 +160,13 @@ def test_bad_scenario_values():
         simulate(m, [Scenario(-1.0)], device=CPU)
     with pytest.raises(ModelError, match="precision"):
         simulate(m, [Scenario(50.0)], device=CPU, precision=16, duration_s=0.01)
+
+
+def test_float32_keeps_a_1km_section_at_rest():
+    """seed18 spans 990 m (1010 m anchor to anchor): in float32 the TCUD shape must stay put to well
+    under a millimetre. Absolute float32 positions would round chords 1 km from the origin by
+    6e-5 m, i.e. forces of kN on 0.5 m elements."""
+    m = load_model("seed18")
+    r = simulate(m, [Scenario(0.0)], device=CPU, precision=32, pantograph=False, duration_s=0.2)
+    assert r.runs[0].diverged_at_s is None
+    assert np.abs(r.final_u_m).max() < 1e-4
