@@ -187,5 +187,4 @@ def make(dtype):
         if not (wp.length(un) < max_displacement):  # also true for NaN
             blown[b] = 1
 
-    return dict(vec3=vec3, eval_elements=eval_elements, integrate_nodes=integrate_nodes, cable_flex=cable_flex,
-                sym3_solve=sym3_solve)
+    return dict(vec3=vec3, eval_elements=eval_elements, integrate_nodes=integrate_nodes)

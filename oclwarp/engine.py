@@ -100,6 +100,7 @@ class BatchModel:
     speed: np.ndarray | None = None
     uplift: np.ndarray | None = None
     params: np.ndarray | None = None
+    cable_force0: np.ndarray | None = None  # (B, mc, 3) TCUD end forces: the element Newton's first start
 
     @property
     def dtype(self):

@@ -105,9 +105,9 @@ def _shape_job(job):
     # from the design geometry, not warm from the healthy shape: measured, the warm start needs
     # 3-17 Newton iterations against a steady 6 from the design (the defect's kink is far from
     # the healthy solution), so it is no faster
-    model, key = job
+    model, key, mesh = job
     try:
-        return solve_shape(model, key), None
+        return solve_shape(model, key, mesh=mesh), None
     except (ShapeError, ModelError) as exc:
         return None, str(exc)
 
@@ -188,7 +188,7 @@ def run_study(model: Model, defect_sets: list, out: str | Path, *, speed_m_s: fl
         keys = [defect_key(defect_sets[i]) for i in idx]
         todo = list(dict.fromkeys(keys))
         ts = time.perf_counter()
-        solved = dict(zip(todo, _map(_shape_job, [(model, key) for key in todo], workers)))
+        solved = dict(zip(todo, _map(_shape_job, [(model, key, healthy.mesh) for key in todo], workers)))
         shape_time += time.perf_counter() - ts
         shape_count += len(todo)
         ok = [i for i, key in zip(idx, keys) if solved[key][0] is not None]

@@ -201,7 +201,7 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
     shapes = {} if shapes is None else shapes
     keys = [defect_key(s.defects) for s in scenarios]
     todo = list(dict.fromkeys(k for k in keys if k not in shapes))
-    shapes.update(zip(todo, _map(functools.partial(solve_shape, model), todo, workers)))
+    shapes.update(zip(todo, _map(functools.partial(solve_shape, model, mesh=mesh), todo, workers)))
     inst_shape = [shapes[k] for k in keys]
     pantos = [s.pantograph or model.pantograph for s in scenarios]
     params = np.stack([pantograph_params(p) for p in pantos])
@@ -311,6 +311,12 @@ def _stream(solver, state, dt, n_sub, n_samples, chunk, record, position_every):
             solver.step(state, state, dt)
         solver.sample(state, dt, n_sub, buf)
 
+    def snapshot(t):
+        u = state.u.numpy()
+        for b in record:
+            positions[b].append(u[b].astype(np.float64))
+        position_t.append(t)
+
     solver.prepare(state, dt)
     graph = None
     if wp.get_device(dev).is_cuda:
@@ -318,10 +324,7 @@ def _stream(solver, state, dt, n_sub, n_samples, chunk, record, position_every):
             one_sample()
         graph = cap.graph
     if record:  # the start configuration is the first snapshot
-        u = state.u.numpy()
-        for b in record:
-            positions[b].append(u[b].astype(np.float64))
-        position_t.append(0.0)
+        snapshot(0.0)
     done = 0
     while done < n_samples:
         n = min(chunk, n_samples - done)
@@ -334,10 +337,7 @@ def _stream(solver, state, dt, n_sub, n_samples, chunk, record, position_every):
             host[k].append(buf[k].numpy()[:, :n].astype(np.float64))
         done += n
         if record and done % position_every == 0:
-            u = state.u.numpy()
-            for b in record:
-                positions[b].append(u[b].astype(np.float64))
-            position_t.append(done * n_sub * dt)
+            snapshot(done * n_sub * dt)
     out = {k: np.concatenate(v, axis=1) for k, v in host.items()}
     out.update(positions=positions, position_t=position_t)
     return out

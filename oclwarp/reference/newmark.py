@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
@@ -31,6 +32,15 @@ from ..tcud import solve_shape
 log = logging.getLogger("oclwarp.reference")
 
 
+@dataclass
+class ReferenceRun(Run):
+    """A Run plus what the implicit solve cost."""
+
+    wall_s: float = 0.0
+    newton_iterations: int = 0
+    dt_s: float = 0.0
+
+
 def _contact(mesh, xs, x, U, y3, zeta):
     """Contact-wire element under the head, shape functions, penalty gap (negative: overlap)."""
     cw = mesh.contact_wire_nodes
@@ -44,7 +54,7 @@ def _contact(mesh, xs, x, U, y3, zeta):
 
 def simulate_reference(model: Model, scenario: Scenario, *, dt_s: float = 2.5e-4, rate_hz: float = 1000.0,
                        section_m=None, lead_spans: float = 3.0, duration_s: float | None = None,
-                       tol_N: float = 1e-5, max_iter: int = 40, shape=None) -> Run:
+                       tol_N: float = 1e-5, max_iter: int = 40, shape=None) -> ReferenceRun:
     """One run of the implicit reference; samples at rate_hz are point values at step ends."""
     t_wall = time.perf_counter()
     scenario.check(model)
@@ -163,8 +173,5 @@ def simulate_reference(model: Model, scenario: Scenario, *, dt_s: float = 2.5e-4
     stats = analysis.contact_stats(t, out["x"], out["force"], rate_hz, section, uplift, mesh.support_x)
     log.info("reference: %d steps, %d Newton iterations, %.1f s", n_samples * per_sample, iters,
              time.perf_counter() - t_wall)
-    run = Run(scenario, float(F0), t, out["x"], out["force"], out["head"], out["frame"], uplift, None, stats)
-    run.wall_s = time.perf_counter() - t_wall
-    run.newton_iterations = iters
-    run.dt_s = dt
-    return run
+    return ReferenceRun(scenario, float(F0), t, out["x"], out["force"], out["head"], out["frame"], uplift, None,
+                        stats, wall_s=time.perf_counter() - t_wall, newton_iterations=iters, dt_s=dt)
