@@ -87,32 +87,30 @@ def make(dtype):
         # stiffness-proportional damping: beta * K * (v_J - v_I), K = F^-1
         return f, beta * sym3_solve(F00, F11, F22, F01, F02, F12, dv)
 
-    @wp.kernel(module="unique")
-    def eval_elements(
-        cable_nodes: wp.array2d(dtype=wp.int32),  # (mc, 2)
+    @wp.func
+    def element_force(
+        b: int,
+        e: int,  # cables 0 .. mc-1, then the droppers
+        cable_nodes: wp.array2d(dtype=wp.int32),
         cable_EA: wp.array(dtype=dtype),
         cable_w: wp.array(dtype=dtype),
-        cable_l0: wp.array2d(dtype=dtype),  # (B, mc)
-        cable_chord: wp.array2d(dtype=vec3),  # (B, mc) x_J - x_I of the reference configuration
-        truss_nodes: wp.array2d(dtype=wp.int32),  # (md, 2) contact wire I, messenger J
+        cable_l0: wp.array2d(dtype=dtype),
+        cable_chord: wp.array2d(dtype=vec3),
+        truss_nodes: wp.array2d(dtype=wp.int32),
         truss_k: wp.array(dtype=dtype),
         truss_w: wp.array(dtype=dtype),
         truss_l0: wp.array2d(dtype=dtype),
         truss_chord: wp.array2d(dtype=vec3),
-        u: wp.array2d(dtype=vec3),  # (B, n) displacements
+        u: wp.array2d(dtype=vec3),
         v: wp.array2d(dtype=vec3),
         beta: dtype,
         newton_iters: int,
-        active: wp.array(dtype=wp.int32),  # (B,) 0 once an instance has diverged
-        f_in: wp.array2d(dtype=vec3),  # (B, mc) cable end force at I: the Newton's warm start
-        f_out: wp.array2d(dtype=vec3),  # (B, mc) its solution (may alias f_in)
-        tension: wp.array2d(dtype=dtype),  # (B, md) dropper tensions, out
-        end_force: wp.array2d(dtype=vec3),  # (B, 2 m) force of element e on its node I (2e), J (2e+1)
+        f_in: wp.array2d(dtype=vec3),
+        f_out: wp.array2d(dtype=vec3),
+        tension: wp.array2d(dtype=dtype),
+        end_force: wp.array2d(dtype=vec3),
     ):
-        # one launch for both element kinds: cables 0 .. mc-1, then the droppers
-        b, e = wp.tid()
-        if active[b] == 0:
-            return
+        """End forces of element e of instance b on its nodes I (slot 2e) and J (2e+1)."""
         mc = cable_nodes.shape[0]
         if e < mc:
             i = cable_nodes[e, 0]
@@ -142,6 +140,81 @@ def make(dtype):
             end_force[b, 2 * e] = t * n + wt
             end_force[b, 2 * e + 1] = -t * n + wt
 
+    @wp.func
+    def node_update(
+        b: int,
+        i: int,
+        incidence_start: wp.array(dtype=wp.int32),
+        incidence: wp.array(dtype=wp.int32),
+        moving: wp.array(dtype=wp.int32),
+        cw_index: wp.array(dtype=wp.int32),
+        inv_mass: wp.array2d(dtype=dtype),
+        weight: wp.array(dtype=dtype),
+        alpha: dtype,
+        dt: dtype,
+        contact_segment: wp.array(dtype=wp.int32),
+        contact_share: wp.array(dtype=dtype),
+        contact_force: wp.array(dtype=dtype),
+        end_force: wp.array2d(dtype=vec3),
+        u_in: wp.array2d(dtype=vec3),
+        v_in: wp.array2d(dtype=vec3),
+        u_out: wp.array2d(dtype=vec3),
+        v_out: wp.array2d(dtype=vec3),
+        blown: wp.array(dtype=wp.int32),
+        max_displacement: dtype,
+    ):
+        """Central-difference update of node i of instance b from its gathered end forces."""
+        if moving[i] == 0:
+            return
+        F = vec3(zero, zero, -weight[i])
+        for q in range(incidence_start[i], incidence_start[i + 1]):
+            F = F + end_force[b, incidence[q]]
+        c = cw_index[i]
+        k = contact_segment[b]
+        if c >= 0 and k >= 0:
+            xi = contact_share[b]
+            if c == k:
+                F = F + vec3(zero, zero, (one - xi) * contact_force[b])
+            if c == k + 1:
+                F = F + vec3(zero, zero, xi * contact_force[b])
+        vi = v_in[b, i]
+        # leapfrog: v at half steps, damping on the lagged velocity
+        vn = vi + dt * (inv_mass[b, i] * F - alpha * vi)
+        un = u_in[b, i] + dt * vn
+        v_out[b, i] = vn
+        u_out[b, i] = un
+        if not (wp.length(un) < max_displacement):  # also true for NaN
+            blown[b] = 1
+
+    @wp.kernel(module="unique")
+    def eval_elements(
+        cable_nodes: wp.array2d(dtype=wp.int32),  # (mc, 2)
+        cable_EA: wp.array(dtype=dtype),
+        cable_w: wp.array(dtype=dtype),
+        cable_l0: wp.array2d(dtype=dtype),  # (B, mc)
+        cable_chord: wp.array2d(dtype=vec3),  # (B, mc) x_J - x_I of the reference configuration
+        truss_nodes: wp.array2d(dtype=wp.int32),  # (md, 2) contact wire I, messenger J
+        truss_k: wp.array(dtype=dtype),
+        truss_w: wp.array(dtype=dtype),
+        truss_l0: wp.array2d(dtype=dtype),
+        truss_chord: wp.array2d(dtype=vec3),
+        u: wp.array2d(dtype=vec3),  # (B, n) displacements
+        v: wp.array2d(dtype=vec3),
+        beta: dtype,
+        newton_iters: int,
+        active: wp.array(dtype=wp.int32),  # (B,) 0 once an instance has diverged
+        f_in: wp.array2d(dtype=vec3),  # (B, mc) cable end force at I: the Newton's warm start
+        f_out: wp.array2d(dtype=vec3),  # (B, mc) its solution (may alias f_in)
+        tension: wp.array2d(dtype=dtype),  # (B, md) dropper tensions, out
+        end_force: wp.array2d(dtype=vec3),  # (B, 2 m) force of element e on its node I (2e), J (2e+1)
+    ):
+        # one launch for both element kinds
+        b, e = wp.tid()
+        if active[b] == 0:
+            return
+        element_force(b, e, cable_nodes, cable_EA, cable_w, cable_l0, cable_chord, truss_nodes, truss_k, truss_w,
+                      truss_l0, truss_chord, u, v, beta, newton_iters, f_in, f_out, tension, end_force)
+
     @wp.kernel(module="unique")
     def integrate_nodes(
         incidence_start: wp.array(dtype=wp.int32),  # (n + 1,) CSR into incidence
@@ -165,26 +238,10 @@ def make(dtype):
         max_displacement: dtype,
     ):
         b, i = wp.tid()
-        if active[b] == 0 or moving[i] == 0:
+        if active[b] == 0:
             return
-        F = vec3(zero, zero, -weight[i])
-        for q in range(incidence_start[i], incidence_start[i + 1]):
-            F = F + end_force[b, incidence[q]]
-        c = cw_index[i]
-        k = contact_segment[b]
-        if c >= 0 and k >= 0:
-            xi = contact_share[b]
-            if c == k:
-                F = F + vec3(zero, zero, (one - xi) * contact_force[b])
-            if c == k + 1:
-                F = F + vec3(zero, zero, xi * contact_force[b])
-        vi = v_in[b, i]
-        # central difference (leapfrog): v at half steps, damping on the lagged velocity
-        vn = vi + dt * (inv_mass[b, i] * F - alpha * vi)
-        un = u_in[b, i] + dt * vn
-        v_out[b, i] = vn
-        u_out[b, i] = un
-        if not (wp.length(un) < max_displacement):  # also true for NaN
-            blown[b] = 1
+        node_update(b, i, incidence_start, incidence, moving, cw_index, inv_mass, weight, alpha, dt, contact_segment,
+                    contact_share, contact_force, end_force, u_in, v_in, u_out, v_out, blown, max_displacement)
 
-    return dict(vec3=vec3, eval_elements=eval_elements, integrate_nodes=integrate_nodes)
+    return dict(vec3=vec3, element_force=element_force, node_update=node_update, eval_elements=eval_elements,
+                integrate_nodes=integrate_nodes)

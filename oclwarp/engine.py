@@ -24,7 +24,7 @@ if hasattr(wp, "LOG_WARNING"):
 else:  # Warp before 1.19
     wp.config.quiet = True
 
-from kernels import ocl, pantograph as pk
+from kernels import fused, ocl, pantograph as pk
 
 from . import elements as el
 from .equilibrium import node_masses
@@ -194,14 +194,27 @@ class BatchState:
             diverged_at=wp.full(B, -1, dtype=wp.int32, device=dev))
 
 
-class ExplicitSolver:
-    """Central differences with lumped masses; one `step` launches three small kernels."""
+FUSED_BLOCK_DIM = 256  # threads per instance in the fused sample kernel on CUDA
 
-    def __init__(self, bm: BatchModel, newton_iters: int = 2):
+
+class ExplicitSolver:
+    """Central differences with lumped masses.
+
+    `step` launches three small kernels (elements, nodes, pantograph); `advance` runs the steps
+    of one output sample and closes it in a single launch (kernels/fused.py), one thread block
+    per instance: the same arithmetic without the per-step launches that bound a single run."""
+
+    def __init__(self, bm: BatchModel, newton_iters: int = 2, block_dim: int | None = None):
         self.bm = bm
         self.k = ocl.make(bm.dtype)
         self.p = pk.make(bm.dtype)
+        self.f = fused.make(bm.dtype)
         self.newton_iters = int(newton_iters)
+        cuda = wp.get_device(bm.device).is_cuda
+        # a CPU block runs its threads as fibers on one core: one thread is the fast choice there
+        self.block_dim = int(block_dim or (FUSED_BLOCK_DIM if cuda else 1))
+        if not 1 <= self.block_dim <= 1024:
+            raise ModelError(f"block_dim {self.block_dim} is out of range: allowed 1 .. 1024")
         B, dev = bm.B, bm.device
         mesh = bm.mesh
         self.end_force = wp.zeros((B, 2 * (mesh.n_cables + mesh.n_trusses)), dtype=bm.vec3, device=dev)
@@ -238,6 +251,23 @@ class ExplicitSolver:
             a["params"], a["uplift"], self.contact_force, dt_, s.active, s.y, s.yd, s.step, s.force_sum,
             o.y, o.yd, o.step, o.force_sum, a["cw_x"], a["cw_nodes"], a["cw_zeta"], o.u, a["x_start"], a["speed"],
             self.segment, self.share])
+
+    def advance(self, state: BatchState, dt: float, n_steps: int, buffers: dict) -> None:
+        """n_steps steps of every active instance and the sample that closes them, in place and
+        in one launch; equal to n_steps calls of `step` and one of `sample` (needs no `prepare`)."""
+        bm, a, d = self.bm, self.bm.arrays, self.bm.dtype
+        s = state
+        wp.launch_tiled(self.f["advance_sample"], dim=[bm.B], block_dim=self.block_dim, device=bm.device, inputs=[
+            int(n_steps), buffers["force"].shape[1], d(dt),
+            a["cable_nodes"], a["cable_EA"], a["cable_w"], a["cable_l0"], a["cable_chord"],
+            a["truss_nodes"], a["truss_k"], a["truss_w"], a["truss_l0"], a["truss_chord"],
+            a["incidence_start"], a["incidence"], a["moving"], a["cw_index"], a["inv_mass"], a["weight"],
+            d(bm.alpha), d(bm.beta), self.newton_iters, d(MAX_DISPLACEMENT_M),
+            a["cw_x"], a["cw_nodes"], a["cw_zeta"], a["x_start"], a["speed"], a["params"], a["uplift"],
+            a["support_nodes"], d(MAX_FORCE_N),
+            s.u, s.v, s.cable_force, s.y, s.yd, s.step, s.force_sum, s.active, s.blown, s.diverged_at,
+            self.dropper_tension, self.end_force, self.segment, self.share, self.contact_force,
+            buffers["force"], buffers["x"], buffers["head"], buffers["frame"], buffers["uplift"]])
 
     def sample(self, state: BatchState, dt: float, steps_per_sample: int, buffers: dict) -> None:
         bm, a = self.bm, self.bm.arrays

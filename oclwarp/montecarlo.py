@@ -8,9 +8,13 @@ atomically, so nothing is duplicated.
 """
 from __future__ import annotations
 
+import concurrent.futures
+import dataclasses
 import io
 import json
 import logging
+import multiprocessing
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -22,11 +26,13 @@ from . import analysis
 from .analysis.detector import DROPPER_INTERVAL_M, locate_defect
 from .io import atomic_savez, atomic_write_bytes, atomic_write_text
 from .model import Defect, Model, ModelError
-from .simulate import Scenario, _map, defect_key, simulate
+from .engine import pantograph_params
+from .simulate import Scenario, defect_key, run_plan, simulate, start_key, static_contact
 from .tcud import ShapeError, solve_shape
 
 log = logging.getLogger("oclwarp.montecarlo")
 
+LOOKAHEAD_BATCHES = 2  # batches whose host preparation runs ahead of the GPU
 STAT_KEYS = ("mean_N", "std_N", "max_N", "min_N", "stat_max_N", "stat_min_N", "contact_loss_pct", "max_uplift_mm")
 
 
@@ -101,15 +107,73 @@ def local_peak(x, force, rate_hz, defects, catenary) -> float:
     return max(peaks) if peaks else float("nan")
 
 
-def _shape_job(job):
-    # from the design geometry, not warm from the healthy shape: measured, the warm start needs
-    # 3-17 Newton iterations against a steady 6 from the design (the defect's kink is far from
-    # the healthy solution), so it is no faster
-    model, key, mesh = job
+class HostPrep:
+    """TCUD shape and static start of every sample, solved ahead of the GPU in worker processes.
+
+    Each batch is submitted while an earlier one runs on the GPU, so the host's work hides
+    behind the engine's. The shape starts from the design geometry, not warm from the healthy
+    shape: measured, the warm start needs 3-17 Newton iterations against a steady 6 from the
+    design (the defect's kink is far from the healthy solution). The static start is warm from
+    the healthy line's (statics.static_contact: the defects lie spans away from the start).
+    workers <= 1: everything in this process, when asked for."""
+
+    def __init__(self, model: Model, mesh, x0: float, uplift_N: float, params, guess, workers: int):
+        self.context = (model, mesh, x0, uplift_N, np.asarray(params, float), guess)
+        self.pool = None
+        self.futures = {}
+        if workers > 1 and "fork" in multiprocessing.get_all_start_methods():
+            # fork: the children run NumPy/SciPy only and never touch the parent's CUDA context
+            self.pool = concurrent.futures.ProcessPoolExecutor(
+                max_workers=workers, mp_context=multiprocessing.get_context("fork"),
+                initializer=_init_worker, initargs=(self.context,))
+
+    def submit(self, batch: int, keys) -> None:
+        keys = list(dict.fromkeys(keys))
+        if self.pool is None:
+            self.futures[batch] = keys
+        else:
+            self.futures[batch] = [self.pool.submit(_prepare_job, key) for key in keys]
+
+    def take(self, batch: int) -> dict:
+        """{defects key: (shape, start, error, tcud_s, static_s)} of a submitted batch."""
+        jobs = self.futures.pop(batch)
+        if self.pool is None:
+            _init_worker(self.context)
+            out = [_prepare_job(key) for key in jobs]
+        else:
+            out = [f.result() for f in jobs]
+        mesh = self.context[1]
+        for r in out:
+            if r[1] is not None:
+                r[1].mesh = mesh  # the workers send the shape without the mesh they share
+        return {r[0]: r[1:] for r in out}
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+_WORKER = {}
+
+
+def _init_worker(context):
+    _WORKER["context"] = context
+
+
+def _prepare_job(key):
+    model, mesh, x0, uplift_N, params, guess = _WORKER["context"]
+    t0 = time.perf_counter()
     try:
-        return solve_shape(model, key, mesh=mesh), None
+        shape = solve_shape(model, key, mesh=mesh)
     except (ShapeError, ModelError) as exc:
-        return None, str(exc)
+        return key, None, None, str(exc), time.perf_counter() - t0, 0.0
+    t1 = time.perf_counter()
+    try:
+        start = static_contact(shape, x0, uplift_N, params, guess)
+    except (ShapeError, ModelError) as exc:
+        return key, None, None, f"static start: {exc}", t1 - t0, time.perf_counter() - t1
+    # the parent holds the mesh: do not send it back with every shape
+    return key, dataclasses.replace(shape, mesh=None), start, None, t1 - t0, time.perf_counter() - t1
 
 
 class Progress:
@@ -166,83 +230,118 @@ def run_study(model: Model, defect_sets: list, out: str | Path, *, speed_m_s: fl
     t0 = time.perf_counter()
     c = model.catenary
     healthy = solve_shape(model)
+    p = model.pantograph
+    uplift_N, params = p.uplift_force_N(speed_m_s), pantograph_params(p)
+    _, x0, _ = run_plan(c, speed_m_s)
+    healthy_start = static_contact(healthy, x0, uplift_N, params)
     ref_path = parts / "reference.npz"
     if ref_path.exists():
         z = np.load(ref_path)
         reference = (z["x_m"], z["contact_force_N"])
     else:
-        r = simulate(model, [Scenario(speed_m_s)], device=device, precision=precision, shapes={(): healthy})
+        r = simulate(model, [Scenario(speed_m_s)], device=device, precision=precision, shapes={(): healthy},
+                     starts={start_key((), uplift_N, params): healthy_start})
         reference = (r.runs[0].x_m, r.runs[0].contact_force_N)
         atomic_savez(ref_path, x_m=reference[0], contact_force_N=reference[1])
     n_batches = (len(defect_sets) + batch - 1) // batch
     done_batches = {k for k in range(n_batches) if (parts / f"batch_{k:05d}.parquet").exists()}
+    todo = [k for k in range(n_batches) if k not in done_batches]
+    if stop_after_batches is not None:
+        todo = todo[:stop_after_batches]
     bar = Progress(len(defect_sets), sum(min(batch, len(defect_sets) - k * batch) for k in done_batches)) \
         if progress else None
-    shape_time, shape_count, ran = 0.0, 0, 0
-    for k in range(n_batches):
-        if k in done_batches:
-            continue
-        if stop_after_batches is not None and ran >= stop_after_batches:
-            break
-        idx = list(range(k * batch, min(len(defect_sets), (k + 1) * batch)))
-        keys = [defect_key(defect_sets[i]) for i in idx]
-        todo = list(dict.fromkeys(keys))
-        ts = time.perf_counter()
-        solved = dict(zip(todo, _map(_shape_job, [(model, key, healthy.mesh) for key in todo], workers)))
-        shape_time += time.perf_counter() - ts
-        shape_count += len(todo)
-        ok = [i for i, key in zip(idx, keys) if solved[key][0] is not None]
-        shapes = {key: s for key, (s, _) in solved.items() if s is not None}
-        rows = {i: {"status": solved[defect_key(defect_sets[i])][1] or "ok"} for i in idx}
-        if ok:
-            record = {j: True for j, i in enumerate(ok) if i in set(rerun_samples)}
-            res = simulate(model, [Scenario(speed_m_s, defect_sets[i]) for i in ok], device=device,
-                           precision=precision, shapes=shapes, workers=workers, record=record)
-            if record:
-                from viz.rerun_log import log_run  # rerun only when recordings are asked for
+    workers = max(1, (os.cpu_count() or 2) - 1) if workers is None else workers  # one core drives the GPU
+    prep = HostPrep(model, healthy.mesh, x0, uplift_N, params, healthy_start, workers)
+    batch_idx = {k: list(range(k * batch, min(len(defect_sets), (k + 1) * batch))) for k in todo}
+    timing = {"tcud_s": 0.0, "static_s": 0.0, "shapes": 0, "wait_s": 0.0, "engine_s": 0.0, "gpu_call_s": 0.0}
+    ran = 0
+    try:
+        for j, k in enumerate(todo):
+            for ahead in todo[j:j + LOOKAHEAD_BATCHES + 1]:  # keep the workers a batch or two ahead
+                if ahead not in prep.futures:
+                    prep.submit(ahead, [defect_key(defect_sets[i]) for i in batch_idx[ahead]])
+            idx = batch_idx[k]
+            tw = time.perf_counter()
+            solved = prep.take(k)
+            timing["wait_s"] += time.perf_counter() - tw
+            for shape, start, err, t_shape, t_static in solved.values():
+                timing["tcud_s"] += t_shape
+                timing["static_s"] += t_static
+                timing["shapes"] += 1
+            rows = {i: {"status": solved[defect_key(defect_sets[i])][2] or "ok"} for i in idx}
+            ok = [i for i in idx if rows[i]["status"] == "ok"]
+            if ok:
+                shapes = {key: v[0] for key, v in solved.items() if v[0] is not None}
+                starts = {start_key(key, uplift_N, params): v[1] for key, v in solved.items() if v[0] is not None}
+                record = {q: True for q, i in enumerate(ok) if i in set(rerun_samples)}
+                tg = time.perf_counter()
+                res = simulate(model, [Scenario(speed_m_s, defect_sets[i]) for i in ok], device=device,
+                               precision=precision, shapes=shapes, starts=starts, workers=1, record=record)
+                timing["gpu_call_s"] += time.perf_counter() - tg
+                timing["engine_s"] += res.engine_wall_s
+                if record:
+                    from viz.rerun_log import log_run  # rerun only when recordings are asked for
 
-                for j in record:
-                    log_run(res, j, Path(rerun_dir) / f"sample_{ok[j]:06d}.rrd")
-            for i, run in zip(ok, res.runs):
-                row = rows[i]
-                if run.diverged_at_s is not None or run.stats is None:
-                    row["status"] = f"diverged at t = {run.diverged_at_s} s"
-                    continue
-                row.update(run.stats)
-                row["local_peak_N"] = local_peak(run.x_m, run.contact_force_N, res.rate_hz, defect_sets[i], c)
-                det = locate_defect(run.x_m, run.contact_force_N, res.rate_hz, reference=reference)
-                row["detector_flagged"] = det.flagged
-                row["detector_location_m"] = det.location_m
-                row["detector_score"] = det.score
-                true = [c.dropper_x(d.span, d.dropper) for d in defect_sets[i]]
-                row["detector_hit"] = bool(det.flagged and min(abs(det.location_m - x) for x in true)
-                                           <= DROPPER_INTERVAL_M)
-        cols = {"sample": idx,
-                "defect_span": [[d.span for d in defect_sets[i]] for i in idx],
-                "defect_dropper": [[d.dropper for d in defect_sets[i]] for i in idx],
-                "defect_dz_mm": [[d.dz_m * 1e3 for d in defect_sets[i]] for i in idx]}
-        for key in STAT_KEYS + ("local_peak_N", "detector_score", "detector_location_m"):
-            cols[key] = pa.array([rows[i].get(key) for i in idx], type=pa.float64())
-        for key in ("detector_flagged", "detector_hit"):
-            cols[key] = pa.array([rows[i].get(key) for i in idx], type=pa.bool_())
-        cols["status"] = [rows[i]["status"] for i in idx]
-        _write_parquet(pa.table(cols), parts / f"batch_{k:05d}.parquet")
-        done_batches.add(k)
-        ran += 1
-        if bar:
-            bar.update(len(idx))
+                    for q in record:
+                        log_run(res, q, Path(rerun_dir) / f"sample_{ok[q]:06d}.rrd")
+                for i, run in zip(ok, res.runs):
+                    rows[i].update(_sample_row(run, res.rate_hz, defect_sets[i], reference, c))
+            _write_parquet(_batch_table(idx, defect_sets, rows), parts / f"batch_{k:05d}.parquet")
+            done_batches.add(k)
+            ran += 1
+            if bar:
+                bar.update(len(idx))
+    finally:
+        prep.close()
     complete = len(done_batches) == n_batches
     if complete:
         import pyarrow.parquet as pq
 
         table = pa.concat_tables([pq.read_table(parts / f"batch_{k:05d}.parquet") for k in range(n_batches)])
         _write_parquet(table, out)
+    n = timing["shapes"]
+    wall = time.perf_counter() - t0
+    run_now = sum(len(batch_idx[k]) for k in todo[:ran])
     summary = {"out": str(out), "complete": complete, "samples": len(defect_sets), "batches": n_batches,
-               "batches_run_now": ran, "wall_s": time.perf_counter() - t0,
-               "shapes_per_s": shape_count / shape_time if shape_time > 0 else None}
+               "batches_run_now": ran, "wall_s": wall, "samples_run_now": run_now,
+               "samples_per_hour": 3600.0 * run_now / wall, "host_processes": workers,
+               # one process's rate; the host's is about host_processes times it
+               "shapes_per_s_per_process": n / timing["tcud_s"] if timing["tcud_s"] > 0 else None,
+               "static_starts_per_s_per_process": n / timing["static_s"] if timing["static_s"] > 0 else None,
+               "gpu_wait_for_host_s": timing["wait_s"], "engine_s": timing["engine_s"],
+               "simulate_calls_s": timing["gpu_call_s"]}
     if complete:
         summary.update(report_summary(out))
     return summary
+
+
+def _sample_row(run, rate_hz, defects, reference, c) -> dict:
+    if run.diverged_at_s is not None or run.stats is None:
+        return {"status": f"diverged at t = {run.diverged_at_s} s"}
+    row = dict(run.stats)
+    row["local_peak_N"] = local_peak(run.x_m, run.contact_force_N, rate_hz, defects, c)
+    det = locate_defect(run.x_m, run.contact_force_N, rate_hz, reference=reference)
+    row["detector_flagged"] = det.flagged
+    row["detector_location_m"] = det.location_m
+    row["detector_score"] = det.score
+    true = [c.dropper_x(d.span, d.dropper) for d in defects]
+    row["detector_hit"] = bool(det.flagged and min(abs(det.location_m - x) for x in true) <= DROPPER_INTERVAL_M)
+    return row
+
+
+def _batch_table(idx, defect_sets, rows):
+    import pyarrow as pa
+
+    cols = {"sample": idx,
+            "defect_span": [[d.span for d in defect_sets[i]] for i in idx],
+            "defect_dropper": [[d.dropper for d in defect_sets[i]] for i in idx],
+            "defect_dz_mm": [[d.dz_m * 1e3 for d in defect_sets[i]] for i in idx]}
+    for key in STAT_KEYS + ("local_peak_N", "detector_score", "detector_location_m"):
+        cols[key] = pa.array([rows[i].get(key) for i in idx], type=pa.float64())
+    for key in ("detector_flagged", "detector_hit"):
+        cols[key] = pa.array([rows[i].get(key) for i in idx], type=pa.bool_())
+    cols["status"] = [rows[i]["status"] for i in idx]
+    return pa.table(cols)
 
 
 def report_summary(path) -> dict:

@@ -12,6 +12,8 @@ def cmd_montecarlo(args):
     model, _ = _model_and_defects(args)
     if args.samples < 1 or args.samples > 10_000_000:
         raise ModelError(f"--samples {args.samples} is out of range: allowed 1 .. 10000000")
+    if args.workers is not None and not 1 <= args.workers <= 1024:
+        raise ModelError(f"--workers {args.workers} is out of range: allowed 1 .. 1024")
     study = {"seed": args.seed, "dz_mm": args.dz_mm, "defects_per_line": args.defects_per_line, "grid": args.grid}
     if args.grid:
         spans, drops, dzs = args.grid.split(":")
@@ -22,9 +24,11 @@ def cmd_montecarlo(args):
                                      args.defects_per_line)
     summary = run_study(model, defect_sets, args.out, speed_m_s=args.speed / 3.6, batch=args.batch,
                         device=_device(args.device), precision=args.precision, progress=not args.json,
-                        study=study, rerun_samples=_samples(args.rerun_samples), rerun_dir=args.rerun_dir)
+                        study=study, rerun_samples=_samples(args.rerun_samples), rerun_dir=args.rerun_dir,
+                        workers=args.workers)
     text = (f"{summary['samples']} samples in {summary['batches']} batches -> {summary['out']} "
-            f"({summary['wall_s']:.1f} s; complete: {summary['complete']})")
+            f"({summary['wall_s']:.1f} s, {summary['samples_per_hour']:.0f} samples/h; "
+            f"complete: {summary['complete']})")
     _emit(args, summary, text)
 
 
@@ -61,6 +65,8 @@ def add_commands(sub, common):
     p.add_argument("--batch", type=int, default=256, help="instances per launch")
     p.add_argument("--device", default=None)
     p.add_argument("--precision", type=int, default=32, choices=(32, 64))
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes for the TCUD shapes and static starts (default: all cores but one)")
     p.add_argument("--out", default="results.parquet")
     p.add_argument("--rerun-samples", default="", metavar="N,N,...", help="samples to record for the viewer")
     p.add_argument("--rerun-dir", default="recordings", help="where their .rrd files go")

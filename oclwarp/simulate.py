@@ -106,13 +106,30 @@ def default_device() -> str:
     return "cuda:0" if wp.is_cuda_available() else "cpu"
 
 
-def static_contact(shape, x0, F0, p):
-    """Static start of one instance: wire displacements U, pantograph y and contact force.
+@dataclass
+class StaticStart:
+    """An instance at rest in static contact at the run's start position."""
+
+    U: np.ndarray  # (n, 3) wire displacements from the TCUD shape, m
+    y: np.ndarray  # (3,) pantograph displacements, m
+    contact_force_N: float
+    dU_dF: np.ndarray  # (n, 3) the wire's response per newton of contact force there, m/N
+    dz_dF: float  # of the wire height under the head, m/N
+
+
+def static_contact(shape, x0, F0, p, guess: StaticStart | None = None) -> StaticStart:
+    """Static start of one instance.
 
     Pantograph statics give Fc = F0 - k1 (z(Fc) + Fc (1/kc + 1/k3 + 1/k2)), z the wire height
     minus H at x0. Two nonlinear static solves (at F0, then at the force this predicts) and the
     secant through them; the wire's response between two so close forces is linear to
-    rounding. Depends on this instance only, so a batch equals its single runs."""
+    rounding.
+
+    guess: the start of a line that differs from this one only spans away from x0 (the
+    healthy line, for a defect in the analysis section). One solve then suffices, at the
+    guess's force and from its displacements (three Newton iterations instead of ten), and
+    the guess's secant carries it to this line's force, a fraction of a newton away.
+    Depends on this instance (and the guess) only, so a batch equals its single runs."""
     mesh = shape.mesh
     cw = mesh.contact_wire_nodes
     xs = mesh.X_design[cw, 0]
@@ -124,20 +141,24 @@ def static_contact(shape, x0, F0, p):
         X, b = static_equilibrium(shape, contact_wire_point_load(mesh, x0, F), start=start)
         return X - shape.X, float(np.interp(x0, xs, X[cw, 2])) - H, b.cable_force
 
-    fa = F0
-    Ua, za, fca = wire(fa)
-    fb = max((F0 - k1 * za) / (1.0 + k1 * comp), 1e-3)
-    if abs(fb - fa) < 1e-9 * max(F0, 1.0):
-        fb = 0.99 * fa
-    Ub, zb, _ = wire(fb, start=(Ua, fca))  # a few newtons away: two Newton iterations
-    slope = (zb - za) / (fb - fa)
+    if guess is None:
+        fa = F0
+        Ua, za, fca = wire(fa)
+        fb = max((F0 - k1 * za) / (1.0 + k1 * comp), 1e-3)
+        if abs(fb - fa) < 1e-3 * max(F0, 1.0):  # too close for a secant: step 1 % aside
+            fb = 0.99 * fa
+        Ub, zb, _ = wire(fb, start=(Ua, fca))  # a few newtons away: two Newton iterations
+        dU_dF, slope = (Ub - Ua) / (fb - fa), (zb - za) / (fb - fa)
+    else:
+        fa = guess.contact_force_N
+        Ua, za, _ = wire(fa, start=(guess.U, shape.cable_force))
+        dU_dF, slope = guess.dU_dF, guess.dz_dF
     Fc = (F0 - k1 * (za - slope * fa)) / (1.0 + k1 * (slope + comp))
     if Fc <= 0.0:
         raise ModelError(f"uplift force {F0:.1f} N cannot hold the pantograph against the wire")
-    w = (Fc - fa) / (fb - fa)
-    U = Ua + w * (Ub - Ua)
     y3 = za + slope * (Fc - fa) + Fc / kc
-    return U, np.array([y3 + Fc / k3 + Fc / k2, y3 + Fc / k3, y3]), Fc
+    return StaticStart(U=Ua + (Fc - fa) * dU_dF, y=np.array([y3 + Fc / k3 + Fc / k2, y3 + Fc / k3, y3]),
+                       contact_force_N=Fc, dU_dF=dU_dF, dz_dF=slope)
 
 
 def run_plan(c, slowest_m_s, section_m=None, lead_spans=3.0, duration_s=None):
@@ -157,6 +178,11 @@ def run_plan(c, slowest_m_s, section_m=None, lead_spans=3.0, duration_s=None):
 
 def defect_key(defects) -> tuple:
     return tuple(sorted(defects, key=lambda d: (d.span, d.dropper)))
+
+
+def start_key(defects, uplift_N, params) -> tuple:
+    """Instances with the same defects, uplift force and pantograph share their static start."""
+    return defect_key(defects), float(uplift_N), tuple(float(q) for q in params)
 
 
 def _static_contact_job(job):
@@ -180,13 +206,16 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
              section_m: tuple | None = None, lead_spans: float = 3.0, duration_s: float | None = None,
              rate_hz: float = 1000.0, pantograph: bool = True, damping: bool = True, record: dict | None = None,
              position_rate_hz: float = 50.0, newton_iters: int = 2, poison: tuple = (), shapes: dict | None = None,
-             start_state=None, workers: int | None = None) -> SimulationResult:
+             start_state=None, workers: int | None = None, starts: dict | None = None, fused: bool = True,
+             block_dim: int | None = None) -> SimulationResult:
     """Run a batch of scenarios (one instance each) on one model.
 
     record: {instance: True} to keep node positions of those instances at `position_rate_hz`.
     poison: instances whose initial state is set to NaN (a test hook for divergence isolation).
-    shapes: cache {defects tuple: Shape} reused across calls.
-    workers: processes for the host preparation (default: all cores; 1 keeps it in-process)."""
+    shapes: cache {defects tuple: Shape} reused across calls; starts: cache {start_key: StaticStart}.
+    workers: processes for the host preparation (default: all cores; 1 keeps it in-process).
+    fused: one launch per output sample (kernels/fused.py) instead of three per step; the same
+    arithmetic. block_dim: threads per instance in the fused kernel (default: engine's choice)."""
     t_wall = time.perf_counter()
     scenarios = list(scenarios)
     if not scenarios:
@@ -230,13 +259,13 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
     U0 = np.zeros((B, mesh.n_nodes, 3))
     y0 = np.zeros((B, 3))
     if pantograph:
-        # identical instances share their static start
-        start_keys = [(keys[b], float(uplift[b]), tuple(params[b])) for b in range(B)]
-        todo = list(dict.fromkeys(start_keys))
+        starts = {} if starts is None else starts
+        start_keys = [start_key(keys[b], uplift[b], params[b]) for b in range(B)]
+        todo = [k for k in dict.fromkeys(start_keys) if k not in starts]
         jobs = [(shapes[k[0]], x0, k[1], np.array(k[2])) for k in todo]
-        starts = dict(zip(todo, _map(_static_contact_job, jobs, workers)))
+        starts.update(zip(todo, _map(_static_contact_job, jobs, workers)))
         for b, k in enumerate(start_keys):
-            U0[b], y0[b], _ = starts[k]
+            U0[b], y0[b] = starts[k].U, starts[k].y
         x_start = np.full(B, x0)
     else:
         uplift = np.zeros(B)
@@ -251,13 +280,13 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
     state = BatchState.initial(bm, U0, y0)
     if start_state is not None:
         state.v.assign(wp.array(V0, dtype=bm.vec3, device=device))
-    solver = ExplicitSolver(bm, newton_iters)
+    solver = ExplicitSolver(bm, newton_iters, block_dim)
 
     record = record or {}
     position_every = max(1, int(round(rate_hz / position_rate_hz))) if record else 0
     chunk = position_every if record else min(n_samples, 500)
     t_engine = time.perf_counter()
-    out = _stream(solver, state, dt_s, n_sub, n_samples, chunk, record, position_every)
+    out = _stream(solver, state, dt_s, n_sub, n_samples, chunk, record, position_every, fused)
     wp.synchronize_device(device)
     engine_wall = time.perf_counter() - t_engine
     t = (np.arange(n_samples) + 1) * n_sub * dt_s
@@ -291,10 +320,11 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
     return res
 
 
-def _stream(solver, state, dt, n_sub, n_samples, chunk, record, position_every):
+def _stream(solver, state, dt, n_sub, n_samples, chunk, record, position_every, fused=True):
     """Advance sample by sample; every `chunk` samples copy the sample buffers (and positions) home.
 
-    On CUDA one sample (n_sub steps plus the sampling kernel) is a captured graph."""
+    fused: one launch a sample (ExplicitSolver.advance); else three a step plus the sampling
+    kernel, captured as a CUDA graph per sample on the GPU."""
     bm = solver.bm
     dev, B, ns = bm.device, bm.B, bm.mesh.support_node.size
     buf = {"force": wp.zeros((B, chunk), dtype=bm.dtype, device=dev),
@@ -307,6 +337,9 @@ def _stream(solver, state, dt, n_sub, n_samples, chunk, record, position_every):
     position_t = []
 
     def one_sample():
+        if fused:
+            solver.advance(state, dt, n_sub, buf)
+            return
         for _ in range(n_sub):
             solver.step(state, state, dt)
         solver.sample(state, dt, n_sub, buf)
@@ -317,9 +350,10 @@ def _stream(solver, state, dt, n_sub, n_samples, chunk, record, position_every):
             positions[b].append(u[b].astype(np.float64))
         position_t.append(t)
 
-    solver.prepare(state, dt)
+    if not fused:
+        solver.prepare(state, dt)
     graph = None
-    if wp.get_device(dev).is_cuda:
+    if wp.get_device(dev).is_cuda and not fused:
         with wp.ScopedCapture(device=dev) as cap:
             one_sample()
         graph = cap.graph

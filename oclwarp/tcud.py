@@ -115,10 +115,10 @@ def solve_shape(model: Model, defects=(), *, mesh: Mesh | None = None, tol_N: fl
                          f"{xcols.size + mc + md} unknowns")
     history = []
     converged = False
+    b = assemble(mesh, X, cable_l0, truss_l0, f, U=U, bilateral=True)
     for it in range(max_iter + 1):
-        b = assemble(mesh, X, cable_l0, truss_l0, f, U=U, bilateral=True)
         f = b.cable_force
-        R = np.concatenate([b.residual.ravel()[rows], b.tension - mesh.tension_value])
+        R = _residual(mesh, b, rows)
         history.append(float(np.abs(R).max()))
         log.info("TCUD iteration %d: max residual %.3e N", it, history[-1])
         if history[-1] <= tol_N:
@@ -132,7 +132,7 @@ def solve_shape(model: Model, defects=(), *, mesh: Mesh | None = None, tol_N: fl
             delta = spla.splu(J).solve(-R)
         except RuntimeError as exc:
             raise ShapeError(f"TCUD Jacobian is singular ({exc}): check the design") from None
-        U, cable_l0, truss_l0 = _line_search(mesh, X, U, cable_l0, truss_l0, f, xcols, rows, delta, history[-1])
+        U, cable_l0, truss_l0, b = _line_search(mesh, X, U, cable_l0, truss_l0, f, xcols, rows, delta, history[-1])
     shape = Shape(mesh=mesh, X=X + U, cable_l0=cable_l0, truss_l0=truss_l0, cable_force=f,
                   truss_tension=b.truss_tension, defects=defects, converged=converged,
                   residual_history=history, wall_s=time.perf_counter() - t0)
@@ -143,8 +143,15 @@ def solve_shape(model: Model, defects=(), *, mesh: Mesh | None = None, tol_N: fl
     return shape
 
 
+def _residual(mesh, b, rows):
+    return np.concatenate([b.residual.ravel()[rows], b.tension - mesh.tension_value])
+
+
 def _line_search(mesh, X, U, cable_l0, truss_l0, f, xcols, rows, delta, r0):
-    """Backtrack the Newton step while it raises the residual (far from the solution only)."""
+    """Backtrack the Newton step while it raises the residual (far from the solution only).
+
+    Each trial is assembled with its Jacobian: the accepted one (nearly always the first)
+    is the next iteration's assembly, so the residual is not evaluated twice."""
     mc = mesh.n_cables
     dl0 = delta[xcols.size:]
     l0 = np.concatenate([cable_l0, truss_l0])
@@ -157,14 +164,16 @@ def _line_search(mesh, X, U, cable_l0, truss_l0, f, xcols, rows, delta, r0):
         Uf[xcols] += alpha * delta[:xcols.size]
         trial = (Uf.reshape(-1, 3), cable_l0 + alpha * dl0[:mc], truss_l0 + alpha * dl0[mc:])
         try:
-            b = assemble(mesh, X, trial[1], trial[2], f, U=trial[0], bilateral=True, jacobian=False)
-            r = float(np.abs(np.concatenate([b.residual.ravel()[rows], b.tension - mesh.tension_value])).max())
+            b = assemble(mesh, X, trial[1], trial[2], f, U=trial[0], bilateral=True)
+            r = float(np.abs(_residual(mesh, b, rows)).max())
         except ArithmeticError:
-            r = np.inf
+            b, r = None, np.inf
         if r < r0 or r < 1e-6:
             break
         alpha *= 0.5
-    return trial
+    if b is None:
+        raise ShapeError("TCUD line search found no finite trial: the design is likely infeasible")
+    return (*trial, b)
 
 
 def check_feasible(shape: Shape) -> None:

@@ -28,3 +28,16 @@ def test_cuda_float32_batch_runs():
     r = simulate(m, [Scenario(300 / 3.6)] * 8, device="cuda:0", precision=32)
     f = np.stack([q.contact_force_N for q in r.runs])
     assert np.array_equal(f[0], f[7]) and all(q.diverged_at_s is None for q in r.runs)
+
+
+def test_cuda_fused_equals_three_launch_steps():
+    m = load_model("en50318", 3)
+    shapes = {}
+    sc = [Scenario(320 / 3.6, (Defect(2, 3, -0.005),)), Scenario(250 / 3.6)]
+    kw = dict(device="cuda:0", duration_s=0.5, shapes=shapes)
+    steps = simulate(m, sc, fused=False, **kw)
+    for block_dim in (32, 256, 1024):
+        one = simulate(m, sc, fused=True, block_dim=block_dim, **kw)
+        for a, b in zip(steps.runs, one.runs):
+            assert np.abs(a.contact_force_N - b.contact_force_N).max() < 1e-9 * a.contact_force_N.max()
+        assert np.abs(steps.final_u_m - one.final_u_m).max() < 1e-12

@@ -135,6 +135,32 @@ def test_mixed_batch_equals_single_runs():
     assert not np.array_equal(batch.runs[0].contact_force_N, batch.runs[1].contact_force_N)
 
 
+@pytest.fixture
+def cpu_blocks():
+    """CPU blocks of several threads (fibers that switch at each barrier): a barrier missing
+    from the fused kernel lets a thread run ahead and read its neighbours' stale nodes."""
+    import warp as wp
+
+    old = wp.config.enable_cpu_blocks
+    wp.config.enable_cpu_blocks = True
+    yield
+    wp.config.enable_cpu_blocks = old
+
+
+def test_fused_sample_equals_three_launch_steps(cpu_blocks):
+    m = load_model("en50318", 3)
+    shapes = {}
+    sc = [Scenario(320 / 3.6, (Defect(2, 3, -0.005),)), Scenario(250 / 3.6)]
+    steps = _short(m, sc, shapes=shapes, fused=False)
+    for block_dim in (1, 8):
+        one = _short(m, sc, shapes=shapes, fused=True, block_dim=block_dim)
+        for a, b in zip(steps.runs, one.runs):
+            assert np.array_equal(a.contact_force_N, b.contact_force_N), block_dim
+            assert np.array_equal(a.uplift_support_m, b.uplift_support_m), block_dim
+        assert np.array_equal(steps.final_u_m, one.final_u_m), block_dim
+        assert np.array_equal(steps.final_y_m, one.final_y_m), block_dim
+
+
 def test_nan_instance_is_flagged_and_isolated():
     m = load_model("en50318", 3)
     shapes = {}

@@ -36,8 +36,9 @@ def test_interrupted_study_resumes_to_the_same_table(small, tmp_path):
     s1 = run_study(small, sets, cut, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False,
                    workers=1, stop_after_batches=1)
     assert not s1["complete"] and not cut.exists()
-    s2 = run_study(small, sets, cut, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False, workers=1)
-    assert s2["complete"] and s2["batches_run_now"] == 2
+    # the rest through the worker pool that runs the host preparation ahead of the engine
+    s2 = run_study(small, sets, cut, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False, workers=2)
+    assert s2["complete"] and s2["batches_run_now"] == 2 and s2["host_processes"] == 2
     a, b = pq.read_table(full).to_pydict(), pq.read_table(cut).to_pydict()
     assert a == b and a["sample"] == list(range(6))
     status = a["status"]
