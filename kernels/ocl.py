@@ -88,6 +88,44 @@ def make(dtype):
         return f, beta * sym3_solve(F00, F11, F22, F01, F02, F12, dv)
 
     @wp.func
+    def cable_end_forces(f: vec3, l: vec3, dv: vec3, le: dtype, ea: dtype, we: dtype, beta: dtype,
+                         newton_iters: int):
+        """Cable element: its new end force at I (the Newton's next warm start) and the forces it
+        puts on its nodes I and J, damping included."""
+        f, fd = cable_step(f, l, dv, le, ea, we, beta, newton_iters)
+        ft = f + fd
+        return f, -ft, ft - vec3(zero, zero, we * le)
+
+    @wp.func
+    def dropper_end_forces(l: vec3, dv: vec3, k: dtype, l0: dtype, w: dtype, beta: dtype):
+        """Dropper (truss) from contact wire I to messenger J: forces on I and J."""
+        L = wp.length(l)
+        n = l / L
+        t = k * (L - l0)
+        if t < zero:  # slack: a dropper carries no compression, and no damping force
+            t = zero
+        else:
+            t = t + beta * k * wp.dot(n, dv)
+        wt = vec3(zero, zero, -half * w * l0)
+        return t * n + wt, -t * n + wt
+
+    @wp.func
+    def contact_load(c: int, k: int, xi: dtype, fc: dtype):
+        """Upward share of the contact force on contact-wire node c (k: element under the head)."""
+        if c >= 0 and k >= 0:
+            if c == k:
+                return vec3(zero, zero, (one - xi) * fc)
+            if c == k + 1:
+                return vec3(zero, zero, xi * fc)
+        return vec3(zero, zero, zero)
+
+    @wp.func
+    def leapfrog(F: vec3, u: vec3, v: vec3, inv_mass: dtype, alpha: dtype, dt: dtype):
+        """Central differences: v at half steps, mass-proportional damping on the lagged velocity."""
+        vn = v + dt * (inv_mass * F - alpha * v)
+        return u + dt * vn, vn
+
+    @wp.func
     def element_force(
         b: int,
         e: int,  # cables 0 .. mc-1, then the droppers
@@ -107,7 +145,6 @@ def make(dtype):
         newton_iters: int,
         f_in: wp.array2d(dtype=vec3),
         f_out: wp.array2d(dtype=vec3),
-        tension: wp.array2d(dtype=dtype),
         end_force: wp.array2d(dtype=vec3),
     ):
         """End forces of element e of instance b on its nodes I (slot 2e) and J (2e+1)."""
@@ -115,30 +152,20 @@ def make(dtype):
         if e < mc:
             i = cable_nodes[e, 0]
             j = cable_nodes[e, 1]
-            le = cable_l0[b, e]
-            we = cable_w[e]
             l = cable_chord[b, e] + (u[b, j] - u[b, i])
-            f, fd = cable_step(f_in[b, e], l, v[b, j] - v[b, i], le, cable_EA[e], we, beta, newton_iters)
+            f, fi, fj = cable_end_forces(f_in[b, e], l, v[b, j] - v[b, i], cable_l0[b, e], cable_EA[e], cable_w[e],
+                                         beta, newton_iters)
             f_out[b, e] = f
-            ft = f + fd
-            end_force[b, 2 * e] = -ft
-            end_force[b, 2 * e + 1] = ft - vec3(zero, zero, we * le)
+            end_force[b, 2 * e] = fi
+            end_force[b, 2 * e + 1] = fj
         else:
             d = e - mc
             i = truss_nodes[d, 0]
             j = truss_nodes[d, 1]
             l = truss_chord[b, d] + (u[b, j] - u[b, i])
-            L = wp.length(l)
-            n = l / L
-            t = truss_k[d] * (L - truss_l0[b, d])
-            if t < zero:  # slack: a dropper carries no compression, and no damping force
-                t = zero
-            else:
-                t = t + beta * truss_k[d] * wp.dot(n, v[b, j] - v[b, i])
-            tension[b, d] = t
-            wt = vec3(zero, zero, -half * truss_w[d] * truss_l0[b, d])
-            end_force[b, 2 * e] = t * n + wt
-            end_force[b, 2 * e + 1] = -t * n + wt
+            fi, fj = dropper_end_forces(l, v[b, j] - v[b, i], truss_k[d], truss_l0[b, d], truss_w[d], beta)
+            end_force[b, 2 * e] = fi
+            end_force[b, 2 * e + 1] = fj
 
     @wp.func
     def node_update(
@@ -163,24 +190,14 @@ def make(dtype):
         blown: wp.array(dtype=wp.int32),
         max_displacement: dtype,
     ):
-        """Central-difference update of node i of instance b from its gathered end forces."""
+        """Update node i of instance b from its gathered end forces."""
         if moving[i] == 0:
             return
         F = vec3(zero, zero, -weight[i])
         for q in range(incidence_start[i], incidence_start[i + 1]):
             F = F + end_force[b, incidence[q]]
-        c = cw_index[i]
-        k = contact_segment[b]
-        if c >= 0 and k >= 0:
-            xi = contact_share[b]
-            if c == k:
-                F = F + vec3(zero, zero, (one - xi) * contact_force[b])
-            if c == k + 1:
-                F = F + vec3(zero, zero, xi * contact_force[b])
-        vi = v_in[b, i]
-        # leapfrog: v at half steps, damping on the lagged velocity
-        vn = vi + dt * (inv_mass[b, i] * F - alpha * vi)
-        un = u_in[b, i] + dt * vn
+        F = F + contact_load(cw_index[i], contact_segment[b], contact_share[b], contact_force[b])
+        un, vn = leapfrog(F, u_in[b, i], v_in[b, i], inv_mass[b, i], alpha, dt)
         v_out[b, i] = vn
         u_out[b, i] = un
         if not (wp.length(un) < max_displacement):  # also true for NaN
@@ -205,7 +222,6 @@ def make(dtype):
         active: wp.array(dtype=wp.int32),  # (B,) 0 once an instance has diverged
         f_in: wp.array2d(dtype=vec3),  # (B, mc) cable end force at I: the Newton's warm start
         f_out: wp.array2d(dtype=vec3),  # (B, mc) its solution (may alias f_in)
-        tension: wp.array2d(dtype=dtype),  # (B, md) dropper tensions, out
         end_force: wp.array2d(dtype=vec3),  # (B, 2 m) force of element e on its node I (2e), J (2e+1)
     ):
         # one launch for both element kinds
@@ -213,7 +229,7 @@ def make(dtype):
         if active[b] == 0:
             return
         element_force(b, e, cable_nodes, cable_EA, cable_w, cable_l0, cable_chord, truss_nodes, truss_k, truss_w,
-                      truss_l0, truss_chord, u, v, beta, newton_iters, f_in, f_out, tension, end_force)
+                      truss_l0, truss_chord, u, v, beta, newton_iters, f_in, f_out, end_force)
 
     @wp.kernel(module="unique")
     def integrate_nodes(
@@ -243,5 +259,6 @@ def make(dtype):
         node_update(b, i, incidence_start, incidence, moving, cw_index, inv_mass, weight, alpha, dt, contact_segment,
                     contact_share, contact_force, end_force, u_in, v_in, u_out, v_out, blown, max_displacement)
 
-    return dict(vec3=vec3, element_force=element_force, node_update=node_update, eval_elements=eval_elements,
-                integrate_nodes=integrate_nodes)
+    return dict(vec3=vec3, cable_end_forces=cable_end_forces, dropper_end_forces=dropper_end_forces,
+                contact_load=contact_load, leapfrog=leapfrog, element_force=element_force, node_update=node_update,
+                eval_elements=eval_elements, integrate_nodes=integrate_nodes)

@@ -194,31 +194,60 @@ class BatchState:
             diverged_at=wp.full(B, -1, dtype=wp.int32, device=dev))
 
 
-FUSED_BLOCK_DIM = 256  # threads per instance in the fused sample kernel on CUDA
+STRIDED_BLOCK_DIM = 256  # threads per instance when an instance gets one block (many instances)
+CLUSTER_PARTS = 8  # blocks per instance when few instances leave SMs idle (portable cluster size)
+
+
+def fused_layout(mesh: Mesh, B: int, sm_count: int) -> tuple[int, int]:
+    """(block_dim, parts) of the fused kernel on CUDA: while the batch leaves most SMs idle, a
+    cluster of blocks per instance with a thread for every element and node; else a block per
+    instance whose threads stride over them."""
+    n = max(mesh.n_cables + mesh.n_trusses, mesh.n_nodes)
+    block = -(-n // CLUSTER_PARTS)
+    block = -(-block // 32) * 32
+    if B * CLUSTER_PARTS <= sm_count and block <= 1024:
+        return block, CLUSTER_PARTS
+    return STRIDED_BLOCK_DIM, 1
 
 
 class ExplicitSolver:
     """Central differences with lumped masses.
 
     `step` launches three small kernels (elements, nodes, pantograph); `advance` runs the steps
-    of one output sample and closes it in a single launch (kernels/fused.py), one thread block
-    per instance: the same arithmetic without the per-step launches that bound a single run."""
+    of one output sample and closes it in a single launch (kernels/fused.py), `parts` thread
+    blocks per instance: the same arithmetic without the per-step launches that bound a single
+    run. block_dim, parts: by default `fused_layout` on CUDA, one thread on the CPU (its blocks
+    run their threads as fibers on one core). spin: join the parts by a barrier in global memory
+    instead of a cluster's (kept for measurement)."""
 
-    def __init__(self, bm: BatchModel, newton_iters: int = 2, block_dim: int | None = None):
+    def __init__(self, bm: BatchModel, newton_iters: int = 2, block_dim: int | None = None,
+                 parts: int | None = None, spin: bool = False):
         self.bm = bm
         self.k = ocl.make(bm.dtype)
         self.p = pk.make(bm.dtype)
-        self.f = fused.make(bm.dtype)
         self.newton_iters = int(newton_iters)
-        cuda = wp.get_device(bm.device).is_cuda
-        # a CPU block runs its threads as fibers on one core: one thread is the fast choice there
-        self.block_dim = int(block_dim or (FUSED_BLOCK_DIM if cuda else 1))
+        mesh = bm.mesh
+        device = wp.get_device(bm.device)
+        auto_block, auto_parts = fused_layout(mesh, bm.B, device.sm_count) if device.is_cuda else (1, 1)
+        self.block_dim = int(block_dim or auto_block)
+        self.parts = int(parts or (auto_parts if block_dim is None else 1))
         if not 1 <= self.block_dim <= 1024:
             raise ModelError(f"block_dim {self.block_dim} is out of range: allowed 1 .. 1024")
+        if not 1 <= self.parts <= (16 if device.is_cuda else 1):
+            raise ModelError(f"parts (blocks per instance) {self.parts} is out of range: allowed 1 .. "
+                             f"{16 if device.is_cuda else 1} on {bm.device}")
+        if spin and self.parts > device.sm_count // bm.B:
+            raise ModelError(f"parts {self.parts} with a spin barrier needs {self.parts * bm.B} resident blocks: "
+                             f"allowed at most {device.sm_count // bm.B} per instance")
+        start, _ = _incidence(mesh)
+        owned = (self.parts * self.block_dim >= max(mesh.n_cables + mesh.n_trusses, mesh.n_nodes)
+                 and int(np.diff(start).max()) <= fused.MAX_INCIDENCE)
+        self.layout = dict(block_dim=self.block_dim, parts=self.parts, owned=owned, spin=bool(spin))
+        self.sync = wp.zeros(2 * bm.B, dtype=wp.int32, device=bm.device)
+        self.f = fused.make(bm.dtype, self.block_dim, self.parts, owned, bool(spin))
         B, dev = bm.B, bm.device
         mesh = bm.mesh
         self.end_force = wp.zeros((B, 2 * (mesh.n_cables + mesh.n_trusses)), dtype=bm.vec3, device=dev)
-        self.dropper_tension = wp.zeros((B, mesh.n_trusses), dtype=bm.dtype, device=dev)
         self.segment = wp.full(B, -1, dtype=wp.int32, device=dev)
         self.share = wp.zeros(B, dtype=bm.dtype, device=dev)
         self.contact_force = wp.zeros(B, dtype=bm.dtype, device=dev)
@@ -241,7 +270,7 @@ class ExplicitSolver:
         wp.launch(self.k["eval_elements"], dim=(B, mesh.n_cables + mesh.n_trusses), device=dev, inputs=[
             a["cable_nodes"], a["cable_EA"], a["cable_w"], a["cable_l0"], a["cable_chord"],
             a["truss_nodes"], a["truss_k"], a["truss_w"], a["truss_l0"], a["truss_chord"], s.u, s.v,
-            d(bm.beta), self.newton_iters, s.active, s.cable_force, o.cable_force, self.dropper_tension,
+            d(bm.beta), self.newton_iters, s.active, s.cable_force, o.cable_force,
             self.end_force])
         wp.launch(self.k["integrate_nodes"], dim=(B, mesh.n_nodes), device=dev, inputs=[
             a["incidence_start"], a["incidence"], a["moving"], a["cw_index"], a["inv_mass"], a["weight"],
@@ -257,8 +286,9 @@ class ExplicitSolver:
         in one launch; equal to n_steps calls of `step` and one of `sample` (needs no `prepare`)."""
         bm, a, d = self.bm, self.bm.arrays, self.bm.dtype
         s = state
-        wp.launch_tiled(self.f["advance_sample"], dim=[bm.B], block_dim=self.block_dim, device=bm.device, inputs=[
-            int(n_steps), buffers["force"].shape[1], d(dt),
+        wp.launch_tiled(self.f["advance_sample"], dim=[bm.B * self.parts], block_dim=self.block_dim,
+                        device=bm.device, inputs=[
+            int(n_steps), buffers["force"].shape[1], d(dt), self.parts, self.sync,
             a["cable_nodes"], a["cable_EA"], a["cable_w"], a["cable_l0"], a["cable_chord"],
             a["truss_nodes"], a["truss_k"], a["truss_w"], a["truss_l0"], a["truss_chord"],
             a["incidence_start"], a["incidence"], a["moving"], a["cw_index"], a["inv_mass"], a["weight"],
@@ -266,7 +296,7 @@ class ExplicitSolver:
             a["cw_x"], a["cw_nodes"], a["cw_zeta"], a["x_start"], a["speed"], a["params"], a["uplift"],
             a["support_nodes"], d(MAX_FORCE_N),
             s.u, s.v, s.cable_force, s.y, s.yd, s.step, s.force_sum, s.active, s.blown, s.diverged_at,
-            self.dropper_tension, self.end_force, self.segment, self.share, self.contact_force,
+            self.end_force, self.segment, self.share, self.contact_force,
             buffers["force"], buffers["x"], buffers["head"], buffers["frame"], buffers["uplift"]])
 
     def sample(self, state: BatchState, dt: float, steps_per_sample: int, buffers: dict) -> None:

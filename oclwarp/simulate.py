@@ -86,6 +86,7 @@ class SimulationResult:
     final_v_m_s: np.ndarray | None = None  # (B, n, 3) velocities (half step) at the end
     final_y_m: np.ndarray | None = None  # (B, 3) pantograph displacements at the end
     final_yd_m_s: np.ndarray | None = None  # (B, 3) their velocities (half step)
+    kernel: dict = field(default_factory=dict)  # how the engine ran: fused or not, and the fused layout
 
     def save(self, path) -> None:
         """npz: per-instance arrays with a leading axis of length B, dropped for a single run."""
@@ -207,7 +208,7 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
              rate_hz: float = 1000.0, pantograph: bool = True, damping: bool = True, record: dict | None = None,
              position_rate_hz: float = 50.0, newton_iters: int = 2, poison: tuple = (), shapes: dict | None = None,
              start_state=None, workers: int | None = None, starts: dict | None = None, fused: bool = True,
-             block_dim: int | None = None) -> SimulationResult:
+             block_dim: int | None = None, parts: int | None = None, spin: bool = False) -> SimulationResult:
     """Run a batch of scenarios (one instance each) on one model.
 
     record: {instance: True} to keep node positions of those instances at `position_rate_hz`.
@@ -215,7 +216,7 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
     shapes: cache {defects tuple: Shape} reused across calls; starts: cache {start_key: StaticStart}.
     workers: processes for the host preparation (default: all cores; 1 keeps it in-process).
     fused: one launch per output sample (kernels/fused.py) instead of three per step; the same
-    arithmetic. block_dim: threads per instance in the fused kernel (default: engine's choice)."""
+    arithmetic. block_dim, parts, spin: the fused kernel's layout (engine.ExplicitSolver)."""
     t_wall = time.perf_counter()
     scenarios = list(scenarios)
     if not scenarios:
@@ -280,7 +281,7 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
     state = BatchState.initial(bm, U0, y0)
     if start_state is not None:
         state.v.assign(wp.array(V0, dtype=bm.vec3, device=device))
-    solver = ExplicitSolver(bm, newton_iters, block_dim)
+    solver = ExplicitSolver(bm, newton_iters, block_dim, parts, spin)
 
     record = record or {}
     position_every = max(1, int(round(rate_hz / position_rate_hz))) if record else 0
@@ -316,7 +317,8 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
                            positions_t_s=np.asarray(out["position_t"]) if record else None,
                            final_u_m=state.u.numpy().astype(np.float64), final_v_m_s=state.v.numpy().astype(np.float64),
                            shapes=inst_shape, final_y_m=state.y.numpy().astype(np.float64),
-                           final_yd_m_s=state.yd.numpy().astype(np.float64))
+                           final_yd_m_s=state.yd.numpy().astype(np.float64),
+                           kernel={"fused": bool(fused), **(solver.layout if fused else {})})
     return res
 
 

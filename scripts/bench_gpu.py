@@ -28,7 +28,7 @@ def bytes_per_step(mesh, B, word):
     n, mc, md = mesh.n_nodes, mesh.n_cables, mesh.n_trusses
     v3 = 3 * word
     cables = mc * (2 * 2 * v3 + word + v3 + 2 * v3 + 2 * v3)  # u, v at both ends; l0; chord; f in/out; 2 end forces
-    droppers = md * (2 * 2 * v3 + 2 * word + v3 + 2 * v3)  # u, v at ends; l0, tension; chord; 2 end forces
+    droppers = md * (2 * 2 * v3 + word + v3 + 2 * v3)  # u, v at ends; l0; chord; 2 end forces
     ends = 2 * (mc + md) * v3  # the node update reads every end force once
     nodes = n * (2 * v3 + 2 * v3 + word)  # u, v in and out; inverse mass
     return B * (cables + droppers + ends + nodes)

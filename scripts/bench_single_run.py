@@ -1,11 +1,13 @@
-"""One run against real time: the three-launch step against the fused sample kernel.
+"""One run against real time: the three-launch step against the fused sample kernel's layouts.
 
     python scripts/bench_single_run.py --device cuda:0 --out docs/measurements/single_run.json
 
-en50318 at 320 km/h, one instance (B = 1, or --batches), float32 and float64; the fused kernel
-at several block sizes (threads per instance). Every configuration runs in this one process on
-the same device, so the ratios compare like with like; the contact forces of each are checked
-against the three-launch run of the same precision.
+en50318 at 320 km/h, one instance (or --batches), float32 and float64. Layouts of the fused
+kernel (kernels/fused.py): one block striding over elements and nodes; `parts` blocks joined by
+a thread-block cluster's barrier or by a spin barrier in global memory; owned (a thread per
+element and node, its constants in registers) where parts x block_dim covers them. Every
+configuration runs in this one process on the same device, so the ratios compare like with
+like; each one's contact force is checked against the three-launch run of its precision.
 """
 import argparse
 import json
@@ -20,37 +22,53 @@ import warp as wp  # noqa: E402
 from oclwarp.model import load_model  # noqa: E402
 from oclwarp.simulate import Scenario, simulate  # noqa: E402
 
+LAYOUTS = [  # (block_dim, parts, spin); None: the three-launch step; () : the engine's default
+    None, (), (1024, 1, False), (256, 8, False), (320, 8, False), (512, 8, False), (160, 16, False),
+    (256, 16, False), (256, 16, True), (160, 16, True), (320, 8, True),
+]
+
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--device", default="cuda:0")
-    ap.add_argument("--block-dims", type=int, nargs="+", default=[128, 256, 512, 1024])
     ap.add_argument("--batches", type=int, nargs="+", default=[1])
     ap.add_argument("--precisions", type=int, nargs="+", default=[32, 64])
     ap.add_argument("--out", default="single_run.json")
     a = ap.parse_args()
     m = load_model("en50318")
     rep = {"device": a.device, "name": wp.get_device(a.device).name, "rows": []}
-    shapes = {}
+    shapes, starts = {}, {}
+
+    def kw(layout):
+        if layout is None:
+            return {"fused": False}
+        if layout == ():
+            return {}
+        return dict(zip(("block_dim", "parts", "spin"), layout))
+
     for prec in a.precisions:  # compile every variant before timing
-        simulate(m, [Scenario(80.0)], device=a.device, duration_s=0.01, shapes=shapes, precision=prec, fused=False)
-        for bd in a.block_dims:
-            simulate(m, [Scenario(80.0)], device=a.device, duration_s=0.01, shapes=shapes, precision=prec,
-                     block_dim=bd)
+        for layout in LAYOUTS:
+            try:
+                simulate(m, [Scenario(80.0)], device=a.device, duration_s=0.01, shapes=shapes, precision=prec,
+                         **kw(layout))
+            except Exception as exc:
+                print(json.dumps({"compile": layout, "precision": prec, "error": str(exc)[:300]}), flush=True)
     for B in a.batches:
         for prec in a.precisions:
             sc = [Scenario(320 / 3.6)] * B
             base = None
-            for bd in [None] + a.block_dims:
-                r = simulate(m, sc, device=a.device, precision=prec, shapes=shapes, fused=bd is not None,
-                             block_dim=bd)
+            for layout in LAYOUTS:
+                try:
+                    r = simulate(m, sc, device=a.device, precision=prec, shapes=shapes, starts=starts, **kw(layout))
+                except Exception as exc:  # a layout this device cannot launch: say so, go on
+                    print(json.dumps({"B": B, "precision": prec, "layout": layout, "error": str(exc)}), flush=True)
+                    continue
                 f = r.runs[0].contact_force_N
                 base = f if base is None else base
-                simulated = r.runs[0].t_s[-1]
-                row = {"B": B, "precision": prec, "kernel": "three launches a step" if bd is None else "fused",
-                       "block_dim": bd, "steps": r.steps, "engine_wall_s": r.engine_wall_s, "wall_s": r.wall_s,
+                row = {"B": B, "precision": prec, "kernel": r.kernel, "steps": r.steps,
+                       "engine_wall_s": r.engine_wall_s, "wall_s": r.wall_s,
                        "us_per_step": 1e6 * r.engine_wall_s / r.steps,
-                       "realtime_factor": simulated / r.engine_wall_s,
+                       "realtime_factor": r.runs[0].t_s[-1] / r.engine_wall_s,
                        "runs_per_hour_engine": 3600 * B / r.engine_wall_s,
                        "max_force_diff_N": float(np.abs(f - base).max()), "std_N": r.runs[0].stats["std_N"]}
                 rep["rows"].append(row)

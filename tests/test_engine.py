@@ -152,8 +152,9 @@ def test_fused_sample_equals_three_launch_steps(cpu_blocks):
     shapes = {}
     sc = [Scenario(320 / 3.6, (Defect(2, 3, -0.005),)), Scenario(250 / 3.6)]
     steps = _short(m, sc, shapes=shapes, fused=False)
-    for block_dim in (1, 8):
+    for block_dim, owned in ((1, False), (8, False), (800, True)):  # 800 threads: one per element and node
         one = _short(m, sc, shapes=shapes, fused=True, block_dim=block_dim)
+        assert one.kernel["owned"] == owned
         for a, b in zip(steps.runs, one.runs):
             assert np.array_equal(a.contact_force_N, b.contact_force_N), block_dim
             assert np.array_equal(a.uplift_support_m, b.uplift_support_m), block_dim
