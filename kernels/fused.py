@@ -57,7 +57,8 @@ WP_TILE_SYNC();
 _CLUSTER_BARRIER = """
 #if defined(__CUDA_ARCH__) && (__CUDA_ARCH__ >= 900)
 // release/acquire: every block of the cluster sees the global writes made before it
-asm volatile("barrier.cluster.arrive.release.aligned;\n\tbarrier.cluster.wait.acquire.aligned;" ::: "memory");
+asm volatile("barrier.cluster.arrive.release.aligned;" ::: "memory");
+asm volatile("barrier.cluster.wait.acquire.aligned;" ::: "memory");
 #elif defined(__CUDA_ARCH__)
 __syncthreads();
 #else
@@ -94,6 +95,8 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, spin: bool 
     cable_end_forces, dropper_end_forces = k["cable_end_forces"], k["dropper_end_forces"]
     contact_load, leapfrog = k["contact_load"], k["leapfrog"]
     contact_point, pantograph_update, write_sample = p["contact_point"], p["pantograph_update"], p["write_sample"]
+    locate, penalty, pantograph_step, row_params = p["locate"], p["penalty"], p["pantograph_step"], p["row_params"]
+    params_t = p["params_t"]
     cluster = parts > 1 and not spin
 
     @wp.kernel(module="unique", launch_bounds=block_dim, enable_backward=False, cluster_dim=parts if cluster else 1)
@@ -215,6 +218,42 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, spin: bool 
                     cwi = cw_index[t]
                     un = u[b, t]
                     vn = v[b, t]
+            # the pantograph's thread keeps its state, and the wire element under the head, in registers
+            pv = params_t()
+            upl = zero
+            x0 = zero
+            vel = zero
+            yp = vec3()
+            ydp = vec3()
+            n = int(0)
+            fsum = zero
+            seg = int(-1)
+            xa = zero
+            xb = zero
+            na = int(0)
+            nb = int(0)
+            zeta_a = zero
+            zeta_b = zero
+            nc = cw_x.shape[0]
+            x_first = cw_x[0]
+            x_last = cw_x[nc - 1]
+            if t == nt - 1:
+                pv = row_params(params, b)
+                upl = uplift[b]
+                x0 = x_start[b]
+                vel = speed[b]
+                yp = vec3(y[b, 0], y[b, 1], y[b, 2])
+                ydp = vec3(yd[b, 0], yd[b, 1], yd[b, 2])
+                n = step[b]
+                fsum = force_sum[b]
+                seg = segment[b]
+                if seg >= 0:
+                    xa = cw_x[seg]
+                    xb = cw_x[seg + 1]
+                    na = cw_nodes[seg]
+                    nb = cw_nodes[seg + 1]
+                    zeta_a = cw_zeta[b, seg]
+                    zeta_b = cw_zeta[b, seg + 1]
         for s in range(n_steps):
             if wp.static(owned):
                 if kind == 1:
@@ -231,7 +270,30 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, spin: bool 
                     element_force(b, e, cable_nodes, cable_EA, cable_w, cable_l0, cable_chord, truss_nodes, truss_k,
                                   truss_w, truss_l0, truss_chord, u, v, beta, newton_iters, cable_force, cable_force,
                                   end_force)
-            if t == nt - 1:  # the last thread has the fewest elements: it carries the pantograph
+            if wp.static(owned):
+                if t == nt - 1:  # contact_point and pantograph_update on registers
+                    x = x0 + vel * (dt * dtype(n))
+                    xi = zero
+                    fc = zero
+                    if x <= x_first or x >= x_last:
+                        seg = -1
+                    else:
+                        if seg < 0 or x < xa or x >= xb:  # a new element: every 80 steps or so
+                            seg = locate(cw_x, x, seg)
+                            xa = cw_x[seg]
+                            xb = cw_x[seg + 1]
+                            na = cw_nodes[seg]
+                            nb = cw_nodes[seg + 1]
+                            zeta_a = cw_zeta[b, seg]
+                            zeta_b = cw_zeta[b, seg + 1]
+                        xi, fc = penalty(x, xa, xb, zeta_a + u[b, na][2], zeta_b + u[b, nb][2], yp[2], pv[9])
+                    segment[b] = seg
+                    share[b] = xi
+                    contact_force[b] = fc
+                    yp, ydp = pantograph_step(pv, upl, fc, dt, yp, ydp)
+                    fsum = fsum + fc
+                    n = n + 1
+            elif t == nt - 1:  # the last thread has the fewest elements: it carries the pantograph
                 x = x_start[b] + speed[b] * (dt * dtype(step[b]))
                 kseg, xi, fc = contact_point(cw_x, cw_nodes, cw_zeta, u, b, x, y[b, 2], params[b, 9], segment[b])
                 segment[b] = kseg
@@ -264,6 +326,16 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, spin: bool 
         if wp.static(owned):
             if kind == 1:
                 cable_force[b, t] = f
+            if t == nt - 1:
+                for q in range(3):
+                    y[b, q] = yp[q]
+                    yd[b, q] = ydp[q]
+                step[b] = n
+                force_sum[b] = fsum
+            if wp.static(spin):
+                spin_barrier(sync, b, parts)
+            else:
+                cluster_barrier()
         if t == 0:
             write_sample(b, n_steps, chunk, x_start, speed, dt, step, y, force_sum, support_nodes, u, blown, max_force,
                          active, force_out, x_out, head_out, frame_out, uplift_out, diverged_at)

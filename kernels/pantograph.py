@@ -21,18 +21,16 @@ def make(dtype):
     zero = dtype(0.0)
     one = dtype(1.0)
 
+    params_t = wp.types.vector(N_PARAMS, dtype)
+
     @wp.func
-    def contact_point(cw_x: wp.array(dtype=dtype), cw_nodes: wp.array(dtype=wp.int32),
-                      cw_zeta: wp.array2d(dtype=dtype), u: wp.array2d(dtype=vec3), b: int, x: dtype, y3: dtype,
-                      kc: dtype, hint: int):
-        """Contact-wire element under the head at x, its shape-function share and the penalty force.
+    def locate(cw_x: wp.array(dtype=dtype), x: dtype, hint: int):
+        """Contact-wire element lo with cw_x[lo] <= x < cw_x[lo + 1] (x inside the wire).
 
         hint: the element of the previous step (-1: none). The head moves millimetres a step, so
         walking from it takes one or two loads where a binary search takes eleven dependent ones,
         which bound the step of a single run."""
         nc = cw_x.shape[0]
-        if x <= cw_x[0] or x >= cw_x[nc - 1]:
-            return int(-1), zero, zero
         lo = hint
         if lo < 0 or lo > nc - 2:
             lo = int(0)  # binary search: cw_x[lo] <= x < cw_x[hi]
@@ -47,14 +45,51 @@ def make(dtype):
             lo -= 1
         while lo < nc - 2 and cw_x[lo + 1] <= x:
             lo += 1
-        hi = lo + 1
-        xi = (x - cw_x[lo]) / (cw_x[hi] - cw_x[lo])
-        z = (one - xi) * (cw_zeta[b, lo] + u[b, cw_nodes[lo]][2]) + xi * (cw_zeta[b, hi] + u[b, cw_nodes[hi]][2])
+        return lo
+
+    @wp.func
+    def penalty(x: dtype, xa: dtype, xb: dtype, za: dtype, zb: dtype, y3: dtype, kc: dtype):
+        """Share xi of the contact point between wire nodes a and b (heights za, zb) and the
+        unilateral penalty force of a head at y3."""
+        xi = (x - xa) / (xb - xa)
+        z = (one - xi) * za + xi * zb
         gap = z - y3
         fc = zero
-        if gap < zero:  # unilateral: the spring only pushes
+        if gap < zero:  # the spring only pushes
             fc = -kc * gap
+        return xi, fc
+
+    @wp.func
+    def contact_point(cw_x: wp.array(dtype=dtype), cw_nodes: wp.array(dtype=wp.int32),
+                      cw_zeta: wp.array2d(dtype=dtype), u: wp.array2d(dtype=vec3), b: int, x: dtype, y3: dtype,
+                      kc: dtype, hint: int):
+        """Contact-wire element under the head at x, its shape-function share and the penalty force."""
+        nc = cw_x.shape[0]
+        if x <= cw_x[0] or x >= cw_x[nc - 1]:
+            return int(-1), zero, zero
+        lo = locate(cw_x, x, hint)
+        hi = lo + 1
+        xi, fc = penalty(x, cw_x[lo], cw_x[hi], cw_zeta[b, lo] + u[b, cw_nodes[lo]][2],
+                         cw_zeta[b, hi] + u[b, cw_nodes[hi]][2], y3, kc)
         return lo, xi, fc
+
+    @wp.func
+    def pantograph_step(p: params_t, uplift: dtype, fc: dtype, dt: dtype, y: vec3, yd: vec3):
+        """One central-difference step of the three masses under contact force fc: new y, yd."""
+        s2 = p[4] * (y[1] - y[0]) + p[7] * (yd[1] - yd[0])  # upper-frame spring + damper
+        s3 = p[5] * (y[2] - y[1]) + p[8] * (yd[2] - yd[1])  # head suspension
+        a1 = (uplift - p[3] * y[0] - p[6] * yd[0] + s2) / p[0]
+        a2 = (s3 - s2) / p[1]
+        a3 = (-s3 - fc) / p[2]
+        v = vec3(yd[0] + dt * a1, yd[1] + dt * a2, yd[2] + dt * a3)
+        return vec3(y[0] + dt * v[0], y[1] + dt * v[1], y[2] + dt * v[2]), v
+
+    @wp.func
+    def row_params(params: wp.array2d(dtype=dtype), b: int):
+        p = params_t()
+        for k in range(N_PARAMS):
+            p[k] = params[b, k]
+        return p
 
     @wp.func
     def pantograph_update(b: int, params: wp.array2d(dtype=dtype), uplift: wp.array(dtype=dtype), fc: dtype,
@@ -62,32 +97,16 @@ def make(dtype):
                           step: wp.array(dtype=wp.int32), force_sum: wp.array(dtype=dtype),
                           y_out: wp.array2d(dtype=dtype), yd_out: wp.array2d(dtype=dtype),
                           step_out: wp.array(dtype=wp.int32), force_sum_out: wp.array(dtype=dtype)):
-        """One central-difference step of the three masses under contact force fc; returns the
-        new step count and head displacement."""
-        y1 = y[b, 0]
-        y2 = y[b, 1]
-        y3 = y[b, 2]
-        v1 = yd[b, 0]
-        v2 = yd[b, 1]
-        v3 = yd[b, 2]
-        s2 = params[b, 4] * (y2 - y1) + params[b, 7] * (v2 - v1)  # upper-frame spring + damper
-        s3 = params[b, 5] * (y3 - y2) + params[b, 8] * (v3 - v2)  # head suspension
-        a1 = (uplift[b] - params[b, 3] * y1 - params[b, 6] * v1 + s2) / params[b, 0]
-        a2 = (s3 - s2) / params[b, 1]
-        a3 = (-s3 - fc) / params[b, 2]
-        v1 = v1 + dt * a1
-        v2 = v2 + dt * a2
-        v3 = v3 + dt * a3
-        yd_out[b, 0] = v1
-        yd_out[b, 1] = v2
-        yd_out[b, 2] = v3
-        y_out[b, 0] = y1 + dt * v1
-        y_out[b, 1] = y2 + dt * v2
-        y_out[b, 2] = y3 + dt * v3
+        """`pantograph_step` on instance b's arrays; returns the new step count and head displacement."""
+        yn, vn = pantograph_step(row_params(params, b), uplift[b], fc, dt, vec3(y[b, 0], y[b, 1], y[b, 2]),
+                                 vec3(yd[b, 0], yd[b, 1], yd[b, 2]))
+        for k in range(3):
+            yd_out[b, k] = vn[k]
+            y_out[b, k] = yn[k]
         force_sum_out[b] = force_sum[b] + fc
         n1 = step[b] + 1
         step_out[b] = n1
-        return n1, y3 + dt * v3
+        return n1, yn[2]
 
     @wp.func
     def write_sample(b: int, steps_per_sample: int, chunk: int, x_start: wp.array(dtype=dtype),
@@ -204,5 +223,7 @@ def make(dtype):
         write_sample(b, steps_per_sample, chunk, x_start, speed, dt, step, y, force_sum, support_nodes, u, blown,
                      max_force, active, force_out, x_out, head_out, frame_out, uplift_out, diverged_at)
 
-    return dict(contact_point=contact_point, pantograph_update=pantograph_update, write_sample=write_sample,
+    return dict(params_t=params_t, locate=locate, penalty=penalty, contact_point=contact_point,
+                pantograph_step=pantograph_step, row_params=row_params, pantograph_update=pantograph_update,
+                write_sample=write_sample,
                 contact=contact, integrate_pantograph=integrate_pantograph, sample=sample)

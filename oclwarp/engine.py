@@ -195,19 +195,19 @@ class BatchState:
 
 
 STRIDED_BLOCK_DIM = 256  # threads per instance when an instance gets one block (many instances)
-CLUSTER_PARTS = 8  # blocks per instance when few instances leave SMs idle (portable cluster size)
+CLUSTER_PARTS = (8, 4, 2)  # blocks per instance to try, most first (8: the portable cluster size)
 
 
-def fused_layout(mesh: Mesh, B: int, sm_count: int) -> tuple[int, int]:
-    """(block_dim, parts) of the fused kernel on CUDA: while the batch leaves most SMs idle, a
-    cluster of blocks per instance with a thread for every element and node; else a block per
-    instance whose threads stride over them."""
+def fused_layout(mesh: Mesh, B: int, sm_count: int) -> tuple[int, int] | None:
+    """(block_dim, parts) of the fused kernel on CUDA while the batch leaves SMs idle: a cluster
+    of blocks per instance with a thread for every element and node. None when the batch
+    fills the GPU: then the three-launch step is as fast or faster (docs/performance.md)."""
     n = max(mesh.n_cables + mesh.n_trusses, mesh.n_nodes)
-    block = -(-n // CLUSTER_PARTS)
-    block = -(-block // 32) * 32
-    if B * CLUSTER_PARTS <= sm_count and block <= 1024:
-        return block, CLUSTER_PARTS
-    return STRIDED_BLOCK_DIM, 1
+    for parts in CLUSTER_PARTS:
+        block = 32 * math.ceil(n / (32 * parts))  # whole warps
+        if B * parts <= sm_count and block <= 1024:
+            return block, parts
+    return None
 
 
 class ExplicitSolver:
@@ -218,7 +218,8 @@ class ExplicitSolver:
     blocks per instance: the same arithmetic without the per-step launches that bound a single
     run. block_dim, parts: by default `fused_layout` on CUDA, one thread on the CPU (its blocks
     run their threads as fibers on one core). spin: join the parts by a barrier in global memory
-    instead of a cluster's (kept for measurement)."""
+    instead of a cluster's (kept for measurement). `fused_by_default`: where `advance` is the
+    faster of the two (measured: the CPU always; CUDA while `fused_layout` finds a cluster)."""
 
     def __init__(self, bm: BatchModel, newton_iters: int = 2, block_dim: int | None = None,
                  parts: int | None = None, spin: bool = False):
@@ -228,7 +229,9 @@ class ExplicitSolver:
         self.newton_iters = int(newton_iters)
         mesh = bm.mesh
         device = wp.get_device(bm.device)
-        auto_block, auto_parts = fused_layout(mesh, bm.B, device.sm_count) if device.is_cuda else (1, 1)
+        layout = fused_layout(mesh, bm.B, device.sm_count) if device.is_cuda else (1, 1)
+        self.fused_by_default = layout is not None
+        auto_block, auto_parts = layout or (STRIDED_BLOCK_DIM, 1)
         self.block_dim = int(block_dim or auto_block)
         self.parts = int(parts or (auto_parts if block_dim is None else 1))
         if not 1 <= self.block_dim <= 1024:

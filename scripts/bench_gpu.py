@@ -2,8 +2,9 @@
 
     python scripts/bench_gpu.py --device cuda:0 --out docs/measurements/bench_gpu.json
 
-For en50318 at 320 km/h, batch sizes 1 ... 4096 (float32; float64 to 1024), with the fused
-sample kernel (the default) and, at --compare-batches, the three-launch step beside it. The floor of the
+For en50318 at 320 km/h, batch sizes 1 ... 4096 (float32; float64 to 1024), with the engine's
+default kernel for each (the fused sample kernel in clusters while the batch leaves SMs idle, else
+the three-launch step) and, at --compare-batches, the other one beside it. The floor of the
 bytes a step must move is counted from the arrays each kernel reads and writes once per step
 (docs/performance.md derives it); achieved bandwidth = floor bytes x steps / engine time,
 against the device's measured copy bandwidth (a device-to-device copy of 1 GiB).
@@ -18,6 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import warp as wp  # noqa: E402
 
+from oclwarp.engine import fused_layout  # noqa: E402
 from oclwarp.mesh import build_mesh  # noqa: E402
 from oclwarp.model import load_model  # noqa: E402
 from oclwarp.simulate import Scenario, simulate  # noqa: E402
@@ -50,27 +52,27 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--device", default="cuda:0")
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 16, 64, 256, 1024, 4096])
-    ap.add_argument("--compare-batches", type=int, nargs="*", default=[1, 256, 4096],
-                    help="batch sizes also run with three launches a step (float32)")
-    ap.add_argument("--block-dim", type=int, default=None, help="threads per instance of the fused kernel")
+    ap.add_argument("--compare-batches", type=int, nargs="*", default=[1, 16, 256, 4096],
+                    help="batch sizes also run with the kernel that is not the default (float32)")
     ap.add_argument("--out", default="bench_gpu.json")
     a = ap.parse_args()
     m = load_model("en50318")
     mesh = build_mesh(m.catenary)
     rep = {"device": a.device, "name": wp.get_device(a.device).name, "copy_GB_s": copy_bandwidth(a.device) / 1e9,
            "nodes": mesh.n_nodes, "rows": []}
-    shapes = {}
+    shapes, starts = {}, {}
     for prec in (32, 64):  # compile
         for fused in (True, False):
-            simulate(m, [Scenario(80.0)], device=a.device, duration_s=0.01, shapes=shapes, precision=prec,
-                     fused=fused, block_dim=a.block_dim)
-    runs = [(prec, B, True) for prec in (32, 64) for B in a.batches if prec == 32 or B <= 1024]
-    runs += [(32, B, False) for B in a.compare_batches]
+            simulate(m, [Scenario(80.0)], device=a.device, duration_s=0.01, shapes=shapes, precision=prec, fused=fused)
+    sms = wp.get_device(a.device).sm_count
+    default = {B: fused_layout(mesh, B, sms) is not None for B in set(a.batches) | set(a.compare_batches)}
+    runs = [(prec, B, default[B]) for prec in (32, 64) for B in a.batches if prec == 32 or B <= 1024]
+    runs += [(32, B, not default[B]) for B in a.compare_batches]
     for prec, B, fused in runs:
-        r = simulate(m, [Scenario(320 / 3.6)] * B, device=a.device, precision=prec, shapes=shapes, fused=fused,
-                     block_dim=a.block_dim)
+        r = simulate(m, [Scenario(320 / 3.6)] * B, device=a.device, precision=prec, shapes=shapes, starts=starts,
+                     fused=fused)
         floor = bytes_per_step(mesh, B, prec // 8)
-        row = {"B": B, "precision": prec, "kernel": "fused" if fused else "three launches a step",
+        row = {"B": B, "precision": prec, "kernel": r.kernel, "default": fused == default[B],
                "steps": r.steps, "wall_s": r.wall_s, "engine_wall_s": r.engine_wall_s,
                "runs_per_hour": 3600 * B / r.wall_s, "runs_per_hour_engine": 3600 * B / r.engine_wall_s,
                "node_steps_per_s": mesh.n_nodes * r.steps * B / r.engine_wall_s,

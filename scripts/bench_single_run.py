@@ -23,8 +23,7 @@ from oclwarp.model import load_model  # noqa: E402
 from oclwarp.simulate import Scenario, simulate  # noqa: E402
 
 LAYOUTS = [  # (block_dim, parts, spin); None: the three-launch step; () : the engine's default
-    None, (), (1024, 1, False), (256, 8, False), (320, 8, False), (512, 8, False), (160, 16, False),
-    (256, 16, False), (256, 16, True), (160, 16, True), (320, 8, True),
+    None, (), (1024, 1, False), (640, 4, False), (160, 16, False), (256, 16, False), (320, 8, True), (160, 16, True),
 ]
 
 
