@@ -4,8 +4,8 @@ A single run is bound by latency, not by work: three launches a step cost more t
 arithmetic. Here `parts` thread blocks own one instance and loop over the sample's steps; their
 threads take the elements, then the nodes, with a barrier between the phases: the block's own
 when parts = 1, else the cluster's (CUDA thread-block clusters, sm_90 and later: the blocks of
-a cluster are resident together, so they may wait on each other) or, with `spin`, a barrier on
-counters in global memory. The arithmetic is the same `cable_end_forces`, `dropper_end_forces`,
+a cluster are resident together, so they may wait on each other; measured, a spin barrier on
+counters in global memory was slower, docs/performance.md). The arithmetic is the same `cable_end_forces`, `dropper_end_forces`,
 `leapfrog`, `contact_point`, `pantograph_update` and `write_sample` the three-launch step uses.
 
 `owned`: every thread has at most one element and one node (parts x block_dim covers both),
@@ -27,33 +27,6 @@ from . import ocl, pantograph
 
 MAX_INCIDENCE = 4  # end forces on one node that an owning thread keeps in registers
 
-_SPIN_BARRIER = """
-#if defined(__CUDA_ARCH__)
-__syncthreads();
-if (parts > 1) {
-    // the instance's blocks meet here: arrival count and generation at sync[2b], sync[2b+1]
-    if (threadIdx.x == 0) {
-        int* count = sync.data + 2 * b;
-        volatile int* gen = (volatile int*)(sync.data + 2 * b + 1);
-        int g0 = *gen;
-        __threadfence();
-        if (atomicAdd(count, 1) == parts - 1) {
-            *count = 0;
-            __threadfence();
-            atomicAdd((int*)gen, 1);
-        } else {
-            while (*gen == g0) { }
-        }
-        // acquire: this SM's L1 must not serve lines the other blocks have since written
-        asm volatile("fence.acq_rel.gpu;" ::: "memory");
-    }
-    __syncthreads();
-}
-#else
-WP_TILE_SYNC();
-#endif
-"""
-
 _CLUSTER_BARRIER = """
 #if defined(__CUDA_ARCH__) && (__CUDA_ARCH__ >= 900)
 // release/acquire: every block of the cluster sees the global writes made before it
@@ -67,13 +40,6 @@ WP_TILE_SYNC();
 """
 
 
-@wp.func_native(_SPIN_BARRIER)
-def spin_barrier(sync: wp.array(dtype=wp.int32), b: int, parts: int):
-    """__syncthreads, and a spin barrier over the instance's blocks, on CUDA; a fiber switch on
-    the CPU when blocks have several threads."""
-    ...
-
-
 @wp.func_native(_CLUSTER_BARRIER)
 def cluster_barrier():
     """The thread-block cluster's barrier on CUDA (the block's when clusters are of one); a fiber
@@ -82,10 +48,10 @@ def cluster_barrier():
 
 
 @functools.lru_cache(maxsize=None)
-def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, spin: bool = False):
+def make(dtype, block_dim: int, parts: int = 1, owned: bool = False):
     """block_dim: the launch's threads per block, a bound the CUDA compiler fits registers to
     (the kernel is large; unbounded, 1024 threads would ask for more registers than an SM has).
-    parts: blocks per instance, one cluster unless spin. owned: see the module's docstring."""
+    parts: blocks per instance, one cluster. owned: see the module's docstring."""
     k = ocl.make(dtype)
     p = pantograph.make(dtype)
     vec3 = k["vec3"]
@@ -95,17 +61,13 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, spin: bool 
     cable_end_forces, dropper_end_forces = k["cable_end_forces"], k["dropper_end_forces"]
     contact_load, leapfrog = k["contact_load"], k["leapfrog"]
     contact_point, pantograph_update, write_sample = p["contact_point"], p["pantograph_update"], p["write_sample"]
-    locate, penalty, pantograph_step, row_params = p["locate"], p["penalty"], p["pantograph_step"], p["row_params"]
-    params_t = p["params_t"]
-    cluster = parts > 1 and not spin
 
-    @wp.kernel(module="unique", launch_bounds=block_dim, enable_backward=False, cluster_dim=parts if cluster else 1)
+    @wp.kernel(module="unique", launch_bounds=block_dim, enable_backward=False, cluster_dim=parts)
     def advance_sample(
         n_steps: int,
         chunk: int,
         dt: dtype,
-        parts: int,  # thread blocks per instance
-        sync: wp.array(dtype=wp.int32),  # (2 B,) their barrier's counters
+        parts: int,  # thread blocks per instance: one cluster
         # the wire (see ocl.eval_elements and ocl.integrate_nodes)
         cable_nodes: wp.array2d(dtype=wp.int32),
         cable_EA: wp.array(dtype=dtype),
@@ -218,42 +180,6 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, spin: bool 
                     cwi = cw_index[t]
                     un = u[b, t]
                     vn = v[b, t]
-            # the pantograph's thread keeps its state, and the wire element under the head, in registers
-            pv = params_t()
-            upl = zero
-            x0 = zero
-            vel = zero
-            yp = vec3()
-            ydp = vec3()
-            n = int(0)
-            fsum = zero
-            seg = int(-1)
-            xa = zero
-            xb = zero
-            na = int(0)
-            nb = int(0)
-            zeta_a = zero
-            zeta_b = zero
-            nc = cw_x.shape[0]
-            x_first = cw_x[0]
-            x_last = cw_x[nc - 1]
-            if t == nt - 1:
-                pv = row_params(params, b)
-                upl = uplift[b]
-                x0 = x_start[b]
-                vel = speed[b]
-                yp = vec3(y[b, 0], y[b, 1], y[b, 2])
-                ydp = vec3(yd[b, 0], yd[b, 1], yd[b, 2])
-                n = step[b]
-                fsum = force_sum[b]
-                seg = segment[b]
-                if seg >= 0:
-                    xa = cw_x[seg]
-                    xb = cw_x[seg + 1]
-                    na = cw_nodes[seg]
-                    nb = cw_nodes[seg + 1]
-                    zeta_a = cw_zeta[b, seg]
-                    zeta_b = cw_zeta[b, seg + 1]
         for s in range(n_steps):
             if wp.static(owned):
                 if kind == 1:
@@ -270,40 +196,14 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, spin: bool 
                     element_force(b, e, cable_nodes, cable_EA, cable_w, cable_l0, cable_chord, truss_nodes, truss_k,
                                   truss_w, truss_l0, truss_chord, u, v, beta, newton_iters, cable_force, cable_force,
                                   end_force)
-            if wp.static(owned):
-                if t == nt - 1:  # contact_point and pantograph_update on registers
-                    x = x0 + vel * (dt * dtype(n))
-                    xi = zero
-                    fc = zero
-                    if x <= x_first or x >= x_last:
-                        seg = -1
-                    else:
-                        if seg < 0 or x < xa or x >= xb:  # a new element: every 80 steps or so
-                            seg = locate(cw_x, x, seg)
-                            xa = cw_x[seg]
-                            xb = cw_x[seg + 1]
-                            na = cw_nodes[seg]
-                            nb = cw_nodes[seg + 1]
-                            zeta_a = cw_zeta[b, seg]
-                            zeta_b = cw_zeta[b, seg + 1]
-                        xi, fc = penalty(x, xa, xb, zeta_a + u[b, na][2], zeta_b + u[b, nb][2], yp[2], pv[9])
-                    segment[b] = seg
-                    share[b] = xi
-                    contact_force[b] = fc
-                    yp, ydp = pantograph_step(pv, upl, fc, dt, yp, ydp)
-                    fsum = fsum + fc
-                    n = n + 1
-            elif t == nt - 1:  # the last thread has the fewest elements: it carries the pantograph
+            if t == nt - 1:  # the last thread has the fewest elements: it carries the pantograph
                 x = x_start[b] + speed[b] * (dt * dtype(step[b]))
                 kseg, xi, fc = contact_point(cw_x, cw_nodes, cw_zeta, u, b, x, y[b, 2], params[b, 9], segment[b])
                 segment[b] = kseg
                 share[b] = xi
                 contact_force[b] = fc
                 pantograph_update(b, params, uplift, fc, dt, y, yd, step, force_sum, y, yd, step, force_sum)
-            if wp.static(spin):
-                spin_barrier(sync, b, parts)
-            else:
-                cluster_barrier()
+            cluster_barrier()
             if wp.static(owned):
                 if own == 1:
                     F = gravity
@@ -319,23 +219,10 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, spin: bool 
                 for i in range(t, n_nodes, nt):
                     node_update(b, i, incidence_start, incidence, moving, cw_index, inv_mass, weight, alpha, dt,
                                 segment, share, contact_force, end_force, u, v, u, v, blown, max_displacement)
-            if wp.static(spin):
-                spin_barrier(sync, b, parts)
-            else:
-                cluster_barrier()
+            cluster_barrier()
         if wp.static(owned):
             if kind == 1:
                 cable_force[b, t] = f
-            if t == nt - 1:
-                for q in range(3):
-                    y[b, q] = yp[q]
-                    yd[b, q] = ydp[q]
-                step[b] = n
-                force_sum[b] = fsum
-            if wp.static(spin):
-                spin_barrier(sync, b, parts)
-            else:
-                cluster_barrier()
         if t == 0:
             write_sample(b, n_steps, chunk, x_start, speed, dt, step, y, force_sum, support_nodes, u, blown, max_force,
                          active, force_out, x_out, head_out, frame_out, uplift_out, diverged_at)

@@ -198,16 +198,27 @@ STRIDED_BLOCK_DIM = 256  # threads per instance when an instance gets one block 
 CLUSTER_PARTS = (8, 4, 2)  # blocks per instance to try, most first (8: the portable cluster size)
 
 
-def fused_layout(mesh: Mesh, B: int, sm_count: int) -> tuple[int, int] | None:
-    """(block_dim, parts) of the fused kernel on CUDA while the batch leaves SMs idle: a cluster
-    of blocks per instance with a thread for every element and node. None when the batch
-    fills the GPU: then the three-launch step is as fast or faster (docs/performance.md)."""
+def fused_layout(mesh: Mesh, B: int, device) -> tuple[int, int] | None:
+    """(block_dim, parts) of the fused kernel on a CUDA device with thread-block clusters
+    (sm_90 and later) while the batch leaves SMs idle: a cluster of blocks per instance with a
+    thread for every element and node. None when the batch fills the GPU (then the three-launch
+    step is as fast or faster, docs/performance.md) or the device has no clusters."""
+    device = wp.get_device(device)
+    if not device.is_cuda or device.arch < 90:
+        return None
     n = max(mesh.n_cables + mesh.n_trusses, mesh.n_nodes)
     for parts in CLUSTER_PARTS:
         block = 32 * math.ceil(n / (32 * parts))  # whole warps
-        if B * parts <= sm_count and block <= 1024:
+        if B * parts <= device.sm_count and block <= 1024:
             return block, parts
     return None
+
+
+def fused_by_default(mesh: Mesh, B: int, device) -> bool:
+    """Whether `ExplicitSolver.advance` is the faster way for this batch here (measured in
+    docs/performance.md): always on the CPU, on CUDA while `fused_layout` finds a cluster."""
+    device = wp.get_device(device)
+    return not device.is_cuda or fused_layout(mesh, B, device) is not None
 
 
 class ExplicitSolver:
@@ -217,37 +228,33 @@ class ExplicitSolver:
     of one output sample and closes it in a single launch (kernels/fused.py), `parts` thread
     blocks per instance: the same arithmetic without the per-step launches that bound a single
     run. block_dim, parts: by default `fused_layout` on CUDA, one thread on the CPU (its blocks
-    run their threads as fibers on one core). spin: join the parts by a barrier in global memory
-    instead of a cluster's (kept for measurement). `fused_by_default`: where `advance` is the
+    run their threads as fibers on one core). `fused_by_default`: where `advance` is the
     faster of the two (measured: the CPU always; CUDA while `fused_layout` finds a cluster)."""
 
     def __init__(self, bm: BatchModel, newton_iters: int = 2, block_dim: int | None = None,
-                 parts: int | None = None, spin: bool = False):
+                 parts: int | None = None):
         self.bm = bm
         self.k = ocl.make(bm.dtype)
         self.p = pk.make(bm.dtype)
         self.newton_iters = int(newton_iters)
         mesh = bm.mesh
         device = wp.get_device(bm.device)
-        layout = fused_layout(mesh, bm.B, device.sm_count) if device.is_cuda else (1, 1)
-        self.fused_by_default = layout is not None
+        self.fused_by_default = fused_by_default(mesh, bm.B, device)
+        layout = fused_layout(mesh, bm.B, device) if device.is_cuda else (1, 1)
         auto_block, auto_parts = layout or (STRIDED_BLOCK_DIM, 1)
         self.block_dim = int(block_dim or auto_block)
         self.parts = int(parts or (auto_parts if block_dim is None else 1))
         if not 1 <= self.block_dim <= 1024:
             raise ModelError(f"block_dim {self.block_dim} is out of range: allowed 1 .. 1024")
-        if not 1 <= self.parts <= (16 if device.is_cuda else 1):
+        clusters = device.is_cuda and device.arch >= 90  # the parts of an instance form one cluster
+        if not 1 <= self.parts <= (16 if clusters else 1):
             raise ModelError(f"parts (blocks per instance) {self.parts} is out of range: allowed 1 .. "
-                             f"{16 if device.is_cuda else 1} on {bm.device}")
-        if spin and self.parts > device.sm_count // bm.B:
-            raise ModelError(f"parts {self.parts} with a spin barrier needs {self.parts * bm.B} resident blocks: "
-                             f"allowed at most {device.sm_count // bm.B} per instance")
+                             f"{16 if clusters else 1} on {bm.device}")
         start, _ = _incidence(mesh)
         owned = (self.parts * self.block_dim >= max(mesh.n_cables + mesh.n_trusses, mesh.n_nodes)
                  and int(np.diff(start).max()) <= fused.MAX_INCIDENCE)
-        self.layout = dict(block_dim=self.block_dim, parts=self.parts, owned=owned, spin=bool(spin))
-        self.sync = wp.zeros(2 * bm.B, dtype=wp.int32, device=bm.device)
-        self.f = fused.make(bm.dtype, self.block_dim, self.parts, owned, bool(spin))
+        self.layout = dict(block_dim=self.block_dim, parts=self.parts, owned=owned)
+        self.f = fused.make(bm.dtype, self.block_dim, self.parts, owned)
         B, dev = bm.B, bm.device
         mesh = bm.mesh
         self.end_force = wp.zeros((B, 2 * (mesh.n_cables + mesh.n_trusses)), dtype=bm.vec3, device=dev)
@@ -291,7 +298,7 @@ class ExplicitSolver:
         s = state
         wp.launch_tiled(self.f["advance_sample"], dim=[bm.B * self.parts], block_dim=self.block_dim,
                         device=bm.device, inputs=[
-            int(n_steps), buffers["force"].shape[1], d(dt), self.parts, self.sync,
+            int(n_steps), buffers["force"].shape[1], d(dt), self.parts,
             a["cable_nodes"], a["cable_EA"], a["cable_w"], a["cable_l0"], a["cable_chord"],
             a["truss_nodes"], a["truss_k"], a["truss_w"], a["truss_l0"], a["truss_chord"],
             a["incidence_start"], a["incidence"], a["moving"], a["cw_index"], a["inv_mass"], a["weight"],

@@ -208,7 +208,7 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
              rate_hz: float = 1000.0, pantograph: bool = True, damping: bool = True, record: dict | None = None,
              position_rate_hz: float = 50.0, newton_iters: int = 2, poison: tuple = (), shapes: dict | None = None,
              start_state=None, workers: int | None = None, starts: dict | None = None, fused: bool | None = None,
-             block_dim: int | None = None, parts: int | None = None, spin: bool = False) -> SimulationResult:
+             block_dim: int | None = None, parts: int | None = None) -> SimulationResult:
     """Run a batch of scenarios (one instance each) on one model.
 
     record: {instance: True} to keep node positions of those instances at `position_rate_hz`.
@@ -216,7 +216,8 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
     shapes: cache {defects tuple: Shape} reused across calls; starts: cache {start_key: StaticStart}.
     workers: processes for the host preparation (default: all cores; 1 keeps it in-process).
     fused: one launch per output sample (kernels/fused.py) instead of three per step, the same
-    arithmetic; None: whichever the engine measured faster for this batch on this device. block_dim, parts, spin: the fused kernel's layout (engine.ExplicitSolver)."""
+    arithmetic; None: whichever the engine measured faster for this batch on this device.
+    block_dim, parts: the fused kernel's layout (engine.ExplicitSolver)."""
     t_wall = time.perf_counter()
     scenarios = list(scenarios)
     if not scenarios:
@@ -281,7 +282,7 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
     state = BatchState.initial(bm, U0, y0)
     if start_state is not None:
         state.v.assign(wp.array(V0, dtype=bm.vec3, device=device))
-    solver = ExplicitSolver(bm, newton_iters, block_dim, parts, spin)
+    solver = ExplicitSolver(bm, newton_iters, block_dim, parts)
     fused = solver.fused_by_default if fused is None else bool(fused)
 
     record = record or {}

@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import warp as wp  # noqa: E402
 
-from oclwarp.engine import fused_layout  # noqa: E402
+from oclwarp.engine import fused_by_default  # noqa: E402
 from oclwarp.mesh import build_mesh  # noqa: E402
 from oclwarp.model import load_model  # noqa: E402
 from oclwarp.simulate import Scenario, simulate  # noqa: E402
@@ -64,8 +64,7 @@ def main():
     for prec in (32, 64):  # compile
         for fused in (True, False):
             simulate(m, [Scenario(80.0)], device=a.device, duration_s=0.01, shapes=shapes, precision=prec, fused=fused)
-    sms = wp.get_device(a.device).sm_count
-    default = {B: fused_layout(mesh, B, sms) is not None for B in set(a.batches) | set(a.compare_batches)}
+    default = {B: fused_by_default(mesh, B, a.device) for B in set(a.batches) | set(a.compare_batches)}
     runs = [(prec, B, default[B]) for prec in (32, 64) for B in a.batches if prec == 32 or B <= 1024]
     runs += [(32, B, not default[B]) for B in a.compare_batches]
     for prec, B, fused in runs:

@@ -3,9 +3,9 @@
     python scripts/bench_single_run.py --device cuda:0 --out docs/measurements/single_run.json
 
 en50318 at 320 km/h, one instance (or --batches), float32 and float64. Layouts of the fused
-kernel (kernels/fused.py): one block striding over elements and nodes; `parts` blocks joined by
-a thread-block cluster's barrier or by a spin barrier in global memory; owned (a thread per
-element and node, its constants in registers) where parts x block_dim covers them. Every
+kernel (kernels/fused.py): one block striding over elements and nodes; `parts` blocks of one
+thread-block cluster; owned (a thread per element and node, its constants in registers) where
+parts x block_dim covers them. Every
 configuration runs in this one process on the same device, so the ratios compare like with
 like; each one's contact force is checked against the three-launch run of its precision.
 """
@@ -22,8 +22,8 @@ import warp as wp  # noqa: E402
 from oclwarp.model import load_model  # noqa: E402
 from oclwarp.simulate import Scenario, simulate  # noqa: E402
 
-LAYOUTS = [  # (block_dim, parts, spin); None: the three-launch step; () : the engine's default
-    None, (), (1024, 1, False), (640, 4, False), (160, 16, False), (256, 16, False), (320, 8, True), (160, 16, True),
+LAYOUTS = [  # (block_dim, parts); None: the three-launch step; (): the engine's default
+    None, (), (1024, 1), (256, 8), (640, 4), (160, 16), (256, 16),
 ]
 
 
@@ -43,7 +43,7 @@ def main():
             return {"fused": False}
         if layout == ():
             return {}
-        return dict(zip(("block_dim", "parts", "spin"), layout))
+        return dict(zip(("block_dim", "parts"), layout))
 
     for prec in a.precisions:  # compile every variant before timing
         for layout in LAYOUTS:

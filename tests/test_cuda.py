@@ -36,10 +36,9 @@ def test_cuda_fused_equals_three_launch_steps():
     sc = [Scenario(320 / 3.6, (Defect(2, 3, -0.005),)), Scenario(250 / 3.6)]
     kw = dict(device="cuda:0", duration_s=0.5, shapes=shapes)
     steps = simulate(m, sc, fused=False, **kw)
-    # strided and owned (a thread per element and node: 795 of them here), one block, clusters, spin
-    layouts = ((256, 1, False), (1024, 1, False), (64, 8, False), (128, 8, False), (64, 16, False), (128, 8, True))
-    for block_dim, parts, spin in layouts:
-        one = simulate(m, sc, fused=True, block_dim=block_dim, parts=parts, spin=spin, **kw)
+    # strided and owned (a thread per element and node: 795 of them here), one block and clusters
+    for block_dim, parts in ((256, 1), (1024, 1), (64, 8), (128, 8), (64, 16)):
+        one = simulate(m, sc, fused=True, block_dim=block_dim, parts=parts, **kw)
         assert one.kernel["owned"] == (block_dim * parts >= 795)
         for a, b in zip(steps.runs, one.runs):
             assert np.abs(a.contact_force_N - b.contact_force_N).max() < 1e-9 * a.contact_force_N.max()
