@@ -73,6 +73,9 @@ def test_simulate_json_and_npz(capsys, tmp_path):
     (["simulate", "--speed", "900", "--device", "cpu"], "speed"),
     (["simulate", "--speed", "300", "--device", "cpu", "--dt", "0.01"], "stability limit"),
     (["simulate", "--speed", "300", "--device", "gpu"], "--device"),
+    (["montecarlo", "--samples", "4", "--workers", "0", "--device", "cpu"], "--workers 0 is out of range"),
+    (["montecarlo", "--samples", "4", "--batch", "0", "--device", "cpu"], "--batch 0 is out of range"),
+    (["montecarlo", "--samples", "4", "--dz-mm", "uniform:-200:0", "--device", "cpu"], "allowed -100 .. 100 mm"),
 ])
 def test_simulate_bad_input(capsys, argv, needle):
     rc, stdout, err = run(capsys, *argv)
