@@ -5,8 +5,9 @@ arithmetic. Here `parts` thread blocks own one instance and loop over the sample
 threads take the elements, then the nodes, with a barrier between the phases: the block's own
 when parts = 1, else the cluster's (CUDA thread-block clusters, sm_90 and later: the blocks of
 a cluster are resident together, so they may wait on each other; measured, a spin barrier on
-counters in global memory was slower, docs/performance.md). The arithmetic is the same `cable_end_forces`, `dropper_end_forces`,
-`leapfrog`, `contact_point`, `pantograph_update` and `write_sample` the three-launch step uses.
+counters in global memory was slower, docs/performance.md). The arithmetic is the same
+`cable_end_forces`, `dropper_end_forces`, `leapfrog`, `contact_point`, `pantograph_update` and
+`write_sample` that the three-launch step uses.
 
 `owned`: every thread has at most one element and one node (parts x block_dim covers both),
 so it loads their topology and constants once, keeps the element's Newton warm start and its

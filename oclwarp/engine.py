@@ -256,7 +256,6 @@ class ExplicitSolver:
         self.layout = dict(block_dim=self.block_dim, parts=self.parts, owned=owned)
         self.f = fused.make(bm.dtype, self.block_dim, self.parts, owned)
         B, dev = bm.B, bm.device
-        mesh = bm.mesh
         self.end_force = wp.zeros((B, 2 * (mesh.n_cables + mesh.n_trusses)), dtype=bm.vec3, device=dev)
         self.segment = wp.full(B, -1, dtype=wp.int32, device=dev)
         self.share = wp.zeros(B, dtype=bm.dtype, device=dev)
