@@ -101,6 +101,7 @@ class BatchModel:
     uplift: np.ndarray | None = None
     params: np.ndarray | None = None
     cable_force0: np.ndarray | None = None  # (B, mc, 3) TCUD end forces: the element Newton's first start
+    max_incidence: int = 0  # the most end forces acting on one node
 
     @property
     def dtype(self):
@@ -163,6 +164,7 @@ class BatchModel:
             params=wp.array(bm.params, dtype=dt_, device=device),
         )
         bm.arrays = a
+        bm.max_incidence = int(np.diff(start).max())
         bm.cable_force0 = np.stack([s.cable_force for s in shapes])
         return bm
 
@@ -250,9 +252,8 @@ class ExplicitSolver:
         if not 1 <= self.parts <= (16 if clusters else 1):
             raise ModelError(f"parts (blocks per instance) {self.parts} is out of range: allowed 1 .. "
                              f"{16 if clusters else 1} on {bm.device}")
-        start, _ = _incidence(mesh)
         owned = (self.parts * self.block_dim >= max(mesh.n_cables + mesh.n_trusses, mesh.n_nodes)
-                 and int(np.diff(start).max()) <= fused.MAX_INCIDENCE)
+                 and bm.max_incidence <= fused.MAX_INCIDENCE)
         self.layout = dict(block_dim=self.block_dim, parts=self.parts, owned=owned)
         self.f = fused.make(bm.dtype, self.block_dim, self.parts, owned)
         B, dev = bm.B, bm.device

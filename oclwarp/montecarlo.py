@@ -8,12 +8,10 @@ atomically, so nothing is duplicated.
 """
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import io
 import json
 import logging
-import multiprocessing
 import os
 import sys
 import time
@@ -27,7 +25,7 @@ from .analysis.detector import DROPPER_INTERVAL_M, locate_defect
 from .io import atomic_savez, atomic_write_bytes, atomic_write_text
 from .model import Defect, Model, ModelError
 from .engine import pantograph_params
-from .simulate import Scenario, defect_key, run_plan, simulate, start_key, static_contact
+from .simulate import Scenario, defect_key, host_pool, run_plan, simulate, start_key, static_contact
 from .tcud import ShapeError, solve_shape
 
 log = logging.getLogger("oclwarp.montecarlo")
@@ -94,16 +92,22 @@ def grid_defects(model: Model, spans, droppers, dz_mm) -> list[tuple]:
     return [(Defect(s, d, z * 1e-3),) for s in spans for d in droppers for z in dz_mm]
 
 
+def peak_near(xs, fs, x_m: float, half_width_m: float = DROPPER_INTERVAL_M) -> tuple[float, float]:
+    """Largest force fs within half_width_m of x_m and the position xs where it is; (nan, nan)
+    where no sample lies that close."""
+    near = np.flatnonzero(np.abs(xs - x_m) <= half_width_m)
+    if not near.size:
+        return float("nan"), float("nan")
+    k = near[np.argmax(fs[near])]
+    return float(fs[k]), float(xs[k])
+
+
 def local_peak(x, force, rate_hz, defects, catenary) -> float:
     """Largest 20 Hz force within one dropper interval of any defective dropper (paper Fig. 12)."""
     t = np.arange(len(x)) / rate_hz
     _, xs, fs = analysis.filtered_at_stats_rate(t, x, force, rate_hz)
-    peaks = []
-    for d in defects:
-        xd = catenary.dropper_x(d.span, d.dropper)
-        sel = np.abs(xs - xd) <= DROPPER_INTERVAL_M
-        if sel.any():
-            peaks.append(float(fs[sel].max()))
+    peaks = [peak_near(xs, fs, catenary.dropper_x(d.span, d.dropper))[0] for d in defects]
+    peaks = [p for p in peaks if not np.isnan(p)]
     return max(peaks) if peaks else float("nan")
 
 
@@ -119,13 +123,8 @@ class HostPrep:
 
     def __init__(self, model: Model, mesh, x0: float, uplift_N: float, params, guess, workers: int):
         self.context = (model, mesh, x0, uplift_N, np.asarray(params, float), guess)
-        self.pool = None
         self.futures = {}
-        if workers > 1 and "fork" in multiprocessing.get_all_start_methods():
-            # fork: the children run NumPy/SciPy only and never touch the parent's CUDA context
-            self.pool = concurrent.futures.ProcessPoolExecutor(
-                max_workers=workers, mp_context=multiprocessing.get_context("fork"),
-                initializer=_init_worker, initargs=(self.context,))
+        self.pool = host_pool(workers, initializer=_init_worker, initargs=(self.context,))
 
     def submit(self, batch: int, keys) -> None:
         keys = list(dict.fromkeys(keys))

@@ -190,16 +190,25 @@ def _static_contact_job(job):
     return static_contact(*job)
 
 
+def host_pool(workers: int, **kwargs):
+    """A pool of `workers` processes for host preparation (TCUD shapes, static starts), or None
+    where one worker is asked for or fork is missing. fork: the children run NumPy/SciPy only
+    and never touch the parent's CUDA context, and unlike spawn it needs no __main__ guard in
+    the user's script."""
+    if workers <= 1 or "fork" not in multiprocessing.get_all_start_methods():
+        return None
+    return concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"),
+                                                  **kwargs)
+
+
 def _map(fn, items, workers):
-    """Host preparation (TCUD, static starts) over processes: each item is independent."""
+    """fn over independent items, in a `host_pool` where there are enough of them."""
     items = list(items)
     workers = min(workers or os.cpu_count() or 1, len(items))
-    if workers <= 1 or len(items) < 4 or "fork" not in multiprocessing.get_all_start_methods():
+    pool = host_pool(workers) if len(items) >= 4 else None
+    if pool is None:
         return [fn(x) for x in items]
-    # fork: the children run NumPy/SciPy only and never touch the parent's CUDA context, and
-    # unlike spawn it needs no __main__ guard in the user's script
-    ctx = multiprocessing.get_context("fork")
-    with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    with pool:
         return list(pool.map(fn, items, chunksize=max(1, len(items) // (4 * workers))))
 
 

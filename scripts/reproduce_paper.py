@@ -21,6 +21,7 @@ from oclwarp.analysis.detector import DROPPER_INTERVAL_M  # noqa: E402
 from oclwarp.analysis.psd import find_peaks, welch_psd  # noqa: E402
 from oclwarp.analysis.spwvd import spwvd  # noqa: E402
 from oclwarp.model import Defect, load_model  # noqa: E402
+from oclwarp.montecarlo import peak_near  # noqa: E402
 from oclwarp.tcud import solve_shape  # noqa: E402
 
 SPAN = 10
@@ -46,18 +47,16 @@ def findings(z, catenary):
         _, xs, fs = filt[b]
         sel = (xs >= x0) & (xs <= x1)
         d, dz = int(z["dropper"][b]), float(z["dz_mm"][b])
-        xd = catenary.dropper_x(SPAN, d) if d else np.nan
-        near = np.abs(xs - xd) <= DROPPER_INTERVAL_M if d else np.zeros_like(xs, bool)
-        k = np.argmax(np.where(near, fs, -np.inf)) if d else 0
-        rows.append({"dropper": d, "dz_mm": dz, "std_N": float(fs[sel].std()),
-                     "local_peak_N": float(fs[near].max()) if d else None,
-                     "peak_offset_m": float(xs[k] - xd) if d else None})
+        row = {"dropper": d, "dz_mm": dz, "std_N": float(fs[sel].std()), "local_peak_N": None, "peak_offset_m": None}
+        if d:
+            xd = catenary.dropper_x(SPAN, d)
+            peak, at = peak_near(xs, fs, xd)
+            row.update(local_peak_N=peak, peak_offset_m=at - xd)
+        rows.append(row)
     healthy = rows[0]
     _, xs0, fs0 = filt[0]
     for r in rows[1:]:
-        xd = catenary.dropper_x(SPAN, r["dropper"])
-        near = np.abs(xs0 - xd) <= DROPPER_INTERVAL_M
-        r["healthy_local_peak_N"] = float(fs0[near].max())
+        r["healthy_local_peak_N"] = peak_near(xs0, fs0, catenary.dropper_x(SPAN, r["dropper"]))[0]
         r["peak_rise_N"] = r["local_peak_N"] - r["healthy_local_peak_N"]
     sag = [r for r in rows[1:] if r["dz_mm"] < 0]
     by = {(r["dropper"], r["dz_mm"]): r for r in rows[1:]}
