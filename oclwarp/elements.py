@@ -64,9 +64,10 @@ def _cable_terms(f, l0, w) -> _CableTerms:
     return _CableTerms(f1, f2, f3, s, Ti, f6, Tj, Ti_m, Tj_p, S, Gw)
 
 
-def cable_lengths(f, l0, EA, w):
-    """Relative nodal distances l = x_J - x_I of catenary elements under end force f (Eq. 1)."""
-    t = _cable_terms(f, l0, w)
+def cable_lengths(f, l0, EA, w, t=None):
+    """Relative nodal distances l = x_J - x_I of catenary elements under end force f (Eq. 1).
+    t: the `_cable_terms` of f where the caller has them."""
+    t = _cable_terms(f, l0, w) if t is None else t
     e = l0 / EA
     lx = -t.f1 * (e + t.Gw)
     ly = -t.f2 * (e + t.Gw)
@@ -74,9 +75,9 @@ def cable_lengths(f, l0, EA, w):
     return np.stack([lx, ly, lz], axis=-1)
 
 
-def cable_flexibility(f, l0, EA, w):
+def cable_flexibility(f, l0, EA, w, t=None):
     """F = dl/df (Eq. 2, 3x3 per element, symmetric) and dl/dl0 (3 per element)."""
-    t = _cable_terms(f, l0, w)
+    t = _cable_terms(f, l0, w) if t is None else t
     f1, f2, f3, s, Tj, S = t.f1, t.f2, t.f3, t.s, t.Tj, t.S
     e = l0 / EA
     P = l0 * ((2.0 * f3 - s) + f3 * (s - 2.0 * f3) / S - Tj) / ((Tj * t.Tj_p) * (t.Ti * t.Ti_m))  # (dG/df1)/(w f1)
@@ -111,9 +112,10 @@ def cable_forces(l, l0, EA, w, f_guess=None, rtol=1e-10, max_iter=50):
     l = np.asarray(l, dtype=float)
     f = cable_straight_guess(l, l0, EA, w) if f_guess is None else np.array(f_guess, dtype=float)
     for it in range(max_iter):
-        r = cable_lengths(f, l0, EA, w) - l
-        F, _ = cable_flexibility(f, l0, EA, w)
-        df = -np.linalg.solve(F, r[..., None])[..., 0]
+        t = _cable_terms(f, l0, w)
+        r = cable_lengths(f, l0, EA, w, t) - l
+        F, _ = cable_flexibility(f, l0, EA, w, t)
+        df = -sym3_solve(F, r)
         # keep the Newton step from flipping the tension (cables cannot push)
         step = np.linalg.norm(df, axis=-1)
         T = np.linalg.norm(f, axis=-1)
@@ -123,6 +125,19 @@ def cable_forces(l, l0, EA, w, f_guess=None, rtol=1e-10, max_iter=50):
             return f, it + 1
     bad = int(np.argmax(step / T))
     raise ArithmeticError(f"cable element {bad} did not converge in {max_iter} Newton iterations")
+
+
+def sym3_solve(F, r):
+    """F^-1 r for symmetric 3x3 blocks F (..., 3, 3) by cofactors, as kernels/ocl.py does
+    (F is definite: no pivoting; a tenth of numpy's batched LU)."""
+    F00, F11, F22 = F[..., 0, 0], F[..., 1, 1], F[..., 2, 2]
+    F01, F02, F12 = F[..., 0, 1], F[..., 0, 2], F[..., 1, 2]
+    C00, C01, C02 = F11 * F22 - F12 * F12, F02 * F12 - F01 * F22, F01 * F12 - F02 * F11
+    C11, C12, C22 = F00 * F22 - F02 * F02, F01 * F02 - F00 * F12, F00 * F11 - F01 * F01
+    det = F00 * C00 + F01 * C01 + F02 * C02
+    r0, r1, r2 = r[..., 0], r[..., 1], r[..., 2]
+    return np.stack([C00 * r0 + C01 * r1 + C02 * r2, C01 * r0 + C11 * r1 + C12 * r2,
+                     C02 * r0 + C12 * r1 + C22 * r2], axis=-1) / det[..., None]
 
 
 def cable_stiffness(f, l0, EA, w):

@@ -28,8 +28,8 @@ from .model import Defect, Model, ModelError
 from .pool import host_pool
 from .results import Scenario, defect_key, run_plan
 from .simulate import simulate
-from .statics import start_key, static_contact
-from .tcud import ShapeError, solve_shape
+from .statics import contact_wire_point_load, start_key, static_contact, stiffness_lu
+from .tcud import HealthyLine, ShapeError, solve_shape
 
 log = logging.getLogger("oclwarp.montecarlo")
 
@@ -124,14 +124,14 @@ class HostPrep:
     """TCUD shape and static start of every sample, solved ahead of the GPU in worker processes.
 
     Each batch is submitted while an earlier one runs on the GPU, so the host's work hides
-    behind the engine's. The shape starts from the design geometry, not warm from the healthy
-    shape: measured, the warm start needs 3-17 Newton iterations against a steady 6 from the
-    design (the defect's kink is far from the healthy solution). The static start is warm from
-    the healthy line's (statics.static_contact: the defects lie spans away from the start).
+    behind the engine's. A sample's shape is a correction of the healthy line's with the healthy
+    Jacobian factorised once per worker (`tcud.HealthyLine`), and its static start one of the
+    healthy start's with that start's factorised stiffness (`statics.static_contact(lu=)`): the
+    defects lie in the analysis section, spans away from the start.
     workers <= 1: everything in this process, when asked for."""
 
-    def __init__(self, model: Model, mesh, x0: float, set_force_N: float, guess, workers: int):
-        self.context = (model, mesh, x0, set_force_N, guess)
+    def __init__(self, model: Model, healthy, x0: float, set_force_N: float, guess, workers: int):
+        self.context = (model, healthy, x0, set_force_N, guess)
         self.submitted = {}  # batch -> its defect keys
         self.futures = {}  # batch -> their futures (in a pool only)
         self.pool = host_pool(workers, initializer=_init_worker, initargs=(self.context,))
@@ -149,7 +149,7 @@ class HostPrep:
             out = [_prepare_job(key) for key in keys]
         else:
             out = [f.result() for f in self.futures.pop(batch)]
-        mesh = self.context[1]
+        mesh = self.context[1].mesh
         for r in out:
             if r.shape is not None:
                 r.shape.mesh = mesh  # the workers send the shape without the mesh they share
@@ -164,7 +164,14 @@ _WORKER = {}
 
 
 def _init_worker(context):
-    _WORKER["context"] = context
+    """Factorise the healthy line's TCUD Jacobian and its start's stiffness once per process
+    (SuperLU objects do not pickle, and the factorisations are a few of a sample's cost)."""
+    if _WORKER.get("context") is context:
+        return
+    model, healthy, x0, set_force_N, guess = context
+    load = contact_wire_point_load(healthy.mesh, x0, guess.contact_force_N)
+    _WORKER.update(context=context, healthy=HealthyLine(healthy),
+                   static_lu=stiffness_lu(healthy, guess.U, healthy.cable_force, load))
 
 
 @dataclass
@@ -179,15 +186,15 @@ class Prepared:
 
 
 def _prepare_job(key) -> Prepared:
-    model, mesh, x0, set_force_N, guess = _WORKER["context"]
+    model, healthy, x0, set_force_N, guess = _WORKER["context"]
     t0 = time.perf_counter()
     try:
-        shape = solve_shape(model, key, mesh=mesh)
+        shape = solve_shape(model, key, mesh=healthy.mesh, healthy=_WORKER["healthy"])
     except (ShapeError, ModelError) as exc:
         return Prepared(None, None, str(exc), time.perf_counter() - t0, 0.0)
     t1 = time.perf_counter()
     try:
-        start = static_contact(shape, x0, set_force_N, model.pantograph, guess)
+        start = static_contact(shape, x0, set_force_N, model.pantograph, guess, lu=_WORKER["static_lu"])
     except (ShapeError, ModelError) as exc:
         return Prepared(None, None, f"static start: {exc}", t1 - t0, time.perf_counter() - t1)
     # the parent holds the mesh: do not send it back with every shape
@@ -270,7 +277,7 @@ def run_study(model: Model, defect_sets: list, out: str | Path, *, speed_m_s: fl
     bar = Progress(len(defect_sets), sum(min(batch, len(defect_sets) - k * batch) for k in done_batches)) \
         if progress else None
     workers = max(1, (os.cpu_count() or 2) - 1) if workers is None else workers  # one core drives the GPU
-    prep = HostPrep(model, healthy.mesh, x0, set_force_N, healthy_start, workers)
+    prep = HostPrep(model, healthy, x0, set_force_N, healthy_start, workers)
     batch_idx = {k: list(range(k * batch, min(len(defect_sets), (k + 1) * batch))) for k in todo}
     timing = {"tcud_s": 0.0, "static_s": 0.0, "shapes": 0, "wait_s": 0.0, "engine_s": 0.0, "gpu_call_s": 0.0}
     ran = 0

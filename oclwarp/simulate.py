@@ -24,7 +24,7 @@ from .model import Model, ModelError
 from .pool import map_in_pool
 from .results import Run, Scenario, SimulationResult, defect_key, run_plan
 from .statics import StaticStart, start_key, static_contact
-from .tcud import solve_shape
+from .tcud import HealthyLine, solve_shape
 
 __all__ = ["Scenario", "Run", "SimulationResult", "EngineOptions", "simulate", "default_device"]
 
@@ -49,11 +49,20 @@ class _Starts:
 
 
 def _shapes(model: Model, mesh: Mesh, scenarios, cache: dict, workers) -> list:
-    """The TCUD shape of every instance, solving each distinct defect set once (in `cache`)."""
+    """The TCUD shape of every instance, solving each distinct defect set once (in `cache`);
+    several lines with defects as corrections of the healthy one (`tcud.HealthyLine`)."""
     keys = [defect_key(s.defects) for s in scenarios]
     todo = list(dict.fromkeys(k for k in keys if k not in cache))
-    cache.update(zip(todo, map_in_pool(functools.partial(solve_shape, model, mesh=mesh), todo, workers)))
+    if () not in cache and (() in todo or len(todo) >= HEALTHY_FIRST):
+        cache[()] = solve_shape(model, mesh=mesh)
+        todo = [k for k in todo if k != ()]
+    healthy = HealthyLine(cache[()]) if () in cache and todo else None
+    cache.update(zip(todo, map_in_pool(functools.partial(solve_shape, model, mesh=mesh, healthy=healthy), todo,
+                                       workers)))
     return [cache[k] for k in keys]
+
+
+HEALTHY_FIRST = 3  # lines with defects from which the healthy line is solved first, to correct it
 
 
 def _static_contact_job(job) -> StaticStart:

@@ -19,15 +19,20 @@ from .results import defect_key
 from .tcud import Shape, ShapeError
 
 
-def static_equilibrium(shape: Shape, load: np.ndarray | None = None, *, tol_N=1e-7, max_iter=60, start=None):
+def static_equilibrium(shape: Shape, load: np.ndarray | None = None, *, tol_N=1e-7, max_iter=60, start=None,
+                       lu=None):
     """Positions under the dead load plus `load` (n, 3), starting at the TCUD configuration or at
-    `start` = (U, cable forces) of a nearby solution."""
+    `start` = (U, cable forces) of a nearby solution.
+
+    lu: the factorised stiffness of a nearby solution (`stiffness_lu`): chord iterations with
+    it, the stiffness factorised anew only where they contract slowly; else full Newton."""
     mesh = shape.mesh
     dofs = mesh.free_dofs
     U = np.zeros_like(shape.X) if start is None else start[0].copy()
     f = shape.cable_force if start is None else start[1]
+    chord, r_last = lu is not None, np.inf
     for it in range(max_iter + 1):
-        b = assemble(mesh, shape.X, shape.cable_l0, shape.dropper_l0, f, U=U, extra_load=load)
+        b = assemble(mesh, shape.X, shape.cable_l0, shape.dropper_l0, f, U=U, extra_load=load, jacobian=not chord)
         f = b.cable_force
         R = b.residual.ravel()[dofs]
         r = float(np.abs(R).max())
@@ -35,8 +40,12 @@ def static_equilibrium(shape: Shape, load: np.ndarray | None = None, *, tol_N=1e
             return shape.X + U, b
         if it == max_iter:
             break
-        K = b.K_G[dofs][:, dofs].tocsc()
-        dx = spla.splu(K).solve(-R)
+        if not chord:
+            lu = spla.splu(b.K_G[dofs][:, dofs].tocsc())
+        elif r > 0.25 * r_last:  # contracting slowly: the nearby stiffness is too far off
+            lu = stiffness_lu(shape, U, f, load)
+        r_last = r
+        dx = lu.solve(-R)
         # a dropper switching between slack and taut makes the step overshoot: cap it
         cap = 0.05
         big = np.abs(dx).max()
@@ -44,6 +53,13 @@ def static_equilibrium(shape: Shape, load: np.ndarray | None = None, *, tol_N=1e
         Uf[dofs] += dx * (min(1.0, cap / big) if big > 0 else 1.0)
         U = Uf.reshape(-1, 3)
     raise ShapeError(f"static solve did not converge in {max_iter} iterations (residual {r:.3e} N)")
+
+
+def stiffness_lu(shape: Shape, U, cable_force, load=None):
+    """Factorised tangent stiffness of the free coordinates at displacements U."""
+    mesh = shape.mesh
+    b = assemble(mesh, shape.X, shape.cable_l0, shape.dropper_l0, cable_force, U=U, extra_load=load)
+    return spla.splu(b.K_G[mesh.free_dofs][:, mesh.free_dofs].tocsc())
 
 
 def contact_wire_point_load(mesh, x_m: float, force_N: float) -> np.ndarray:
@@ -105,7 +121,7 @@ class StaticStart:
     dz_dF: float = float("nan")  # of the wire height under the head, m/N
 
 
-def static_contact(shape, x0, F0, pantograph: Pantograph, guess: StaticStart | None = None) -> StaticStart:
+def static_contact(shape, x0, F0, pantograph: Pantograph, guess: StaticStart | None = None, lu=None) -> StaticStart:
     """Static start of one instance: wire and pantograph at rest in contact at x0 under set force F0.
 
     With the frame spring at rest at the static contact (`Pantograph.frame_spring_rest`, the
@@ -118,7 +134,8 @@ def static_contact(shape, x0, F0, pantograph: Pantograph, guess: StaticStart | N
     guess: the start of a line that differs from this one only spans away from x0 (the
     healthy line, for a defect in the analysis section). Its displacements start the solve
     (three Newton iterations instead of ten), and for the design-height rest its secant carries
-    the solve at its force to this line's, a fraction of a newton away.
+    the solve at its force to this line's, a fraction of a newton away. lu: the guess's
+    factorised stiffness (`stiffness_lu`), for chord iterations (`static_equilibrium`).
     Depends on this instance (and the guess) only, so a batch equals its single runs."""
     mesh = shape.mesh
     cw = mesh.contact_wire_nodes
@@ -130,7 +147,8 @@ def static_contact(shape, x0, F0, pantograph: Pantograph, guess: StaticStart | N
     comp = 1.0 / kc + 1.0 / k3 + 1.0 / k2
 
     def wire(F, start=None):
-        X, b = static_equilibrium(shape, contact_wire_point_load(mesh, x0, F), start=start)
+        X, b = static_equilibrium(shape, contact_wire_point_load(mesh, x0, F), start=start,
+                                  lu=lu if start is not None else None)
         return X - shape.X, float(np.interp(x0, xs, X[cw, 2])) - H, b.cable_force
 
     def pantograph_at(z, Fc):

@@ -72,11 +72,19 @@ def _design_targets(mesh: Mesh, defects) -> np.ndarray:
         node = mesh.dropper_nodes[mesh.dropper_element(d.span, d.dropper), 0]
         X[node, 2] += d.dz_m
     if defects:  # restart the stiff steady arms from the loads the defects put on them
-        reg = mesh.support_node
-        pull, lift = registration_load(c, X, mesh.status, mesh.contact_wire_nodes, reg, mesh.clamp_mass)
-        hinges = mesh.cable_nodes[mesh.support_arm, 0]
-        X[hinges, 2] = X[reg, 2] + c.steady_arm.length_m * lift / pull
+        X[_hinges(mesh), 2] = _hinge_height(mesh, X)
     return X
+
+
+def _hinges(mesh: Mesh):
+    return mesh.cable_nodes[mesh.support_arm, 0]
+
+
+def _hinge_height(mesh: Mesh, X):
+    """Steady-arm hinge heights that balance the registration loads of targets X."""
+    c, reg = mesh.catenary, mesh.support_node
+    pull, lift = registration_load(c, X, mesh.status, mesh.contact_wire_nodes, reg, mesh.clamp_mass)
+    return X[reg, 2] + c.steady_arm.length_m * lift / pull
 
 
 def _initial_lengths(mesh: Mesh, X):
@@ -86,13 +94,149 @@ def _initial_lengths(mesh: Mesh, X):
     return cable_l0, dropper_l0
 
 
+def _unknowns(mesh: Mesh):
+    """Equation rows (FREE and PRESCRIBED coordinates) and coordinate unknowns (FREE and HINGE)."""
+    st = mesh.status.ravel()
+    return np.flatnonzero((st == FREE) | (st == PRESCRIBED)), np.flatnonzero((st == FREE) | (st == HINGE))
+
+
+def _jacobian(b, rows, xcols, nT):
+    blocks = [[b.K_G[rows][:, xcols], b.K_L[rows]]]
+    if nT:
+        blocks.append([b.dT_dX[:, xcols], b.dT_dl0])
+    return sp.bmat(blocks, format="csc")
+
+
+class HealthyLine:
+    """The healthy line's TCUD solution with its Jacobian factorised: the shape of a line with
+    local defects is a correction of it (`solve_shape(..., healthy=)`). Pickles without the
+    factorisation (SuperLU does not pickle); each process factorises on first use."""
+
+    def __init__(self, shape: Shape):
+        if shape.defects:
+            raise ValueError("HealthyLine needs the shape of the line without defects")
+        self.shape = shape
+        self._lu = None
+
+    def __getstate__(self):
+        return {"shape": self.shape, "_lu": None}
+
+    @property
+    def lu(self):
+        """SuperLU of the TCUD Jacobian at the healthy solution."""
+        if self._lu is None:
+            mesh, h = self.shape.mesh, self.shape
+            rows, xcols = _unknowns(mesh)
+            X = _design_targets(mesh, ())
+            b = assemble(mesh, X, h.cable_l0, h.dropper_l0, h.cable_force, U=h.X - X, bilateral=True)
+            self._lu = spla.splu(_jacobian(b, rows, xcols, len(mesh.tension_value)))
+        return self._lu
+
+
+ARM_TURN_REFACTOR_M = 1e-3  # hinge move beyond which the correction starts from a fresh Jacobian
+
+
+def _correct(healthy: HealthyLine, mesh: Mesh, X, tol_N: float, max_iter: int, max_factorisations: int = 3):
+    """Chord (modified) Newton from the healthy solution with its factorised Jacobian.
+
+    A local defect moves the solution little, so the healthy Jacobian contracts the residual
+    by a steady factor each iteration; an iteration costs a residual and two triangular solves
+    instead of an assembly, a Jacobian and a factorisation (a tenth). Where it contracts slowly
+    (a defect beside a stiff steady arm changes the arm's stiffness), the Jacobian is
+    factorised anew at the current iterate, at most `max_factorisations` times; None if that
+    does not converge (the full Newton from the design then runs)."""
+    h = healthy.shape
+    rows, xcols = _unknowns(mesh)
+    nx, mc, nT = xcols.size, mesh.n_cables, len(mesh.tension_value)
+    U0 = np.zeros_like(X)
+    moves = (mesh.status == FREE) | (mesh.status == HINGE)
+    U0[moves] = h.X[moves] - X[moves]
+    U0[:, 2] += _defect_hat(mesh, X, h.X)
+    # a defect beside a support turns its steady arm: move the hinge by what the loads predict
+    hinges = _hinges(mesh)
+    turn = _hinge_height(mesh, X) - _hinge_height(mesh, _design_targets(mesh, ()))
+    U0[hinges, 2] += turn
+
+    def split(x):
+        Uf = U0.ravel().copy()
+        Uf[xcols] = x[:nx]
+        return Uf.reshape(-1, 3), x[nx:nx + mc], x[nx + mc:]
+
+    def balance(x, f, jacobian=False):
+        U, cable_l0, dropper_l0 = split(x)
+        try:
+            b = assemble(mesh, X, cable_l0, dropper_l0, f, U=U, bilateral=True, jacobian=jacobian)
+        except ArithmeticError:
+            return None, np.inf, None
+        R = _residual(mesh, b, rows)
+        return b, float(np.abs(R).max()), R
+
+    # ... and keep each arm's strain, or the stiff arm takes the hinge's move as a stretch
+    arm = mesh.support_arm
+    chord = lambda P: np.linalg.norm(P[mesh.cable_nodes[arm, 1]] - P[mesh.cable_nodes[arm, 0]], axis=1)
+    cable_l0 = h.cable_l0.copy()
+    cable_l0[arm] *= chord(X + U0) / chord(h.X)
+    x = np.concatenate([U0.ravel()[xcols], cable_l0, h.dropper_l0])
+    b, r, R = balance(x, h.cable_force)
+    lu, factorisations, history = healthy.lu, 0, [r]
+    if np.abs(turn).max() > ARM_TURN_REFACTOR_M:  # the turned arm's stiffness is far from the healthy one's
+        factorisations += 1
+        lu = spla.splu(_jacobian(balance(x, h.cable_force, jacobian=True)[0], rows, xcols, nT))
+    for it in range(max_iter):
+        if r <= tol_N:
+            return (*split(x), b, history)
+        delta = lu.solve(-R)
+        for _ in range(8):  # backtrack while the step raises the residual
+            b1, r1, R1 = balance(x + delta, b.cable_force)
+            if r1 < r:
+                break
+            delta *= 0.5
+        accepted = r1 < r
+        if accepted:
+            x, b, r, R = x + delta, b1, r1, R1
+            history.append(r)
+        if r > tol_N and (not accepted or r > 0.25 * history[-2]):
+            if factorisations == max_factorisations:
+                log.debug("TCUD correction did not converge: %s", history)
+                return None
+            factorisations += 1  # the healthy Jacobian is too far off here: take the current one
+            bj, _, _ = balance(x, b.cable_force, jacobian=True)
+            lu = spla.splu(_jacobian(bj, rows, xcols, nT))
+    return None
+
+
+def _defect_hat(mesh: Mesh, X, X_healthy):
+    """Contact-wire height change that carries each moved dropper point linearly to its
+    neighbouring droppers (the chord iteration's start: no kink at the defect)."""
+    cw = mesh.contact_wire_nodes
+    pinned = np.flatnonzero(mesh.status[cw, 2] == PRESCRIBED)
+    dz = X[cw[pinned], 2] - X_healthy[cw[pinned], 2]
+    out = np.zeros(mesh.n_nodes)
+    out[cw] = np.interp(mesh.X_design[cw, 0], mesh.X_design[cw[pinned], 0], dz)
+    out[cw[pinned]] = 0.0  # prescribed: X holds them already
+    return out
+
+
 def solve_shape(model: Model, defects=(), *, mesh: Mesh | None = None, tol_N: float = 1e-7,
-                max_iter: int = 30, guess: "Shape | None" = None) -> Shape:
-    """Newton iterations on Eq. (11) from the design geometry (or a warm-start shape)."""
+                max_iter: int = 30, guess: "Shape | None" = None, healthy: HealthyLine | None = None) -> Shape:
+    """Newton iterations on Eq. (11) from the design geometry (or a warm-start shape).
+
+    healthy: the factorised healthy line (of this mesh); a line with defects is then solved as
+    its correction (`_correct`), to the same tolerance, and by the full Newton where that fails."""
     t0 = time.perf_counter()
     defects = tuple(defects)
     mesh = build_mesh(model.catenary) if mesh is None else mesh
     X = _design_targets(mesh, defects)
+    if healthy is not None and defects:
+        near = _correct(healthy, mesh, X, tol_N, 4 * max_iter)
+        if near is not None:
+            U, cable_l0, dropper_l0, b, history = near
+            shape = Shape(mesh=mesh, X=X + U, cable_l0=cable_l0, dropper_l0=dropper_l0, cable_force=b.cable_force,
+                          dropper_tension=b.dropper_tension, defects=defects, converged=True,
+                          residual_history=history, wall_s=time.perf_counter() - t0)
+            check_feasible(shape)
+            return shape
+        log.info("TCUD correction of the healthy line did not contract: full Newton")
     U = np.zeros_like(X)  # Newton moves U, so the chords keep full precision (equilibrium.chords)
     if guess is not None:
         moves = (mesh.status == FREE) | (mesh.status == HINGE)
@@ -101,9 +245,7 @@ def solve_shape(model: Model, defects=(), *, mesh: Mesh | None = None, tol_N: fl
     else:
         cable_l0, dropper_l0 = _initial_lengths(mesh, X)
         f = None
-    st = mesh.status.ravel()
-    rows = np.flatnonzero((st == FREE) | (st == PRESCRIBED))
-    xcols = np.flatnonzero((st == FREE) | (st == HINGE))
+    rows, xcols = _unknowns(mesh)
     mc, md = mesh.n_cables, mesh.n_droppers
     nT = len(mesh.tension_value)
     if rows.size + nT != xcols.size + mc + md:
@@ -122,10 +264,7 @@ def solve_shape(model: Model, defects=(), *, mesh: Mesh | None = None, tol_N: fl
             break
         if it == max_iter:
             break
-        blocks = [[b.K_G[rows][:, xcols], b.K_L[rows]]]
-        if nT:
-            blocks.append([b.dT_dX[:, xcols], b.dT_dl0])
-        J = sp.bmat(blocks, format="csc")
+        J = _jacobian(b, rows, xcols, nT)
         try:
             delta = spla.splu(J).solve(-R)
         except RuntimeError as exc:

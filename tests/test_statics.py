@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from oclwarp.equilibrium import assemble
-from oclwarp.statics import BENCHMARK_ELASTICITY_MM_PER_N, contact_wire_point_load, elasticity, static_equilibrium
+from oclwarp.statics import (BENCHMARK_ELASTICITY_MM_PER_N, contact_wire_point_load, elasticity, static_equilibrium,
+                             stiffness_lu)
 
 from helpers import shape_of
 
@@ -47,9 +48,14 @@ def test_static_start_warm_from_the_healthy_line_equals_a_cold_one(rest):
     defect = shape_of("en50318", 4, (Defect(3, 2, -0.006),))
     cold = static_contact(defect, x0, F0, p)
     warm = static_contact(defect, x0, F0, p, guess)
-    assert abs(warm.contact_force_N - cold.contact_force_N) < 1e-4
-    assert np.abs(warm.U - cold.U).max() < 1e-6
-    assert np.abs(warm.y - cold.y).max() < 1e-6
+    # chord iterations with the healthy start's factorised stiffness (the Monte Carlo's path)
+    lu = stiffness_lu(healthy, guess.U, healthy.cable_force,
+                      contact_wire_point_load(healthy.mesh, x0, guess.contact_force_N))
+    chord = static_contact(defect, x0, F0, p, guess, lu=lu)
+    for s in (warm, chord):
+        assert abs(s.contact_force_N - cold.contact_force_N) < 1e-4
+        assert np.abs(s.U - cold.U).max() < 1e-6
+        assert np.abs(s.y - cold.y).max() < 1e-6
     mesh = defect.mesh
     cw = mesh.contact_wire_nodes
     X = defect.X + warm.U

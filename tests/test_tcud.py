@@ -5,7 +5,7 @@ import pytest
 from oclwarp.equilibrium import assemble
 from oclwarp.mesh import FREE, PRESCRIBED
 from oclwarp.model import Defect, load_model
-from oclwarp.tcud import ShapeError, solve_shape
+from oclwarp.tcud import HealthyLine, ShapeError, solve_shape
 
 from helpers import shape_of
 
@@ -114,3 +114,35 @@ def test_wire_ends_carry_the_design_tension(ends):
         assert mid in held_x and mesh.messenger_nodes[np.flatnonzero(mesh.contact_wire_nodes == mid)[0]] in held_x
     presag = c.contact_wire_height_m - _dropper_heights(s)
     assert np.abs(presag - np.asarray(c.dropper_presag_m)[mesh.dropper_index - 1]).max() < 1e-5
+
+
+@pytest.mark.parametrize("defects", [
+    (Defect(5, 4, -0.003),),  # inside a span
+    (Defect(4, 1, 0.010),),  # beside a support: its steady arm turns
+    (Defect(1, 9, -0.004), Defect(6, 2, 0.005)),  # two, one in the end span
+])
+def test_correction_of_the_healthy_line_equals_the_full_solve(healthy, defects):
+    """A defect line solved as a correction of the factorised healthy line: the same shape as
+    the full Newton from the design to 1e-6 mm, lengths to 1e-9 m, and fewer factorisations."""
+    model = load_model("en50318")
+    full = solve_shape(model, defects, mesh=healthy.mesh)
+    near = solve_shape(model, defects, mesh=healthy.mesh, healthy=HealthyLine(healthy))
+    assert near.max_residual_N <= 1e-7
+    assert np.abs(near.X - full.X).max() < 1e-9
+    assert np.abs(near.cable_l0 - full.cable_l0).max() < 1e-9
+    assert np.abs(near.dropper_l0 - full.dropper_l0).max() < 1e-9
+    assert np.abs(near.dropper_tension - full.dropper_tension).max() < 1e-6
+
+
+def test_correction_reports_an_infeasible_defect_like_the_full_solve(healthy):
+    with pytest.raises(ShapeError, match=r"dropper 5 of span 5.*dz = -10.0 mm"):
+        solve_shape(load_model("en50318"), [Defect(5, 5, -0.010)], mesh=healthy.mesh, healthy=HealthyLine(healthy))
+
+
+def test_healthy_line_pickles_without_its_factorisation(healthy):
+    import pickle
+
+    h = HealthyLine(healthy)
+    h.lu  # factorised here
+    back = pickle.loads(pickle.dumps(h))
+    assert back._lu is None and back.lu is not None
