@@ -1,7 +1,7 @@
 """Warp kernels of the overhead contact line: element forces and the explicit node update.
 
 `make(dtype)` builds the kernels for one precision (wp.float32 or wp.float64) from this one
-source. Every array carries the instance index b first; the topology arrays are shared.
+source, on the structs of kernels/interface.py.
 The cable law is the same stable form as oclwarp/elements.py (see its docstring).
 """
 
@@ -9,10 +9,15 @@ import functools
 
 import warp as wp
 
+from . import interface
+from .interface import OPTIONS
+
 
 @functools.lru_cache(maxsize=None)
 def make(dtype):
-    vec3 = wp.types.vector(3, dtype)
+    api = interface.make(dtype)
+    vec3, Wire, Numerics, State, Scratch = api["vec3"], api["Wire"], api["Numerics"], api["State"], api["Scratch"]
+    flex_t = api["flex_t"]
     zero = dtype(0.0)
     one = dtype(1.0)
     two = dtype(2.0)
@@ -58,50 +63,57 @@ def make(dtype):
         return l, F00, F11, F22, F01, F02, F12
 
     @wp.func
-    def sym3_solve(F00: dtype, F11: dtype, F22: dtype, F01: dtype, F02: dtype, F12: dtype, r: vec3):
-        """F^-1 r for a symmetric 3x3 F (cofactors: no pivoting needed, F is definite)."""
+    def flexibility(f: vec3, l0: dtype, EA: dtype, w: dtype):
+        """l(f) and the stiffness K = F^-1 (`cable_flex`, inverted by cofactors: F is definite)
+        packed as one flex_t: l, then K00, K11, K22, K01, K02, K12."""
+        l, F00, F11, F22, F01, F02, F12 = cable_flex(f, l0, EA, w)
         C00 = F11 * F22 - F12 * F12
         C01 = F02 * F12 - F01 * F22
         C02 = F01 * F12 - F02 * F11
-        C11 = F00 * F22 - F02 * F02
-        C12 = F01 * F02 - F00 * F12
-        C22 = F00 * F11 - F01 * F01
-        det = F00 * C00 + F01 * C01 + F02 * C02
-        return vec3(C00 * r[0] + C01 * r[1] + C02 * r[2],
-                    C01 * r[0] + C11 * r[1] + C12 * r[2],
-                    C02 * r[0] + C12 * r[1] + C22 * r[2]) / det
+        r = one / (F00 * C00 + F01 * C01 + F02 * C02)
+        return flex_t(l[0], l[1], l[2], C00 * r, (F00 * F22 - F02 * F02) * r, (F00 * F11 - F01 * F01) * r, C01 * r,
+                      C02 * r, (F01 * F02 - F00 * F12) * r)
 
     @wp.func
-    def cable_step(f: vec3, l: vec3, dv: vec3, le: dtype, ea: dtype, we: dtype, beta: dtype, newton_iters: int,
-                   axial_damping: int):
-        """End force at I for chord l (warm-started Newton on Eq. 1) and its damping force."""
-        l_f, F00, F11, F22, F01, F02, F12 = cable_flex(f, le, ea, we)
+    def flex_solve(c: flex_t, r: vec3):
+        """F^-1 r = K r."""
+        return vec3(c[3] * r[0] + c[6] * r[1] + c[7] * r[2],
+                    c[6] * r[0] + c[4] * r[1] + c[8] * r[2],
+                    c[7] * r[0] + c[8] * r[1] + c[5] * r[2])
+
+    @wp.func
+    def cable_step(f: vec3, c: flex_t, l: vec3, dv: vec3, le: dtype, ea: dtype, we: dtype, beta: dtype,
+                   newton_iters: int, axial_damping: int):
+        """End force at I for chord l (warm-started Newton on Eq. 1), its flexibility and its
+        damping force. c: the flexibility at the warm start f (`flexibility`; the last step
+        ends with it, so a kernel that keeps it saves one evaluation a step)."""
         for it in range(newton_iters):
-            df = sym3_solve(F00, F11, F22, F01, F02, F12, l - l_f)
-            # a cable cannot push: never let one step flip the end force
-            T = wp.length(f)
-            step = wp.length(df)
-            if step > half * T:
-                df = df * (half * T / step)
+            df = flex_solve(c, l - vec3(c[0], c[1], c[2]))
+            # a cable cannot push: never let one step flip the end force (squares: no roots unless capped)
+            if wp.dot(df, df) > dtype(0.25) * wp.dot(f, f):
+                T = wp.length(f)
+                step = wp.length(df)
+                if step > half * T:
+                    df = df * (half * T / step)
             f = f + df
-            l_f, F00, F11, F22, F01, F02, F12 = cable_flex(f, le, ea, we)
+            c = flexibility(f, le, ea, we)
         # stiffness-proportional damping beta K (v_J - v_I), K = F^-1. Without axial_damping, on the
         # element's transverse motion only (P K P, P the projection off the chord): the mesh-scale
         # axial modes that it would overdamp set the explicit step (docs/model.md)
         if axial_damping != 0:
-            return f, beta * sym3_solve(F00, F11, F22, F01, F02, F12, dv)
+            return f, c, beta * flex_solve(c, dv)
         n = wp.normalize(l)
-        fd = sym3_solve(F00, F11, F22, F01, F02, F12, dv - n * wp.dot(n, dv))
-        return f, beta * (fd - n * wp.dot(n, fd))
+        fd = flex_solve(c, dv - n * wp.dot(n, dv))
+        return f, c, beta * (fd - n * wp.dot(n, fd))
 
     @wp.func
-    def cable_end_forces(f: vec3, l: vec3, dv: vec3, le: dtype, ea: dtype, we: dtype, beta: dtype,
+    def cable_end_forces(f: vec3, c: flex_t, l: vec3, dv: vec3, le: dtype, ea: dtype, we: dtype, beta: dtype,
                          newton_iters: int, axial_damping: int):
-        """Cable element: its new end force at I (the Newton's next warm start) and the forces it
-        puts on its nodes I and J, damping included."""
-        f, fd = cable_step(f, l, dv, le, ea, we, beta, newton_iters, axial_damping)
+        """Cable element: its new end force at I and flexibility (the Newton's next warm start)
+        and the forces it puts on its nodes I and J, damping included."""
+        f, c, fd = cable_step(f, c, l, dv, le, ea, we, beta, newton_iters, axial_damping)
         ft = f + fd
-        return f, -ft, ft - vec3(zero, zero, we * le)
+        return f, c, -ft, ft - vec3(zero, zero, we * le)
 
     @wp.func
     def dropper_end_forces(l: vec3, dv: vec3, k: dtype, l0: dtype, w: dtype, beta: dtype, bilateral: int):
@@ -134,143 +146,74 @@ def make(dtype):
         return u + dt * vn, vn
 
     @wp.func
-    def element_force(
-        b: int,
-        e: int,  # cables 0 .. mc-1, then the droppers
-        cable_nodes: wp.array2d(dtype=wp.int32),
-        cable_EA: wp.array(dtype=dtype),
-        cable_w: wp.array(dtype=dtype),
-        cable_l0: wp.array2d(dtype=dtype),
-        cable_chord: wp.array2d(dtype=vec3),
-        dropper_nodes: wp.array2d(dtype=wp.int32),
-        dropper_k: wp.array(dtype=dtype),
-        dropper_w: wp.array(dtype=dtype),
-        dropper_l0: wp.array2d(dtype=dtype),
-        dropper_chord: wp.array2d(dtype=vec3),
-        u: wp.array2d(dtype=vec3),
-        v: wp.array2d(dtype=vec3),
-        beta: dtype,
-        newton_iters: int,
-        axial_damping: int,
-        bilateral: int,
-        f_in: wp.array2d(dtype=vec3),
-        f_out: wp.array2d(dtype=vec3),
-        end_force: wp.array2d(dtype=vec3),
-    ):
-        """End forces of element e of instance b on its nodes I (slot 2e) and J (2e+1)."""
-        mc = cable_nodes.shape[0]
+    def element_force(b: int, e: int, w: Wire, num: Numerics, s: State, o: State, sc: Scratch, cached: int):
+        """End forces of element e (cables 0 .. mc-1, then the droppers) of instance b on its
+        nodes I (slot 2e) and J (2e+1), from state s; the cable's new end force goes to o.
+        cached: the state carries each cable's flexibility (State.cable_flex), else it is
+        evaluated from the warm start."""
+        mc = w.cable_nodes.shape[0]
         if e < mc:
-            i = cable_nodes[e, 0]
-            j = cable_nodes[e, 1]
-            l = cable_chord[b, e] + (u[b, j] - u[b, i])
-            f, fi, fj = cable_end_forces(f_in[b, e], l, v[b, j] - v[b, i], cable_l0[b, e], cable_EA[e], cable_w[e],
-                                         beta, newton_iters, axial_damping)
-            f_out[b, e] = f
-            end_force[b, 2 * e] = fi
-            end_force[b, 2 * e + 1] = fj
+            i = w.cable_nodes[e, 0]
+            j = w.cable_nodes[e, 1]
+            l = w.cable_chord[b, e] + (s.u[b, j] - s.u[b, i])
+            f0 = s.cable_force[b, e]
+            c = flex_t()
+            if cached != 0:
+                c = s.cable_flex[b, e]
+            else:
+                c = flexibility(f0, w.cable_l0[b, e], w.cable_EA[e], w.cable_w[e])
+            f, c, fi, fj = cable_end_forces(f0, c, l, s.v[b, j] - s.v[b, i], w.cable_l0[b, e], w.cable_EA[e],
+                                            w.cable_w[e], num.beta, num.newton_iters, num.axial_damping)
+            o.cable_force[b, e] = f
+            if cached != 0:
+                o.cable_flex[b, e] = c
         else:
             d = e - mc
-            i = dropper_nodes[d, 0]
-            j = dropper_nodes[d, 1]
-            l = dropper_chord[b, d] + (u[b, j] - u[b, i])
-            fi, fj = dropper_end_forces(l, v[b, j] - v[b, i], dropper_k[d], dropper_l0[b, d], dropper_w[d], beta, bilateral)
-            end_force[b, 2 * e] = fi
-            end_force[b, 2 * e + 1] = fj
+            i = w.dropper_nodes[d, 0]
+            j = w.dropper_nodes[d, 1]
+            l = w.dropper_chord[b, d] + (s.u[b, j] - s.u[b, i])
+            fi, fj = dropper_end_forces(l, s.v[b, j] - s.v[b, i], w.dropper_k[d], w.dropper_l0[b, d], w.dropper_w[d],
+                                        num.beta, num.bilateral)
+        sc.end_force[b, 2 * e] = fi
+        sc.end_force[b, 2 * e + 1] = fj
 
     @wp.func
-    def node_update(
-        b: int,
-        i: int,
-        incidence_start: wp.array(dtype=wp.int32),
-        incidence: wp.array(dtype=wp.int32),
-        moving: wp.array(dtype=wp.int32),
-        cw_index: wp.array(dtype=wp.int32),
-        inv_mass: wp.array2d(dtype=vec3),
-        dead_load: wp.array(dtype=vec3),
-        alpha: dtype,
-        dt: dtype,
-        contact_element: wp.array(dtype=wp.int32),
-        contact_xi: wp.array(dtype=dtype),
-        contact_force: wp.array(dtype=dtype),
-        end_force: wp.array2d(dtype=vec3),
-        u_in: wp.array2d(dtype=vec3),
-        v_in: wp.array2d(dtype=vec3),
-        u_out: wp.array2d(dtype=vec3),
-        v_out: wp.array2d(dtype=vec3),
-        blown: wp.array(dtype=wp.int32),
-        max_displacement: dtype,
-    ):
-        """Update node i of instance b from its gathered end forces."""
-        if moving[i] == 0:
+    def node_update(b: int, i: int, w: Wire, num: Numerics, dt: dtype, s: State, o: State, sc: Scratch):
+        """Update node i of instance b from its gathered end forces (s to o; o may be s)."""
+        if w.moving[i] == 0:
             return
-        F = dead_load[i]
-        for q in range(incidence_start[i], incidence_start[i + 1]):
-            F = F + end_force[b, incidence[q]]
-        F = F + contact_load(cw_index[i], contact_element[b], contact_xi[b], contact_force[b])
-        un, vn = leapfrog(F, u_in[b, i], v_in[b, i], inv_mass[b, i], alpha, dt)
-        v_out[b, i] = vn
-        u_out[b, i] = un
-        if not (wp.length(un) < max_displacement):  # also true for NaN
-            blown[b] = 1
+        F = w.dead_load[i]
+        for q in range(w.incidence_start[i], w.incidence_start[i + 1]):
+            F = F + sc.end_force[b, w.incidence[q]]
+        F = F + contact_load(w.cw_index[i], sc.contact_element[b], sc.contact_xi[b], sc.contact_force[b])
+        un, vn = leapfrog(F, s.u[b, i], s.v[b, i], w.inv_mass[b, i], num.alpha, dt)
+        o.v[b, i] = vn
+        o.u[b, i] = un
+        if not (wp.length(un) < num.max_displacement):  # also true for NaN
+            s.blown[b] = 1
 
-    @wp.kernel(module="unique")
-    def eval_elements(
-        cable_nodes: wp.array2d(dtype=wp.int32),  # (mc, 2)
-        cable_EA: wp.array(dtype=dtype),
-        cable_w: wp.array(dtype=dtype),
-        cable_l0: wp.array2d(dtype=dtype),  # (B, mc)
-        cable_chord: wp.array2d(dtype=vec3),  # (B, mc) x_J - x_I of the reference configuration
-        dropper_nodes: wp.array2d(dtype=wp.int32),  # (md, 2) contact wire I, messenger J
-        dropper_k: wp.array(dtype=dtype),
-        dropper_w: wp.array(dtype=dtype),
-        dropper_l0: wp.array2d(dtype=dtype),
-        dropper_chord: wp.array2d(dtype=vec3),
-        u: wp.array2d(dtype=vec3),  # (B, n) displacements
-        v: wp.array2d(dtype=vec3),
-        beta: dtype,
-        newton_iters: int,
-        axial_damping: int,  # 1: stiffness damping on the whole tangent, 0: on the transverse part
-        bilateral: int,  # 1: droppers push as well as pull
-        active: wp.array(dtype=wp.int32),  # (B,) 0 once an instance has diverged
-        f_in: wp.array2d(dtype=vec3),  # (B, mc) cable end force at I: the Newton's warm start
-        f_out: wp.array2d(dtype=vec3),  # (B, mc) its solution (may alias f_in)
-        end_force: wp.array2d(dtype=vec3),  # (B, 2 m) force of element e on its node I (2e), J (2e+1)
-    ):
-        # one launch for both element kinds
+    @wp.kernel(module="unique", module_options=OPTIONS)
+    def eval_elements(w: Wire, num: Numerics, s: State, o: State, sc: Scratch):
+        # one launch for both element kinds, dim (B, elements)
         b, e = wp.tid()
-        if active[b] == 0:
+        if s.active[b] == 0:
             return
-        element_force(b, e, cable_nodes, cable_EA, cable_w, cable_l0, cable_chord, dropper_nodes, dropper_k, dropper_w,
-                      dropper_l0, dropper_chord, u, v, beta, newton_iters, axial_damping, bilateral, f_in, f_out, end_force)
+        element_force(b, e, w, num, s, o, sc, 0)
 
-    @wp.kernel(module="unique")
-    def integrate_nodes(
-        incidence_start: wp.array(dtype=wp.int32),  # (n + 1,) CSR into incidence
-        incidence: wp.array(dtype=wp.int32),  # end-force slots acting on each node
-        moving: wp.array(dtype=wp.int32),  # (n,) 1 where a coordinate of the node is free
-        cw_index: wp.array(dtype=wp.int32),  # (n,) position along the contact wire, -1 elsewhere
-        inv_mass: wp.array2d(dtype=vec3),  # (B, n) per coordinate, 0 where held
-        dead_load: wp.array(dtype=vec3),  # (n,) clamp weight and balance-weight pull, N
-        alpha: dtype,
-        dt: dtype,
-        contact_element: wp.array(dtype=wp.int32),  # (B,) contact-wire element under the head
-        contact_xi: wp.array(dtype=dtype),  # (B,) xi of the contact point in that element
-        contact_force: wp.array(dtype=dtype),  # (B,) N, upward on the wire
-        end_force: wp.array2d(dtype=vec3),
-        active: wp.array(dtype=wp.int32),
-        u_in: wp.array2d(dtype=vec3),
-        v_in: wp.array2d(dtype=vec3),
-        u_out: wp.array2d(dtype=vec3),
-        v_out: wp.array2d(dtype=vec3),
-        blown: wp.array(dtype=wp.int32),  # (B,) set to 1 on NaN or runaway displacement
-        max_displacement: dtype,
-    ):
+    @wp.kernel(module="unique", module_options=OPTIONS)
+    def init_flex(w: Wire, s: State):
+        # the flexibility at each cable's warm start, for kernels that carry it (dim (B, mc))
+        b, e = wp.tid()
+        s.cable_flex[b, e] = flexibility(s.cable_force[b, e], w.cable_l0[b, e], w.cable_EA[e], w.cable_w[e])
+
+    @wp.kernel(module="unique", module_options=OPTIONS)
+    def integrate_nodes(w: Wire, num: Numerics, dt: dtype, s: State, o: State, sc: Scratch):
+        # dim (B, nodes)
         b, i = wp.tid()
-        if active[b] == 0:
+        if s.active[b] == 0:
             return
-        node_update(b, i, incidence_start, incidence, moving, cw_index, inv_mass, dead_load, alpha, dt, contact_element,
-                    contact_xi, contact_force, end_force, u_in, v_in, u_out, v_out, blown, max_displacement)
+        node_update(b, i, w, num, dt, s, o, sc)
 
-    return dict(vec3=vec3, cable_end_forces=cable_end_forces, dropper_end_forces=dropper_end_forces,
+    return dict(api, flexibility=flexibility, cable_end_forces=cable_end_forces, dropper_end_forces=dropper_end_forces,
                 contact_load=contact_load, leapfrog=leapfrog, element_force=element_force, node_update=node_update,
-                eval_elements=eval_elements, integrate_nodes=integrate_nodes)
+                eval_elements=eval_elements, init_flex=init_flex, integrate_nodes=integrate_nodes)

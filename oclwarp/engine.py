@@ -14,12 +14,13 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
+import time
+from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
-from oclwarp.kernels import fused, ocl, pantograph as pk
+from oclwarp.kernels import fused, interface, ocl, pantograph as pk, resident
 
 from . import elements as el
 from .equilibrium import dead_load, node_masses
@@ -38,13 +39,22 @@ def _dtype(precision: int):
     return wp.float32 if precision == 32 else wp.float64
 
 
-def pantograph_params(p: Pantograph) -> np.ndarray:
-    """The pantograph's ten constants in the kernels' order (kernels/pantograph.py; the kernels'
-    eleventh parameter, the frame spring's rest, comes from the static start)."""
-    return np.array([p.lower_frame_mass_kg, p.upper_frame_mass_kg, p.head_mass_kg,
-                     p.lower_frame_stiffness_N_per_m, p.upper_frame_stiffness_N_per_m, p.head_stiffness_N_per_m,
-                     p.lower_frame_damping_N_s_per_m, p.upper_frame_damping_N_s_per_m, p.head_damping_N_s_per_m,
-                     p.contact_stiffness_N_per_m])
+def pantograph_rows(struct, pantographs, frame_rest, set_force, x_start, speed) -> np.ndarray:
+    """One kernels.interface.Pantograph row per instance, as a numpy record array."""
+    rows = np.zeros(len(pantographs), dtype=struct.numpy_dtype())
+    for b, p in enumerate(pantographs):
+        rows[b] = (p.lower_frame_mass_kg, p.upper_frame_mass_kg, p.head_mass_kg,
+                   p.lower_frame_stiffness_N_per_m, p.upper_frame_stiffness_N_per_m, p.head_stiffness_N_per_m,
+                   p.lower_frame_damping_N_s_per_m, p.upper_frame_damping_N_s_per_m, p.head_damping_N_s_per_m,
+                   p.contact_stiffness_N_per_m, frame_rest[b], set_force[b], x_start[b], speed[b])
+    return rows
+
+
+def _pantograph_omega(p: Pantograph, kc: float) -> float:
+    """Gershgorin bound on the pantograph's own highest circular frequency."""
+    m1, m2, m3 = p.lower_frame_mass_kg, p.upper_frame_mass_kg, p.head_mass_kg
+    k1, k2, k3 = p.lower_frame_stiffness_N_per_m, p.upper_frame_stiffness_N_per_m, p.head_stiffness_N_per_m
+    return math.sqrt(max(2 * (k1 + k2) / m1, 2 * (k2 + k3) / m2, (2 * k3 + 2 * kc) / m3))
 
 
 def _omega_bound(mesh: Mesh, m: np.ndarray, rho_cable: np.ndarray, kc: float) -> float:
@@ -76,11 +86,7 @@ def stable_step(mesh: Mesh, shape, pantographs, beta: float, axial_damping: bool
     K, _ = el.cable_stiffness(shape.cable_force, shape.cable_l0, mesh.cable_EA, mesh.cable_w)
     m = node_masses(mesh, shape.cable_l0, shape.dropper_l0)
     kc = max(p.contact_stiffness_N_per_m for p in pantographs)
-    w_panto = 0.0
-    for p in pantographs:
-        pp = pantograph_params(p)
-        w_panto = max(w_panto, math.sqrt(max(2 * (pp[3] + pp[4]) / pp[0], 2 * (pp[4] + pp[5]) / pp[1],
-                                             (2 * pp[5] + 2 * kc) / pp[2])))
+    w_panto = max(_pantograph_omega(p, kc) for p in pantographs)
     omega = max(_omega_bound(mesh, m, np.abs(np.linalg.eigvalsh(K)).max(axis=1), kc), w_panto)
     if axial_damping:
         return _damped_limit(omega, beta), omega
@@ -102,7 +108,9 @@ def _incidence(mesh: Mesh):
 
 @dataclass
 class BatchModel:
-    """Device arrays of B catenary instances that share one mesh."""
+    """Device arrays of B catenary instances that share one mesh, as the kernels' structs
+    (kernels/interface.py): `wire` (the line), `train` (a Pantograph row per instance) and
+    `numerics` (damping, Newton corrections, divergence limits)."""
 
     mesh: Mesh
     device: str
@@ -110,12 +118,12 @@ class BatchModel:
     B: int
     alpha: float
     beta: float
-    arrays: dict = field(default_factory=dict)
+    wire: object = None  # kernels.interface Wire
+    train: wp.array | None = None  # (B,) kernels.interface Pantograph
     X: np.ndarray | None = None  # (B, n, 3) float64 reference configuration of every instance
     x_start: np.ndarray | None = None
     speed: np.ndarray | None = None
     set_force: np.ndarray | None = None  # (B,) N, the pantographs' constant force on the lower frame
-    params: np.ndarray | None = None
     cable_force0: np.ndarray | None = None  # (B, mc, 3) TCUD end forces: the element Newton's first start
     max_incidence: int = 0  # the most end forces acting on one node
     axial_damping: bool = False
@@ -126,28 +134,39 @@ class BatchModel:
         return _dtype(self.precision)
 
     @property
+    def api(self) -> dict:
+        return interface.make(self.dtype)
+
+    @property
     def vec3(self):
-        return ocl.make(self.dtype)["vec3"]
+        return self.api["vec3"]
+
+    def numerics(self, newton_iters: int):
+        num = self.api["Numerics"]()
+        d = self.dtype
+        num.alpha, num.beta, num.newton_iters = d(self.alpha), d(self.beta), int(newton_iters)
+        num.axial_damping, num.bilateral = int(self.axial_damping), int(self.bilateral)
+        num.max_displacement, num.max_force = d(MAX_DISPLACEMENT_M), d(MAX_FORCE_N)
+        return num
 
     @staticmethod
-    def build(mesh: Mesh, shapes, *, x_start, speed, set_force, params, device="cpu", precision=64,
+    def build(mesh: Mesh, shapes, *, pantographs, frame_rest, x_start, speed, set_force, device="cpu", precision=64,
               alpha=None, beta=None, axial_damping=False) -> "BatchModel":
-        """shapes: one TCUD Shape per instance (on `mesh`); x_start, speed (m/s), set_force (N): (B,);
-        params: (B, 11) pantograph parameters (kernels/pantograph.py). axial_damping: stiffness
-        damping on the cables' whole tangent (else on its transverse part, docs/model.md)."""
+        """shapes: one TCUD Shape per instance (on `mesh`); pantographs: one model.Pantograph per
+        instance; frame_rest (m: y1 where k1 is unloaded), x_start (m), speed (m/s), set_force (N):
+        (B,). axial_damping: stiffness damping on the cables' whole tangent (else on its
+        transverse part, docs/model.md)."""
         B = len(shapes)
         c = mesh.catenary
         bm = BatchModel(mesh=mesh, device=device, precision=precision, B=B,
                         alpha=c.rayleigh_alpha_per_s if alpha is None else alpha,
                         beta=c.rayleigh_beta_s if beta is None else beta, axial_damping=bool(axial_damping),
                         bilateral=not c.dropper.slack_in_compression)
-        dt_, vec3 = bm.dtype, bm.vec3
+        dt_, vec3, api = bm.dtype, bm.vec3, bm.api
         X = np.stack([s.X for s in shapes])
         bm.X = X
         bm.x_start, bm.speed = np.asarray(x_start, float), np.asarray(speed, float)
-        bm.set_force, bm.params = np.asarray(set_force, float), np.asarray(params, float).reshape(B, pk.N_PARAMS)
-        cable_l0 = np.stack([s.cable_l0 for s in shapes])
-        dropper_l0 = np.stack([s.dropper_l0 for s in shapes])
+        bm.set_force = np.asarray(set_force, float)
         ci, cj = mesh.cable_nodes.T
         ti, tj = mesh.dropper_nodes.T
         masses = np.stack([node_masses(mesh, s.cable_l0, s.dropper_l0) for s in shapes])
@@ -158,33 +177,28 @@ class BatchModel:
         cw_index[mesh.contact_wire_nodes] = np.arange(mesh.contact_wire_nodes.size)
         start, inc = _incidence(mesh)
         H = c.contact_wire_height_m
-        a = dict(
-            cable_nodes=wp.array(mesh.cable_nodes.astype(np.int32), dtype=wp.int32, device=device),
-            cable_EA=wp.array(mesh.cable_EA, dtype=dt_, device=device),
-            cable_w=wp.array(mesh.cable_w, dtype=dt_, device=device),
-            cable_l0=wp.array(cable_l0, dtype=dt_, device=device),
-            cable_chord=wp.array(X[:, cj] - X[:, ci], dtype=vec3, device=device),
-            dropper_nodes=wp.array(mesh.dropper_nodes.astype(np.int32), dtype=wp.int32, device=device),
-            dropper_k=wp.array(mesh.dropper_k, dtype=dt_, device=device),
-            dropper_w=wp.array(mesh.dropper_w, dtype=dt_, device=device),
-            dropper_l0=wp.array(dropper_l0, dtype=dt_, device=device),
-            dropper_chord=wp.array(X[:, tj] - X[:, ti], dtype=vec3, device=device),
-            incidence_start=wp.array(start, dtype=wp.int32, device=device),
-            incidence=wp.array(inc, dtype=wp.int32, device=device),
-            moving=wp.array(moving, dtype=wp.int32, device=device),
-            cw_index=wp.array(cw_index, dtype=wp.int32, device=device),
-            inv_mass=wp.array(inv_mass, dtype=vec3, device=device),
-            dead_load=wp.array(dead_load(mesh), dtype=vec3, device=device),
-            cw_x=wp.array(mesh.X_design[mesh.contact_wire_nodes, 0], dtype=dt_, device=device),
-            cw_nodes=wp.array(mesh.contact_wire_nodes.astype(np.int32), dtype=wp.int32, device=device),
-            cw_zeta=wp.array(X[:, mesh.contact_wire_nodes, 2] - H, dtype=dt_, device=device),
-            support_nodes=wp.array(mesh.support_node.astype(np.int32), dtype=wp.int32, device=device),
-            x_start=wp.array(bm.x_start, dtype=dt_, device=device),
-            speed=wp.array(bm.speed, dtype=dt_, device=device),
-            set_force=wp.array(bm.set_force, dtype=dt_, device=device),
-            params=wp.array(bm.params, dtype=dt_, device=device),
-        )
-        bm.arrays = a
+
+        def ints(x):
+            return wp.array(np.asarray(x, dtype=np.int32), dtype=wp.int32, device=device)
+
+        def reals(x, dtype=dt_):
+            return wp.array(np.asarray(x, dtype=float), dtype=dtype, device=device)
+
+        w = api["Wire"]()
+        w.cable_nodes, w.cable_EA, w.cable_w = ints(mesh.cable_nodes), reals(mesh.cable_EA), reals(mesh.cable_w)
+        w.cable_l0 = reals(np.stack([s.cable_l0 for s in shapes]))
+        w.cable_chord = reals(X[:, cj] - X[:, ci], vec3)
+        w.dropper_nodes, w.dropper_k, w.dropper_w = ints(mesh.dropper_nodes), reals(mesh.dropper_k), reals(mesh.dropper_w)
+        w.dropper_l0 = reals(np.stack([s.dropper_l0 for s in shapes]))
+        w.dropper_chord = reals(X[:, tj] - X[:, ti], vec3)
+        w.incidence_start, w.incidence, w.moving, w.cw_index = ints(start), ints(inc), ints(moving), ints(cw_index)
+        w.inv_mass, w.dead_load = reals(inv_mass, vec3), reals(dead_load(mesh), vec3)
+        w.cw_x, w.cw_nodes = reals(mesh.X_design[mesh.contact_wire_nodes, 0]), ints(mesh.contact_wire_nodes)
+        w.cw_zeta = reals(X[:, mesh.contact_wire_nodes, 2] - H)
+        w.support_nodes = ints(mesh.support_node)
+        bm.wire = w
+        bm.train = wp.array(pantograph_rows(api["Pantograph"], pantographs, np.broadcast_to(frame_rest, B), bm.set_force,
+                                            bm.x_start, bm.speed), dtype=api["Pantograph"], device=device)
         bm.max_incidence = int(np.diff(start).max())
         bm.cable_force0 = np.stack([s.cable_force for s in shapes])
         return bm
@@ -202,153 +216,251 @@ class BatchState:
     active: wp.array  # (B,) int, 0 once diverged
     blown: wp.array  # (B,) int, set by the kernels on NaN / runaway
     diverged_at: wp.array  # (B,) int step, -1 while healthy
+    cable_flex: wp.array | None = None  # (B, mc) flexibility at cable_force, where the kernel keeps it
+    struct: object = None  # the same arrays as a kernels.interface State
 
     @staticmethod
     def initial(bm: BatchModel, U=None, y=None) -> "BatchState":
         B, n, d, dev = bm.B, bm.mesh.n_nodes, bm.dtype, bm.device
         U = np.zeros((B, n, 3)) if U is None else U
         y = np.zeros((B, 3)) if y is None else y
-        return BatchState(
+        st = BatchState(
             u=wp.array(U, dtype=bm.vec3, device=dev), v=wp.zeros((B, n), dtype=bm.vec3, device=dev),
             cable_force=wp.array(bm.cable_force0, dtype=bm.vec3, device=dev),
             y=wp.array(y, dtype=d, device=dev), yd=wp.zeros((B, 3), dtype=d, device=dev),
             step=wp.zeros(B, dtype=wp.int32, device=dev), force_sum=wp.zeros(B, dtype=d, device=dev),
             active=wp.ones(B, dtype=wp.int32, device=dev), blown=wp.zeros(B, dtype=wp.int32, device=dev),
-            diverged_at=wp.full(B, -1, dtype=wp.int32, device=dev))
+            diverged_at=wp.full(B, -1, dtype=wp.int32, device=dev),
+            cable_flex=wp.zeros((B, 0), dtype=bm.api["flex_t"], device=dev))
+        st.struct = bm.api["State"]()
+        for name in STATE_KEYS:
+            setattr(st.struct, name, getattr(st, name))
+        return st
+
+
+STATE_KEYS = ("u", "v", "cable_force", "y", "yd", "step", "force_sum", "active", "blown", "diverged_at", "cable_flex")
 
 
 STRIDED_BLOCK_DIM = 256  # threads per instance when an instance gets one block (many instances)
-CLUSTER_PARTS = (8, 4, 2)  # blocks per instance to try, most first (8: the portable cluster size)
+CLUSTER_PARTS = (16, 8, 4, 2)  # blocks per instance the fused kernel's clusters may have
+RESIDENT_BLOCK_DIMS = (256, 512)  # threads per instance of the resident kernel to measure on CUDA
+KERNELS = ("steps", "fused", "resident")
 
 
-def fused_layout(mesh: Mesh, B: int, device) -> tuple[int, int] | None:
-    """(block_dim, parts) of the fused kernel on a CUDA device with thread-block clusters
-    (sm_90 and later) while the batch leaves SMs idle: a cluster of blocks per instance with a
-    thread for every element and node. None when the batch fills the GPU (then the three-launch
-    step is as fast or faster, docs/performance.md) or the device has no clusters."""
+def fused_layouts(mesh: Mesh, B: int, device) -> list[tuple[int, int]]:
+    """(block_dim, parts) of the fused kernel in thread-block clusters (sm_90 and later) with a
+    thread for every element and node, while the batch leaves SMs idle; most parts first."""
     device = wp.get_device(device)
     if not device.is_cuda or device.arch < 90:
-        return None
+        return []
     n = max(mesh.n_cables + mesh.n_droppers, mesh.n_nodes)
+    out = []
     for parts in CLUSTER_PARTS:
         block = 32 * math.ceil(n / (32 * parts))  # whole warps
         if B * parts <= device.sm_count and block <= 1024:
-            return block, parts
-    return None
+            out.append((block, parts))
+    return out
 
 
-def fused_by_default(mesh: Mesh, B: int, device) -> bool:
-    """Whether `ExplicitSolver.advance` is the faster way for this batch here (measured in
-    docs/performance.md): always on the CPU, on CUDA while `fused_layout` finds a cluster."""
+CPU_TILE_ARENA_BYTES = 256 * 1024  # Warp's CPU shared-tile arena per block
+
+
+def resident_fits(mesh: Mesh, precision: int, device) -> bool:
+    """Whether an instance's state fits one block's shared memory (kernels/resident.py)."""
     device = wp.get_device(device)
-    return not device.is_cuda or fused_layout(mesh, B, device) is not None
+    need = resident.shared_bytes(mesh.n_nodes, mesh.n_cables, mesh.n_droppers, precision // 8)
+    return need <= (device.max_shared_memory_per_block if device.is_cuda else CPU_TILE_ARENA_BYTES)
+
+
+def candidate_layouts(mesh: Mesh, B: int, precision: int, device) -> list[dict]:
+    """The kernels and layouts worth measuring for this batch here: on the CPU the fused kernel
+    (one thread a block: measured the fastest there, docs/performance.md); on CUDA the three-launch
+    step, the fused kernel in each cluster size that the batch leaves room for, and the resident
+    kernel where an instance fits shared memory."""
+    device = wp.get_device(device)
+    if not device.is_cuda:
+        return [dict(kernel="fused", block_dim=1, parts=1)]
+    out = [dict(kernel="steps", block_dim=0, parts=0)]
+    out += [dict(kernel="fused", block_dim=b, parts=p) for b, p in fused_layouts(mesh, B, device)]
+    if resident_fits(mesh, precision, device):
+        out += [dict(kernel="resident", block_dim=b, parts=1) for b in RESIDENT_BLOCK_DIMS]
+    return out
+
+
+def default_layout(mesh: Mesh, B: int, precision: int, device) -> dict:
+    """The layout without a measurement (`choose_layout` measures): the fused kernel in clusters
+    of 8 while the batch leaves SMs idle (a single run), else the resident kernel where an
+    instance fits shared memory, else the three-launch step; the fused kernel on the CPU."""
+    cands = candidate_layouts(mesh, B, precision, device)
+    for want in (dict(kernel="fused", parts=8), dict(kernel="fused"), dict(kernel="resident"), dict(kernel="steps")):
+        for c in cands:
+            if all(c[k] == v for k, v in want.items()):
+                return c
+    return cands[0]
+
+
+_MEASURED = {}  # (device, mesh size, B, precision) -> the layout `choose_layout` found fastest
+
+
+def choose_layout(bm: BatchModel, state: BatchState, dt: float, n_sub: int, newton_iters=None,
+                  trial_samples: int = 3, candidates=None) -> dict:
+    """Time every candidate layout (default `candidate_layouts`) on this batch for a few samples
+    from a copy of its start, and return the fastest; kept per device, mesh size, batch and
+    precision for the process. One candidate: no measurement."""
+    mesh = bm.mesh
+    device = wp.get_device(bm.device)
+    cands = candidate_layouts(mesh, bm.B, bm.precision, device) if candidates is None else list(candidates)
+    key = (device.name, device.ordinal, mesh.n_nodes, mesh.n_cables + mesh.n_droppers, bm.B, bm.precision)
+    if len(cands) == 1 or key in _MEASURED:
+        return _MEASURED.get(key, cands[0])
+    U, y = state.u.numpy(), state.y.numpy()
+    times = []
+    for c in cands:
+        solver = ExplicitSolver(bm, newton_iters, c["kernel"], c["block_dim"] or None, c["parts"] or None)
+        trial = BatchState.initial(bm, U, y)
+        buf = SampleBuffers.zeros(bm, trial_samples + 1)
+        run = _sample_runner(solver, trial, dt, n_sub, buf)
+        run()  # compiles, and the first sample is not timed
+        wp.synchronize_device(device)
+        t = time.perf_counter()
+        for _ in range(trial_samples):
+            run()
+        wp.synchronize_device(device)
+        times.append(time.perf_counter() - t)
+        log.info("layout %s: %.3f ms a sample", c, 1e3 * times[-1] / trial_samples)
+    best = cands[int(np.argmin(times))]
+    _MEASURED[key] = dict(best, measured_ms_per_sample={str(i): 1e3 * t / trial_samples for i, t in enumerate(times)})
+    return _MEASURED[key]
 
 
 class ExplicitSolver:
-    """Central differences with lumped masses.
+    """Central differences with lumped masses, by one of three kernels (`KERNELS`):
 
-    `step` launches three small kernels (elements, nodes, pantograph); `advance` runs the steps
-    of one output sample and closes it in a single launch (kernels/fused.py), `parts` thread
-    blocks per instance: the same arithmetic without the per-step launches that bound a single
-    run. block_dim, parts: by default `fused_layout` on CUDA, one thread on the CPU (its blocks
-    run their threads as fibers on one core). `fused_by_default`: where `advance` is the
-    faster of the two (measured: the CPU always; CUDA while `fused_layout` finds a cluster)."""
+    "steps": `step` launches three small kernels a step (elements, nodes, pantograph);
+    "fused": `advance` runs the steps of one output sample and closes it in a single launch
+    (kernels/fused.py), `parts` thread blocks per instance in a cluster: no per-step launches,
+    which bound a single run; "resident": `advance` with a block per instance that keeps its
+    state in shared memory for the sample (kernels/resident.py), which bounds a large batch by
+    arithmetic instead of memory bandwidth. All three do the same arithmetic in the same order.
+    The default is the first of `candidate_layouts`; `choose_layout` measures them."""
 
-    def __init__(self, bm: BatchModel, newton_iters: int | None = None, block_dim: int | None = None,
-                 parts: int | None = None):
+    def __init__(self, bm: BatchModel, newton_iters: int | None = None, kernel: str | None = None,
+                 block_dim: int | None = None, parts: int | None = None):
         self.bm = bm
         self.ocl_kernels = ocl.make(bm.dtype)
         self.pantograph_kernels = pk.make(bm.dtype)
         self.newton_iters = int(NEWTON_ITERS[bm.precision] if newton_iters is None else newton_iters)
         mesh = bm.mesh
         device = wp.get_device(bm.device)
-        self.fused_by_default = fused_by_default(mesh, bm.B, device)
-        layout = fused_layout(mesh, bm.B, device) if device.is_cuda else (1, 1)
-        auto_block, auto_parts = layout or (STRIDED_BLOCK_DIM, 1)
-        self.block_dim = int(block_dim or auto_block)
-        self.parts = int(parts or (auto_parts if block_dim is None else 1))
+        if kernel is None:
+            first = default_layout(mesh, bm.B, bm.precision, device)
+            kernel = first["kernel"] if block_dim is None and parts is None else "fused"
+            if block_dim is None and parts is None:
+                block_dim, parts = first["block_dim"] or None, first["parts"] or None
+        if kernel not in KERNELS:
+            raise ModelError(f"kernel {kernel!r} is out of range: allowed {', '.join(KERNELS)}")
+        self.kernel = kernel
+        if kernel == "resident":
+            if not resident_fits(mesh, bm.precision, device):
+                raise ModelError(f"kernel 'resident': an instance of {mesh.n_nodes} nodes in float{bm.precision} "
+                                 f"needs more shared memory than a block of {bm.device} has")
+            parts = 1
+            block_dim = block_dim or (RESIDENT_BLOCK_DIMS[0] if device.is_cuda else 1)
+        layout = (fused_layouts(mesh, bm.B, device) or [(STRIDED_BLOCK_DIM, 1)])[0] if device.is_cuda else (1, 1)
+        self.block_dim = int(block_dim or layout[0])
+        self.parts = int(parts or (layout[1] if block_dim is None else 1))
         if not 1 <= self.block_dim <= 1024:
             raise ModelError(f"block_dim {self.block_dim} is out of range: allowed 1 .. 1024")
         clusters = device.is_cuda and device.arch >= 90  # the parts of an instance form one cluster
         if not 1 <= self.parts <= (16 if clusters else 1):
             raise ModelError(f"parts (blocks per instance) {self.parts} is out of range: allowed 1 .. "
                              f"{16 if clusters else 1} on {bm.device}")
-        owned = (self.parts * self.block_dim >= max(mesh.n_cables + mesh.n_droppers, mesh.n_nodes)
+        owned = (kernel == "fused" and self.parts * self.block_dim >= max(mesh.n_cables + mesh.n_droppers, mesh.n_nodes)
                  and bm.max_incidence <= fused.MAX_INCIDENCE)
-        self.layout = dict(block_dim=self.block_dim, parts=self.parts, owned=owned)
-        self.fused_kernels = fused.make(bm.dtype, self.block_dim, self.parts, owned)
+        self.layout = dict(kernel=kernel, block_dim=self.block_dim, parts=self.parts, owned=owned)
+        if kernel == "steps":
+            self.layout.update(block_dim=0, parts=0)
+        self.sample_kernel = None
+        self.cached = False  # the kernel carries State.cable_flex
+        if kernel == "fused":
+            # on the CPU the strided threads carry each cable's flexibility (one evaluation a step
+            # instead of two); on CUDA the extra traffic would cost more than the arithmetic saved
+            self.cached = not owned and not device.is_cuda
+            self.sample_kernel = fused.make(bm.dtype, self.block_dim, self.parts, owned,
+                                            self.cached)["advance_sample"]
+        elif kernel == "resident":
+            self.sample_kernel = resident.make(bm.dtype, self.block_dim, mesh.n_nodes, mesh.n_cables,
+                                               mesh.n_droppers)["advance_sample"]
+        self.numerics = bm.numerics(self.newton_iters)
         B, dev = bm.B, bm.device
-        self.end_force = wp.zeros((B, 2 * (mesh.n_cables + mesh.n_droppers)), dtype=bm.vec3, device=dev)
-        self.contact_element = wp.full(B, -1, dtype=wp.int32, device=dev)
-        self.contact_xi = wp.zeros(B, dtype=bm.dtype, device=dev)
-        self.contact_force = wp.zeros(B, dtype=bm.dtype, device=dev)
+        sc = bm.api["Scratch"]()
+        sc.end_force = wp.zeros((B, 2 * (mesh.n_cables + mesh.n_droppers)), dtype=bm.vec3, device=dev)
+        sc.contact_element = wp.full(B, -1, dtype=wp.int32, device=dev)
+        sc.contact_xi = wp.zeros(B, dtype=bm.dtype, device=dev)
+        sc.contact_force = wp.zeros(B, dtype=bm.dtype, device=dev)
+        self.scratch = sc
 
     def prepare(self, state: BatchState, dt: float) -> None:
-        """Evaluate the contact of the start state (each step then evaluates its successor's)."""
-        bm, a, d = self.bm, self.bm.arrays, self.bm.dtype
-        wp.launch(self.pantograph_kernels["contact"], dim=bm.B, device=bm.device, inputs=[
-            a["cw_x"], a["cw_nodes"], a["cw_zeta"], state.u, state.y, a["x_start"], a["speed"], state.step, d(dt),
-            a["params"], state.active, self.contact_element, self.contact_xi, self.contact_force])
+        """Before the first step of a run: evaluate the contact of the start state (each step
+        then evaluates its successor's) and, for a kernel that carries them, the cables'
+        flexibilities at their warm starts."""
+        bm = self.bm
+        wp.launch(self.pantograph_kernels["contact"], dim=bm.B, device=bm.device,
+                  inputs=[bm.wire, bm.train, bm.dtype(dt), state.struct, self.scratch])
+        if self.cached:
+            if state.cable_flex.shape[1] != bm.mesh.n_cables:
+                state.cable_flex = wp.zeros((bm.B, bm.mesh.n_cables), dtype=bm.api["flex_t"], device=bm.device)
+                state.struct.cable_flex = state.cable_flex
+            wp.launch(self.ocl_kernels["init_flex"], dim=(bm.B, bm.mesh.n_cables), device=bm.device,
+                      inputs=[bm.wire, state.struct])
 
     def step(self, state_in: BatchState, state_out: BatchState, dt: float) -> None:
         """Advance every active instance by dt: three launches (elements, nodes, pantograph and
         the next contact). Call `prepare` once on the start state. state_out may be state_in;
         the run's status flags (active, blown, diverged_at) live in state_in."""
-        bm, a, d = self.bm, self.bm.arrays, self.bm.dtype
-        mesh, B, dev = bm.mesh, bm.B, bm.device
-        s, o = state_in, state_out
-        dt_ = d(dt)
-        wp.launch(self.ocl_kernels["eval_elements"], dim=(B, mesh.n_cables + mesh.n_droppers), device=dev, inputs=[
-            a["cable_nodes"], a["cable_EA"], a["cable_w"], a["cable_l0"], a["cable_chord"],
-            a["dropper_nodes"], a["dropper_k"], a["dropper_w"], a["dropper_l0"], a["dropper_chord"], s.u, s.v,
-            d(bm.beta), self.newton_iters, int(bm.axial_damping), int(bm.bilateral), s.active, s.cable_force,
-            o.cable_force, self.end_force])
-        wp.launch(self.ocl_kernels["integrate_nodes"], dim=(B, mesh.n_nodes), device=dev, inputs=[
-            a["incidence_start"], a["incidence"], a["moving"], a["cw_index"], a["inv_mass"], a["dead_load"],
-            d(bm.alpha), dt_, self.contact_element, self.contact_xi, self.contact_force, self.end_force, s.active,
-            s.u, s.v, o.u, o.v, s.blown, d(MAX_DISPLACEMENT_M)])
-        wp.launch(self.pantograph_kernels["integrate_pantograph"], dim=B, device=dev, inputs=[
-            a["params"], a["set_force"], self.contact_force, dt_, s.active, s.y, s.yd, s.step, s.force_sum,
-            o.y, o.yd, o.step, o.force_sum, a["cw_x"], a["cw_nodes"], a["cw_zeta"], o.u, a["x_start"], a["speed"],
-            self.contact_element, self.contact_xi])
+        bm, mesh = self.bm, self.bm.mesh
+        s, o, w, num, sc, dt_ = state_in.struct, state_out.struct, bm.wire, self.numerics, self.scratch, bm.dtype(dt)
+        wp.launch(self.ocl_kernels["eval_elements"], dim=(bm.B, mesh.n_cables + mesh.n_droppers), device=bm.device,
+                  inputs=[w, num, s, o, sc])
+        wp.launch(self.ocl_kernels["integrate_nodes"], dim=(bm.B, mesh.n_nodes), device=bm.device,
+                  inputs=[w, num, dt_, s, o, sc])
+        wp.launch(self.pantograph_kernels["integrate_pantograph"], dim=bm.B, device=bm.device,
+                  inputs=[w, bm.train, dt_, s, o, sc])
 
     def advance(self, state: BatchState, dt: float, n_steps: int, buffers: "SampleBuffers") -> None:
         """n_steps steps of every active instance and the sample that closes them, in place and
-        in one launch; equal to n_steps calls of `step` and one of `sample` (needs no `prepare`)."""
-        bm, a, d = self.bm, self.bm.arrays, self.bm.dtype
-        s = state
-        wp.launch_tiled(self.fused_kernels["advance_sample"], dim=[bm.B * self.parts], block_dim=self.block_dim,
-                        device=bm.device, inputs=[
-            int(n_steps), buffers.chunk, d(dt), self.parts,
-            a["cable_nodes"], a["cable_EA"], a["cable_w"], a["cable_l0"], a["cable_chord"],
-            a["dropper_nodes"], a["dropper_k"], a["dropper_w"], a["dropper_l0"], a["dropper_chord"],
-            a["incidence_start"], a["incidence"], a["moving"], a["cw_index"], a["inv_mass"], a["dead_load"],
-            d(bm.alpha), d(bm.beta), self.newton_iters, int(bm.axial_damping), int(bm.bilateral), d(MAX_DISPLACEMENT_M),
-            a["cw_x"], a["cw_nodes"], a["cw_zeta"], a["x_start"], a["speed"], a["params"], a["set_force"],
-            a["support_nodes"], d(MAX_FORCE_N),
-            s.u, s.v, s.cable_force, s.y, s.yd, s.step, s.force_sum, s.active, s.blown, s.diverged_at,
-            self.end_force, self.contact_element, self.contact_xi, self.contact_force,
-            buffers.force, buffers.x, buffers.head, buffers.frame, buffers.uplift])
+        in one launch of the fused or resident kernel; equal to n_steps calls of `step` and one
+        of `sample` (call `prepare` once on the start state)."""
+        bm = self.bm
+        if self.kernel == "fused":
+            wp.launch_tiled(self.sample_kernel, dim=[bm.B * self.parts], block_dim=self.block_dim, device=bm.device,
+                            inputs=[int(n_steps), bm.dtype(dt), self.parts, bm.wire, self.numerics, bm.train,
+                                    state.struct, self.scratch, buffers.struct])
+        else:
+            wp.launch_tiled(self.sample_kernel, dim=[bm.B], block_dim=self.block_dim, device=bm.device,
+                            inputs=[int(n_steps), bm.dtype(dt), bm.wire, self.numerics, bm.train, state.struct,
+                                    self.scratch, buffers.struct])
 
     def sample(self, state: BatchState, dt: float, steps_per_sample: int, buffers: "SampleBuffers") -> None:
-        bm, a = self.bm, self.bm.arrays
-        wp.launch(self.pantograph_kernels["sample"], dim=bm.B, device=bm.device, inputs=[
-            steps_per_sample, buffers.chunk, a["x_start"], a["speed"], bm.dtype(dt), state.step,
-            state.y, state.force_sum, a["support_nodes"], state.u, state.blown, bm.dtype(MAX_FORCE_N),
-            state.active, buffers.force, buffers.x, buffers.head, buffers.frame, buffers.uplift, state.diverged_at])
+        bm = self.bm
+        wp.launch(self.pantograph_kernels["sample"], dim=bm.B, device=bm.device,
+                  inputs=[bm.wire, self.numerics, bm.train, bm.dtype(dt), int(steps_per_sample), state.struct,
+                          buffers.struct])
 
 
 @dataclass(frozen=True)
 class EngineOptions:
     """How the engine runs a batch: numerical and layout knobs that leave the model alone, and
-    test hooks. newton_iters None: NEWTON_ITERS[precision]; fused None: `fused_by_default`;
-    block_dim, parts: the fused kernel's layout (`ExplicitSolver`); poison: instances whose
-    start is set to NaN (divergence isolation); start_state: (U, V) (B, n, 3) to start from."""
+    test hooks. newton_iters None: NEWTON_ITERS[precision]; kernel ("steps", "fused",
+    "resident"), block_dim, parts: the layout (`ExplicitSolver`); all None: measured on CUDA
+    (`choose_layout`, unless measure is False), the fused kernel on the CPU; poison: instances
+    whose start is set to NaN (divergence isolation); start_state: (U, V) (B, n, 3) to start from."""
 
     newton_iters: int | None = None
-    fused: bool | None = None
+    kernel: str | None = None
     block_dim: int | None = None
     parts: int | None = None
+    measure: bool = True
     poison: tuple = ()
     start_state: tuple | None = None
 
@@ -369,12 +481,18 @@ class SampleBuffers:
     head: wp.array  # (B, chunk) head displacement y3
     frame: wp.array  # (B, chunk) lower-frame displacement y1
     uplift: wp.array  # (B, chunk, supports) registration-point uplift
+    struct: object = None  # the same as a kernels.interface Samples
 
     @staticmethod
     def zeros(bm: BatchModel, chunk: int) -> "SampleBuffers":
         shape, dev = (bm.B, chunk), bm.device
-        return SampleBuffers(chunk, *(wp.zeros(shape, dtype=bm.dtype, device=dev) for _ in range(4)),
-                             wp.zeros(shape + (bm.mesh.support_node.size,), dtype=bm.dtype, device=dev))
+        buf = SampleBuffers(chunk, *(wp.zeros(shape, dtype=bm.dtype, device=dev) for _ in range(4)),
+                            wp.zeros(shape + (bm.mesh.support_node.size,), dtype=bm.dtype, device=dev))
+        buf.struct = bm.api["Samples"]()
+        buf.struct.chunk = chunk
+        for k in SAMPLE_KEYS:
+            setattr(buf.struct, k, getattr(buf, k))
+        return buf
 
     def host(self, n: int) -> dict:
         """The first n samples of each buffer, float64 on the host."""
@@ -393,13 +511,32 @@ class BatchOutput:
     position_t: list
 
 
-def run_batch(solver: ExplicitSolver, state: BatchState, dt: float, n_sub: int, n_samples: int, *,
-              fused: bool, record=(), position_every: int = 0) -> BatchOutput:
-    """Advance sample by sample (n_sub steps each); every chunk of samples, copy the sample
-    buffers (and the recorded instances' displacements every `position_every` samples) home.
+def _sample_runner(solver: ExplicitSolver, state: BatchState, dt: float, n_sub: int, buf: SampleBuffers):
+    """A function that advances the batch by one output sample into buf: one launch of the
+    fused or resident kernel, or the three-launch steps and the sampling kernel (captured as a
+    CUDA graph on the GPU)."""
+    solver.prepare(state, dt)
+    if solver.kernel != "steps":
+        return lambda: solver.advance(state, dt, n_sub, buf)
 
-    fused: one launch a sample (ExplicitSolver.advance); else three a step plus the sampling
-    kernel, captured as a CUDA graph per sample on the GPU."""
+    def steps():
+        for _ in range(n_sub):
+            solver.step(state, state, dt)
+        solver.sample(state, dt, n_sub, buf)
+
+    if not wp.get_device(solver.bm.device).is_cuda:
+        return steps
+    with wp.ScopedCapture(device=solver.bm.device) as cap:
+        steps()
+    graph = cap.graph
+    return lambda: wp.capture_launch(graph)
+
+
+def run_batch(solver: ExplicitSolver, state: BatchState, dt: float, n_sub: int, n_samples: int, *, record=(),
+              position_every: int = 0) -> BatchOutput:
+    """Advance sample by sample (n_sub steps each, `_sample_runner`); every chunk of samples,
+    copy the sample buffers (and the recorded instances' displacements every `position_every`
+    samples) home."""
     bm = solver.bm
     chunk = position_every if record else min(n_samples, 500)
     buf = SampleBuffers.zeros(bm, chunk)
@@ -407,37 +544,20 @@ def run_batch(solver: ExplicitSolver, state: BatchState, dt: float, n_sub: int, 
     positions = {b: [] for b in record}
     position_t = []
 
-    def one_sample():
-        if fused:
-            solver.advance(state, dt, n_sub, buf)
-            return
-        for _ in range(n_sub):
-            solver.step(state, state, dt)
-        solver.sample(state, dt, n_sub, buf)
-
     def snapshot(t):
         u = state.u.numpy()
         for b in record:
             positions[b].append(u[b].astype(np.float64))
         position_t.append(t)
 
-    if not fused:
-        solver.prepare(state, dt)
-    graph = None
-    if wp.get_device(bm.device).is_cuda and not fused:
-        with wp.ScopedCapture(device=bm.device) as cap:
-            one_sample()
-        graph = cap.graph
+    one_sample = _sample_runner(solver, state, dt, n_sub, buf)
     if record:  # the start configuration is the first snapshot
         snapshot(0.0)
     done = 0
     while done < n_samples:
         n = min(chunk, n_samples - done)
         for _ in range(n):
-            if graph is not None:
-                wp.capture_launch(graph)
-            else:
-                one_sample()
+            one_sample()
         for k, v in buf.host(n).items():
             host[k].append(v)
         done += n

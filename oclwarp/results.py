@@ -70,7 +70,7 @@ class SimulationResult:
     final_v_m_s: np.ndarray | None = None  # (B, n, 3) velocities (half step) at the end
     final_y_m: np.ndarray | None = None  # (B, 3) pantograph displacements at the end
     final_yd_m_s: np.ndarray | None = None  # (B, 3) their velocities (half step)
-    kernel: dict = field(default_factory=dict)  # how the engine ran: fused or not, and the fused layout
+    kernel: dict = field(default_factory=dict)  # how the engine ran: kernel, block_dim, parts, owned
     span_length_m: float = float("nan")  # the line's structural wavelengths, for the analysis of a saved run
     dropper_interval_m: float = float("nan")
 

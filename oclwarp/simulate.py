@@ -17,8 +17,7 @@ import numpy as np
 import warp as wp
 
 from . import analysis
-from .engine import (BatchModel, BatchState, EngineOptions, ExplicitSolver, pantograph_params, run_batch,
-                     stable_step)
+from .engine import BatchModel, BatchState, EngineOptions, ExplicitSolver, choose_layout, run_batch, stable_step
 from .mesh import Mesh, build_mesh
 from .model import Model, ModelError
 from .pool import map_in_pool
@@ -165,8 +164,8 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
     else:  # the bare TCUD shape, the pantograph far outside the wire: never in contact
         start = _Starts(np.zeros((B, mesh.n_nodes, 3)), np.zeros((B, 3)), np.zeros(B), np.full(B, -1e6))
         set_force, speed = np.zeros(B), np.zeros(B)
-    params = np.column_stack([np.stack([pantograph_params(p) for p in pantos]), start.frame_rest_m])
-    bm = BatchModel.build(mesh, inst_shape, x_start=start.x_start, speed=speed, set_force=set_force, params=params,
+    bm = BatchModel.build(mesh, inst_shape, pantographs=pantos, frame_rest=start.frame_rest_m, x_start=start.x_start,
+                          speed=speed, set_force=set_force,
                           device=device, precision=precision, alpha=c.rayleigh_alpha_per_s if damping else 0.0,
                           beta=beta, axial_damping=axial_damping)
     U0 = start.U
@@ -177,12 +176,15 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
     state = BatchState.initial(bm, U0, start.y)
     if opt.start_state is not None:
         state.v.assign(wp.array(opt.start_state[1], dtype=bm.vec3, device=device))
-    solver = ExplicitSolver(bm, opt.newton_iters, opt.block_dim, opt.parts)
-    fused = solver.fused_by_default if opt.fused is None else bool(opt.fused)
+    kernel, block_dim, parts = opt.kernel, opt.block_dim, opt.parts
+    if kernel is None and block_dim is None and parts is None and opt.measure and wp.get_device(device).is_cuda:
+        best = choose_layout(bm, state, dt_s, n_sub, opt.newton_iters)
+        kernel, block_dim, parts = best["kernel"], best["block_dim"] or None, best["parts"] or None
+    solver = ExplicitSolver(bm, opt.newton_iters, kernel, block_dim, parts)
 
     record = record or {}
     t_engine = time.perf_counter()
-    out = run_batch(solver, state, dt_s, n_sub, n_samples, fused=fused, record=record,
+    out = run_batch(solver, state, dt_s, n_sub, n_samples, record=record,
                     position_every=max(1, int(round(rate_hz / position_rate_hz))) if record else 0)
     wp.synchronize_device(device)
     engine_wall = time.perf_counter() - t_engine
@@ -199,4 +201,4 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
                             final_v_m_s=state.v.numpy().astype(np.float64), shapes=inst_shape,
                             final_y_m=state.y.numpy().astype(np.float64),
                             final_yd_m_s=state.yd.numpy().astype(np.float64),
-                            kernel={"fused": bool(fused), **(solver.layout if fused else {})})
+                            kernel=dict(solver.layout))

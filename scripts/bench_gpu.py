@@ -1,16 +1,27 @@
-"""GPU throughput of the batch engine: runs per hour, node-steps per second, memory traffic.
+"""GPU throughput of the batch engine by kernel and batch size, with its roofline figures.
 
-    python scripts/bench_gpu.py --device cuda:0 --out docs/measurements/bench_gpu.json
+    python scripts/bench_gpu.py --device cuda:0 --out DIR [--base OLD_CHECKOUT] [--parts throughput newton]
 
-For en50318 at 320 km/h, batch sizes 1 ... 4096 (float32; float64 to 1024), with the engine's
-default kernel for each (the fused sample kernel in clusters while the batch leaves SMs idle, else
-the three-launch step) and, at --compare-batches, the other one beside it. The floor of the
-bytes a step must move is counted from the arrays each kernel reads and writes once per step
-(docs/performance.md derives it); achieved bandwidth = floor bytes x steps / engine time,
-against the device's measured copy bandwidth (a device-to-device copy of 1 GiB).
+One script for every GPU measurement of the engine (GPU time is scarce: run it once):
+- throughput: `en50318` at 320 km/h, float32, for each element length (--element-m) and batch
+  size, every candidate layout (`engine.candidate_layouts`: the three-launch step, the fused
+  kernel in each cluster size the batch leaves room for, the resident kernel where an instance
+  fits shared memory) and the one `engine.choose_layout` measures fastest; with --base, the
+  same batches on an older checkout's default kernel, in a subprocess, side by side;
+  the B = 1 rows give one run's real-time factor for every layout;
+- newton: one and two Newton corrections a step in float32 against float64 (statistics).
+
+Roofline: bytes per node-step each kernel moves through global memory (counted from the
+arrays it reads and writes, `traffic_per_step`) and the flops per node-step (counted from the
+kernels' source, `FLOPS`), against the device's measured copy bandwidth and its nominal
+float32 rate (--peak-tflops, the data sheet's; not measured). Every row is appended to
+DIR/bench_gpu.json as it is measured, so a run cut short keeps what it did.
 """
 import argparse
+import dataclasses
 import json
+import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -19,21 +30,39 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import warp as wp  # noqa: E402
 
-from oclwarp.engine import fused_by_default  # noqa: E402
+from oclwarp.engine import candidate_layouts  # noqa: E402
 from oclwarp.mesh import build_mesh  # noqa: E402
 from oclwarp.model import load_model  # noqa: E402
 from oclwarp.simulate import EngineOptions, Scenario, simulate  # noqa: E402
 
+# flops of one step, counted from kernels/ocl.py and kernels/pantograph.py (+ - * / sqrt log
+# each one): the flexibility 75, a Newton correction 132 (a 3x3 solve 41, the cap's dots 10,
+# the flexibility), the transverse damping 77, the end forces 9; a node's update 40
+FLOPS = {"flexibility": 75, "newton": 132, "damping": 77, "ends": 9, "dropper": 40, "node": 40}
 
-def bytes_per_step(mesh, B, word):
-    """Per-step traffic floor: every per-instance array touched once (shared topology ignored)."""
+
+def flops_per_step(mesh, newton_iters, cached):
+    cable = (0 if cached else FLOPS["flexibility"]) + newton_iters * FLOPS["newton"] + FLOPS["damping"] + FLOPS["ends"]
+    return mesh.n_cables * cable + mesh.n_droppers * FLOPS["dropper"] + mesh.n_nodes * FLOPS["node"]
+
+
+def traffic_per_step(mesh, kernel, word):
+    """Global-memory bytes of one instance's step (shared topology, which the L2 holds, left out).
+
+    steps / fused (strided): every per-instance array once: u, v at both element ends, l0, chord,
+    the warm start in and out, two end forces written and read, u, v in and out, 1/m;
+    fused owned: the neighbours' u, v, the end forces, the own node's u, v out;
+    resident: the reference arrays only (chord, l0, 1/m): the state stays in shared memory."""
     n, mc, md = mesh.n_nodes, mesh.n_cables, mesh.n_droppers
     v3 = 3 * word
-    cables = mc * (2 * 2 * v3 + word + v3 + 2 * v3 + 2 * v3)  # u, v at both ends; l0; chord; f in/out; 2 end forces
-    droppers = md * (2 * 2 * v3 + word + v3 + 2 * v3)  # u, v at ends; l0; chord; 2 end forces
-    ends = 2 * (mc + md) * v3  # the node update reads every end force once
-    nodes = n * (2 * v3 + 2 * v3 + word)  # u, v in and out; inverse mass
-    return B * (cables + droppers + ends + nodes)
+    if kernel == "resident":
+        return mc * (v3 + word) + md * (v3 + word) + n * v3
+    elements = mc * (4 * v3 + word + v3 + 2 * v3 + 2 * v3) + md * (4 * v3 + word + v3 + 2 * v3)
+    ends = 2 * (mc + md) * v3
+    nodes = n * (4 * v3 + v3)
+    if kernel == "owned":
+        return mc * 4 * v3 + md * 4 * v3 + 2 * ends + n * 2 * v3
+    return elements + ends + nodes
 
 
 def copy_bandwidth(device, nbytes=1 << 30):
@@ -48,38 +77,125 @@ def copy_bandwidth(device, nbytes=1 << 30):
     return 2 * nbytes * 10 / (time.perf_counter() - t)  # read + write
 
 
+def model_at(element_m):
+    m = load_model("en50318")
+    return dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, max_element_length_m=element_m))
+
+
+class Report:
+    def __init__(self, out: Path, head: dict):
+        self.path = out / "bench_gpu.json"
+        self.rep = json.loads(self.path.read_text()) if self.path.exists() else dict(head, rows=[])
+        self.save()
+
+    def add(self, row):
+        self.rep["rows"].append(row)
+        print(json.dumps(row), flush=True)
+        self.save()
+
+    def save(self):
+        tmp = self.path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(self.rep, indent=1))
+        os.replace(tmp, self.path)
+
+
+def row_of(r, mesh, B, element_m, peak, copy_bw, part, **extra):
+    kern = r.kernel["kernel"] if "kernel" in r.kernel else ("fused" if r.kernel.get("fused") else "steps")
+    kind = "owned" if r.kernel.get("owned") else kern
+    word = r.precision // 8
+    newton = 2 if r.precision == 32 else 1
+    cached = False  # on CUDA no kernel carries the flexibility (engine.ExplicitSolver)
+    node_steps = mesh.n_nodes * r.steps * B
+    flops = flops_per_step(mesh, newton, cached) * r.steps * B
+    traffic = traffic_per_step(mesh, kind, word) * r.steps * B
+    return dict(part=part, element_m=element_m, nodes=mesh.n_nodes, B=B, precision=r.precision, kernel=r.kernel,
+                steps=r.steps, engine_s=r.engine_wall_s, wall_s=r.wall_s,
+                runs_per_hour=3600 * B / r.engine_wall_s, realtime_factor=r.runs[0].t_s[-1] / r.engine_wall_s,
+                bytes_per_node_step=traffic_per_step(mesh, kind, word) / mesh.n_nodes,
+                flops_per_node_step=flops_per_step(mesh, newton, cached) / mesh.n_nodes,
+                achieved_GB_s=traffic / r.engine_wall_s / 1e9, bandwidth_fraction=traffic / r.engine_wall_s / copy_bw,
+                achieved_TFLOP_s=flops / r.engine_wall_s / 1e12, flop_fraction=flops / r.engine_wall_s / (peak * 1e12),
+                node_steps_per_s=node_steps / r.engine_wall_s,
+                mean_N=r.runs[0].stats["mean_N"] if r.runs[0].stats else None,
+                std_N=r.runs[0].stats["std_N"] if r.runs[0].stats else None, **extra)
+
+
+BASE_SNIPPET = r"""
+import dataclasses, json, sys, time
+from oclwarp.model import load_model
+from oclwarp.simulate import Scenario, simulate
+m = load_model("en50318")
+m = dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, max_element_length_m=float(sys.argv[1])))
+shapes, starts = {}, {}
+simulate(m, [Scenario(80.0)], device="cuda:0", duration_s=0.01, precision=32, shapes=shapes)
+for B in map(int, sys.argv[2].split(",")):
+    r = simulate(m, [Scenario(320 / 3.6)] * B, device="cuda:0", precision=32, shapes=shapes, starts=starts)
+    print(json.dumps(dict(B=B, kernel=r.kernel, steps=r.steps, engine_s=r.engine_wall_s,
+                          runs_per_hour=3600 * B / r.engine_wall_s, realtime_factor=r.runs[0].t_s[-1] / r.engine_wall_s,
+                          mean_N=r.runs[0].stats["mean_N"], std_N=r.runs[0].stats["std_N"])), flush=True)
+"""
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--device", default="cuda:0")
-    ap.add_argument("--batches", type=int, nargs="+", default=[1, 16, 64, 256, 1024, 4096])
-    ap.add_argument("--compare-batches", type=int, nargs="*", default=[1, 16, 256, 4096],
-                    help="batch sizes also run with the kernel that is not the default (float32)")
-    ap.add_argument("--out", default="bench_gpu.json")
+    ap.add_argument("--element-m", type=float, nargs="+", default=[0.5, 0.22])
+    ap.add_argument("--batches", type=int, nargs="+", default=[1, 64, 256, 1024, 4096])
+    ap.add_argument("--batches-fine", type=int, nargs="+", default=[1, 256, 1024],
+                    help="batch sizes for element lengths under 0.3 m (a run costs about five times more)")
+    ap.add_argument("--parts", nargs="+", default=["throughput", "newton"])
+    ap.add_argument("--base", default=None, help="an older checkout to run side by side (its default kernel)")
+    ap.add_argument("--peak-tflops", type=float, default=67.0, help="nominal float32 rate (H100 SXM data sheet)")
+    ap.add_argument("--out", default=".")
     a = ap.parse_args()
-    m = load_model("en50318")
-    mesh = build_mesh(m.catenary)
-    rep = {"device": a.device, "name": wp.get_device(a.device).name, "copy_GB_s": copy_bandwidth(a.device) / 1e9,
-           "nodes": mesh.n_nodes, "rows": []}
-    shapes, starts = {}, {}
-    for prec in (32, 64):  # compile
-        for fused in (True, False):
-            simulate(m, [Scenario(80.0)], device=a.device, duration_s=0.01, shapes=shapes, precision=prec, engine=EngineOptions(fused=fused))
-    default = {B: fused_by_default(mesh, B, a.device) for B in set(a.batches) | set(a.compare_batches)}
-    runs = [(prec, B, default[B]) for prec in (32, 64) for B in a.batches if prec == 32 or B <= 1024]
-    runs += [(32, B, not default[B]) for B in a.compare_batches]
-    for prec, B, fused in runs:
-        r = simulate(m, [Scenario(320 / 3.6)] * B, device=a.device, precision=prec, shapes=shapes, starts=starts,
-                     engine=EngineOptions(fused=fused))
-        floor = bytes_per_step(mesh, B, prec // 8)
-        row = {"B": B, "precision": prec, "kernel": r.kernel, "default": fused == default[B],
-               "steps": r.steps, "wall_s": r.wall_s, "engine_wall_s": r.engine_wall_s,
-               "runs_per_hour": 3600 * B / r.wall_s, "runs_per_hour_engine": 3600 * B / r.engine_wall_s,
-               "node_steps_per_s": mesh.n_nodes * r.steps * B / r.engine_wall_s,
-               "realtime_factor": r.runs[0].t_s[-1] / r.engine_wall_s,
-               "floor_MB_per_step": floor / 1e6, "achieved_GB_s": floor * r.steps / r.engine_wall_s / 1e9}
-        rep["rows"].append(row)
-        print(json.dumps(row), flush=True)
-    Path(a.out).write_text(json.dumps(rep, indent=1))
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    dev = wp.get_device(a.device)
+    copy_bw = copy_bandwidth(a.device)
+    rep = Report(out, dict(device=a.device, name=dev.name, sm_count=dev.sm_count, copy_GB_s=copy_bw / 1e9,
+                           peak_tflops_nominal=a.peak_tflops,
+                           shared_memory_per_block=dev.max_shared_memory_per_block))
+    for element_m in a.element_m:
+        m = model_at(element_m)
+        mesh = build_mesh(m.catenary)
+        shapes, starts = {}, {}
+        batches = a.batches if element_m >= 0.3 else a.batches_fine
+        if "throughput" in a.parts:
+            if a.base:
+                proc = subprocess.run([sys.executable, "-c", BASE_SNIPPET, str(element_m), ",".join(map(str, batches))],
+                                      env=dict(os.environ, PYTHONPATH=os.pathsep.join([a.base, os.environ.get("PYTHONPATH", "")])), capture_output=True, text=True)
+                for line in proc.stdout.splitlines():
+                    if line.startswith("{"):
+                        rep.add(dict(json.loads(line), part="base", element_m=element_m, nodes=mesh.n_nodes))
+                if proc.returncode:
+                    rep.add(dict(part="base", element_m=element_m, error=proc.stderr[-2000:]))
+            for B in batches:
+                for c in candidate_layouts(mesh, B, 32, a.device):
+                    opt = EngineOptions(kernel=c["kernel"], block_dim=c["block_dim"] or None, parts=c["parts"] or None)
+                    try:
+                        t = time.perf_counter()
+                        simulate(m, [Scenario(80.0)] * B, device=a.device, duration_s=0.005, precision=32,
+                                 shapes=shapes, starts=starts, engine=opt)  # compile outside the timing
+                        compile_s = time.perf_counter() - t
+                        r = simulate(m, [Scenario(320 / 3.6)] * B, device=a.device, precision=32, shapes=shapes,
+                                     starts=starts, engine=opt)
+                    except Exception as exc:  # a layout this device refuses: say so, measure the others
+                        rep.add(dict(part="throughput", element_m=element_m, B=B, layout=c, error=repr(exc)[:500]))
+                        continue
+                    rep.add(row_of(r, mesh, B, element_m, a.peak_tflops, copy_bw, "throughput", compile_s=compile_s))
+                r = simulate(m, [Scenario(320 / 3.6)] * B, device=a.device, precision=32, shapes=shapes, starts=starts)
+                rep.add(row_of(r, mesh, B, element_m, a.peak_tflops, copy_bw, "measured_default"))
+        if "newton" in a.parts:
+            ref = simulate(m, [Scenario(320 / 3.6)], device=a.device, precision=64, shapes=shapes, starts=starts)
+            rep.add(row_of(ref, mesh, 1, element_m, a.peak_tflops, copy_bw, "newton", newton_iters=1))
+            for iters in (1, 2):
+                r = simulate(m, [Scenario(320 / 3.6)], device=a.device, precision=32, shapes=shapes, starts=starts,
+                             engine=EngineOptions(newton_iters=iters))
+                st = r.runs[0].stats
+                dev_pct = ({k: 100 * (st[k] - ref.runs[0].stats[k]) / ref.runs[0].stats[k]
+                            for k in ("mean_N", "std_N", "max_N", "min_N")} if st else None)
+                rep.add(row_of(r, mesh, 1, element_m, a.peak_tflops, copy_bw, "newton", newton_iters=iters,
+                               diverged=r.runs[0].diverged_at_s, stats_vs_float64_pct=dev_pct))
 
 
 if __name__ == "__main__":

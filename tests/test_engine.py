@@ -158,13 +158,17 @@ def cpu_blocks():
     wp.config.enable_cpu_blocks = old
 
 
-# fused layouts (block_dim, parts) per device: one thread, strided fibers and owned (a thread per
-# element and node) on the CPU; one block and clusters, strided and owned, on CUDA (sm_90+)
-FUSED_LAYOUTS = {"cpu": ((1, 1), (8, 1), (800, 1)), "cuda": ((256, 1), (1024, 1), (64, 8), (128, 8), (64, 16))}
+# layouts (kernel, block_dim, parts) per device: the fused kernel with one thread, strided fibers
+# and owned (a thread per element and node) on the CPU, in one block and in clusters, strided and
+# owned, on CUDA (sm_90+); the resident kernel with one thread and with fibers on the CPU, with
+# its block sizes on CUDA
+LAYOUTS = {"cpu": (("fused", 1, 1), ("fused", 8, 1), ("fused", 800, 1), ("resident", 1, 1), ("resident", 8, 1)),
+           "cuda": (("fused", 256, 1), ("fused", 1024, 1), ("fused", 64, 8), ("fused", 128, 8), ("fused", 64, 16),
+                    ("resident", 256, 1), ("resident", 512, 1))}
 
 
-def test_fused_sample_equals_three_launch_steps(cpu_blocks, device):
-    """The same arithmetic both ways: bit for bit on the CPU; on CUDA within rounding, where the
+def test_sample_kernels_equal_three_launch_steps(cpu_blocks, device):
+    """The same arithmetic every way: bit for bit on the CPU; on CUDA within rounding, where the
     compiler may order a few operations differently."""
     import warp as wp
 
@@ -173,20 +177,50 @@ def test_fused_sample_equals_three_launch_steps(cpu_blocks, device):
     m = dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, max_element_length_m=0.5))
     shapes = {}
     sc = [Scenario(320 / 3.6, (Defect(2, 3, -0.005),)), Scenario(250 / 3.6)]
-    steps = _short(m, sc, device, shapes=shapes, engine=EngineOptions(fused=False))
+    steps = _short(m, sc, device, shapes=shapes, engine=EngineOptions(kernel="steps"))
+    assert steps.kernel["kernel"] == "steps"
     cuda = wp.get_device(device).is_cuda
     n_owned = max(steps.shapes[0].mesh.n_cables + steps.shapes[0].mesh.n_droppers, steps.shapes[0].mesh.n_nodes)
-    for block_dim, parts in FUSED_LAYOUTS["cuda" if cuda else "cpu"]:
+    for kernel, block_dim, parts in LAYOUTS["cuda" if cuda else "cpu"]:
         if parts > 1 and wp.get_device(device).arch < 90:
             continue  # thread-block clusters need sm_90
-        one = _short(m, sc, device, shapes=shapes, engine=EngineOptions(fused=True, block_dim=block_dim, parts=parts))
-        assert one.kernel["owned"] == (block_dim * parts >= n_owned)
+        one = _short(m, sc, device, shapes=shapes,
+                     engine=EngineOptions(kernel=kernel, block_dim=block_dim, parts=parts))
+        assert one.kernel["kernel"] == kernel
+        assert one.kernel["owned"] == (kernel == "fused" and block_dim * parts >= n_owned)
         tol = 1e-9 * steps.runs[0].contact_force_N.max() if cuda else 0.0
         for a, b in zip(steps.runs, one.runs):
-            assert np.abs(a.contact_force_N - b.contact_force_N).max() <= tol, (block_dim, parts)
+            assert np.abs(a.contact_force_N - b.contact_force_N).max() <= tol, (kernel, block_dim, parts)
             assert np.abs(a.uplift_support_m - b.uplift_support_m).max() <= (1e-12 if cuda else 0.0)
         assert np.abs(steps.final_u_m - one.final_u_m).max() <= (1e-12 if cuda else 0.0)
         assert np.abs(steps.final_y_m - one.final_y_m).max() <= (1e-12 if cuda else 0.0)
+
+
+def test_measured_layout_is_the_fastest_candidate_and_kept():
+    """choose_layout times the candidates on the batch itself and keeps the winner per device,
+    mesh, batch and precision; a candidate made slow on purpose (the fused kernel as fibers of
+    a 64-thread block on one core) loses."""
+    import warp as wp
+
+    from oclwarp import engine
+
+    m = load_model("en50318", 3)
+    shape = shape_of("en50318", 3)
+    bm = engine.BatchModel.build(shape.mesh, [shape], pantographs=[m.pantograph], frame_rest=[0.0], x_start=[1.0],
+                                 speed=[80.0], set_force=[150.0])
+    state = engine.BatchState.initial(bm)
+    fast, slow = dict(kernel="fused", block_dim=1, parts=1), dict(kernel="fused", block_dim=64, parts=1)
+    old = wp.config.enable_cpu_blocks
+    wp.config.enable_cpu_blocks = True
+    try:
+        engine._MEASURED.clear()
+        best = engine.choose_layout(bm, state, 5e-5, 20, candidates=[slow, fast])
+    finally:
+        wp.config.enable_cpu_blocks = old
+    assert {k: best[k] for k in fast} == fast
+    assert len(best["measured_ms_per_sample"]) == 2
+    assert engine.choose_layout(bm, state, 5e-5, 20, candidates=[slow, fast]) is best  # kept
+    engine._MEASURED.clear()
 
 
 def test_devices_agree():

@@ -1,0 +1,115 @@
+"""The kernels' interface: Warp structs shared by every kernel of one precision.
+
+Grouping the arrays keeps launches short and makes a swapped pair of same-typed arguments a
+name error rather than a silent wrong run. Arrays carry the instance index b first where they
+differ between instances; the topology arrays are shared by the batch.
+"""
+
+import functools
+
+import warp as wp
+
+# module options of every kernel: one set, so that the CPU paths stay equal bit for bit
+# (-O3: measured 10 % faster than the CPU's default -O2 on the fused kernel)
+OPTIONS = {"optimization_level": 3}
+
+
+@functools.lru_cache(maxsize=None)
+def make(dtype):
+    vec3 = wp.types.vector(3, dtype)
+    flex_t = wp.types.vector(9, dtype)  # a cable's l(f) and stiffness K = F^-1 (six entries) at its end force f
+
+    @wp.struct
+    class Wire:
+        """The line: topology and constants (shared), reference configuration (per instance)."""
+
+        cable_nodes: wp.array2d(dtype=wp.int32)  # (mc, 2) nodes I, J
+        cable_EA: wp.array(dtype=dtype)  # (mc,) N
+        cable_w: wp.array(dtype=dtype)  # (mc,) weight per length, N/m
+        cable_l0: wp.array2d(dtype=dtype)  # (B, mc) unstrained lengths, m
+        cable_chord: wp.array2d(dtype=vec3)  # (B, mc) x_J - x_I of the TCUD configuration
+        dropper_nodes: wp.array2d(dtype=wp.int32)  # (md, 2) contact wire I, messenger J
+        dropper_k: wp.array(dtype=dtype)  # (md,) N/m
+        dropper_w: wp.array(dtype=dtype)  # (md,) N/m
+        dropper_l0: wp.array2d(dtype=dtype)  # (B, md)
+        dropper_chord: wp.array2d(dtype=vec3)  # (B, md)
+        incidence_start: wp.array(dtype=wp.int32)  # (n + 1,) CSR into incidence
+        incidence: wp.array(dtype=wp.int32)  # end-force slots acting on each node (2e: I, 2e+1: J)
+        moving: wp.array(dtype=wp.int32)  # (n,) 1 where a coordinate of the node is free
+        cw_index: wp.array(dtype=wp.int32)  # (n,) position along the contact wire, -1 elsewhere
+        inv_mass: wp.array2d(dtype=vec3)  # (B, n) per coordinate, 0 where a support holds it
+        dead_load: wp.array(dtype=vec3)  # (n,) clamp weight and balance-weight pull, N
+        cw_x: wp.array(dtype=dtype)  # (nc,) reference x of the contact-wire nodes
+        cw_nodes: wp.array(dtype=wp.int32)  # (nc,) their node ids
+        cw_zeta: wp.array2d(dtype=dtype)  # (B, nc) reference height minus the design height H
+        support_nodes: wp.array(dtype=wp.int32)  # (ns,) registration points
+
+    @wp.struct
+    class Numerics:
+        """Damping, Newton corrections and the divergence limits."""
+
+        alpha: dtype  # mass-proportional damping, 1/s
+        beta: dtype  # stiffness-proportional damping, s
+        newton_iters: int  # cable end-force corrections a step
+        axial_damping: int  # 1: stiffness damping on the whole tangent, 0: on its transverse part
+        bilateral: int  # 1: droppers push as well as pull
+        max_displacement: dtype  # m: a node further from its TCUD position has diverged
+        max_force: dtype  # N: a sample's contact force above this has diverged
+
+    @wp.struct
+    class Pantograph:
+        """One instance's three-level pantograph and its run (kernels/pantograph.py)."""
+
+        m1: dtype  # lower frame mass, kg
+        m2: dtype  # upper frame mass
+        m3: dtype  # head mass
+        k1: dtype  # lower frame stiffness, N/m
+        k2: dtype  # upper frame stiffness
+        k3: dtype  # head stiffness
+        c1: dtype  # lower frame damping, N s/m
+        c2: dtype  # upper frame damping
+        c3: dtype  # head damping
+        kc: dtype  # contact (penalty) stiffness, N/m
+        y1_rest: dtype  # y1 where the frame spring k1 is unloaded, m
+        set_force: dtype  # constant uplift force on the lower frame, N
+        x_start: dtype  # position at step 0, m
+        speed: dtype  # m/s
+
+    @wp.struct
+    class State:
+        """What changes in time (engine.BatchState)."""
+
+        u: wp.array2d(dtype=vec3)  # (B, n) displacement from the TCUD configuration, m
+        v: wp.array2d(dtype=vec3)  # (B, n) velocity at half steps, m/s
+        cable_force: wp.array2d(dtype=vec3)  # (B, mc) end force at I: the element Newton's warm start
+        cable_flex: wp.array2d(dtype=flex_t)  # (B, mc) its flexibility, where a kernel keeps it, else empty
+        y: wp.array2d(dtype=dtype)  # (B, 3) pantograph displacements y1, y2, y3
+        yd: wp.array2d(dtype=dtype)  # (B, 3)
+        step: wp.array(dtype=wp.int32)  # (B,) steps taken
+        force_sum: wp.array(dtype=dtype)  # (B,) contact force summed over the sample's steps
+        active: wp.array(dtype=wp.int32)  # (B,) 0 once an instance has diverged
+        blown: wp.array(dtype=wp.int32)  # (B,) set to 1 on NaN or runaway displacement
+        diverged_at: wp.array(dtype=wp.int32)  # (B,) step of divergence, -1 while healthy
+
+    @wp.struct
+    class Scratch:
+        """Passed between the phases of a step."""
+
+        end_force: wp.array2d(dtype=vec3)  # (B, 2 m) force of element e on its node I (2e), J (2e+1)
+        contact_element: wp.array(dtype=wp.int32)  # (B,) contact-wire element under the head, -1: none
+        contact_xi: wp.array(dtype=dtype)  # (B,) xi of the contact point in it
+        contact_force: wp.array(dtype=dtype)  # (B,) N, upward on the wire
+
+    @wp.struct
+    class Samples:
+        """`chunk` output samples of every instance (engine.SampleBuffers)."""
+
+        chunk: int
+        force: wp.array2d(dtype=dtype)  # (B, chunk) mean contact force of the sample
+        x: wp.array2d(dtype=dtype)  # (B, chunk) pantograph position at the sample's end
+        head: wp.array2d(dtype=dtype)  # (B, chunk) head displacement y3
+        frame: wp.array2d(dtype=dtype)  # (B, chunk) lower-frame displacement y1
+        uplift: wp.array3d(dtype=dtype)  # (B, chunk, ns) registration-point uplift
+
+    return dict(vec3=vec3, flex_t=flex_t, Wire=Wire, Numerics=Numerics, Pantograph=Pantograph, State=State, Scratch=Scratch,
+                Samples=Samples)
