@@ -64,6 +64,14 @@ def _blocks(I, J, KJJ, bI, bJ, l0_offset):
     return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), lrows, lcols, lvals
 
 
+def _gather(n, *pairs):
+    """Sum of vectors onto nodes: pairs of (node ids, (k, 3) vectors); bincount, a tenth of the
+    time of np.add.at."""
+    idx = np.concatenate([p[0] for p in pairs])
+    vals = np.concatenate([p[1] for p in pairs])
+    return np.stack([np.bincount(idx, vals[:, k], minlength=n) for k in range(3)], axis=1)
+
+
 def chords(X, U, nodes):
     """x_J - x_I as reference chord plus relative displacement: positions 500 m from the
     origin would otherwise round the chord of a 0.5 m element to 1e-13 m (1e-5 N of axial force)."""
@@ -94,12 +102,9 @@ def assemble(mesh: Mesh, X, cable_l0, dropper_l0, cable_f_guess=None, *, U=None,
     R = dead_load(mesh)
     if extra_load is not None:
         R += extra_load
-    np.add.at(R, ci, -f)
     fJ = f.copy()
     fJ[:, 2] -= s
-    np.add.at(R, cj, fJ)
-    np.add.at(R, ti, te + wt)
-    np.add.at(R, tj, -te + wt)
+    R += _gather(n, (ci, -f), (cj, fJ), (ti, te + wt), (tj, -te + wt))
     out = Balance(residual=R, cable_force=f, dropper_tension=t,
                   tension=np.linalg.norm(f[mesh.tension_cable], axis=1))
     if not jacobian:
