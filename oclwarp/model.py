@@ -241,10 +241,15 @@ def _from_dict(cls, data: dict, path: str):
         elif isinstance(default, tuple):
             if not isinstance(value, list):
                 raise ModelError(f"{path}{key} must be a list")
+            if not all(isinstance(v, (int, float, str)) and not isinstance(v, bool) for v in value):
+                raise ModelError(f"{path}{key} = {value!r}: each entry must be a number or a name")
             kwargs[key] = tuple(value)
         else:
             kwargs[key] = value
     if cls is Model:
+        name = kwargs.get("name", "model")
+        if not isinstance(name, str) or not name.strip() or len(name) > 200:
+            raise ModelError(f"name = {name!r} must be a non-empty string (up to 200 characters)")
         return Model(**kwargs)
     obj = cls(**kwargs)
     validate(obj, path)
@@ -269,11 +274,16 @@ def load_model(name_or_path: str, spans: int | None = None) -> Model:
             raise ModelError(f"--model {name_or_path!r}: not a preset ({', '.join(PRESETS)}) "
                              f"nor an existing .toml file")
         try:
-            data = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise ModelError(f"{path}: invalid TOML: {exc}") from None
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise ModelError(f"--model {path}: not a valid TOML model description ({exc})") from None
+        except OSError as exc:
+            raise ModelError(f"--model {path}: cannot be read ({exc.strerror})") from None
         model = model_from_dict(data)
     if spans is not None:
+        lo, hi = next(f for f in dataclasses.fields(Catenary) if f.name == "spans").metadata["range"]
+        if isinstance(spans, bool) or not isinstance(spans, int) or not lo <= spans <= hi:
+            raise ModelError(f"--spans {spans!r} is out of range: allowed {lo} .. {hi}")
         model = model.with_spans(spans)
     return model
 
@@ -331,6 +341,17 @@ class Defect:
         except (ValueError, IndexError):
             raise ModelError(f"--defect {text!r}: expected SPAN:DROPPER:DZ_MM, e.g. 10:9:-5") from None
         return cls(span, dropper, dz_mm / 1000.0)
+
+    @staticmethod
+    def check_all(defects, catenary: Catenary) -> None:
+        """Every defect on the line, and at most one on each dropper."""
+        seen = {}
+        for d in defects:
+            d.check(catenary)
+            other = seen.setdefault((d.span, d.dropper), d)
+            if other is not d:
+                raise ModelError(f"two defects on dropper {d.dropper} of span {d.span} (dz {other.dz_m * 1e3:g} and "
+                                 f"{d.dz_m * 1e3:g} mm): give one defect per dropper")
 
     def check(self, catenary: Catenary) -> None:
         n = len(catenary.dropper_positions_m)

@@ -12,6 +12,7 @@ import dataclasses
 import io
 import json
 import logging
+import math
 import os
 import sys
 import time
@@ -52,9 +53,15 @@ class DzDistribution:
             raise ModelError(f"--dz-mm {text!r}: expected normal:MEAN:STD, uniform:LO:HI or choice:A,B,...") from None
         if kind not in ("normal", "uniform", "choice") or (kind != "choice" and len(vals) != 2) or not vals:
             raise ModelError(f"--dz-mm {text!r}: expected normal:MEAN:STD, uniform:LO:HI or choice:A,B,...")
+        if not all(math.isfinite(v) for v in vals):
+            raise ModelError(f"--dz-mm {text!r}: every value must be a finite number of mm")
         for v in vals if kind != "normal" else vals[:1]:
             if abs(v) > 100.0:
                 raise ModelError(f"--dz-mm {text!r}: values are out of range: allowed -100 .. 100 mm")
+        if kind == "uniform" and not vals[0] < vals[1]:
+            raise ModelError(f"--dz-mm {text!r}: uniform:LO:HI needs LO < HI")
+        if kind == "normal" and not 0.0 < vals[1] <= 100.0:
+            raise ModelError(f"--dz-mm {text!r}: normal:MEAN:STD needs 0 < STD <= 100 mm")
         return cls(kind, vals)
 
     def draw(self, rng, n) -> np.ndarray:
@@ -369,10 +376,25 @@ def _batch_table(idx, defect_sets, rows):
     return pa.table(cols)
 
 
-def report_summary(path) -> dict:
+def read_table(path) -> dict:
+    """A study's Parquet table as columns, or a ModelError that names the file and the fault."""
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    t = pq.read_table(path).to_pydict()
+    if not Path(path).is_file():
+        raise ModelError(f"{path}: no such file")
+    try:
+        t = pq.read_table(path).to_pydict()
+    except (pa.ArrowException, OSError) as exc:
+        raise ModelError(f"{path}: not a readable Parquet table ({exc})") from None
+    missing = [k for k in ("status", "detector_hit", "local_peak_N") if k not in t]
+    if missing:
+        raise ModelError(f"{path}: not an oclwarp montecarlo table (no column {', '.join(missing)})")
+    return t
+
+
+def report_summary(path) -> dict:
+    t = read_table(path)
     status = t["status"]
     ok = [i for i, s in enumerate(status) if s == "ok"]
     hits = [t["detector_hit"][i] for i in ok]

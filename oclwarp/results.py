@@ -11,7 +11,7 @@ import numpy as np
 
 from . import analysis
 from .io import atomic_savez
-from .model import Model, ModelError, Pantograph
+from .model import Defect, Model, ModelError, Pantograph
 
 END_MARGIN_M = 10.0  # run this far past the section so the zero-phase filter has data
 
@@ -28,8 +28,7 @@ class Scenario:
     def check(self, model: Model) -> None:
         if not 0.0 <= self.speed_m_s <= 150.0:
             raise ModelError(f"speed {self.speed_m_s * 3.6:g} km/h is out of range: allowed 0 .. 540 km/h")
-        for d in self.defects:
-            d.check(model.catenary)
+        Defect.check_all(self.defects, model.catenary)
         if self.set_force_N is not None and not 0.0 <= self.set_force_N <= 1000.0:
             raise ModelError(f"set force {self.set_force_N:g} N is out of range: allowed 0 .. 1000 N")
 
@@ -101,7 +100,8 @@ def run_plan(c, slowest_m_s, section_m=None, lead_spans=3.0, duration_s=None):
     x0 = max(section[0] - lead_spans * c.span_length_m, 0.0)
     if duration_s is None:
         if slowest_m_s <= 0.0:
-            raise ModelError("speed 0 needs duration_s")
+            raise ModelError("--speed 0 km/h is out of range for a run along the line: allowed > 0 "
+                             "(a run at standstill needs its duration, simulate(duration_s=...))")
         duration_s = (section[1] + END_MARGIN_M - x0) / slowest_m_s
     if not 0.0 < duration_s <= 600.0:
         raise ModelError(f"duration {duration_s:g} s is out of range: allowed 0 .. 600 s")

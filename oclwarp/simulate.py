@@ -142,6 +142,8 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
         raise ModelError("no scenarios: give at least one")
     for s in scenarios:
         s.check(model)
+    if dt_s is not None and not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and dt_s > 0.0):
+        raise ModelError(f"dt_s (--dt) {dt_s!r} is out of range: allowed > 0 s, up to the stability limit")
     if not 500.0 <= rate_hz <= 20000.0:
         raise ModelError(f"rate_hz (--rate) {rate_hz:g} is out of range: allowed 500 .. 20000 (>= 1 kHz recommended)")
     device = default_device() if device is None else device

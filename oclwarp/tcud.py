@@ -19,7 +19,7 @@ import scipy.sparse.linalg as spla
 from .equilibrium import assemble
 from .io import atomic_savez
 from .mesh import FREE, HINGE, PRESCRIBED, Mesh, build_mesh, registration_load
-from .model import Model
+from .model import Defect, Model
 
 log = logging.getLogger("oclwarp.tcud")
 
@@ -67,8 +67,8 @@ class Shape:
 def _design_targets(mesh: Mesh, defects) -> np.ndarray:
     X = mesh.X_design.copy()
     c = mesh.catenary
+    Defect.check_all(defects, c)
     for d in defects:
-        d.check(c)
         node = mesh.dropper_nodes[mesh.dropper_element(d.span, d.dropper), 0]
         X[node, 2] += d.dz_m
     if defects:  # restart the stiff steady arms from the loads the defects put on them

@@ -40,7 +40,7 @@ def test_elasticity_json(capsys):
 
 @pytest.mark.parametrize("argv,needle", [
     (["shape", "--defect", "5:12:-3"], "dropper"),
-    (["shape", "--spans", "0"], "catenary.spans"),
+    (["shape", "--spans", "0"], "--spans 0"),
     (["shape", "--defect", "5:5:-10"], "dropper 5 of span 5"),
     (["elasticity", "--span", "40"], "--span"),
     (["shape", "--model", "missing.toml"], "missing.toml"),

@@ -162,23 +162,42 @@ def log_trace_npz(npz_path, rrd_path) -> dict:
     return {"path": str(rrd_path), "bytes": Path(rrd_path).stat().st_size}
 
 
-def view(path, serve=False) -> None:
-    """Open a recording in the rerun viewer; where no display exists, serve it to a browser."""
+RRD_MAGIC = (b"RRF0", b"RRF1", b"RRF2")  # the first bytes of a rerun recording
+
+
+def view(path, serve=False, bind="127.0.0.1") -> None:
+    """Open a recording (.rrd), or a run's force traces (.npz, recorded to a temporary file
+    that is removed afterwards: nothing beside the run is written), in the rerun viewer; where
+    no display exists, serve it to a browser. bind: the address its servers listen on, this
+    machine alone unless another is given on purpose."""
     import subprocess
     import sys
+    import tempfile
+
+    from oclwarp.analysis.trace import load_trace
+    from oclwarp.model import ModelError
 
     p = Path(path)
     if not p.is_file():
-        from oclwarp.model import ModelError
-
         raise ModelError(f"{path}: no such file")
-    if p.suffix == ".npz":
-        rrd = p.with_suffix(".rrd")
-        log_trace_npz(p, rrd)
-        p = rrd
-    headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or sys.platform == "darwin")
-    cmd = [sys.executable, "-m", "rerun", str(p)]
-    if serve or headless:
-        cmd.insert(3, "--serve-web")
-        print(f"serving {p} to a browser (rerun --serve-web); Ctrl-C stops", file=sys.stderr)
-    subprocess.run(cmd, check=False)
+    if p.suffix not in (".rrd", ".npz"):
+        raise ModelError(f"{path}: allowed a rerun recording (.rrd) or a run (.npz)")
+    if p.suffix == ".rrd":
+        with open(p, "rb") as fh:
+            if fh.read(4) not in RRD_MAGIC:
+                raise ModelError(f"{path}: not a rerun recording (it does not start with a rerun header)")
+    if bind not in ("127.0.0.1", "localhost", "::1"):
+        print(f"warning: the viewer's servers listen on {bind}: other machines on that network can open "
+              f"the recording", file=sys.stderr)
+    with tempfile.TemporaryDirectory(prefix="oclwarp-view-") as tmp:
+        if p.suffix == ".npz":
+            load_trace(str(p))  # its keys and values, checked before anything is recorded
+            rrd = Path(tmp) / (p.stem + ".rrd")
+            log_trace_npz(p, rrd)
+            p = rrd
+        headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or sys.platform == "darwin")
+        cmd = [sys.executable, "-m", "rerun", str(p), "--bind", bind]
+        if serve or headless:
+            cmd.insert(3, "--serve-web")
+            print(f"serving {path} to a browser on {bind} (rerun --serve-web); Ctrl-C stops", file=sys.stderr)
+        subprocess.run(cmd, check=False)

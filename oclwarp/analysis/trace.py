@@ -5,6 +5,7 @@ dropper interval); a measured trace does not, and takes it from the line's model
 """
 from __future__ import annotations
 
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -43,30 +44,66 @@ class Trace:
     support_x_m: np.ndarray | None = None
 
 
-def load_trace(path: str, row: int = 0) -> Trace:
-    """t_s, x_m, contact_force_N (and, where present, speed, section, the line's geometry and the
-    registration uplift) of an .npz; a batch file gives its row `row`."""
+def _read_npz(path: str) -> dict:
+    """Every array of an .npz, or a ModelError that names the file and what is wrong with it."""
     p = Path(path)
     if not p.is_file():
         raise ModelError(f"{path}: no such file")
-    z = np.load(p)
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        raise ModelError(f"{path}: not a readable .npz of numeric arrays ({type(exc).__name__}: {exc})") from None
+
+
+def _numeric(path, name, a, ndim=None) -> np.ndarray:
+    if not (np.issubdtype(a.dtype, np.number) and not np.issubdtype(a.dtype, np.complexfloating)):
+        raise ModelError(f"{path}: {name} holds {a.dtype} values; allowed: real numbers")
+    a = a.astype(float)
+    if ndim is not None and a.ndim != ndim:
+        raise ModelError(f"{path}: {name} has shape {a.shape}; allowed: a {ndim}-D array")
+    if not np.all(np.isfinite(a)):
+        raise ModelError(f"{path}: {name} holds {int(np.sum(~np.isfinite(a)))} NaN or infinite value(s); "
+                         f"allowed: finite numbers")
+    return a
+
+
+def load_trace(path: str, row: int = 0) -> Trace:
+    """t_s, x_m, contact_force_N (and, where present, speed, section, the line's geometry and the
+    registration uplift) of an .npz; a batch file gives its row `row`. Missing, non-numeric,
+    misshapen or non-finite arrays are errors that name them."""
+    z = _read_npz(path)
     missing = [k for k in ("t_s", "x_m", "contact_force_N") if k not in z]
     if missing:
         raise ModelError(f"{path}: missing array(s) {', '.join(missing)} (needs t_s, x_m, contact_force_N)")
     pick = lambda a: a[row] if a.ndim == 2 else a  # noqa: E731
-    t, x, f = z["t_s"].astype(float), pick(z["x_m"]).astype(float), pick(z["contact_force_N"]).astype(float)
+    t = _numeric(path, "t_s", z["t_s"], 1)
+    x, f = (_numeric(path, k, pick(z[k]), 1) for k in ("x_m", "contact_force_N"))
     if not (t.shape == x.shape == f.shape) or t.size < 50:
         raise ModelError(f"{path}: t_s, x_m and contact_force_N must be equal-length 1-D traces of >= 50 samples")
+    if not np.all(np.diff(t) > 0):
+        raise ModelError(f"{path}: t_s must increase from sample to sample")
     if "speed_kmh" in z:
-        speed = float(np.ravel(z["speed_kmh"])[0]) / 3.6
+        speed = float(np.ravel(_numeric(path, "speed_kmh", z["speed_kmh"]))[0]) / 3.6
     elif "speed_m_s" in z:
-        speed = float(np.ravel(z["speed_m_s"])[row if np.size(z["speed_m_s"]) > 1 else 0])
+        v = np.ravel(_numeric(path, "speed_m_s", z["speed_m_s"]))
+        speed = float(v[row if v.size > 1 else 0])
     else:
         speed = float((x[-1] - x[0]) / (t[-1] - t[0]))
-    trace = Trace(t, x, f, 1.0 / float(np.median(np.diff(t))), speed,
-                  tuple(float(v) for v in z["section_m"]) if "section_m" in z else None)
+    if not 0.0 < speed <= 150.0:
+        raise ModelError(f"{path}: the speed {speed * 3.6:g} km/h is out of range: allowed 0 .. 540 km/h")
+    section = None
+    if "section_m" in z:
+        section = tuple(float(v) for v in np.ravel(_numeric(path, "section_m", z["section_m"])))
+        if len(section) != 2 or not section[0] < section[1]:
+            raise ModelError(f"{path}: section_m {section} must be two positions x0 < x1, m")
+    trace = Trace(t, x, f, 1.0 / float(np.median(np.diff(t))), speed, section)
     if "span_length_m" in z and "dropper_interval_m" in z:
-        trace.geometry = LineGeometry(float(z["span_length_m"]), float(z["dropper_interval_m"]))
+        span, interval = (float(np.ravel(_numeric(path, k, z[k]))[0]) for k in ("span_length_m", "dropper_interval_m"))
+        if not 0.0 < interval < span:
+            raise ModelError(f"{path}: span_length_m {span:g} and dropper_interval_m {interval:g} must satisfy "
+                             f"0 < interval < span")
+        trace.geometry = LineGeometry(span, interval)
     if "uplift_support_m" in z and "support_x_m" in z:
         u = z["uplift_support_m"]
         trace.uplift_support_m, trace.support_x_m = (u[row] if u.ndim == 3 else u), z["support_x_m"]
@@ -103,8 +140,11 @@ def analyse_trace(trace: Trace, reference: Trace | None = None, geometry: Catena
         raise ModelError("the trace carries no line geometry (span_length_m, dropper_interval_m): give the model")
     x, f, rate = trace.x_m, trace.force_N, trace.rate_hz
     section = trace.section_m or (x[0] + 0.25 * (x[-1] - x[0]), x[0] + 0.75 * (x[-1] - x[0]))
-    stats = contact_stats(trace.t_s, x, f, rate, section, trace.uplift_support_m, trace.support_x_m)
     inside = (x >= section[0]) & (x <= section[1])
+    if inside.sum() < 50:
+        raise ModelError(f"the analysis section {section[0]:g} .. {section[1]:g} m holds {int(inside.sum())} samples "
+                         f"of the trace ({x.min():g} .. {x.max():g} m); allowed: a section with >= 50")
+    stats = contact_stats(trace.t_s, x, f, rate, section, trace.uplift_support_m, trace.support_x_m)
     spec = welch_psd(f[inside], rate, trace.speed_m_s)
     peaks: list[Peak] = find_peaks(spec, geo.span_m, geo.dropper_interval_m)
     ref = None if reference is None else (reference.x_m, reference.force_N)

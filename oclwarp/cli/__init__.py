@@ -18,18 +18,32 @@ from . import analyse, elasticity, montecarlo, report, shape, simulate, view
 COMMANDS = (shape, elasticity, simulate, analyse, montecarlo, report, view)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors on one line (exit 2), like the program's own."""
+
+    def error(self, message):
+        self.exit(2, f"oclwarp: error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="oclwarp", description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="command", required=True)
+    ap = _Parser(prog="oclwarp", description=__doc__.splitlines()[0],
+                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for command in COMMANDS:
         command.register(sub)
     return ap
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    """Exit 0 on success; 2 with one line on stderr for input the program cannot take (a bad
+    value, an unreadable or unwritable file), and for anything else that stops it (its
+    traceback with -v)."""
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr,
-                        format="%(name)s: %(message)s")
+                        format="%(name)s: %(message)s", force=True)
     args.stdout = sys.stdout
     try:
         # libraries (Warp's start-up banner) print to stdout: keep it for our report alone
@@ -37,6 +51,17 @@ def main(argv=None) -> int:
             args.func(args)
     except (ModelError, ShapeError) as exc:
         print(f"oclwarp: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"oclwarp: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("oclwarp: error: interrupted", file=sys.stderr)
+        return 2
+    except Exception as exc:  # noqa: BLE001 - the promise is one line, never a traceback
+        logging.getLogger("oclwarp").info("traceback", exc_info=True)
+        print(f"oclwarp: error: {type(exc).__name__}: {exc} (run with -v for the traceback)", file=sys.stderr)
         return 2
     return 0
 

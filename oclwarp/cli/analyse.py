@@ -1,13 +1,14 @@
 """`oclwarp analyse run.npz`: statistics, PSD peaks and the defect detector of a recorded trace."""
 from __future__ import annotations
 
-from .common import add_output_options, emit
+from .common import add_output_options, emit, writable
 
 
 def run(args):
     from ..analysis.trace import analyse_trace, load_trace
     from ..model import load_model
 
+    writable(args.png, "--png", folder=True)
     trace = load_trace(args.run)
     reference = load_trace(args.reference) if args.reference else None
     result = analyse_trace(trace, reference, geometry=None if trace.geometry else load_model(args.model).catenary)

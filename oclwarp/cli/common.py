@@ -4,6 +4,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import tempfile
+from pathlib import Path
 
 from ..model import Defect, ModelError, load_model
 
@@ -24,18 +26,45 @@ def add_output_options(p: argparse.ArgumentParser) -> None:
 def model_and_defects(args):
     model = load_model(args.model, args.spans)
     defects = [Defect.parse(d) for d in getattr(args, "defect", [])]
-    for d in defects:
-        d.check(model.catenary)
+    Defect.check_all(defects, model.catenary)
     return model, defects
 
 
 def emit(args, payload: dict, text: str) -> None:
+    """The command's result on stdout: the whole JSON document (serialised first, so a value
+    it cannot hold is an error before anything is written) or the line of text."""
     out = getattr(args, "stdout", sys.stdout)
     if args.json:
-        json.dump(payload, out, indent=2, allow_nan=False)
-        out.write("\n")
+        try:
+            doc = json.dumps(payload, indent=2, allow_nan=False)
+        except ValueError as exc:
+            raise ModelError(f"the result holds a value JSON cannot carry ({exc}); see the text output") from None
+        out.write(doc + "\n")
     else:
         print(text, file=out)
+
+
+def writable(path: str | None, option: str, folder: bool = False) -> Path | None:
+    """Check before any work that `path` (a file, or with folder=True a folder) can be written:
+    its parent is a folder, it is not a folder where a file is meant (or a file where a folder
+    is), and a file can be created beside it. Returns the path; None stays None."""
+    if path is None:
+        return None
+    p = Path(path)
+    parent = p if folder and p.is_dir() else p.parent
+    if p.exists() and p.is_dir() != folder:
+        raise ModelError(f"{option} {path}: is {'a file' if folder else 'a folder'}; give {'a folder' if folder else 'a file name'}")
+    probe = parent
+    while not probe.exists():  # a folder that the command would create: its first existing ancestor
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ModelError(f"{option} {path}: {probe} is not a folder")
+    try:
+        with tempfile.NamedTemporaryFile(dir=probe, prefix=".oclwarp-probe-"):
+            pass
+    except OSError as exc:
+        raise ModelError(f"{option} {path}: cannot write there ({exc.strerror})") from None
+    return p
 
 
 def engine_device(name: str | None) -> str | None:
@@ -46,11 +75,14 @@ def engine_device(name: str | None) -> str | None:
     wp.config.log_level = wp.LOG_WARNING
     if name is None:
         return None
-    if name == "cuda":
-        wp.init()
-        if not wp.is_cuda_available():
-            raise ModelError("--device cuda: no CUDA device is present here; use --device cpu")
-        return "cuda:0"
-    if name.startswith("cuda:") or name == "cpu":
+    if name == "cpu":
         return name
-    raise ModelError(f"--device {name!r} is out of range: allowed cpu, cuda, cuda:N")
+    ordinal = name[5:] if name.startswith("cuda:") else ("0" if name == "cuda" else None)
+    if ordinal is None or not ordinal.isdigit():
+        raise ModelError(f"--device {name!r} is out of range: allowed cpu, cuda, cuda:N")
+    wp.init()
+    count = wp.get_cuda_device_count()
+    if int(ordinal) >= count:
+        raise ModelError(f"--device {name}: " + (f"allowed cuda:0 .. cuda:{count - 1} here" if count
+                                                 else "no CUDA device is present here; use --device cpu"))
+    return f"cuda:{int(ordinal)}"

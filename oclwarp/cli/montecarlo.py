@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..model import ModelError
-from .common import add_model_options, add_output_options, emit, engine_device, model_and_defects
+from .common import add_model_options, add_output_options, emit, engine_device, model_and_defects, writable
 
 
 def _samples(text):
@@ -32,6 +32,11 @@ def run(args):
     from ..montecarlo import DzDistribution, run_study, sample_defects
 
     model, _ = model_and_defects(args)
+    writable(args.out, "--out")
+    if args.seed < 0 or args.seed >= 2 ** 63:
+        raise ModelError(f"--seed {args.seed} is out of range: allowed 0 .. 2^63 - 1")
+    if not 1.0 <= args.speed <= 540.0:  # NaN fails too
+        raise ModelError(f"--speed {args.speed:g} km/h is out of range: allowed 1 .. 540")
     if args.samples < 1 or args.samples > 10_000_000:
         raise ModelError(f"--samples {args.samples} is out of range: allowed 1 .. 10000000")
     if args.workers is not None and not 1 <= args.workers <= 1024:

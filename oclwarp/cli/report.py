@@ -1,12 +1,13 @@
 """`oclwarp report`: summary and pictures of a Monte Carlo table."""
 from __future__ import annotations
 
-from .common import add_output_options, emit
+from .common import add_output_options, emit, writable
 
 
 def run(args):
     from ..montecarlo import report_summary
 
+    writable(args.png, "--png", folder=True)
     rep = report_summary(args.table)
     if args.png:
         from ..viz.montecarlo import report_pngs  # matplotlib only when pictures are asked for

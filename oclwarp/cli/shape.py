@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import logging
 
-from .common import add_model_options, add_output_options, emit, model_and_defects
+from .common import add_model_options, add_output_options, emit, model_and_defects, writable
 
 log = logging.getLogger("oclwarp")
 
@@ -13,6 +13,8 @@ def run(args):
     from ..tcud import solve_shape
 
     model, defects = model_and_defects(args)
+    writable(args.out, "--out")
+    writable(args.png, "--png")
     shape = solve_shape(model, defects)
     if args.out:
         shape.save(args.out)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import logging
 
 from ..model import ModelError
-from .common import add_model_options, add_output_options, emit, engine_device, model_and_defects
+from .common import add_model_options, add_output_options, emit, engine_device, model_and_defects, writable
 
 log = logging.getLogger("oclwarp")
 
@@ -14,6 +14,8 @@ def run(args):
     from ..simulate import Scenario, simulate
 
     model, defects = model_and_defects(args)
+    writable(args.out, "--out")
+    writable(args.rerun, "--rerun")
     record = {0: True} if args.rerun else None
     res = simulate(model, [Scenario(args.speed / 3.6, tuple(defects), args.set_force)],
                    device=engine_device(args.device), precision=args.precision, dt_s=args.dt,
