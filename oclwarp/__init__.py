@@ -7,6 +7,8 @@ through this package's search path, which then includes the checkout's root.
 """
 from pathlib import Path as _Path
 
+__version__ = "0.1.0"  # as pyproject.toml's; a study's manifest records it
+
 _root = _Path(__file__).resolve().parent.parent
 if (_root / "kernels" / "__init__.py").is_file() and str(_root) not in __path__:
     __path__.append(str(_root))

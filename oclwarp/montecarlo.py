@@ -9,11 +9,13 @@ atomically, so nothing is duplicated.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import io
 import json
 import logging
 import math
 import os
+import socket
 import sys
 import time
 from dataclasses import dataclass
@@ -242,23 +244,107 @@ def run_study(model: Model, defect_sets: list, out: str | Path, *, speed_m_s: fl
     """Run (or resume) a study; returns a summary. stop_after_batches: stop early (a test hook
     that stands for an interrupted run). record_samples: sample numbers whose node positions are
     kept; on_record(result, instance, sample) is called with each (the command line writes
-    rerun recordings there)."""
-    import pyarrow as pa
-
+    rerun recordings there). One process at a time per `out` (`StudyLock`); a resume must be
+    the same study (`study_manifest`), else an error names what differs."""
     if not 1 <= batch <= 65536:
         raise ModelError(f"--batch {batch} is out of range: allowed 1 .. 65536")
+    if precision not in (32, 64):
+        raise ModelError(f"--precision {precision} is out of range: allowed 32 or 64")
+    Scenario(speed_m_s).check(model)  # every input checked before anything is written
+    for ds in defect_sets:
+        Defect.check_all(ds, model.catenary)
     out = Path(out)
     parts = out.with_name(out.name + ".parts")
-    parts.mkdir(parents=True, exist_ok=True)
-    manifest = {"model": model.name, "spans": model.catenary.spans, "speed_m_s": speed_m_s, "batch": batch,
-                "precision": precision, "samples": len(defect_sets), **(study or {})}
+    manifest = study_manifest(model, defect_sets, speed_m_s=speed_m_s, batch=batch, precision=precision,
+                              study=study or {})
+    with StudyLock(out):
+        _check_manifest(out, parts, manifest)
+        return _run_locked(model, defect_sets, out, parts, manifest, speed_m_s=speed_m_s, batch=batch, device=device,
+                           precision=precision, workers=workers, progress=progress,
+                           stop_after_batches=stop_after_batches, record_samples=record_samples, on_record=on_record)
+
+
+def study_manifest(model: Model, defect_sets, **options) -> dict:
+    """What decides a study's table: the model's content (its TOML without the name), every
+    option, the defect sets (the seed's draw) and the package version, with one fingerprint."""
+    from . import __version__
+    from .model import model_to_toml
+
+    body = {"model_sha256": hashlib.sha256(model_to_toml(dataclasses.replace(model, name="")).encode()).hexdigest(),
+            "model_name": model.name, "samples": len(defect_sets),
+            "defects_sha256": hashlib.sha256(repr([defect_key(d) for d in defect_sets]).encode()).hexdigest(),
+            "oclwarp_version": __version__,
+            **{k: v for k, v in options.items() if k != "study"}, **options.get("study", {})}
+    decides = {k: v for k, v in body.items() if k != "model_name"}
+    body["fingerprint"] = hashlib.sha256(json.dumps(decides, sort_keys=True, default=str).encode()).hexdigest()
+    return body
+
+
+def _check_manifest(out: Path, parts: Path, manifest: dict) -> None:
+    """A resume must be the same study: refuse one that differs, naming what differs."""
     mpath = parts / "manifest.json"
-    if mpath.exists():
+    if not mpath.exists():
+        if out.exists():
+            raise ModelError(f"--out {out}: a file is there that no study of this kind left; remove it or use "
+                             f"another --out")
+        return
+    try:
         old = json.loads(mpath.read_text())
-        if old != manifest:
-            raise ModelError(f"{out}: an unfinished study with other settings is there ({parts}); "
-                             f"remove it or use another --out")
-    else:
+    except (OSError, ValueError) as exc:
+        raise ModelError(f"{mpath}: unreadable study manifest ({exc}); remove {parts} to start afresh") from None
+    if old.get("fingerprint") == manifest["fingerprint"]:
+        return
+    keys = sorted(k for k in set(old) | set(manifest)
+                  if k not in ("fingerprint", "model_name") and old.get(k) != manifest.get(k))
+    what = ", ".join(f"{k}: {old.get(k)!r} there, {manifest.get(k)!r} now" for k in keys)
+    state = "a finished" if out.exists() else "an unfinished"
+    raise ModelError(f"--out {out}: {state} study with other inputs is there ({what}); "
+                     f"use another --out, or remove {out} and {parts}")
+
+
+class StudyLock:
+    """One process at a time on a study's --out: an OS file lock (filelock: fcntl/msvcrt,
+    released by the OS when the holder dies, even by SIGKILL) beside it, and who holds it."""
+
+    def __init__(self, out: Path):
+        from filelock import FileLock
+
+        self.path = out.with_name(out.name + ".lock")
+        self.owner = out.with_name(out.name + ".lock.owner")
+        self.lock = FileLock(str(self.path))
+
+    def __enter__(self):
+        from filelock import Timeout
+
+        try:
+            self.lock.acquire(timeout=0)
+        except Timeout:
+            try:
+                who = self.owner.read_text().strip()
+            except OSError:
+                who = "another process"
+            raise ModelError(f"{self.path.with_suffix('')}: {who} is running this study; wait for it to end "
+                             f"or use another --out") from None
+        atomic_write_text(self.owner, f"process {os.getpid()} on {socket.gethostname()} "
+                                      f"(since {time.strftime('%Y-%m-%d %H:%M:%S')})")
+        return self
+
+    def __exit__(self, *exc):
+        try:
+            self.owner.unlink()
+        except OSError:
+            pass
+        self.lock.release()
+        return False
+
+
+def _run_locked(model, defect_sets, out, parts, manifest, *, speed_m_s, batch, device, precision, workers, progress,
+                stop_after_batches, record_samples, on_record) -> dict:
+    import pyarrow as pa
+
+    parts.mkdir(parents=True, exist_ok=True)
+    mpath = parts / "manifest.json"
+    if not mpath.exists():
         atomic_write_text(mpath, json.dumps(manifest, indent=1))
     t0 = time.perf_counter()
     c = model.catenary
@@ -393,12 +479,21 @@ def read_table(path) -> dict:
     return t
 
 
+def failure_reason(status: str) -> str:
+    """A failed sample's status reduced to its kind (divergence, infeasible design, ...)."""
+    return "diverged" if status.startswith("diverged") else status.split(":")[0].strip()
+
+
 def report_summary(path) -> dict:
     t = read_table(path)
     status = t["status"]
     ok = [i for i, s in enumerate(status) if s == "ok"]
     hits = [t["detector_hit"][i] for i in ok]
-    return {"ok": len(ok), "failed": len(status) - len(ok),
+    failures = {}
+    for s in status:
+        if s != "ok":
+            failures[failure_reason(s)] = failures.get(failure_reason(s), 0) + 1
+    return {"ok": len(ok), "failed": len(status) - len(ok), "failures": failures,
             "detector_hit_rate": float(np.mean(hits)) if hits else None,
             "local_peak_N_range": [float(np.min([t["local_peak_N"][i] for i in ok])),
                                    float(np.max([t["local_peak_N"][i] for i in ok]))] if ok else None}

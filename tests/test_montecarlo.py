@@ -6,7 +6,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from oclwarp.mesh import build_mesh
-from oclwarp.model import load_model
+from oclwarp.model import ModelError, load_model
 from oclwarp.montecarlo import DzDistribution, run_study, sample_defects
 
 
@@ -55,5 +55,47 @@ def test_interrupted_study_resumes_to_the_same_table(small, tmp_path):
 
     pics = report_pngs(full, tmp_path / "png")
     assert all(p.stat().st_size > 5000 for p in pics)
-    with pytest.raises(Exception, match="other settings"):
+    with pytest.raises(ModelError, match="a finished study with other inputs.*speed_m_s: 80.0 there, 70.0 now"):
         run_study(small, sets, full, speed_m_s=70.0, batch=2, device="cpu", progress=False, workers=1)
+
+
+def test_a_resume_with_an_edited_model_is_refused_and_names_it(tmp_path):
+    m = load_model("en50318", 4)
+    sets = sample_defects(m, 4, seed=1, dz=DzDistribution.parse("choice:-3"))
+    out = tmp_path / "s.parquet"
+    run_study(m, sets, out, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False, workers=1,
+              stop_after_batches=0)
+    edited = dataclasses.replace(m, catenary=dataclasses.replace(
+        m.catenary, contact_wire=dataclasses.replace(m.catenary.contact_wire, tension_N=15000.0)))
+    with pytest.raises(ModelError, match="an unfinished study with other inputs.*model_sha256"):
+        run_study(edited, sets, out, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False, workers=1)
+    renamed = dataclasses.replace(m, name="another name")  # the content decides, not the name
+    s = run_study(renamed, sets, out, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False, workers=1,
+                  stop_after_batches=1)
+    assert s["batches_run_now"] == 1
+
+
+def test_one_process_per_study_and_the_lock_dies_with_its_holder(tmp_path):
+    """A second process is told who holds the study; a holder killed by SIGKILL frees it."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from oclwarp.montecarlo import StudyLock
+
+    out = tmp_path / "s.parquet"
+    code = ("import sys, time; from pathlib import Path; from oclwarp.montecarlo import StudyLock\n"
+            "with StudyLock(Path(sys.argv[1])):\n    print('held', flush=True); time.sleep(60)\n")
+    holder = subprocess.Popen([sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE, text=True,
+                              env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
+    assert holder.stdout.readline().strip() == "held"
+    with pytest.raises(ModelError, match=f"process {holder.pid} on .* is running this study"):
+        with StudyLock(out):
+            pass
+    holder.send_signal(signal.SIGKILL)
+    holder.wait()
+    time.sleep(0.1)
+    with StudyLock(out):  # the OS released the dead holder's lock
+        pass

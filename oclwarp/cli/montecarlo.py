@@ -58,9 +58,13 @@ def run(args):
     summary = run_study(model, defect_sets, args.out, speed_m_s=args.speed / 3.6, batch=args.batch,
                         device=engine_device(args.device), precision=args.precision, progress=not args.json,
                         study=study, record_samples=recorded, on_record=on_record, workers=args.workers)
+    if summary["complete"]:
+        fails = ", ".join(f"{n} {why}" for why, n in summary["failures"].items())
+        state = (f"finished: {summary['ok']} ok, {summary['failed']} failed" + (f" ({fails})" if fails else ""))
+    else:
+        state = f"unfinished: {summary['batches_run_now']} batch(es) run now; run the same command again to resume"
     emit(args, summary, f"{summary['samples']} samples in {summary['batches']} batches -> {summary['out']} "
-                        f"({summary['wall_s']:.1f} s, {summary['samples_per_hour']:.0f} samples/h; "
-                        f"complete: {summary['complete']})")
+                        f"({summary['wall_s']:.1f} s, {summary['samples_per_hour']:.0f} samples/h); {state}")
 
 
 def register(sub) -> None:
