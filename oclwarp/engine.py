@@ -533,10 +533,10 @@ def _sample_runner(solver: ExplicitSolver, state: BatchState, dt: float, n_sub: 
 
 
 def run_batch(solver: ExplicitSolver, state: BatchState, dt: float, n_sub: int, n_samples: int, *, record=(),
-              position_every: int = 0) -> BatchOutput:
+              position_every: int = 0, on_chunk=None) -> BatchOutput:
     """Advance sample by sample (n_sub steps each, `_sample_runner`); every chunk of samples,
     copy the sample buffers (and the recorded instances' displacements every `position_every`
-    samples) home."""
+    samples) home, and tell on_chunk(samples in the chunk)."""
     bm = solver.bm
     chunk = position_every if record else min(n_samples, 500)
     buf = SampleBuffers.zeros(bm, chunk)
@@ -561,6 +561,8 @@ def run_batch(solver: ExplicitSolver, state: BatchState, dt: float, n_sub: int, 
         for k, v in buf.host(n).items():
             host[k].append(v)
         done += n
+        if on_chunk is not None:
+            on_chunk(n)
         if record and done % position_every == 0:
             snapshot(done * n_sub * dt)
     return BatchOutput({k: np.concatenate(v, axis=1) for k, v in host.items()}, positions, position_t)

@@ -28,7 +28,7 @@ from .analysis import STAT_KEYS
 from .analysis.detector import locate_defect
 from .io import atomic_savez, atomic_write_bytes, atomic_write_text
 from .model import Defect, Model, ModelError
-from .pool import host_pool
+from .pool import host_pool, progress_bar
 from .results import Scenario, defect_key, run_plan
 from .simulate import simulate
 from .statics import contact_wire_point_load, start_key, static_contact, stiffness_lu
@@ -210,26 +210,6 @@ def _prepare_job(key) -> Prepared:
     return Prepared(dataclasses.replace(shape, mesh=None), start, None, t1 - t0, time.perf_counter() - t1)
 
 
-class Progress:
-    """A one-line progress bar on stderr: samples done, samples per second, time left."""
-
-    def __init__(self, total, done=0, stream=sys.stderr):
-        self.total, self.done, self.t0, self.start_done, self.stream = total, done, time.perf_counter(), done, stream
-
-    def update(self, n):
-        self.done += n
-        dt = time.perf_counter() - self.t0
-        rate = (self.done - self.start_done) / dt if dt > 0 else 0.0
-        left = (self.total - self.done) / rate if rate > 0 else float("inf")
-        width = 30
-        fill = int(width * self.done / max(self.total, 1))
-        self.stream.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} samples, "
-                          f"{rate:.1f} samples/s, {left:.0f} s left ")
-        self.stream.flush()
-        if self.done >= self.total:
-            self.stream.write("\n")
-
-
 def _write_parquet(table, path: Path) -> None:
     import pyarrow.parquet as pq
 
@@ -358,8 +338,9 @@ def _run_locked(model, defect_sets, out, parts, manifest, *, speed_m_s, batch, d
         z = np.load(ref_path)
         reference = (z["x_m"], z["contact_force_N"])
     else:
+        log.info("the healthy line's reference run")
         r = simulate(model, [Scenario(speed_m_s)], device=device, precision=precision, shapes={(): healthy},
-                     starts={start_key((), set_force_N, p): healthy_start})
+                     starts={start_key((), set_force_N, p): healthy_start}, progress=progress)
         reference = (r.runs[0].x_m, r.runs[0].contact_force_N)
         atomic_savez(ref_path, x_m=reference[0], contact_force_N=reference[1])
     n_batches = (len(defect_sets) + batch - 1) // batch
@@ -367,8 +348,10 @@ def _run_locked(model, defect_sets, out, parts, manifest, *, speed_m_s, batch, d
     todo = [k for k in range(n_batches) if k not in done_batches]
     if stop_after_batches is not None:
         todo = todo[:stop_after_batches]
-    bar = Progress(len(defect_sets), sum(min(batch, len(defect_sets) - k * batch) for k in done_batches)) \
-        if progress else None
+    bar = progress_bar(total=len(defect_sets), initial=sum(min(batch, len(defect_sets) - k * batch)
+                                                           for k in done_batches),
+                       unit="sample", desc="montecarlo") if progress else None
+    failed = 0
     workers = max(1, (os.cpu_count() or 2) - 1) if workers is None else workers  # one core drives the GPU
     prep = HostPrep(model, healthy, x0, set_force_N, healthy_start, workers)
     batch_idx = {k: list(range(k * batch, min(len(defect_sets), (k + 1) * batch))) for k in todo}
@@ -407,9 +390,13 @@ def _run_locked(model, defect_sets, out, parts, manifest, *, speed_m_s, batch, d
             done_batches.add(k)
             ran += 1
             if bar:
+                failed += sum(rows[i]["status"] != "ok" for i in idx)
+                bar.set_postfix(failed=failed, refresh=False)
                 bar.update(len(idx))
     finally:
         prep.close()
+        if bar:
+            bar.close()
     complete = len(done_batches) == n_batches
     if complete:
         import pyarrow.parquet as pq

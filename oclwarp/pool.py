@@ -1,4 +1,4 @@
-"""Host preparation in worker processes (TCUD shapes, static starts)."""
+"""Host preparation in worker processes (TCUD shapes, static starts), and progress on stderr."""
 from __future__ import annotations
 
 import concurrent.futures
@@ -26,3 +26,12 @@ def map_in_pool(fn, items, workers):
         return [fn(x) for x in items]
     with pool:
         return list(pool.map(fn, items, chunksize=max(1, len(items) // (4 * workers))))
+
+
+def progress_bar(**kwargs):
+    """A tqdm bar on stderr, silent where stderr is no terminal (tqdm's disable=None)."""
+    import sys
+
+    from tqdm import tqdm
+
+    return tqdm(file=sys.stderr, disable=None, dynamic_ncols=True, **kwargs)

@@ -20,7 +20,7 @@ from . import analysis
 from .engine import BatchModel, BatchState, EngineOptions, ExplicitSolver, choose_layout, run_batch, stable_step
 from .mesh import Mesh, build_mesh
 from .model import Model, ModelError
-from .pool import map_in_pool
+from .pool import map_in_pool, progress_bar
 from .results import Run, Scenario, SimulationResult, defect_key, run_plan
 from .statics import StaticStart, start_key, static_contact
 from .tcud import HealthyLine, solve_shape
@@ -126,7 +126,7 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
              rate_hz: float = 1000.0, pantograph: bool = True, damping: bool = True, axial_damping: bool = False,
              record: dict | None = None, position_rate_hz: float = 50.0, shapes: dict | None = None,
              starts: dict | None = None, workers: int | None = None,
-             engine: EngineOptions | None = None) -> SimulationResult:
+             engine: EngineOptions | None = None, progress: bool = False) -> SimulationResult:
     """Run a batch of scenarios (one instance each) on one model.
 
     axial_damping: stiffness damping on the cables' whole tangent, as the implicit reference has
@@ -134,7 +134,8 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
     record: {instance: True} to keep node positions of those instances at `position_rate_hz`.
     shapes: cache {defects tuple: Shape} reused across calls; starts: cache {start_key: StaticStart}.
     workers: processes for the host preparation (default: all cores; 1 keeps it in-process).
-    engine: the engine's knobs and test hooks (EngineOptions)."""
+    engine: the engine's knobs and test hooks (EngineOptions). progress: a bar on stderr of the
+    simulated seconds, their rate and the time left (where stderr is a terminal)."""
     t_wall = time.perf_counter()
     opt = EngineOptions() if engine is None else engine
     scenarios = list(scenarios)
@@ -186,10 +187,14 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
 
     record = record or {}
     t_engine = time.perf_counter()
+    bar = progress_bar(total=round(n_samples * n_sub * dt_s, 3), unit="sim s", desc="simulate") if progress else None
     out = run_batch(solver, state, dt_s, n_sub, n_samples, record=record,
+                    on_chunk=None if bar is None else lambda n: bar.update(round(n * n_sub * dt_s, 3)),
                     position_every=max(1, int(round(rate_hz / position_rate_hz))) if record else 0)
     wp.synchronize_device(device)
     engine_wall = time.perf_counter() - t_engine
+    if bar is not None:
+        bar.close()
     t = (np.arange(n_samples) + 1) * n_sub * dt_s
     runs = _runs(scenarios, out, state.diverged_at.numpy(), set_force, start.frame_rest_m, t, dt_s, n_sub, x0, speed,
                  rate_hz, section, mesh, pantograph)

@@ -89,3 +89,23 @@ def test_simulate_writes_a_rerun_recording(capsys, tmp_path):
                         "--rerun", str(rrd), "--json")
     assert rc == 0 and json.loads(stdout)["stats"]["max_N"] > 0
     assert rrd.stat().st_size > 100_000
+
+
+def test_progress_bar_on_a_terminal_only(monkeypatch):
+    """simulate's bar (simulated seconds, rate, time left) goes to a terminal's stderr, and is
+    silent where stderr is a file or a pipe."""
+    import io
+    import sys
+
+    from oclwarp.model import load_model
+    from oclwarp.simulate import Scenario, simulate
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    m = load_model("en50318", 3)
+    for stream, shown in ((Terminal(), True), (io.StringIO(), False)):
+        monkeypatch.setattr(sys, "stderr", stream)
+        simulate(m, [Scenario(80.0)], device="cpu", duration_s=0.6, section_m=(27.5, 137.5), progress=True)
+        assert ("sim s" in stream.getvalue()) == shown

@@ -19,7 +19,8 @@ def run(args):
     record = {0: True} if args.rerun else None
     res = simulate(model, [Scenario(args.speed / 3.6, tuple(defects), args.set_force)],
                    device=engine_device(args.device), precision=args.precision, dt_s=args.dt,
-                   section_m=None if args.section is None else tuple(args.section), rate_hz=args.rate, record=record)
+                   section_m=None if args.section is None else tuple(args.section), rate_hz=args.rate, record=record,
+                   progress=not args.json)
     run_ = res.runs[0]
     if args.out:
         res.save(args.out)
