@@ -1,0 +1,150 @@
+"""Property-based fuzzing of the command line (hypothesis): model files with mutated, wrongly
+typed or missing fields and garbage bytes; option values; input traces that are truncated,
+non-finite or misshapen. The property: exit 0, or exit 2 with one deliberate error line (never
+the catch-all that stands in for a traceback), and no partial file left behind."""
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+hypothesis = pytest.importorskip("hypothesis")
+from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402
+
+from oclwarp.cli import main  # noqa: E402
+from oclwarp.model import load_model, model_to_toml  # noqa: E402
+
+FUZZ = settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+CATCH_ALL = "(run with -v for the traceback)"
+
+
+class Accepted(BaseException):
+    """Raised in place of the engine's time stepping: the input passed every check."""
+
+
+@pytest.fixture
+def no_time_stepping(monkeypatch):
+    import oclwarp.montecarlo as mc
+    import oclwarp.simulate as sim
+
+    def stop(*a, **k):
+        raise Accepted
+
+    monkeypatch.setattr(sim, "run_batch", stop)
+    monkeypatch.setattr(mc, "_run_locked", stop)
+
+
+def _check(argv, capsys, folder: Path):
+    before = set(folder.rglob("*"))
+    try:
+        rc = main(argv)
+    except Accepted:
+        rc = 0
+    out, err = capsys.readouterr()
+    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("Warp")]
+    assert rc in (0, 2), (argv, rc)
+    if rc == 2:
+        assert lines and lines[-1].startswith("oclwarp: error: ") and CATCH_ALL not in lines[-1], (argv, err)
+        assert out == "", (argv, out)
+    left = {p for p in set(folder.rglob("*")) - before if p.suffix in (".tmp", ".part") or p.name.startswith(".")}
+    assert not left, (argv, left)
+
+
+BASE = tomllib.loads(model_to_toml(load_model("en50318")))
+FIELDS = [(sec, key) for sec, table in BASE.items() if isinstance(table, dict) for key in table
+          if not isinstance(table[key], dict)]
+VALUES = st.one_of(st.none(), st.booleans(), st.integers(-10**9, 10**9),
+                   st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8),
+                   st.lists(st.floats(-1e3, 1e3), max_size=12))
+
+
+def _toml(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else ("inf" if v == math.inf else ("-inf" if v == -math.inf else repr(v)))
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, str):
+        return '"' + v.encode("unicode_escape").decode().replace('"', '\\"') + '"'
+    return "[" + ", ".join(_toml(x) for x in v) + "]"
+
+
+@FUZZ
+@given(edits=st.lists(st.tuples(st.sampled_from(FIELDS), VALUES), min_size=1, max_size=3),
+       drop=st.sampled_from([None] + sorted(k for k, v in BASE.items() if isinstance(v, dict))),
+       garbage=st.one_of(st.none(), st.binary(max_size=64)))
+def test_mutated_model_files(tmp_path, capsys, edits, drop, garbage):
+    text = model_to_toml(load_model("en50318"))
+    lines = text.splitlines()
+    for (sec, key), value in edits:
+        if value is None:
+            continue
+        section = None
+        for i, ln in enumerate(lines):
+            if ln.startswith("["):
+                section = ln.strip("[]").split(".")[-1] if ln.count(".") else ln.strip("[]")
+            if section == sec and ln.split(" = ")[0] == key:
+                lines[i] = f"{key} = {_toml(value)}"
+    if drop:
+        lines = [ln for ln in lines if ln.strip() != f"[{drop}]"]
+    path = tmp_path / "m.toml"
+    path.write_bytes(("\n".join(lines) + "\n").encode() + (garbage or b""))
+    _check(["shape", "--model", str(path), "--spans", "2", "--json", "--out", str(tmp_path / "s.npz")], capsys,
+           tmp_path)
+
+
+@FUZZ
+@given(speed=st.one_of(st.floats(allow_nan=True), st.sampled_from(["", "abc", "1e400"])),
+       dt=st.one_of(st.none(), st.floats(allow_nan=True, allow_infinity=True)),
+       rate=st.one_of(st.none(), st.floats(-10, 1e5)),
+       defect=st.one_of(st.none(), st.text(max_size=12), st.sampled_from(["2:5:-3", "1:1:4", "2:5:-3:1"])),
+       section=st.one_of(st.none(), st.tuples(st.floats(-50, 200), st.floats(-50, 200))),
+       device=st.sampled_from(["cpu", "cuda", "cuda:7", "gpu", "cuda:-1"]))
+def test_simulate_options(tmp_path, capsys, no_time_stepping, speed, dt, rate, defect, section, device):
+    argv = ["simulate", "--spans", "2", f"--speed={speed}", f"--device={device}", "--json"]
+    argv += [] if dt is None else [f"--dt={dt}"]
+    argv += [] if rate is None else [f"--rate={rate}"]
+    argv += [] if defect is None else [f"--defect={defect}"]
+    argv += [] if section is None else ["--section", f"{section[0]}", f"{section[1]}"]
+    _check(argv, capsys, tmp_path)
+
+
+@FUZZ
+@given(dz=st.text(max_size=16) | st.sampled_from(["uniform:-10:5", "normal:0:2", "choice:-3,-4", "uniform:5:-1"]),
+       grid=st.one_of(st.none(), st.text(max_size=12), st.sampled_from(["2:1,2:-3", "9:1:-3", "2:10:-3"])),
+       seed=st.integers(-5, 2**64), samples=st.integers(-3, 20), batch=st.integers(-3, 100000))
+def test_montecarlo_options(tmp_path, capsys, no_time_stepping, dz, grid, seed, samples, batch):
+    argv = ["montecarlo", "--spans", "4", f"--dz-mm={dz}", f"--seed={seed}", f"--samples={samples}",
+            f"--batch={batch}", "--device", "cpu", "--json", "--out", str(tmp_path / "mc.parquet")]
+    argv += [] if grid is None else [f"--grid={grid}"]
+    _check(argv, capsys, tmp_path)
+    assert not (tmp_path / "mc.parquet").exists()
+
+
+ARRAY = st.one_of(
+    st.integers(0, 300).map(lambda n: np.linspace(0, 1, n)),
+    st.integers(50, 300).map(lambda n: np.full(n, np.nan)),
+    st.just(np.array(["x"] * 60)),
+    st.just(np.zeros((10, 10))),
+    st.just(np.array(3.0)),
+)
+
+
+@FUZZ
+@given(t=ARRAY, x=ARRAY, f=ARRAY, cut=st.one_of(st.none(), st.integers(0, 400)),
+       extra=st.dictionaries(st.sampled_from(["speed_kmh", "section_m", "span_length_m", "dropper_interval_m"]),
+                             st.one_of(st.floats(allow_nan=True), st.lists(st.floats(-100, 1000), max_size=3)),
+                             max_size=3))
+def test_analyse_traces(tmp_path, capsys, t, x, f, cut, extra):
+    path = tmp_path / "trace.npz"
+    def scaled(a, k, c):  # numbers into the range of a real trace; other dtypes as they are
+        return a * k + c if np.issubdtype(a.dtype, np.number) else a
+
+    arrays = {"t_s": t, "x_m": scaled(x, 80, 5), "contact_force_N": scaled(f, 30, 150)}
+    arrays.update({k: np.asarray(v, dtype=float) for k, v in extra.items()})
+    np.savez(path, **arrays)
+    if cut is not None:
+        path.write_bytes(path.read_bytes()[:cut])
+    _check(["analyse", str(path), "--json"], capsys, tmp_path)
