@@ -18,7 +18,7 @@ def shape_report(shape) -> dict:
     for s, (node, arm) in enumerate(zip(mesh.support_node, mesh.support_arm)):
         hinge = mesh.cable_nodes[arm, 0]
         d = shape.X[hinge] - shape.X[node]
-        supports.append({"index": s, "x_m": float(shape.X[node, 0]),
+        supports.append({"index": s + 1, "x_m": float(shape.X[node, 0]),  # 1-based, like spans
                          "presag_mm": float((H - shape.X[node, 2]) * 1e3),
                          "steady_arm_angle_deg": math.degrees(math.atan2(d[2], math.hypot(d[0], d[1])))})
     return {"converged": bool(shape.converged), "iterations": shape.iterations,

@@ -95,10 +95,11 @@ def elasticity(shape: Shape, span: int, force_N: float = 100.0) -> list[Elastici
         raise ModelError(f"--span {span} is out of range: allowed 1 .. {c.spans}")
     if not 0 < abs(force_N) <= 1000:
         raise ModelError(f"--force {force_N} is out of range: allowed 0 < |F| <= 1000 N")
-    points = [("support", span - 1, mesh.support_node[span - 1])]
+    # supports numbered from 1 like spans and droppers: span k lies between supports k and k + 1
+    points = [("support", span, mesh.support_node[span - 1])]
     for i in range(1, len(c.dropper_positions_m) + 1):
         points.append(("dropper", i, mesh.dropper_nodes[mesh.dropper_element(span, i), 0]))
-    points.append(("support", span, mesh.support_node[span]))
+    points.append(("support", span + 1, mesh.support_node[span]))
     out = []
     for kind, idx, node in points:
         load = np.zeros((mesh.n_nodes, 3))

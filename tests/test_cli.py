@@ -109,3 +109,18 @@ def test_progress_bar_on_a_terminal_only(monkeypatch):
         monkeypatch.setattr(sys, "stderr", stream)
         simulate(m, [Scenario(80.0)], device="cpu", duration_s=0.6, section_m=(27.5, 137.5), progress=True)
         assert ("sim s" in stream.getvalue()) == shown
+
+
+def test_a_saved_shape_runs_in_simulate(capsys, tmp_path):
+    """shape --out writes what simulate --shape reads: the same run as solving it afresh."""
+    shape = tmp_path / "s.npz"
+    rc, _, _ = run(capsys, "shape", "--spans", "3", "--defect", "2:4:-3", "--out", str(shape))
+    assert rc == 0
+    args = ["simulate", "--spans", "3", "--speed", "250", "--device", "cpu", "--json"]
+    rc, a, _ = run(capsys, *args, "--shape", str(shape))
+    rc2, b, _ = run(capsys, *args, "--defect", "2:4:-3")
+    assert rc == rc2 == 0 and json.loads(a)["stats"] == json.loads(b)["stats"]
+    rc, _, err = run(capsys, *args, "--shape", str(shape), "--defect", "2:5:-3")
+    assert rc == 2 and "give one or the other" in err
+    rc, _, err = run(capsys, "simulate", "--spans", "4", "--speed", "250", "--shape", str(shape))
+    assert rc == 2 and "not the model's" in err

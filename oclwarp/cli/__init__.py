@@ -19,15 +19,19 @@ COMMANDS = (shape, elasticity, simulate, analyse, montecarlo, report, view)
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse with its errors on one line (exit 2), like the program's own."""
+    """argparse with every default in the help and its errors on one line (exit 2), like the
+    program's own."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", argparse.ArgumentDefaultsHelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message):
         self.exit(2, f"oclwarp: error: {self.prog}: {message} (see {self.prog} --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = _Parser(prog="oclwarp", description=__doc__.splitlines()[0],
-                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap = _Parser(prog="oclwarp", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for command in COMMANDS:
         command.register(sub)

@@ -67,12 +67,36 @@ def writable(path: str | None, option: str, folder: bool = False) -> Path | None
     return p
 
 
+def _init_warp_quietly() -> None:
+    """wp.init() without its native "could not load the CUDA driver" line on a machine without
+    a GPU: this program says so itself where CUDA is asked for (engine_device)."""
+    import os
+
+    import warp as wp
+
+    try:
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):  # not a real stream (a test's capture)
+        wp.init()
+        return
+    sys.stderr.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), fd)
+            wp.init()
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+
+
 def engine_device(name: str | None) -> str | None:
     """The --device option as a Warp device name (None: the engine's default), with Warp's
     module-load lines kept out of the logs: this program owns Warp's configuration."""
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING
+    _init_warp_quietly()
     if name is None:
         return None
     if name == "cpu":

@@ -72,19 +72,20 @@ def register(sub) -> None:
     add_model_options(p, defects=False)
     add_output_options(p)
     p.add_argument("--speed", type=float, default=320.0, help="train speed, km/h")
-    p.add_argument("--samples", type=int, default=1000)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--samples", type=int, default=1000, help="lines with defects drawn at random")
+    p.add_argument("--seed", type=int, default=0, help="seed of the draw: the same seed, the same samples")
     p.add_argument("--dz-mm", default="uniform:-10:5",
                    help="defect dz distribution, mm: normal:MEAN:STD | uniform:LO:HI | choice:A,B,...")
-    p.add_argument("--defects-per-line", type=int, default=1)
+    p.add_argument("--defects-per-line", type=int, default=1, help="defective droppers in each line")
     p.add_argument("--grid", default=None, metavar="SPANS:DROPPERS:DZ_MM",
                    help="a sweep instead of sampling, e.g. 5:1,2,3,4,5,6,7,8,9:-5,-10")
     p.add_argument("--batch", type=int, default=256, help="instances per launch")
-    p.add_argument("--device", default=None)
-    p.add_argument("--precision", type=int, default=32, choices=(32, 64))
+    p.add_argument("--device", default=None, help="cpu | cuda | cuda:N (default: CUDA where present)")
+    p.add_argument("--precision", type=int, default=32, choices=(32, 64), help="float width of the engine")
     p.add_argument("--workers", type=int, default=None,
                    help="processes for the TCUD shapes and static starts (default: all cores but one)")
-    p.add_argument("--out", default="results.parquet")
+    p.add_argument("--out", default="results.parquet",
+                   help="the study's Parquet table; its parts, manifest and lock lie beside it (resumable)")
     p.add_argument("--rerun-samples", default="", metavar="N,N,...", help="samples to record for the viewer")
     p.add_argument("--rerun-dir", default="recordings", help="where their .rrd files go")
     p.set_defaults(func=run)

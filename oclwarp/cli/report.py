@@ -18,7 +18,7 @@ def run(args):
 
 def register(sub) -> None:
     p = sub.add_parser("report", help="pictures and summary of a montecarlo table")
-    p.add_argument("table")
-    p.add_argument("--png", metavar="DIR")
+    p.add_argument("table", help="a montecarlo table (.parquet)")
+    p.add_argument("--png", metavar="DIR", help="write the study's pictures to DIR")
     add_output_options(p)
     p.set_defaults(func=run)

@@ -16,8 +16,20 @@ def run(args):
     model, defects = model_and_defects(args)
     writable(args.out, "--out")
     writable(args.rerun, "--rerun")
+    shapes = {}
+    if args.shape:
+        from ..mesh import build_mesh
+        from ..results import defect_key
+        from ..tcud import load_shape
+
+        shape = load_shape(args.shape, build_mesh(model.catenary))
+        if defects and defect_key(defects) != defect_key(shape.defects):
+            raise ModelError(f"--shape {args.shape} holds the defects {list(shape.defects)}; --defect asks for "
+                             f"others: give one or the other")
+        defects = list(shape.defects)
+        shapes[defect_key(defects)] = shape
     record = {0: True} if args.rerun else None
-    res = simulate(model, [Scenario(args.speed / 3.6, tuple(defects), args.set_force)],
+    res = simulate(model, [Scenario(args.speed / 3.6, tuple(defects), args.set_force)], shapes=shapes,
                    device=engine_device(args.device), precision=args.precision, dt_s=args.dt,
                    section_m=None if args.section is None else tuple(args.section), rate_hz=args.rate, record=record,
                    progress=not args.json)
@@ -58,6 +70,7 @@ def register(sub) -> None:
     p.add_argument("--rate", type=float, default=1000.0, help="contact-force sample rate, Hz")
     p.add_argument("--section", type=float, nargs=2, default=None, metavar=("X0_M", "X1_M"),
                    help="analysis section, m (default: the central two spans)")
+    p.add_argument("--shape", metavar="FILE.npz", help="run on a shape that `oclwarp shape --out` saved (its defects)")
     p.add_argument("--out", help="save the run (.npz)")
     p.add_argument("--rerun", metavar="FILE.rrd", help="log the 3-D wire motion and force traces to a rerun recording (.rrd)")
     p.set_defaults(func=run)
