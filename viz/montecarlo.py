@@ -36,18 +36,30 @@ def report_pngs(path, out_dir) -> list[Path]:
     ax.set_xticks(list(droppers))
     fig.tight_layout()
     save(fig, "local_peak.png")
-    keys = ("mean_N", "std_N", "max_N", "min_N", "max_uplift_mm", "local_peak_N")
-    fig, axs = plt.subplots(2, 3, figsize=(11, 6))
-    for ax, k in zip(axs.ravel(), keys):
+    keys = {"mean_N": "mean contact force (N)", "std_N": "standard deviation (N)", "max_N": "maximum (N)",
+            "min_N": "minimum (N)", "max_uplift_mm": "steady-arm uplift, max (mm)",
+            "local_peak_N": "local peak at the defect (N)"}
+    fig, axs = plt.subplots(2, 3, figsize=(12, 7))
+    for ax, (k, label) in zip(axs.ravel(), keys.items()):
         ax.hist([t[k][i] for i in ok], bins=30, color="C0")
-        ax.set_title(k, fontsize=9)
+        ax.set_xlabel(label, fontsize=10)
+        ax.set_ylabel("samples", fontsize=10)
+        ax.tick_params(labelsize=9)
+        ax.xaxis.set_major_locator(plt.MaxNLocator(5))
+    fig.suptitle(f"{len(ok)} samples", fontsize=11)
     fig.tight_layout()
     save(fig, "statistics.png")
     hit = np.array([bool(t["detector_hit"][i]) for i in ok])
     fig, ax = plt.subplots(figsize=(7, 4))
-    rates = [hit[drop == d].mean() if np.any(drop == d) else np.nan for d in droppers]
-    ax.bar(list(droppers), rates, color="C2")
-    ax.set_ylim(0, 1)
+    counts = [int(np.sum(drop == d)) for d in droppers]
+    rates = [hit[drop == d].mean() if n else 0.0 for d, n in zip(droppers, counts)]
+    bars = ax.bar(list(droppers), rates, color=["C2" if n else "none" for n in counts],
+                  edgecolor=["C2" if n else "0.6" for n in counts], hatch=None)
+    for b, d, n, r in zip(bars, droppers, counts, rates):  # a dropper without samples is not a 0 % rate
+        ax.annotate(f"{100 * r:.0f} % of {n}" if n else "no samples", (b.get_x() + b.get_width() / 2, max(r, 0.0)),
+                    ha="center", va="bottom", fontsize=8, color="k" if n else "0.5")
+    ax.set_ylim(0, 1.1)
+    ax.set_xticks(list(droppers))
     ax.set_xlabel("defective dropper")
     ax.set_ylabel("detector hit rate")
     fig.tight_layout()

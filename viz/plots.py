@@ -46,6 +46,10 @@ def analysis_pngs(out_dir, result, dpi=110) -> list[Path]:
             ax.axvline(1 / p.wavelength_m, color="C3", ls=":")
             ax.annotate(f"{p.near}\n{p.wavelength_m:.2f} m", (1 / p.wavelength_m, p.power), fontsize=8)
     ax.set_xlim(0, 0.5)
+    # the y range from the spectrum's peaks down three decades, not from its deepest dip
+    shown = spec.power[sel][spec.spatial_frequency_per_m[sel] <= 0.5]
+    if shown.size and np.max(shown) > 0:
+        ax.set_ylim(np.max(shown) * 1e-3, np.max(shown) * 3)
     ax.set_xlabel("spatial frequency (1/m)")
     ax.set_ylabel("PSD (N²/Hz)")
     fig.tight_layout()
@@ -55,8 +59,10 @@ def analysis_pngs(out_dir, result, dpi=110) -> list[Path]:
     tf = spwvd(fs[inside] - fs[inside].mean(), 200.0, time_window=51, lag_window=255)  # 0.25 s, 1.3 s
     fig, ax = plt.subplots(figsize=(11, 4))
     keep = tf.frequency_hz <= 30
-    ax.pcolormesh(xs[inside], tf.frequency_hz[keep], np.maximum(tf.power[:, keep].T, 0), shading="auto",
-                  cmap="viridis")
+    power = np.maximum(tf.power[:, keep].T, 0)
+    db = 10 * np.log10(np.maximum(power, power.max() * 1e-4) / power.max())  # dB below the peak, 40 dB shown
+    mesh = ax.pcolormesh(xs[inside], tf.frequency_hz[keep], db, shading="auto", cmap="viridis", vmin=-40, vmax=0)
+    fig.colorbar(mesh, ax=ax, label="SPWVD, dB below its peak")
     ax.axhline(speed / geo.dropper_interval_m, color="w", ls="--", lw=0.8, label="dropper interval")
     if det.flagged:
         ax.axvline(det.location_m, color="C3", ls="--", label="detected defect")

@@ -14,6 +14,12 @@ CLOSE_UP_EXAGGERATION = 200.0
 
 
 def _pv():
+    import ctypes.util
+
+    # off screen without an X server: VTK's EGL window where the EGL library is present (its
+    # default X window would warn of a missing display on every render)
+    if not os.environ.get("DISPLAY") and ctypes.util.find_library("EGL"):
+        os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
     import pyvista as pv
 
     pv.OFF_SCREEN = True
@@ -77,6 +83,13 @@ def render_shape(shape, path, window_size=(1600, 900), z_exaggeration=40.0, heal
     pl.subplot(0, 0)
     _add_line(pl, pv, shape, view(X), defects=defects, stations_only=True)
     pl.add_text(f"{shape.mesh.catenary.spans} spans, heights x{z_exaggeration:g}", font_size=10, color="black")
+    # scales: one span along the track, 0.5 m of height (drawn x z_exaggeration) at the start
+    c = shape.mesh.catenary
+    below = (X[:, 2].min() - H) * z_exaggeration - 0.15 * c.span_length_m
+    pl.add_ruler([0.0, 0.0, below], [c.span_length_m, 0.0, below], title=f"{c.span_length_m:g} m", number_labels=2,
+                 font_size_factor=0.8, label_size_factor=0.6, tick_length=0)
+    pl.add_ruler([-0.05 * c.span_length_m, 0.0, below], [-0.05 * c.span_length_m, 0.0, below + 0.5 * z_exaggeration],
+                 title="0.5 m height", number_labels=2, show_labels=False, font_size_factor=0.8, tick_length=0)
     pl.view_xz()
     pl.camera.zoom(2.0)
     if defects:
