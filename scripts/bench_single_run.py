@@ -40,10 +40,10 @@ def main():
 
     def kw(layout):
         if layout is None:
-            return {"engine": EngineOptions(fused=False)}
+            return {"engine": EngineOptions(kernel="steps")}
         if layout == ():
             return {}
-        return {"engine": EngineOptions(**dict(zip(("block_dim", "parts"), layout)))}
+        return {"engine": EngineOptions(kernel="fused", **dict(zip(("block_dim", "parts"), layout)))}
 
     for prec in a.precisions:  # compile every variant before timing
         for layout in LAYOUTS:
