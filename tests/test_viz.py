@@ -93,3 +93,28 @@ def test_any_run_npz_becomes_a_recording(tmp_path):
     for ch in rr.chunk.RrdReader(info["path"]).stream().to_chunks():
         rows[ch.entity_path] += ch.num_rows
     assert rows["/force/raw"] == rows["/force/filtered_20Hz"] == rows["/pantograph/position_m"] == 2000
+
+
+def test_view_of_a_run_writes_nothing_beside_it_and_listens_on_this_machine(tmp_path, monkeypatch, capsys):
+    """`oclwarp view run.npz` records to a temporary file (a run.rrd beside the run stays as it
+    was) and starts the viewer bound to 127.0.0.1 unless --bind says otherwise (then it warns)."""
+    import subprocess
+
+    from oclwarp.cli import main
+
+    t = np.arange(400) / 1000.0
+    run = tmp_path / "run.npz"
+    np.savez(run, t_s=t, x_m=10 + 80 * t, contact_force_N=150 + 10 * np.sin(40 * t))
+    beside = tmp_path / "run.rrd"
+    beside.write_bytes(b"RRF2 an earlier recording")
+    calls = []
+    monkeypatch.setattr(subprocess, "run", lambda cmd, check: calls.append((cmd, os.path.getsize(cmd[-3]))))
+    assert main(["view", str(run)]) == 0
+    cmd, size = calls[-1]
+    assert cmd[cmd.index("--bind") + 1] == "127.0.0.1" and size > 1000
+    assert not cmd[-3].startswith(str(tmp_path)) and not os.path.exists(cmd[-3])  # temporary, removed
+    assert beside.read_bytes() == b"RRF2 an earlier recording"
+    assert "warning" not in capsys.readouterr().err
+    assert main(["view", str(run), "--bind", "0.0.0.0"]) == 0
+    assert calls[-1][0][calls[-1][0].index("--bind") + 1] == "0.0.0.0"
+    assert "warning: the viewer's servers listen on 0.0.0.0" in capsys.readouterr().err
