@@ -50,6 +50,10 @@ def run(args):
     on_record = None
     recorded = _samples(args.rerun_samples)
     if recorded:
+        bad = [n for n in recorded if not 0 <= n < len(defect_sets)]
+        if bad:
+            raise ModelError(f"--rerun-samples {bad}: out of range: allowed 0 .. {len(defect_sets) - 1}")
+        writable(args.rerun_dir, "--rerun-dir", folder=True)
         from ..viz.rerun_log import log_run  # rerun only when recordings are asked for
 
         def on_record(res, instance, sample):
