@@ -145,6 +145,8 @@ def main():
                     help="batch sizes for element lengths under 0.3 m (a run costs about five times more)")
     ap.add_argument("--parts", nargs="+", default=["throughput", "newton"])
     ap.add_argument("--base", default=None, help="an older checkout to run side by side (its default kernel)")
+    ap.add_argument("--only", nargs="*", default=None, choices=("steps", "fused", "resident"),
+                    help="measure these kernels only (and not the engine's measured choice)")
     ap.add_argument("--peak-tflops", type=float, default=67.0, help="nominal float32 rate (H100 SXM data sheet)")
     ap.add_argument("--out", default=".")
     a = ap.parse_args()
@@ -171,6 +173,8 @@ def main():
                     rep.add(dict(part="base", element_m=element_m, error=proc.stderr[-2000:]))
             for B in batches:
                 for c in candidate_layouts(mesh, B, 32, a.device):
+                    if a.only and c["kernel"] not in a.only:
+                        continue
                     opt = EngineOptions(kernel=c["kernel"], block_dim=c["block_dim"] or None, parts=c["parts"] or None)
                     try:
                         t = time.perf_counter()
@@ -183,8 +187,10 @@ def main():
                         rep.add(dict(part="throughput", element_m=element_m, B=B, layout=c, error=repr(exc)[:500]))
                         continue
                     rep.add(row_of(r, mesh, B, element_m, a.peak_tflops, copy_bw, "throughput", compile_s=compile_s))
-                r = simulate(m, [Scenario(320 / 3.6)] * B, device=a.device, precision=32, shapes=shapes, starts=starts)
-                rep.add(row_of(r, mesh, B, element_m, a.peak_tflops, copy_bw, "measured_default"))
+                if not a.only:  # the engine's own choice (it measures every candidate first)
+                    r = simulate(m, [Scenario(320 / 3.6)] * B, device=a.device, precision=32, shapes=shapes,
+                                 starts=starts)
+                    rep.add(row_of(r, mesh, B, element_m, a.peak_tflops, copy_bw, "measured_default"))
         if "newton" in a.parts:
             ref = simulate(m, [Scenario(320 / 3.6)], device=a.device, precision=64, shapes=shapes, starts=starts)
             rep.add(row_of(ref, mesh, 1, element_m, a.peak_tflops, copy_bw, "newton", newton_iters=1))
