@@ -196,11 +196,11 @@ def test_sample_kernels_equal_three_launch_steps(cpu_blocks, device):
         assert np.abs(steps.final_y_m - one.final_y_m).max() <= (1e-12 if cuda else 0.0)
 
 
-def test_measured_layout_is_the_fastest_candidate_and_kept():
+def test_measured_layout_is_the_fastest_candidate_and_kept(monkeypatch):
     """choose_layout times the candidates on the batch itself and keeps the winner per device,
-    mesh, batch and precision; a candidate made slow on purpose (the fused kernel as fibers of
-    a 64-thread block on one core) loses."""
-    import warp as wp
+    mesh, batch and precision: a candidate made slower on purpose (50 ms added to each of its
+    samples) loses, and a second call measures nothing."""
+    import time
 
     from oclwarp import engine
 
@@ -209,17 +209,25 @@ def test_measured_layout_is_the_fastest_candidate_and_kept():
     bm = engine.BatchModel.build(shape.mesh, [shape], pantographs=[m.pantograph], frame_rest=[0.0], x_start=[1.0],
                                  speed=[80.0], set_force=[150.0])
     state = engine.BatchState.initial(bm)
-    fast, slow = dict(kernel="fused", block_dim=1, parts=1), dict(kernel="fused", block_dim=64, parts=1)
-    old = wp.config.enable_cpu_blocks
-    wp.config.enable_cpu_blocks = True
-    try:
-        engine._MEASURED.clear()
-        best = engine.choose_layout(bm, state, 5e-5, 20, candidates=[slow, fast])
-    finally:
-        wp.config.enable_cpu_blocks = old
+    fast, slow = dict(kernel="fused", block_dim=1, parts=1), dict(kernel="resident", block_dim=1, parts=1)
+    runner = engine._sample_runner
+    trials = []
+
+    def timed(solver, *args):
+        run = runner(solver, *args)
+        trials.append(solver.kernel)
+        if solver.kernel == "resident":
+            return lambda: (run(), time.sleep(0.05))
+        return run
+
+    monkeypatch.setattr(engine, "_sample_runner", timed)
+    engine._MEASURED.clear()
+    best = engine.choose_layout(bm, state, 5e-5, 20, candidates=[slow, fast])
     assert {k: best[k] for k in fast} == fast
-    assert len(best["measured_ms_per_sample"]) == 2
+    times = best["measured_ms_per_sample"]
+    assert times["0"] > 50 > times["1"]  # the slow one's 50 ms a sample, measured
     assert engine.choose_layout(bm, state, 5e-5, 20, candidates=[slow, fast]) is best  # kept
+    assert trials == ["resident", "fused"]
     engine._MEASURED.clear()
 
 
