@@ -342,7 +342,8 @@ class ExplicitSolver:
     which bound a single run; "resident": `advance` with a block per instance that keeps its
     state in shared memory for the sample (kernels/resident.py), which bounds a large batch by
     arithmetic instead of memory bandwidth. All three do the same arithmetic in the same order.
-    The default is the first of `candidate_layouts`; `choose_layout` measures them."""
+    kernel None: `default_layout` (the fused kernel where only block_dim or parts is given);
+    `choose_layout` measures the candidates instead."""
 
     def __init__(self, bm: BatchModel, newton_iters: int | None = None, kernel: str | None = None,
                  block_dim: int | None = None, parts: int | None = None):

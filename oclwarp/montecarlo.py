@@ -16,8 +16,8 @@ import logging
 import math
 import os
 import socket
-import sys
 import time
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -476,10 +476,7 @@ def report_summary(path) -> dict:
     status = t["status"]
     ok = [i for i, s in enumerate(status) if s == "ok"]
     hits = [t["detector_hit"][i] for i in ok]
-    failures = {}
-    for s in status:
-        if s != "ok":
-            failures[failure_reason(s)] = failures.get(failure_reason(s), 0) + 1
+    failures = dict(Counter(failure_reason(s) for s in status if s != "ok"))
     return {"ok": len(ok), "failed": len(status) - len(ok), "failures": failures,
             "detector_hit_rate": float(np.mean(hits)) if hits else None,
             "local_peak_N_range": [float(np.min([t["local_peak_N"][i] for i in ok])),

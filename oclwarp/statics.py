@@ -41,7 +41,7 @@ def static_equilibrium(shape: Shape, load: np.ndarray | None = None, *, tol_N=1e
         if it == max_iter:
             break
         if not chord:
-            lu = spla.splu(b.K_G[dofs][:, dofs].tocsc())
+            lu = _factorised(b, mesh)
         elif r > 0.25 * r_last:  # contracting slowly: the nearby stiffness is too far off
             lu = stiffness_lu(shape, U, f, load)
         r_last = r
@@ -58,7 +58,11 @@ def static_equilibrium(shape: Shape, load: np.ndarray | None = None, *, tol_N=1e
 def stiffness_lu(shape: Shape, U, cable_force, load=None):
     """Factorised tangent stiffness of the free coordinates at displacements U."""
     mesh = shape.mesh
-    b = assemble(mesh, shape.X, shape.cable_l0, shape.dropper_l0, cable_force, U=U, extra_load=load)
+    return _factorised(assemble(mesh, shape.X, shape.cable_l0, shape.dropper_l0, cable_force, U=U, extra_load=load),
+                       mesh)
+
+
+def _factorised(b, mesh):
     return spla.splu(b.K_G[mesh.free_dofs][:, mesh.free_dofs].tocsc())
 
 

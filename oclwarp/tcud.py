@@ -136,9 +136,10 @@ class HealthyLine:
             raise ValueError("HealthyLine needs the shape of the line without defects")
         self.shape = shape
         self._lu = None
+        self.hinge_height = _hinge_height(shape.mesh, _design_targets(shape.mesh, ()))  # the loads' estimate
 
     def __getstate__(self):
-        return {"shape": self.shape, "_lu": None}
+        return {"shape": self.shape, "_lu": None, "hinge_height": self.hinge_height}
 
     @property
     def lu(self):
@@ -173,7 +174,7 @@ def _correct(healthy: HealthyLine, mesh: Mesh, X, tol_N: float, max_iter: int, m
     U0[:, 2] += _defect_hat(mesh, X, h.X)
     # a defect beside a support turns its steady arm: move the hinge by what the loads predict
     hinges = _hinges(mesh)
-    turn = _hinge_height(mesh, X) - _hinge_height(mesh, _design_targets(mesh, ()))
+    turn = _hinge_height(mesh, X) - healthy.hinge_height
     U0[hinges, 2] += turn
 
     def split(x):
@@ -195,12 +196,17 @@ def _correct(healthy: HealthyLine, mesh: Mesh, X, tol_N: float, max_iter: int, m
     chord = lambda P: np.linalg.norm(P[mesh.cable_nodes[arm, 1]] - P[mesh.cable_nodes[arm, 0]], axis=1)
     cable_l0 = h.cable_l0.copy()
     cable_l0[arm] *= chord(X + U0) / chord(h.X)
+    def factorised(x, f):  # the Jacobian at x, factorised
+        return spla.splu(_jacobian(balance(x, f, jacobian=True)[0], rows, xcols, nT))
+
     x = np.concatenate([U0.ravel()[xcols], cable_l0, h.dropper_l0])
     b, r, R = balance(x, h.cable_force)
+    if b is None:
+        return None
     lu, factorisations, history = healthy.lu, 0, [r]
     if np.abs(turn).max() > ARM_TURN_REFACTOR_M:  # the turned arm's stiffness is far from the healthy one's
         factorisations += 1
-        lu = spla.splu(_jacobian(balance(x, h.cable_force, jacobian=True)[0], rows, xcols, nT))
+        lu = factorised(x, h.cable_force)
     for it in range(max_iter):
         if r <= tol_N:
             return (*split(x), b, history)
@@ -219,8 +225,7 @@ def _correct(healthy: HealthyLine, mesh: Mesh, X, tol_N: float, max_iter: int, m
                 log.debug("TCUD correction did not converge: %s", history)
                 return None
             factorisations += 1  # the healthy Jacobian is too far off here: take the current one
-            bj, _, _ = balance(x, b.cable_force, jacobian=True)
-            lu = spla.splu(_jacobian(bj, rows, xcols, nT))
+            lu = factorised(x, b.cable_force)
     return None
 
 

@@ -11,11 +11,11 @@ from .png import pyplot, save_png
 def report_pngs(path, out_dir) -> list[Path]:
     """Local peak against dropper position and dz (paper Fig. 12 over the whole sample),
     distributions of the statistics, detector hit rate by dropper."""
-    import pyarrow.parquet as pq
+    from oclwarp.montecarlo import read_table
 
     plt = pyplot()
 
-    t = pq.read_table(path).to_pydict()
+    t = read_table(path)
     ok = [i for i, s in enumerate(t["status"]) if s == "ok"]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
