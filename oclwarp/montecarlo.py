@@ -158,11 +158,7 @@ class HostPrep:
             out = [_prepare_job(key) for key in keys]
         else:
             out = [f.result() for f in self.futures.pop(batch)]
-        mesh = self.context[1].mesh
-        for r in out:
-            if r.shape is not None:
-                r.shape.mesh = mesh  # the workers send the shape without the mesh they share
-        return {k: r for k, r in zip(keys, out)}
+        return attach_mesh(dict(zip(keys, out)), self.context[1].mesh)
 
     def close(self) -> None:
         if self.pool is not None:
@@ -220,16 +216,28 @@ def _write_parquet(table, path: Path) -> None:
 
 def run_study(model: Model, defect_sets: list, out: str | Path, *, speed_m_s: float, batch: int = 256,
               device=None, precision: int = 32, workers=None, progress=True, stop_after_batches=None,
-              study: dict | None = None, record_samples=(), on_record=None) -> dict:
+              study: dict | None = None, record_samples=(), on_record=None, ray_address: str | None = None) -> dict:
     """Run (or resume) a study; returns a summary. stop_after_batches: stop early (a test hook
     that stands for an interrupted run). record_samples: sample numbers whose node positions are
     kept; on_record(result, instance, sample) is called with each (the command line writes
     rerun recordings there). One process at a time per `out` (`StudyLock`); a resume must be
-    the same study (`study_manifest`), else an error names what differs."""
+    the same study (`study_manifest`), else an error names what differs.
+    ray_address: run the batches on Ray (`oclwarp.cluster`): "local" for a Ray instance on this
+    machine, "auto" or "ray://host:port" for a running cluster; the same table either way."""
     if not 1 <= batch <= 65536:
         raise ModelError(f"--batch {batch} is out of range: allowed 1 .. 65536")
     if precision not in (32, 64):
         raise ModelError(f"--precision {precision} is out of range: allowed 32 or 64")
+    if ray_address is not None and record_samples:
+        raise ModelError("--rerun-samples with --ray: record those samples in one process (without --ray)")
+    if ray_address is not None:
+        try:
+            from .cluster import check_address
+        except ModuleNotFoundError as exc:
+            if exc.name != "ray":
+                raise
+            raise ModelError("--ray needs Ray, which is not installed here: pip install 'oclwarp[cluster]'") from None
+        check_address(ray_address)
     Scenario(speed_m_s).check(model)  # every input checked before anything is written
     for ds in defect_sets:
         Defect.check_all(ds, model.catenary)
@@ -241,7 +249,8 @@ def run_study(model: Model, defect_sets: list, out: str | Path, *, speed_m_s: fl
         _check_manifest(out, parts, manifest)
         return _run_locked(model, defect_sets, out, parts, manifest, speed_m_s=speed_m_s, batch=batch, device=device,
                            precision=precision, workers=workers, progress=progress,
-                           stop_after_batches=stop_after_batches, record_samples=record_samples, on_record=on_record)
+                           stop_after_batches=stop_after_batches, record_samples=record_samples, on_record=on_record,
+                           ray_address=ray_address)
 
 
 def study_manifest(model: Model, defect_sets, **options) -> dict:
@@ -318,8 +327,90 @@ class StudyLock:
         return False
 
 
+@dataclass
+class StudyContext:
+    """What every batch of a study shares: the line, its speed and set force, the healthy shape
+    and static start (from which each sample's are corrections), the engine's settings and the
+    healthy reference trace the detector compares against."""
+
+    model: Model
+    speed_m_s: float
+    set_force_N: float
+    x0: float
+    healthy: object  # tcud.Shape
+    healthy_start: object  # statics.StaticStart
+    device: str | None
+    precision: int
+    reference: tuple | None = None  # (x_m, contact_force_N)
+
+    @property
+    def host(self) -> tuple:
+        """The host preparation's context (`_init_worker`)."""
+        return (self.model, self.healthy, self.x0, self.set_force_N, self.healthy_start)
+
+    def reference_run(self) -> tuple:
+        p = self.model.pantograph
+        r = simulate(self.model, [Scenario(self.speed_m_s)], device=self.device, precision=self.precision,
+                     shapes={(): self.healthy}, starts={start_key((), self.set_force_N, p): self.healthy_start})
+        return r.runs[0].x_m, r.runs[0].contact_force_N
+
+
+def attach_mesh(solved: dict, mesh) -> dict:
+    """Prepared samples back from a worker carry no mesh (they share the parent's)."""
+    for r in solved.values():
+        if r.shape is not None:
+            r.shape.mesh = mesh
+    return solved
+
+
+def simulate_batch(ctx: StudyContext, defect_sets, idx, solved: dict, record_samples=()):
+    """One batch: the samples `idx` whose shapes and starts are `solved` ({defects key:
+    Prepared}) on the engine. Returns (rows {sample: row}, timing, the SimulationResult or None,
+    the samples in its instance order)."""
+    timing = {"tcud_s": sum(r.tcud_s for r in solved.values()), "static_s": sum(r.static_s for r in solved.values()),
+              "shapes": len(solved), "engine_s": 0.0, "gpu_call_s": 0.0}
+    rows = {i: {"status": solved[defect_key(defect_sets[i])].error or "ok"} for i in idx}
+    ok = [i for i in idx if rows[i]["status"] == "ok"]
+    if not ok:
+        return rows, timing, None, ok
+    p = ctx.model.pantograph
+    shapes = {key: v.shape for key, v in solved.items() if v.shape is not None}
+    starts = {start_key(key, ctx.set_force_N, p): v.start for key, v in solved.items() if v.shape is not None}
+    record = {q: True for q, i in enumerate(ok) if i in set(record_samples)}
+    tg = time.perf_counter()
+    res = simulate(ctx.model, [Scenario(ctx.speed_m_s, defect_sets[i]) for i in ok], device=ctx.device,
+                   precision=ctx.precision, shapes=shapes, starts=starts, workers=1, record=record)
+    timing["gpu_call_s"] = time.perf_counter() - tg
+    timing["engine_s"] = res.engine_wall_s
+    for i, run in zip(ok, res.runs):
+        rows[i].update(_sample_row(run, res.rate_hz, defect_sets[i], ctx.reference, ctx.model.catenary))
+    return rows, timing, res, ok
+
+
+def _run_in_process(ctx, defect_sets, todo, batch_idx, finish, workers, record_samples, on_record, timing):
+    """The batches one after another on this process's engine, their host preparation in a
+    pool of `workers` processes LOOKAHEAD_BATCHES ahead."""
+    prep = HostPrep(ctx.model, ctx.healthy, ctx.x0, ctx.set_force_N, ctx.healthy_start, workers)
+    try:
+        for j, k in enumerate(todo):
+            for ahead in todo[j:j + LOOKAHEAD_BATCHES + 1]:  # keep the workers a batch or two ahead
+                if ahead not in prep.futures:
+                    prep.submit(ahead, [defect_key(defect_sets[i]) for i in batch_idx[ahead]])
+            tw = time.perf_counter()
+            solved = prep.take(k)
+            timing["wait_s"] += time.perf_counter() - tw
+            rows, t, res, ok = simulate_batch(ctx, defect_sets, batch_idx[k], solved, record_samples)
+            if on_record is not None and res is not None:
+                for q, i in enumerate(ok):
+                    if i in set(record_samples):
+                        on_record(res, q, i)
+            finish(k, rows, t)
+    finally:
+        prep.close()
+
+
 def _run_locked(model, defect_sets, out, parts, manifest, *, speed_m_s, batch, device, precision, workers, progress,
-                stop_after_batches, record_samples, on_record) -> dict:
+                stop_after_batches, record_samples, on_record, ray_address=None) -> dict:
     import pyarrow as pa
 
     parts.mkdir(parents=True, exist_ok=True)
@@ -332,17 +423,31 @@ def _run_locked(model, defect_sets, out, parts, manifest, *, speed_m_s, batch, d
     p = model.pantograph
     set_force_N = p.set_force_N(speed_m_s)
     _, x0, _ = run_plan(c, speed_m_s)
-    healthy_start = static_contact(healthy, x0, set_force_N, p)
+    ctx = StudyContext(model, speed_m_s, set_force_N, x0, healthy, static_contact(healthy, x0, set_force_N, p),
+                       device, precision)
+    cluster = None
+    if ray_address is not None:
+        from .cluster import RayStudy  # Ray only when a cluster is asked for
+
+        cluster = RayStudy(ray_address, ctx, workers)
+    try:
+        return _run_batches(ctx, cluster, defect_sets, out, parts, batch, workers, progress, stop_after_batches,
+                            record_samples, on_record, t0, pa)
+    finally:
+        if cluster is not None:
+            cluster.close()
+
+
+def _run_batches(ctx, cluster, defect_sets, out, parts, batch, workers, progress, stop_after_batches, record_samples,
+                 on_record, t0, pa) -> dict:
     ref_path = parts / "reference.npz"
     if ref_path.exists():
         z = np.load(ref_path)
-        reference = (z["x_m"], z["contact_force_N"])
+        ctx.reference = (z["x_m"], z["contact_force_N"])
     else:
         log.info("the healthy line's reference run")
-        r = simulate(model, [Scenario(speed_m_s)], device=device, precision=precision, shapes={(): healthy},
-                     starts={start_key((), set_force_N, p): healthy_start}, progress=progress)
-        reference = (r.runs[0].x_m, r.runs[0].contact_force_N)
-        atomic_savez(ref_path, x_m=reference[0], contact_force_N=reference[1])
+        ctx.reference = ctx.reference_run() if cluster is None else cluster.reference_run()
+        atomic_savez(ref_path, x_m=ctx.reference[0], contact_force_N=ctx.reference[1])
     n_batches = (len(defect_sets) + batch - 1) // batch
     done_batches = {k for k in range(n_batches) if (parts / f"batch_{k:05d}.parquet").exists()}
     todo = [k for k in range(n_batches) if k not in done_batches]
@@ -351,50 +456,32 @@ def _run_locked(model, defect_sets, out, parts, manifest, *, speed_m_s, batch, d
     bar = progress_bar(total=len(defect_sets), initial=sum(min(batch, len(defect_sets) - k * batch)
                                                            for k in done_batches),
                        unit="sample", desc="montecarlo") if progress else None
-    failed = 0
     workers = max(1, (os.cpu_count() or 2) - 1) if workers is None else workers  # one core drives the GPU
-    prep = HostPrep(model, healthy, x0, set_force_N, healthy_start, workers)
     batch_idx = {k: list(range(k * batch, min(len(defect_sets), (k + 1) * batch))) for k in todo}
     timing = {"tcud_s": 0.0, "static_s": 0.0, "shapes": 0, "wait_s": 0.0, "engine_s": 0.0, "gpu_call_s": 0.0}
-    ran = 0
+    ran = []
+    failed = 0
+
+    def finish(k, rows, t):
+        """A batch's rows: its part written atomically (the driver alone writes), the bar moved."""
+        nonlocal failed
+        idx = batch_idx[k]
+        _write_parquet(_batch_table(idx, defect_sets, rows), parts / f"batch_{k:05d}.parquet")
+        done_batches.add(k)
+        ran.append(k)
+        for key in t:
+            timing[key] += t[key]
+        failed += sum(rows[i]["status"] != "ok" for i in idx)
+        if bar:
+            bar.set_postfix(failed=failed, refresh=False)
+            bar.update(len(idx))
+
     try:
-        for j, k in enumerate(todo):
-            for ahead in todo[j:j + LOOKAHEAD_BATCHES + 1]:  # keep the workers a batch or two ahead
-                if ahead not in prep.futures:
-                    prep.submit(ahead, [defect_key(defect_sets[i]) for i in batch_idx[ahead]])
-            idx = batch_idx[k]
-            tw = time.perf_counter()
-            solved = prep.take(k)
-            timing["wait_s"] += time.perf_counter() - tw
-            for r in solved.values():
-                timing["tcud_s"] += r.tcud_s
-                timing["static_s"] += r.static_s
-                timing["shapes"] += 1
-            rows = {i: {"status": solved[defect_key(defect_sets[i])].error or "ok"} for i in idx}
-            ok = [i for i in idx if rows[i]["status"] == "ok"]
-            if ok:
-                shapes = {key: v.shape for key, v in solved.items() if v.shape is not None}
-                starts = {start_key(key, set_force_N, p): v.start for key, v in solved.items() if v.shape is not None}
-                record = {q: True for q, i in enumerate(ok) if i in set(record_samples)}
-                tg = time.perf_counter()
-                res = simulate(model, [Scenario(speed_m_s, defect_sets[i]) for i in ok], device=device,
-                               precision=precision, shapes=shapes, starts=starts, workers=1, record=record)
-                timing["gpu_call_s"] += time.perf_counter() - tg
-                timing["engine_s"] += res.engine_wall_s
-                if on_record is not None:
-                    for q in record:
-                        on_record(res, q, ok[q])
-                for i, run in zip(ok, res.runs):
-                    rows[i].update(_sample_row(run, res.rate_hz, defect_sets[i], reference, c))
-            _write_parquet(_batch_table(idx, defect_sets, rows), parts / f"batch_{k:05d}.parquet")
-            done_batches.add(k)
-            ran += 1
-            if bar:
-                failed += sum(rows[i]["status"] != "ok" for i in idx)
-                bar.set_postfix(failed=failed, refresh=False)
-                bar.update(len(idx))
+        if cluster is None:
+            _run_in_process(ctx, defect_sets, todo, batch_idx, finish, workers, record_samples, on_record, timing)
+        else:
+            cluster.run(defect_sets, todo, batch_idx, finish)
     finally:
-        prep.close()
         if bar:
             bar.close()
     complete = len(done_batches) == n_batches
@@ -405,15 +492,18 @@ def _run_locked(model, defect_sets, out, parts, manifest, *, speed_m_s, batch, d
         _write_parquet(table, out)
     n = timing["shapes"]
     wall = time.perf_counter() - t0
-    run_now = sum(len(batch_idx[k]) for k in todo[:ran])
+    run_now = sum(len(batch_idx[k]) for k in ran)
     summary = {"out": str(out), "complete": complete, "samples": len(defect_sets), "batches": n_batches,
-               "batches_run_now": ran, "wall_s": wall, "samples_run_now": run_now,
-               "samples_per_hour": 3600.0 * run_now / wall, "host_processes": workers,
+               "batches_run_now": len(ran), "wall_s": wall, "samples_run_now": run_now,
+               "samples_per_hour": 3600.0 * run_now / wall,
+               "host_processes": workers if cluster is None else cluster.host_processes,
                # one process's rate; the host's is about host_processes times it
                "shapes_per_s_per_process": n / timing["tcud_s"] if timing["tcud_s"] > 0 else None,
                "static_starts_per_s_per_process": n / timing["static_s"] if timing["static_s"] > 0 else None,
                "gpu_wait_for_host_s": timing["wait_s"], "engine_s": timing["engine_s"],
                "simulate_calls_s": timing["gpu_call_s"]}
+    if cluster is not None:
+        summary.update(cluster.summary())
     if complete:
         summary.update(report_summary(out))
     return summary

@@ -72,3 +72,42 @@ def analysis_pngs(out_dir, result, dpi=110) -> list[Path]:
     fig.tight_layout()
     save(fig, "spwvd.png")
     return written
+
+
+def identification_png(out_dir, result, catenary, dpi=110, truth=()) -> Path:
+    """identify.png of an `identify.Identification`: the trace's band against the healthy and the
+    identified line (top), and the round-1 ranking, the chi-square each dropper's best single
+    defect leaves (bottom). truth: (span, dropper, dz_m) of a synthetic trace's defects, marked."""
+    plt = pyplot()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    r = result
+    fig, (ax, bx) = plt.subplots(2, 1, figsize=(11, 7), gridspec_kw=dict(height_ratios=(3, 2)))
+    ax.plot(r.x_m, r.measured_N, color="0.3", lw=1.2, label="trace (0-20 Hz)")
+    ax.plot(r.x_m, r.healthy_N, color="C0", lw=1, label=f"healthy line at {3.6 * r.speed_m_s:.1f} km/h")
+    if r.defects:
+        ax.plot(r.x_m, r.fitted_N, color="C3", lw=1, ls="--", label="identified line")
+    for d in r.defects:
+        ax.axvline(d.x_m, color="C3", ls=":", lw=1)
+        ax.annotate(f"{d.span}:{d.dropper}\n{1e3 * d.dz_m:+.1f}±{1e3 * d.dz_sigma_m:.1f} mm", (d.x_m, ax.get_ylim()[1]),
+                    fontsize=8, color="C3", va="top", ha="left")
+    ax.set_xlabel("pantograph position (m)")
+    ax.set_ylabel("contact force (N)")
+    ax.set_title("no defect found" if not r.defects else
+                 "found: " + ", ".join(f"span {d.span} dropper {d.dropper} {1e3 * d.dz_m:+.1f} mm" for d in r.defects),
+                 fontsize=10)
+    ax.legend(loc="lower right", fontsize=8)
+    cands = sorted(r.candidates, key=lambda c: c["x_m"])
+    xs = np.array([c["x_m"] for c in cands])
+    drop = np.array([r.chi2_healthy - c["chi2"] for c in cands])
+    found = {(d.span, d.dropper) for d in r.defects}
+    colors = ["C3" if (c["span"], c["dropper"]) in found else "C0" for c in cands]
+    bx.bar(xs, np.maximum(drop, 0.1), width=1.5, color=colors)
+    bx.set_yscale("log")
+    for t in truth:
+        bx.axvline(catenary.dropper_x(t[0], t[1]), color="k", ls="--", lw=0.8)
+    bx.set_xlim(ax.get_xlim())
+    bx.set_xlabel("candidate dropper position (m); red: found" + ("; dashed: the true defect" if truth else ""))
+    bx.set_ylabel("chi-square drop of its best dz")
+    fig.tight_layout()
+    return save_png(fig, out / "identify.png", dpi)

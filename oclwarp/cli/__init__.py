@@ -13,9 +13,9 @@ import sys
 
 from ..model import ModelError
 from ..tcud import ShapeError
-from . import analyse, elasticity, montecarlo, report, shape, simulate, view
+from . import analyse, elasticity, identify, montecarlo, report, shape, simulate, view
 
-COMMANDS = (shape, elasticity, simulate, analyse, montecarlo, report, view)
+COMMANDS = (shape, elasticity, simulate, analyse, identify, montecarlo, report, view)
 
 
 class _Parser(argparse.ArgumentParser):

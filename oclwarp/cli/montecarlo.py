@@ -61,7 +61,8 @@ def run(args):
 
     summary = run_study(model, defect_sets, args.out, speed_m_s=args.speed / 3.6, batch=args.batch,
                         device=engine_device(args.device), precision=args.precision, progress=not args.json,
-                        study=study, record_samples=recorded, on_record=on_record, workers=args.workers)
+                        study=study, record_samples=recorded, on_record=on_record, workers=args.workers,
+                        ray_address=args.ray)
     if summary["complete"]:
         fails = ", ".join(f"{n} {why}" for why, n in summary["failures"].items())
         state = (f"finished: {summary['ok']} ok, {summary['failed']} failed" + (f" ({fails})" if fails else ""))
@@ -90,6 +91,11 @@ def register(sub) -> None:
                    help="processes for the TCUD shapes and static starts (default: all cores but one)")
     p.add_argument("--out", default="results.parquet",
                    help="the study's Parquet table; its parts, manifest and lock lie beside it (resumable)")
+    p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help="run the batches on Ray: alone, a Ray instance on this machine; auto, the cluster this "
+                        "node belongs to (after `ray start`); ray://HOST:PORT, a remote one. Every GPU gets an "
+                        "engine; --workers: host-preparation slots (CPU study: engines). Needs pip install "
+                        "'oclwarp[cluster]'")
     p.add_argument("--rerun-samples", default="", metavar="N,N,...", help="samples to record for the viewer")
     p.add_argument("--rerun-dir", default="recordings", help="where their .rrd files go")
     p.set_defaults(func=run)

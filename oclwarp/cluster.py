@@ -1,0 +1,187 @@
+"""A Monte Carlo study's batches on a Ray cluster (`run_study(..., ray_address=...)`).
+
+Ray schedules, retries and moves the data; this module only says what runs where:
+- one engine actor per GPU of the cluster (`num_gpus=1`: Ray gives each its own card, which it
+  sees as cuda:0), or, for a study on the CPU, one per CPU slot asked for (`workers`); each
+  keeps its Warp kernels compiled across batches;
+- on a GPU study, host-preparation actors (TCUD shape and static start of each sample, the
+  healthy factorisations made once per actor) on the CPU slots left, running
+  LOOKAHEAD_BATCHES batches ahead of the engines; on a CPU study each engine prepares its own;
+- the driver (this process) alone writes the study's parts, atomically, as batches come back,
+  so a resume, the table and the progress bar are those of a study in one process.
+Faults: every actor restarts when its process or node dies, and the batch it held is retried
+(`max_restarts`, `max_task_retries`); a batch is written once, when its result first arrives.
+The cluster's nodes need oclwarp installed (the same version).
+"""
+from __future__ import annotations
+
+import logging
+
+import ray
+
+from .model import ModelError
+from .montecarlo import LOOKAHEAD_BATCHES, StudyContext, _init_worker, _prepare_job, attach_mesh, simulate_batch
+from .results import defect_key
+
+log = logging.getLogger("oclwarp.cluster")
+
+RETRIES = -1  # restart a dead actor, and retry what it held, as often as it takes
+
+
+def check_address(address: str) -> None:
+    if not (address in ("local", "auto") or address.startswith("ray://") or ":" in address):
+        raise ModelError(f"--ray {address!r} is out of range: allowed local (this machine), auto (the running "
+                         f"cluster), ray://HOST:PORT or HOST:PORT")
+
+
+@ray.remote(max_restarts=RETRIES, max_task_retries=RETRIES)
+class Engine:
+    """One GPU's (or one CPU slot's) batches: the study's engine with its kernels kept compiled."""
+
+    def __init__(self, ctx: StudyContext, prepares: bool):
+        self.ctx = ctx
+        if prepares:
+            _init_worker(ctx.host)
+
+    def run(self, k, defect_sets, idx, keys=None, *prepared):
+        """Batch k: (k, rows, timing). keys, prepared: the host actors' results (lists, one per
+        actor) for these defect keys in this order, or nothing (prepared here)."""
+        if keys is None:
+            solved = {key: _prepare_job(key) for key in dict.fromkeys(defect_key(defect_sets[i]) for i in idx)}
+        else:
+            solved = dict(zip(keys, [r for part in prepared for r in part]))
+        attach_mesh(solved, self.ctx.healthy.mesh)
+        rows, timing, _, _ = simulate_batch(self.ctx, defect_sets, idx, solved)
+        return k, rows, timing
+
+    def pid(self):
+        import os
+
+        return os.getpid()
+
+
+@ray.remote(max_restarts=RETRIES, max_task_retries=RETRIES)
+class HostPrepActor:
+    """TCUD shapes and static starts of samples (a CPU slot)."""
+
+    def __init__(self, host_context):
+        _init_worker(host_context)
+
+    def prepare(self, keys):
+        return [_prepare_job(key) for key in keys]
+
+
+@ray.remote(max_retries=RETRIES)
+def _reference_task(ctx: StudyContext):
+    return ctx.reference_run()
+
+
+class RayStudy:
+    """The study's engines and host actors on the cluster at `address` (made when the batches
+    start, so that they carry the study's healthy reference)."""
+
+    def __init__(self, address: str, ctx: StudyContext, workers: int | None):
+        self.started_here = not ray.is_initialized()
+        if self.started_here:
+            kwargs = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
+            if address == "local":
+                ray.init(num_cpus=workers, **kwargs)
+            else:
+                ray.init(address=address, **kwargs)
+        res = ray.cluster_resources()
+        self.cpus, self.gpus = int(res.get("CPU", 0)), int(res.get("GPU", 0))
+        self.on_gpu = ctx.device is None and self.gpus > 0 or (ctx.device or "").startswith("cuda")
+        if self.on_gpu and self.gpus == 0:
+            raise ModelError("--ray: the cluster has no GPU; run the study with --device cpu")
+        self.ctx, self.workers = ctx, workers
+        self.engines, self.hosts = [], []
+
+    def _engine_context(self) -> StudyContext:
+        # each GPU engine sees its own card as cuda:0
+        return StudyContext(**{**self.ctx.__dict__, "device": "cuda:0" if self.on_gpu else "cpu"})
+
+    def _start(self) -> None:
+        # the constructors' arguments held here, so that a restarted actor finds them
+        self._ctx_ref = ctx = ray.put(self._engine_context())
+        if self.on_gpu:
+            self._host_ref = ray.put(self._engine_context().host)
+            self.engines = [Engine.options(num_gpus=1, num_cpus=1).remote(ctx, False) for _ in range(self.gpus)]
+            n_host = max(1, self.cpus - self.gpus if self.workers is None else self.workers)
+            self.hosts = [HostPrepActor.options(num_cpus=1).remote(self._host_ref) for _ in range(n_host)]
+        else:
+            n = max(1, self.cpus if self.workers is None else min(self.workers, self.cpus))
+            self.engines = [Engine.options(num_cpus=1).remote(ctx, True) for _ in range(n)]
+        log.info("Ray: %d engine(s) on %s, %d host actor(s)", len(self.engines), "GPU" if self.on_gpu else "CPU",
+                 len(self.hosts))
+
+    @property
+    def host_processes(self) -> int:
+        return len(self.hosts) or len(self.engines)
+
+    def reference_run(self):
+        opts = dict(num_gpus=1) if self.on_gpu else dict(num_cpus=1)
+        return ray.get(_reference_task.options(**opts).remote(self._engine_context()))
+
+    def _prepare(self, defect_sets, idx):
+        """The batch's distinct samples split over the host actors: a list of result refs."""
+        keys = list(dict.fromkeys(defect_key(defect_sets[i]) for i in idx))
+        n = len(self.hosts)
+        chunks = [keys[j::n] for j in range(n)]
+        # interleaved chunks; the engine rebuilds the keys' order from them
+        refs = [h.prepare.remote(c) for h, c in zip(self.hosts, chunks) if c]
+        return refs, [c for c in chunks if c]
+
+    def run(self, defect_sets, todo, batch_idx, finish) -> None:
+        """Every batch of `todo` on the engines, two in flight per engine, each finished (written)
+        by `finish(k, rows, timing)` in the order they come back."""
+        if not self.engines:
+            self._start()
+        sets = ray.put(defect_sets)
+        queue = list(todo)
+        prepared = {}  # batch -> (refs, chunks) of its host preparation, submitted ahead
+        inflight = {}  # result ref -> (batch, engine)
+
+        def prepare_ahead():
+            if not self.hosts:
+                return
+            for k in queue[:LOOKAHEAD_BATCHES * len(self.engines) + len(self.engines)]:
+                if k not in prepared:
+                    prepared[k] = self._prepare(defect_sets, batch_idx[k])
+
+        def submit(e):
+            k = queue.pop(0)
+            if self.hosts:
+                refs, chunks = prepared.pop(k)
+                ref = self.engines[e].run.remote(k, sets, batch_idx[k], [key for c in chunks for key in c], *refs)
+            else:
+                ref = self.engines[e].run.remote(k, sets, batch_idx[k])
+            inflight[ref] = (k, e)
+
+        prepare_ahead()
+        for e in range(len(self.engines)):
+            for _ in range(2):
+                if queue:
+                    submit(e)
+        prepare_ahead()
+        while inflight:
+            ref = ray.wait(list(inflight), num_returns=1)[0][0]
+            k, e = inflight.pop(ref)
+            _, rows, t = ray.get(ref)
+            finish(k, rows, t)
+            if queue:
+                submit(e)
+                prepare_ahead()
+
+    def summary(self) -> dict:
+        return {"ray_engines": len(self.engines), "ray_host_actors": len(self.hosts),
+                "ray_engine_kind": "GPU" if self.on_gpu else "CPU"}
+
+    def engine_pids(self) -> list:
+        return ray.get([e.pid.remote() for e in self.engines])
+
+    def close(self) -> None:
+        for a in self.engines + self.hosts:
+            ray.kill(a, no_restart=True)
+        if self.started_here:
+            ray.shutdown()
+

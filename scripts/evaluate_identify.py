@@ -1,0 +1,164 @@
+"""Honest evaluation of `oclwarp identify` on synthetic traces whose defects it is not told.
+
+    python scripts/evaluate_identify.py --model en50318 --set reported --device cuda:0 --out DIR
+        [--element-m 0.5] [--dz-mm -10 -7 -5 -3 3 5 7 10] [--healthy 20] [--droppers 1 .. 9]
+
+Two sets, kept apart: `tuning` (the first span of the model's central section, and healthy
+traces of seeds 1000+) is what the identifier's threshold and model-error floor were set on;
+`reported` (the second span of the section, healthy traces of seeds 0+) is what the docs report.
+Every dropper of the set's span at every dz, plus healthy traces. Each trace: the engine's run
+of the true line at 320 km/h (float64) with the set force off by up to +-3 % (uniform), white
+noise of 5 N rms added to the 1 kHz samples, and a reported speed 1 % off (sign at random): the
+identifier gets that speed and a time axis rebuilt from it (positions stay exact, as an
+inspection train registers them at the masts). Lines that cannot be built (the dropper would
+have to push) are listed and left out. Found exactly: the set of defects found is exactly the
+true one (span and dropper); dz error: found minus true.
+
+Writes DIR/identify_<model>_<set>.json (every case, then a summary by |dz| band and dropper) as
+it goes, and prints the summary.
+"""
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from oclwarp.analysis import central_section  # noqa: E402
+from oclwarp.analysis.trace import Trace  # noqa: E402
+from oclwarp.identify import identify_many  # noqa: E402
+from oclwarp.mesh import build_mesh  # noqa: E402
+from oclwarp.model import Defect, load_model  # noqa: E402
+from oclwarp.simulate import Scenario, simulate  # noqa: E402
+from oclwarp.tcud import ShapeError, solve_shape  # noqa: E402
+
+NOISE_N = 5.0
+SPEED_ERROR = 0.01
+FORCE_ERROR = 0.03
+SPEED_KMH = 320.0
+BANDS_MM = ((0, 3), (3, 5), (5, 7.5), (7.5, 100))
+
+
+def cases(model, which, droppers, dz_mm, healthy):
+    c = model.catenary
+    sec = central_section(c.spans, c.span_length_m)
+    span = int(round(sec[0] / c.span_length_m)) + (1 if which == "tuning" else 2)
+    seed0 = 1000 if which == "tuning" else 0
+    out = [dict(defects=[], seed=seed0 + k) for k in range(healthy)]
+    out += [dict(defects=[(span, d, z / 1e3)], seed=seed0 + healthy + i)
+            for i, (d, z) in enumerate((d, z) for d in droppers for z in dz_mm)]
+    return sec, out
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--model", default="en50318")
+    ap.add_argument("--set", choices=("tuning", "reported"), default="reported")
+    ap.add_argument("--device", default=None)
+    ap.add_argument("--element-m", type=float, default=None, help="element length (default: the model's)")
+    ap.add_argument("--dz-mm", type=float, nargs="+", default=[-10, -7, -5, -3, -2, 2, 3, 5, 7, 10])
+    ap.add_argument("--droppers", type=int, nargs="+", default=list(range(1, 10)))
+    ap.add_argument("--healthy", type=int, default=20)
+    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--out", default=".")
+    a = ap.parse_args()
+    model = load_model(a.model)
+    if a.element_m:
+        model = dataclasses.replace(model, catenary=dataclasses.replace(model.catenary, max_element_length_m=a.element_m))
+    c = model.catenary
+    sec, todo = cases(model, a.set, a.droppers, a.dz_mm, a.healthy)
+    mesh = build_mesh(c)
+    healthy = solve_shape(model, mesh=mesh)
+    feasible, infeasible = [], []
+    for case in todo:  # lines that cannot be built are not traces
+        try:
+            if case["defects"]:
+                solve_shape(model, [Defect(*d) for d in case["defects"]], mesh=mesh, guess=healthy)
+            feasible.append(case)
+        except ShapeError as exc:
+            infeasible.append(dict(case, reason=str(exc)[:200]))
+    v = SPEED_KMH / 3.6
+    t0 = time.perf_counter()
+    scen = []
+    for case in feasible:
+        rng = np.random.default_rng(case["seed"])
+        case["force_error"] = float(rng.uniform(-FORCE_ERROR, FORCE_ERROR))
+        case["speed_error"] = float(SPEED_ERROR * rng.choice((-1.0, 1.0)))
+        scen.append(Scenario(v, tuple(Defect(*d) for d in case["defects"]),
+                             model.pantograph.set_force_N(v) * (1 + case["force_error"])))
+    truth = simulate(model, scen, device=a.device, section_m=sec, workers=a.workers)
+    t_truth = time.perf_counter() - t0
+    traces = []
+    for case, run in zip(feasible, truth.runs):
+        rng = np.random.default_rng(case["seed"] + 10 ** 6)
+        vr = v * (1 + case["speed_error"])
+        f = run.contact_force_N + rng.normal(0.0, NOISE_N, run.contact_force_N.shape)
+        traces.append(Trace((run.x_m - run.x_m[0]) / vr, run.x_m.copy(), f, truth.rate_hz, vr, sec))
+    t1 = time.perf_counter()
+    found = identify_many(traces, model, device=a.device, workers=a.workers)
+    t_id = time.perf_counter() - t1
+    rows = []
+    for case, res in zip(feasible, found):
+        true = {(s, d): z for s, d, z in case["defects"]}
+        got = {(f.span, f.dropper): f for f in res.defects}
+        row = dict(defects_true=[[s, d, round(1e3 * z, 3)] for s, d, z in case["defects"]],
+                   found=[f.report() for f in res.defects], seed=case["seed"],
+                   speed_error_pct=100 * case["speed_error"], force_error_pct=round(100 * case["force_error"], 3),
+                   speed_kmh_estimated=round(3.6 * res.speed_m_s, 3), noise_N=round(res.noise_N, 3),
+                   chi2_healthy=round(res.chi2_healthy, 2), chi2_final=round(res.chi2_final, 2),
+                   exact=set(got) == set(true),
+                   dz_error_mm=[round(1e3 * (got[k].dz_m - z), 3) for k, z in true.items() if k in got],
+                   top_candidate=[res.candidates[0]["span"], res.candidates[0]["dropper"]] if res.candidates else None)
+        rows.append(row)
+    summary = summarise(rows)
+    rep = dict(model=a.model, set=a.set, element_m=c.max_element_length_m, section_m=list(sec), speed_kmh=SPEED_KMH,
+               noise_N=NOISE_N, speed_error=SPEED_ERROR, force_error=FORCE_ERROR, device=truth.device,
+               traces=len(rows), infeasible=infeasible, truth_s=round(t_truth, 1), identify_s=round(t_id, 1),
+               lines_simulated=found[0].lines_simulated if found else 0, summary=summary, cases=rows)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"identify_{a.model}_{a.set}.json"
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(rep, indent=1))
+    os.replace(tmp, path)
+    print(json.dumps(dict(summary=summary, traces=len(rows), identify_s=rep["identify_s"],
+                          lines_simulated=rep["lines_simulated"], device=truth.device), indent=1))
+
+
+def summarise(rows):
+    healthy = [r for r in rows if not r["defects_true"]]
+    out = {"healthy": {"traces": len(healthy), "false_defects": sum(bool(r["found"]) for r in healthy)}}
+    single = [r for r in rows if len(r["defects_true"]) == 1]
+    for lo, hi in BANDS_MM:
+        rs = [r for r in single if lo <= abs(r["defects_true"][0][2]) < hi]
+        if not rs:
+            continue
+        err = [e for r in rs if r["exact"] for e in r["dz_error_mm"]]
+        out[f"|dz| {lo:g}-{hi:g} mm"] = {
+            "traces": len(rs), "found_exactly": sum(r["exact"] for r in rs),
+            "found_pct": round(100 * np.mean([r["exact"] for r in rs]), 1),
+            "dz_error_mm_mean": round(float(np.mean(err)), 3) if err else None,
+            "dz_error_mm_max_abs": round(float(np.max(np.abs(err))), 3) if err else None,
+            "within_1mm_pct": round(100 * np.mean([abs(e) <= 1.0 for e in err]), 1) if err else None}
+    big = [r for r in single if abs(r["defects_true"][0][2]) >= 3]
+    by_dropper = {}
+    for r in big:
+        d = r["defects_true"][0][1]
+        b = by_dropper.setdefault(d, [0, 0])
+        b[0] += 1
+        b[1] += r["exact"]
+    out["|dz| >= 3 mm by dropper (traces, found exactly)"] = {str(k): v for k, v in sorted(by_dropper.items())}
+    if big:
+        err = [e for r in big if r["exact"] for e in r["dz_error_mm"]]
+        out["|dz| >= 3 mm"] = {"traces": len(big), "found_pct": round(100 * np.mean([r["exact"] for r in big]), 1),
+                               "dz_within_1mm_pct": round(100 * np.mean([abs(e) <= 1.0 for e in err]), 1) if err else None}
+    return out
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,98 @@
+"""Monte Carlo on Ray (a local cluster of two CPU workers): the same table as one process, and
+a worker killed mid-study survived with the same table."""
+import dataclasses
+import glob
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pyarrow.parquet as pq
+import pytest
+
+from oclwarp.model import ModelError, load_model
+from oclwarp.montecarlo import DzDistribution, run_study, sample_defects
+
+ray = pytest.importorskip("ray")
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A local Ray instance of two CPU slots, with the dashboard its state API needs."""
+    ray.init(num_cpus=2, include_dashboard=True, log_to_driver=False, configure_logging=False)
+    yield
+    ray.shutdown()
+
+
+@pytest.fixture(scope="module")
+def small():
+    m = load_model("en50318", 3)
+    return dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, max_element_length_m=1.0))
+
+
+def study(small, sets, out, **kw):
+    return run_study(small, sets, out, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False, **kw)
+
+
+def test_ray_study_writes_the_in_process_table(small, tmp_path, cluster):
+    """Same seed, same samples: the rows equal exactly (float64 on the CPU), failed samples
+    included; the study ran on two engines; a resume on Ray after an interruption completes it
+    with no row lost or doubled."""
+    sets = sample_defects(small, 8, seed=3, dz=DzDistribution.parse("choice:-3,-4,-30"))
+    study(small, sets, tmp_path / "one.parquet", workers=1)
+    s = study(small, sets, tmp_path / "ray.parquet", workers=2, ray_address="local")
+    assert s["complete"] and s["ray_engines"] == 2 and s["ray_engine_kind"] == "CPU"
+    one, on_ray = pq.read_table(tmp_path / "one.parquet").to_pydict(), pq.read_table(tmp_path / "ray.parquet").to_pydict()
+    assert one == on_ray and on_ray["sample"] == list(range(8)) and "ok" in on_ray["status"]
+    assert any(st != "ok" for st in on_ray["status"])
+    cut = tmp_path / "cut.parquet"
+    assert not study(small, sets, cut, workers=2, ray_address="local", stop_after_batches=2)["complete"]
+    s = study(small, sets, cut, workers=2, ray_address="local")
+    assert s["complete"] and s["batches_run_now"] == 2
+    assert pq.read_table(cut).to_pydict() == one
+
+
+def test_a_killed_worker_is_survived_with_the_same_table(small, tmp_path, cluster):
+    """An engine's process, found through Ray's state API once the first batch is written, gets
+    SIGKILL: Ray restarts it and retries its batch; every sample is there once, as in one process."""
+    from ray.util.state import list_actors
+
+    sets = sample_defects(small, 12, seed=5, dz=DzDistribution.parse("uniform:-6:4"))
+    study(small, sets, tmp_path / "one.parquet", workers=1)
+    out = tmp_path / "ray.parquet"
+    killed = []
+
+    def kill_an_engine():
+        t0 = time.monotonic()
+        while not glob.glob(str(out) + ".parts/batch_*.parquet") and time.monotonic() - t0 < 120:
+            time.sleep(0.02)
+        alive = list_actors(filters=[("class_name", "=", "Engine"), ("state", "=", "ALIVE")])
+        os.kill(alive[0].pid, signal.SIGKILL)
+        killed.append(alive[0].pid)
+
+    th = threading.Thread(target=kill_an_engine)
+    th.start()
+    s = study(small, sets, out, workers=2, ray_address="local")
+    th.join()
+    assert killed and s["complete"] and s["batches_run_now"] == 6
+    table = pq.read_table(out).to_pydict()
+    assert table == pq.read_table(tmp_path / "one.parquet").to_pydict() and table["sample"] == list(range(12))
+
+
+def test_bad_addresses_and_missing_ray_are_clear_errors(small, tmp_path):
+    sets = sample_defects(small, 2, seed=1, dz=DzDistribution.parse("choice:-3"))
+    with pytest.raises(ModelError, match="--ray 'nowhere' is out of range"):
+        study(small, sets, tmp_path / "x.parquet", ray_address="nowhere")
+    with pytest.raises(ModelError, match="--rerun-samples with --ray"):
+        study(small, sets, tmp_path / "x.parquet", ray_address="local", record_samples=(0,))
+    assert not any(tmp_path.iterdir())
+    # the engine and the plain command line import and run where Ray is missing
+    code = ("import sys; sys.modules['ray'] = None\n"
+            "from oclwarp import simulate, montecarlo, identify\n"
+            "from oclwarp.cli import main\n"
+            "assert main(['montecarlo', '--ray', '--samples', '1', '--out', sys.argv[1]]) == 2\n")
+    r = subprocess.run([sys.executable, "-c", code, str(tmp_path / "y.parquet")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "--ray needs Ray, which is not installed here: pip install 'oclwarp[cluster]'" in r.stderr
