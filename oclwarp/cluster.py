@@ -77,24 +77,31 @@ def _reference_task(ctx: StudyContext):
 
 
 class RayStudy:
-    """The study's engines and host actors on the cluster at `address` (made when the batches
-    start, so that they carry the study's healthy reference)."""
+    """The study's engines and host actors on the cluster at `address`: connected first (before
+    the study writes anything), the actors made when the batches start, so that they carry the
+    study's context (`ctx`) with its healthy reference."""
 
-    def __init__(self, address: str, ctx: StudyContext, workers: int | None):
+    def __init__(self, address: str, device: str | None, workers: int | None):
+        self.engines, self.hosts = [], []
         self.started_here = not ray.is_initialized()
         if self.started_here:
             kwargs = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
-            if address == "local":
-                ray.init(num_cpus=workers, **kwargs)
-            else:
-                ray.init(address=address, **kwargs)
+            try:
+                if address == "local":
+                    ray.init(num_cpus=workers, **kwargs)
+                else:
+                    ray.init(address=address, **kwargs)
+            except (ConnectionError, RuntimeError, ValueError) as exc:
+                raise ModelError(f"--ray {address}: no Ray cluster to join there ({exc}); start one with "
+                                 f"`ray start --head`, or use --ray alone for one on this machine") from None
         res = ray.cluster_resources()
         self.cpus, self.gpus = int(res.get("CPU", 0)), int(res.get("GPU", 0))
-        self.on_gpu = ctx.device is None and self.gpus > 0 or (ctx.device or "").startswith("cuda")
+        self.on_gpu = device is None and self.gpus > 0 or (device or "").startswith("cuda")
         if self.on_gpu and self.gpus == 0:
+            self.close()
             raise ModelError("--ray: the cluster has no GPU; run the study with --device cpu")
-        self.ctx, self.workers = ctx, workers
-        self.engines, self.hosts = [], []
+        self.ctx = None  # the study's StudyContext, given before the batches start
+        self.workers = workers
 
     def _engine_context(self) -> StudyContext:
         # each GPU engine sees its own card as cuda:0

@@ -166,11 +166,10 @@ class _Lines:
             self.simulated += len(part)
 
 
-# the estimated speed and set force are rounded to these before lines are simulated there, so
-# that traces of one speed share their lines (the answer of a trace does not depend on which
-# others are identified with it); the nuisance columns take up the rest
+# the estimated speed is rounded to this before lines are simulated there, so that traces of one
+# speed share their lines (the answer of a trace does not depend on which others are identified
+# with it); the speed column takes up the rest
 SPEED_QUANTUM_M_S = 0.25 / 3.6
-FORCE_QUANTUM_N = 0.1
 
 
 def _snap(value, quantum):
@@ -325,12 +324,14 @@ class _Target:
         for b in bA:
             r = self.measured - b
             a = float(r @ SF / (SF @ SF))
-            fits.append((float(np.sum((r - a * SF) ** 2)), a))
-        m = np.array([f[0] for f in fits])
+            fits.append(float(np.sum((r - a * SF) ** 2)))
+        m = np.array(fits)
         i = int(np.clip(np.argmin(m), 1, len(m) - 2)) if len(m) >= 3 else int(np.argmin(m))
         p_star = _parabola_min(ps[i - 1:i + 2], m[i - 1:i + 2])[0] if len(m) >= 3 else float(ps[i])
+        # the lines from here on run at the set-force law of the estimated speed; the set force
+        # itself is a linear nuisance (the force column), so traces of one speed share them
         v = float(_snap(self.v_rep * (1.0 + p_star), SPEED_QUANTUM_M_S))
-        f_set = float(_snap(self.law(v) + fits[int(np.argmin(m))][1], FORCE_QUANTUM_N))
+        f_set = self.law(v)
 
         # B: probes at the estimated speed and force
         probes = self._probes()

@@ -245,12 +245,21 @@ def run_study(model: Model, defect_sets: list, out: str | Path, *, speed_m_s: fl
     parts = out.with_name(out.name + ".parts")
     manifest = study_manifest(model, defect_sets, speed_m_s=speed_m_s, batch=batch, precision=precision,
                               study=study or {})
-    with StudyLock(out):
-        _check_manifest(out, parts, manifest)
-        return _run_locked(model, defect_sets, out, parts, manifest, speed_m_s=speed_m_s, batch=batch, device=device,
-                           precision=precision, workers=workers, progress=progress,
-                           stop_after_batches=stop_after_batches, record_samples=record_samples, on_record=on_record,
-                           ray_address=ray_address)
+    cluster = None
+    if ray_address is not None:  # joined before anything is written
+        from .cluster import RayStudy
+
+        cluster = RayStudy(ray_address, device, workers)
+    try:
+        with StudyLock(out):
+            _check_manifest(out, parts, manifest)
+            return _run_locked(model, defect_sets, out, parts, manifest, speed_m_s=speed_m_s, batch=batch,
+                               device=device, precision=precision, workers=workers, progress=progress,
+                               stop_after_batches=stop_after_batches, record_samples=record_samples,
+                               on_record=on_record, cluster=cluster)
+    finally:
+        if cluster is not None:
+            cluster.close()
 
 
 def study_manifest(model: Model, defect_sets, **options) -> dict:
@@ -410,7 +419,7 @@ def _run_in_process(ctx, defect_sets, todo, batch_idx, finish, workers, record_s
 
 
 def _run_locked(model, defect_sets, out, parts, manifest, *, speed_m_s, batch, device, precision, workers, progress,
-                stop_after_batches, record_samples, on_record, ray_address=None) -> dict:
+                stop_after_batches, record_samples, on_record, cluster=None) -> dict:
     import pyarrow as pa
 
     parts.mkdir(parents=True, exist_ok=True)
@@ -425,17 +434,10 @@ def _run_locked(model, defect_sets, out, parts, manifest, *, speed_m_s, batch, d
     _, x0, _ = run_plan(c, speed_m_s)
     ctx = StudyContext(model, speed_m_s, set_force_N, x0, healthy, static_contact(healthy, x0, set_force_N, p),
                        device, precision)
-    cluster = None
-    if ray_address is not None:
-        from .cluster import RayStudy  # Ray only when a cluster is asked for
-
-        cluster = RayStudy(ray_address, ctx, workers)
-    try:
-        return _run_batches(ctx, cluster, defect_sets, out, parts, batch, workers, progress, stop_after_batches,
-                            record_samples, on_record, t0, pa)
-    finally:
-        if cluster is not None:
-            cluster.close()
+    if cluster is not None:
+        cluster.ctx = ctx
+    return _run_batches(ctx, cluster, defect_sets, out, parts, batch, workers, progress, stop_after_batches,
+                        record_samples, on_record, t0, pa)
 
 
 def _run_batches(ctx, cluster, defect_sets, out, parts, batch, workers, progress, stop_after_batches, record_samples,

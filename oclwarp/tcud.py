@@ -346,11 +346,14 @@ def check_feasible(shape: Shape) -> None:
         span, idx = int(mesh.dropper_span[k]), int(mesh.dropper_index[k])
         dz = [d.dz_m for d in shape.defects if (d.span, d.dropper) == (span, idx)]
         why = (f" with its defect dz = {dz[0] * 1e3:+.1f} mm" if dz else "")
+        every = ", ".join(f"{int(mesh.dropper_span[j])}:{int(mesh.dropper_index[j])} at "
+                          f"{shape.X[mesh.dropper_nodes[j, 0], 0]:.2f} m ({shape.dropper_tension[j]:.1f} N)"
+                          for j in bad)
         raise ShapeError(
             f"infeasible design: dropper {idx} of span {span} would have to push "
             f"(tension {shape.dropper_tension[k]:.1f} N < 0){why}; a dropper goes slack in compression, "
             f"so the contact wire cannot be held at that height. "
-            f"{bad.size} dropper(s) affected in all.")
+            f"{bad.size} dropper(s) affected in all (span:dropper at x, tension): {every}.")
     if np.any(shape.cable_l0 <= 0) or np.any(shape.dropper_l0 <= 0):
         raise ShapeError("infeasible design: an element would need a non-positive unstrained length")
 

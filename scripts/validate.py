@@ -100,6 +100,77 @@ def paper_section(ps) -> list:
     return md
 
 
+def identify_section(meas) -> list:
+    """`oclwarp identify` on synthetic traces (scripts/evaluate_identify.py)."""
+    md = ["## Defect identification from a trace (scripts/evaluate_identify.py)", "",
+          "`oclwarp identify` answers which dropper is off and by how much from the contact force alone: it "
+          "simulates the design line and candidate lines with the batch engine and keeps the line that explains "
+          "the trace (`oclwarp/identify.py`). The steps, each one batch of the engine: (A) the healthy line at "
+          "speeds 0, +-1, +-2, +-3 % about the reported one and one set force 5 % higher; the speed that fits best "
+          "(a parabola through the best three), the set force as a linear nuisance; (B) at that speed, the "
+          "healthy line, its speed (+-0.5 %) and set-force sensitivities, and every dropper of the searched "
+          "section lowered and raised by 4 mm (the lower probe kept short of where that dropper goes slack, from "
+          "its TCUD tension); each dropper's effect is a quadratic in dz through its three lines and its best dz "
+          "is found on a 0.1 mm grid with speed and force projected out; (C) rounds: the best three candidates "
+          "simulated at their dz and 1 mm either side (with the defects already accepted in the line), the best "
+          "one's minimum bracketed and fitted by a parabola; it is accepted where chi-square falls by more than "
+          "25, and the next round looks for one more. The comparison: both forces on one 0.1 m grid of position, "
+          "low-passed at 20 Hz of the reported speed, over the section and one dropper interval before it; "
+          "chi-square counts 2 x 20 Hz / speed independent samples per metre and divides by the band's noise (the "
+          "trace's own white noise, estimated by the median absolute deviation of its residual against the "
+          "healthy line above 50 Hz, carried into the band) plus a model-error floor of 0.5 N. dz_sigma: from "
+          "the parabola's curvature, scaled up by sqrt(chi-square / dof) where that exceeds 1.", "",
+          "The synthetic traces: the engine's run of the true line at 320 km/h (float64) with the set force off "
+          "by up to +-3 % (uniform), 5 N rms white noise on the 1 kHz samples, and a reported speed 1 % off "
+          "(sign at random) with the trace's time axis rebuilt from it (positions exact, as a train that "
+          "registers them at the masts records them). The identifier is not told the defect, the speed or the "
+          "force. Two sets, kept apart: the tuning set (the first span of the central section, its healthy "
+          "traces of seeds 1000+) is where the threshold (25) and the model-error floor (0.5 N) were chosen; "
+          "the reported set (the second span, healthy traces of seeds 0+) was run once with them fixed. Found "
+          "exactly: the set of droppers found equals the true one.", ""]
+    any_run = False
+    for name in ("en50318", "seed18"):
+        for which in ("reported", "tuning"):
+            r = _load(meas / f"identify_{name}_{which}.json")
+            if not r:
+                continue
+            any_run = True
+            s = r["summary"]
+            md += [f"**{name}, {which} set** ({r['traces']} traces, span {r['cases'][-1]['defects_true'][0][0] if r['cases'][-1]['defects_true'] else '?'}, "
+                   f"{r['element_m']} m elements, {r['device']}; {r['lines_simulated']} lines simulated in "
+                   f"{r['identify_s']:.0f} s for all traces together; "
+                   f"{len(r['infeasible'])} cases left out because the line cannot be built):", ""]
+            rows = []
+            for band, v in s.items():
+                if band.startswith("|dz|") and "by dropper" not in band and isinstance(v, dict) and "traces" in v:
+                    rows.append((band, v["traces"], v.get("found_exactly", "-"), f"{v['found_pct']:.1f} %",
+                                 v.get("dz_error_mm_mean"), v.get("dz_error_mm_max_abs"), v.get("within_1mm_pct") or
+                                 v.get("dz_within_1mm_pct")))
+            md += [_table(("|dz| band", "traces", "found exactly", "found", "dz error mean (mm)",
+                           "dz error max (mm)", "dz within 1 mm"), rows), ""]
+            byd = s.get("|dz| >= 3 mm by dropper (traces, found exactly)", {})
+            if byd:
+                md += ["By dropper, |dz| >= 3 mm (traces / found exactly): " +
+                       ", ".join(f"{d}: {v[1]}/{v[0]}" for d, v in byd.items()) + ".", ""]
+            h = s["healthy"]
+            md += [f"Healthy traces: {h['false_defects']} of {h['traces']} with a false defect.", ""]
+    if not any_run:
+        md += ["(not run: `scripts/evaluate_identify.py`)", ""]
+    t = [(_load(meas / f) or {}) for f in ("identify_time_cpu.json", "identify_time_h100.json")]
+    for tt in t:
+        if tt:
+            md += [f"One 110 m section (`scripts/time_identify.py`, {tt['device']}, {tt['element_m']} m elements): "
+                   f"{tt['wall_s']:.1f} s, {tt['lines_simulated']} lines simulated; answer "
+                   + (", ".join(f"span {d['span']} dropper {d['dropper']} {d['dz_mm']:+.2f} +- {d['dz_sigma_mm']:.2f} mm"
+                                for d in tt["answer"]) or "none") + f" (true: span {tt['true'][0]} dropper "
+                   f"{tt['true'][1]} {tt['true'][2]:+.1f} mm).", ""]
+    if Path("docs/figures/identify_example.png").exists():
+        md += ["![identify worked example](figures/identify_example.png)", "",
+               "*A worked example: the trace's band, the healthy line at the estimated speed and the identified "
+               "line (top); every candidate's chi-square drop for its best dz, the true defect dashed (bottom).*", ""]
+    return md
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--measurements", default="docs/measurements")
@@ -130,7 +201,7 @@ def main():
            "benchmark; EN 50318 asks for 10 %, `tests/test_statics.py` holds 5 %). The last column is the former "
            "model: messenger held along the track at every support and the wires on fixed anchors.", "",
            _table(["point", "x (m)", "benchmark (mm/N)", "oclwarp (mm/N)", "error", "former model (mm/N)"],
-                  [(f"{p.kind} {p.index + (1 if p.kind == 'support' else 0)}", f"{p.x_m:.2f}", f"{bm:.3f}",
+                  [(f"{p.kind} {p.index}", f"{p.x_m:.2f}", f"{bm:.3f}",
                     f"{p.elasticity_mm_per_N:.4f}", f"{100 * e:+.1f} %", f"{q.elasticity_mm_per_N:.4f}")
                    for p, q, bm, e in zip(pts, pts_fixed, BENCHMARK_ELASTICITY_MM_PER_N, err)]), "",
            f"Largest error {100 * max(abs(e) for e in err):.1f} % (the former model's: "
@@ -229,6 +300,8 @@ def main():
               "line's own span-to-span variation (end effects and reflected waves of a 10- or 18-span section "
               "reach 30-60 N): reference-free localisation is not reliable and is not claimed.")
     md.append("")
+
+    md += identify_section(meas)
 
     ps = _load(meas / "paper_study.json")
     md += ["## The paper's defect study on the corrected model (seed18, defects in span 10)", ""]

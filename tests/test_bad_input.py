@@ -72,6 +72,15 @@ CASES = {
     "model field nan": lambda d: ["shape", "--model", str(d / "mnan.toml")],
     "model garbage": lambda d: ["shape", "--model", str(d / "garbage.toml")],
     "spans zero": lambda d: ["shape", "--spans", "0"],
+    "mc ray address": lambda d: ["montecarlo", "--out", str(d / "mc.parquet"), "--ray", "nowhere"],
+    "mc ray with recordings": lambda d: ["montecarlo", "--out", str(d / "mc.parquet"), "--ray", "--rerun-samples", "0"],
+    "identify missing": lambda d: ["identify", str(d / "missing.npz")],
+    "identify nan force": lambda d: ["identify", _trace(d / "inan.npz", contact_force_N=np.full(400, np.nan))],
+    "identify short trace": lambda d: ["identify", _trace(d / "ishort.npz")],
+    "identify speed negative": lambda d: ["identify", _trace(d / "ispeed.npz"), "--speed", "-5"],
+    "identify section outside": lambda d: ["identify", _trace(d / "isec.npz"), "--section", "900", "1000"],
+    "identify max defects": lambda d: ["identify", _trace(d / "imax.npz"), "--max-defects", "99"],
+    "identify png unwritable": lambda d: ["identify", _trace(d / "ipng.npz"), "--png", str(d / "afile" / "p")],
 }
 
 

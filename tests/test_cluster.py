@@ -59,26 +59,30 @@ def test_a_killed_worker_is_survived_with_the_same_table(small, tmp_path, cluste
     SIGKILL: Ray restarts it and retries its batch; every sample is there once, as in one process."""
     from ray.util.state import list_actors
 
-    sets = sample_defects(small, 12, seed=5, dz=DzDistribution.parse("uniform:-6:4"))
+    sets = sample_defects(small, 24, seed=5, dz=DzDistribution.parse("uniform:-6:4"))
     study(small, sets, tmp_path / "one.parquet", workers=1)
     out = tmp_path / "ray.parquet"
     killed = []
 
     def kill_an_engine():
         t0 = time.monotonic()
-        while not glob.glob(str(out) + ".parts/batch_*.parquet") and time.monotonic() - t0 < 120:
-            time.sleep(0.02)
-        alive = list_actors(filters=[("class_name", "=", "Engine"), ("state", "=", "ALIVE")])
-        os.kill(alive[0].pid, signal.SIGKILL)
-        killed.append(alive[0].pid)
+        while time.monotonic() - t0 < 300 and not out.exists():
+            if glob.glob(str(out) + ".parts/batch_*.parquet"):  # the engines are at work
+                alive = list_actors(filters=[("class_name", "=", "Engine"), ("state", "=", "ALIVE")])
+                if alive:
+                    os.kill(alive[0].pid, signal.SIGKILL)
+                    killed.append(len(glob.glob(str(out) + ".parts/batch_*.parquet")))
+                    return
+            time.sleep(0.05)
 
     th = threading.Thread(target=kill_an_engine)
     th.start()
     s = study(small, sets, out, workers=2, ray_address="local")
     th.join()
-    assert killed and s["complete"] and s["batches_run_now"] == 6
+    assert killed and killed[0] < 12, killed  # killed with batches still to run
+    assert s["complete"] and s["batches_run_now"] == 12
     table = pq.read_table(out).to_pydict()
-    assert table == pq.read_table(tmp_path / "one.parquet").to_pydict() and table["sample"] == list(range(12))
+    assert table == pq.read_table(tmp_path / "one.parquet").to_pydict() and table["sample"] == list(range(24))
 
 
 def test_bad_addresses_and_missing_ray_are_clear_errors(small, tmp_path):

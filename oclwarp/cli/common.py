@@ -16,6 +16,11 @@ def add_model_options(p: argparse.ArgumentParser, defects: bool = True) -> None:
     if defects:
         p.add_argument("--defect", action="append", default=[], metavar="SPAN:DROPPER:DZ_MM",
                        help="local dropper defect, repeatable; dz in mm, negative = lower (more sag)")
+        p.add_argument("--irregularity", default=None, metavar="FILE.csv|random:STD_MM:CORR_M",
+                       help="the contact wire off its design height at every dropper: measured (CSV of x_m,dz_mm, "
+                            "interpolated at the droppers) or a seeded random line (standard deviation, mm; "
+                            "exponential correlation length, m); a --defect adds to it at its dropper")
+        p.add_argument("--seed", type=int, default=0, help="seed of a random --irregularity")
 
 
 def add_output_options(p: argparse.ArgumentParser) -> None:
@@ -24,9 +29,17 @@ def add_output_options(p: argparse.ArgumentParser) -> None:
 
 
 def model_and_defects(args):
+    """The model and the line's defects: the --defect ones, added to an --irregularity's."""
     model = load_model(args.model, args.spans)
     defects = [Defect.parse(d) for d in getattr(args, "defect", [])]
     Defect.check_all(defects, model.catenary)
+    if getattr(args, "irregularity", None) and hasattr(args, "defect"):
+        from ..irregularity import combine, parse
+
+        if not 0 <= args.seed < 2 ** 63:
+            raise ModelError(f"--seed {args.seed} is out of range: allowed 0 .. 2^63 - 1")
+        defects = list(combine(parse(args.irregularity, model.catenary, args.seed), defects))
+        Defect.check_all(defects, model.catenary)
     return model, defects
 
 

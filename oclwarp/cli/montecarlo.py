@@ -41,12 +41,20 @@ def run(args):
         raise ModelError(f"--samples {args.samples} is out of range: allowed 1 .. 10000000")
     if args.workers is not None and not 1 <= args.workers <= 1024:
         raise ModelError(f"--workers {args.workers} is out of range: allowed 1 .. 1024")
-    study = {"seed": args.seed, "dz_mm": args.dz_mm, "defects_per_line": args.defects_per_line, "grid": args.grid}
+    study = {"seed": args.seed, "dz_mm": args.dz_mm, "defects_per_line": args.defects_per_line, "grid": args.grid,
+             "irregularity": args.irregularity}
     if args.grid:
         defect_sets = _grid(model, args.grid)
+    elif args.irregularity and args.defects_per_line == 0:
+        defect_sets = [()] * args.samples
     else:
         defect_sets = sample_defects(model, args.samples, args.seed, DzDistribution.parse(args.dz_mm),
                                      args.defects_per_line)
+    if args.irregularity:  # a random line for every sample, with its drawn defects added
+        from ..irregularity import combine, parse_random, random_lines
+
+        lines = random_lines(model.catenary, *parse_random(args.irregularity), args.seed, len(defect_sets))
+        defect_sets = [combine(line, ds) for line, ds in zip(lines, defect_sets)]
     on_record = None
     recorded = _samples(args.rerun_samples)
     if recorded:
@@ -81,7 +89,12 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the draw: the same seed, the same samples")
     p.add_argument("--dz-mm", default="uniform:-10:5",
                    help="defect dz distribution, mm: normal:MEAN:STD | uniform:LO:HI | choice:A,B,...")
-    p.add_argument("--defects-per-line", type=int, default=1, help="defective droppers in each line")
+    p.add_argument("--defects-per-line", type=int, default=1,
+                   help="defective droppers in each line (0 with --irregularity: the random lines alone)")
+    p.add_argument("--irregularity", default=None, metavar="random:STD_MM:CORR_M",
+                   help="every sample on its own random line: the contact wire off its design height at every "
+                        "dropper (standard deviation, mm; exponential correlation length, m), seeded from --seed "
+                        "and the sample number")
     p.add_argument("--grid", default=None, metavar="SPANS:DROPPERS:DZ_MM",
                    help="a sweep instead of sampling, e.g. 5:1,2,3,4,5,6,7,8,9:-5,-10")
     p.add_argument("--batch", type=int, default=256, help="instances per launch")

@@ -1,0 +1,62 @@
+"""Time to identify the defects of one 110 m section (the central two spans of `en50318`).
+
+    python scripts/time_identify.py --device cuda:0 [--element-m 0.22] --out identify_time.json [--png DIR]
+
+A synthetic trace (a dropper of span 6 lowered 5 mm, 5 N white noise, speed reported 1 % high)
+is identified from cold (no line simulated before; Warp's kernels compiled first on a short run,
+as a service that identifies section after section keeps them) and the wall time, the lines
+simulated and the answer are written.
+"""
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from oclwarp.analysis.trace import Trace  # noqa: E402
+from oclwarp.identify import identify  # noqa: E402
+from oclwarp.model import Defect, load_model  # noqa: E402
+from oclwarp.simulate import Scenario, simulate  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--device", default=None)
+    ap.add_argument("--element-m", type=float, default=None)
+    ap.add_argument("--out", default=None)
+    ap.add_argument("--png", default=None, help="draw the worked example (identify.png) into this folder")
+    ap.add_argument("--workers", type=int, default=None)
+    a = ap.parse_args()
+    import dataclasses
+
+    m = load_model("en50318")
+    if a.element_m:
+        m = dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, max_element_length_m=a.element_m))
+    v = 320 / 3.6
+    true = Defect(6, 4, -0.005)
+    run = simulate(m, [Scenario(v, (true,))], device=a.device, workers=a.workers).runs[0]
+    simulate(m, [Scenario(v)] * 2, device=a.device, duration_s=0.01)  # compile outside the timing
+    vr = v * 1.01
+    f = run.contact_force_N + np.random.default_rng(0).normal(0, 5.0, run.contact_force_N.shape)
+    trace = Trace((run.x_m - run.x_m[0]) / vr, run.x_m, f, 1000.0, vr, (220.0, 330.0))
+    t0 = time.perf_counter()
+    res = identify(trace, m, device=a.device, workers=a.workers)
+    wall = time.perf_counter() - t0
+    rep = dict(device=a.device, element_m=m.catenary.max_element_length_m, wall_s=wall,
+               lines_simulated=res.lines_simulated, true=[true.span, true.dropper, 1e3 * true.dz_m],
+               answer=res.report()["defects"], speed_kmh=3.6 * res.speed_m_s)
+    print(json.dumps(rep))
+    if a.out:
+        Path(a.out).write_text(json.dumps(dict(rep, report=res.report()), indent=1))
+    if a.png:
+        from oclwarp.viz.plots import identification_png
+
+        identification_png(a.png, res, m.catenary, truth=[(true.span, true.dropper, true.dz_m)])
+
+
+if __name__ == "__main__":
+    main()
