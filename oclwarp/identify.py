@@ -13,7 +13,8 @@ B. probes: at that speed, the healthy line, its speed and set-force sensitivitie
 C. refine, round by round: the best `candidates_refined` droppers simulated at their dz and
    `refine_step_mm` either side, with the defects already accepted in the line; the best of them
    (a parabola through its three misfits) is accepted where it lowers chi-square by more than
-   `threshold`, and the next round looks for one more on what remains.
+   `threshold`, and the next round looks for one more on what remains. A round whose best
+   candidate the quadratic model does not give PRESCREEN of the threshold simulates nothing.
 
 The comparison: both forces on one 0.1 m grid of position, low-passed at 20 Hz of the reported
 speed (so both filters are the same in space), over the searched section and one dropper
@@ -170,6 +171,9 @@ class _Lines:
 # speed share their lines (the answer of a trace does not depend on which others are identified
 # with it); the speed column takes up the rest
 SPEED_QUANTUM_M_S = 0.25 / 3.6
+# a round simulates its candidates only where the quadratic model's best lowers chi-square by
+# at least this share of the threshold (a cheap screen: a real defect's drop is far above it)
+PRESCREEN = 0.25
 
 
 def _snap(value, quantum):
@@ -368,6 +372,8 @@ class _Target:
         base_key, base_chi2, base_band = k0, chi2_h, b0
         ranked = self.ranked0
         while len(accepted) < o.max_defects and ranked:
+            if base_chi2 - ranked[0][2] < PRESCREEN * o.threshold:
+                break  # not even the quadratic model's best comes near the threshold: nothing to simulate
             prior = tuple(Defect(q.span, q.dropper, qz) for q, qz, *_ in accepted)
             trials = [(p, self._points(p, [z - o.refine_step_m, z, z + o.refine_step_m], prior, v, f_set))
                       for p, z, _ in ranked[:o.candidates_refined]]
@@ -506,6 +512,9 @@ def identify_many(traces, model: Model, *, section_m=None, speeds_m_s=None, opti
         sec = tuple(section_m) if section_m is not None else (tr.section_m or central_section(c.spans, c.span_length_m))
         if not (0.0 <= sec[0] < sec[1] <= c.length_m):
             raise ModelError(f"section_m (--section) {sec} is out of range: allowed 0 <= x0 < x1 <= {c.length_m:g} m")
+        if not tr.rate_hz >= 4 * NOISE_CUTOFF_HZ:
+            raise ModelError(f"the trace's sample rate {tr.rate_hz:g} Hz is out of range: allowed >= "
+                             f"{4 * NOISE_CUTOFF_HZ:g} Hz (its noise is judged above {NOISE_CUTOFF_HZ:g} Hz)")
         if not np.all(np.diff(tr.x_m) > 0):
             raise ModelError("the trace's x_m must increase from sample to sample (a run at constant speed)")
         sections.append(sec)

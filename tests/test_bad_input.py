@@ -80,6 +80,7 @@ CASES = {
     "identify speed negative": lambda d: ["identify", _trace(d / "ispeed.npz"), "--speed", "-5"],
     "identify section outside": lambda d: ["identify", _trace(d / "isec.npz"), "--section", "900", "1000"],
     "identify max defects": lambda d: ["identify", _trace(d / "imax.npz"), "--max-defects", "99"],
+    "identify low rate": lambda d: ["identify", _trace(d / "irate.npz", t_s=np.arange(400) / 100.0)],
     "identify png unwritable": lambda d: ["identify", _trace(d / "ipng.npz"), "--png", str(d / "afile" / "p")],
 }
 
