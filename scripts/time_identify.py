@@ -4,8 +4,9 @@
 
 A synthetic trace (a dropper of span 6 lowered 5 mm, 5 N white noise, speed reported 1 % high)
 is identified from cold (no line simulated before; Warp's kernels compiled first on a short run,
-as a service that identifies section after section keeps them) and the wall time, the lines
-simulated and the answer are written.
+as a service that identifies section after section keeps them). Written: the wall time, this
+process's CPU time (with --workers 1 on the CPU the whole identification runs in it, on one
+core), the lines simulated and the answer.
 """
 import argparse
 import json
@@ -43,10 +44,12 @@ def main():
     vr = v * 1.01
     f = run.contact_force_N + np.random.default_rng(0).normal(0, 5.0, run.contact_force_N.shape)
     trace = Trace((run.x_m - run.x_m[0]) / vr, run.x_m, f, 1000.0, vr, (220.0, 330.0))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = identify(trace, m, device=a.device, workers=a.workers)
-    wall = time.perf_counter() - t0
-    rep = dict(device=a.device, element_m=m.catenary.max_element_length_m, wall_s=wall,
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    # on the CPU with --workers 1 everything runs in this process on one core: its CPU time is
+    # the section's cost on one core even where other work shares the machine
+    rep = dict(device=a.device, element_m=m.catenary.max_element_length_m, wall_s=wall, process_cpu_s=cpu,
                lines_simulated=res.lines_simulated, true=[true.span, true.dropper, 1e3 * true.dz_m],
                answer=res.report()["defects"], speed_kmh=3.6 * res.speed_m_s)
     print(json.dumps(rep))

@@ -161,7 +161,9 @@ def identify_section(meas) -> list:
     for tt in t:
         if tt:
             md += [f"One 110 m section (`scripts/time_identify.py`, {tt['device']}, {tt['element_m']} m elements): "
-                   f"{tt['wall_s']:.1f} s, {tt['lines_simulated']} lines simulated; answer "
+                   f"{tt['wall_s']:.1f} s wall" + (f", {tt['process_cpu_s']:.1f} s of one core's CPU time (the "
+                   "machine shared with other runs: the CPU time is the cost)" if "process_cpu_s" in tt and
+                   tt["device"] == "cpu" else "") + f", {tt['lines_simulated']} lines simulated; answer "
                    + (", ".join(f"span {d['span']} dropper {d['dropper']} {d['dz_mm']:+.2f} +- {d['dz_sigma_mm']:.2f} mm"
                                 for d in tt["answer"]) or "none") + f" (true: span {tt['true'][0]} dropper "
                    f"{tt['true'][1]} {tt['true'][2]:+.1f} mm).", ""]
