@@ -128,7 +128,11 @@ def identify_section(meas) -> list:
           "force. Two sets, kept apart: the tuning set (the first span of the central section, its healthy "
           "traces of seeds 1000+) is where the threshold (25) and the model-error floor (0.5 N) were chosen; "
           "the reported set (the second span, healthy traces of seeds 0+) was run once with them fixed. Found "
-          "exactly: the set of droppers found equals the true one.", ""]
+          "exactly: the set of droppers found equals the true one. On this CPU the evaluation runs the 0.5 m "
+          "mesh (truth and identifier alike; a line of the default 0.22 m mesh costs about five times more), "
+          "and the truth comes from the same engine and mesh as the identifier's lines: the noise, the speed "
+          "and force errors are what separates them. dz_sigma falls back to the refinement step (1 mm) where "
+          "the best dz lies at the feasible end of its bracket (a dropper lowered close to going slack).", ""]
     any_run = False
     for name in ("en50318", "seed18"):
         for which in ("reported", "tuning"):
@@ -144,11 +148,13 @@ def identify_section(meas) -> list:
             rows = []
             for band, v in s.items():
                 if band.startswith("|dz|") and "by dropper" not in band and isinstance(v, dict) and "traces" in v:
-                    rows.append((band, v["traces"], v.get("found_exactly", "-"), f"{v['found_pct']:.1f} %",
-                                 v.get("dz_error_mm_mean"), v.get("dz_error_mm_max_abs"), v.get("within_1mm_pct") or
-                                 v.get("dz_within_1mm_pct")))
-            md += [_table(("|dz| band", "traces", "found exactly", "found", "dz error mean (mm)",
-                           "dz error max (mm)", "dz within 1 mm"), rows), ""]
+                    cell = lambda x: "-" if x is None else x  # noqa: E731
+                    rows.append((band.replace("|dz|", "abs(dz)"), v["traces"], v.get("found_exactly", "-"),
+                                 f"{v['found_pct']:.1f} %", cell(v.get("dz_error_mm_mean")),
+                                 cell(v.get("dz_error_mm_max_abs")),
+                                 f"{v.get('within_1mm_pct') or v.get('dz_within_1mm_pct')} %"))
+            md += [_table(("band", "traces", "found exactly", "found", "dz error mean (mm)",
+                           "dz error max abs (mm)", "dz within 1 mm"), rows), ""]
             byd = s.get("|dz| >= 3 mm by dropper (traces, found exactly)", {})
             if byd:
                 md += ["By dropper, |dz| >= 3 mm (traces / found exactly): " +
