@@ -109,9 +109,10 @@ class RayStudy:
 
     def _start(self) -> None:
         # the constructors' arguments held here, so that a restarted actor finds them
-        self._ctx_ref = ctx = ray.put(self._engine_context())
+        engine_ctx = self._engine_context()
+        self._ctx_ref = ctx = ray.put(engine_ctx)
         if self.on_gpu:
-            self._host_ref = ray.put(self._engine_context().host)
+            self._host_ref = ray.put(engine_ctx.host)
             self.engines = [Engine.options(num_gpus=1, num_cpus=1).remote(ctx, False) for _ in range(self.gpus)]
             n_host = max(1, self.cpus - self.gpus if self.workers is None else self.workers)
             self.hosts = [HostPrepActor.options(num_cpus=1).remote(self._host_ref) for _ in range(n_host)]

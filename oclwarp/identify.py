@@ -208,7 +208,7 @@ class _Band:
         f = lowpass(np.interp(self.x, x, force), 1.0 / self.grid_m, self.cutoff_per_m)
         return f[self.inside]
 
-    def white_gain(self, x, rate_hz, seed=0) -> float:
+    def white_gain(self, x, seed=0) -> float:
         """Variance of unit white noise at the trace's samples, once in the band."""
         noise = np.random.default_rng(seed).standard_normal(len(x))
         return float(np.var(self(x, noise)))
@@ -293,7 +293,7 @@ class _Target:
         self.band = _Band(lo, hi, self.window, opts.grid_m, opts.cutoff_hz / reported_speed)
         self.measured = self.band(x, trace.force_N)
         self.weight = opts.grid_m * 2.0 * opts.cutoff_hz / reported_speed  # independent samples per grid sample
-        self.gain = self.band.white_gain(x, trace.rate_hz)
+        self.gain = self.band.white_gain(x)
         self.candidates = [(s, d, c.dropper_x(s, d)) for s in range(1, c.spans + 1)
                            for d in range(1, len(c.dropper_positions_m) + 1)
                            if section[0] <= c.dropper_x(s, d) <= section[1]]

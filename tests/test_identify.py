@@ -57,7 +57,7 @@ def test_the_band_keeps_what_a_defect_changes_and_weighs_its_samples():
     rate, v = 1000.0, 320 / 3.6
     x = 50 + v * np.arange(0, 3.0, 1 / rate)
     band = ident._Band(x[0], x[-1], (150.0, 250.0), 0.1, 20.0 / v)
-    assert band.white_gain(x, rate) == pytest.approx(2 * 20 / rate, rel=0.25)
+    assert band.white_gain(x) == pytest.approx(2 * 20 / rate, rel=0.25)
     f = 170 + 30 * np.sin(2 * np.pi * x / 55)
     fine = ident._Band(x[0], x[-1], (150.0, 250.0), 0.05, 20.0 / v)
     assert np.interp(band.x[band.inside], fine.x[fine.inside], fine(x, f)) == pytest.approx(band(x, f), abs=0.05)
