@@ -7,7 +7,8 @@ when parts = 1, else the cluster's (CUDA thread-block clusters, sm_90 and later:
 a cluster are resident together, so they may wait on each other; measured, a spin barrier on
 counters in global memory was slower, docs/performance.md). The arithmetic is the same
 `cable_end_forces`, `dropper_end_forces`, `leapfrog`, `contact_point`, `pantograph_update` and
-`write_sample` that the three-launch step uses.
+`write_sample` that the three-launch step uses; the instance's pantographs (one to four) are
+stepped by its last thread (`train_step`).
 
 `owned`: every thread has at most one element and one node (parts x block_dim covers both),
 so it loads their topology and constants once, keeps the element's Newton warm start and its
@@ -45,8 +46,7 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
     zero = dtype(0.0)
     element_force, node_update = p["element_force"], p["node_update"]
     cable_end_forces, dropper_end_forces, flexibility = p["cable_end_forces"], p["dropper_end_forces"], p["flexibility"]
-    contact_load, leapfrog = p["contact_load"], p["leapfrog"]
-    contact_point, pantograph_update, position = p["contact_point"], p["pantograph_update"], p["position"]
+    contact_loads, leapfrog, train_size, train_step = p["contact_loads"], p["leapfrog"], p["train_size"], p["train_step"]
     write_sample, write_uplift = p["write_sample"], p["write_uplift"]
 
     @wp.kernel(module="unique", module_options=OPTIONS, launch_bounds=block_dim, enable_backward=False,
@@ -63,7 +63,7 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
         mc = w.cable_nodes.shape[0]
         n_elem = mc + w.dropper_nodes.shape[0]
         n_nodes = w.moving.shape[0]
-        p = train[b]
+        p = train[b * train_size(train.shape[0], s)]  # the leading pantograph, in registers
         if wp.static(owned):
             # this thread's element e = t and node t, loaded once
             kind = int(0)  # 1 cable, 2 dropper
@@ -130,20 +130,15 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
             else:
                 for e in range(t, n_elem, nt):
                     element_force(b, e, w, num, s, s, sc, wp.static(int(cached)))
-            if t == nt - 1:  # the last thread has the fewest elements: it carries the pantograph
-                kk, xi, fc = contact_point(w, s.u, b, position(p, dt, s.step[b]), s.y[b, 2], p.kc,
-                                           sc.contact_element[b])
-                sc.contact_element[b] = kk
-                sc.contact_xi[b] = xi
-                sc.contact_force[b] = fc
-                pantograph_update(b, p, fc, dt, s, s)
+            if t == nt - 1:  # the last thread has the fewest elements: it carries the pantographs
+                train_step(b, p, train, w, s.u, dt, s, s, sc)
             cluster_barrier()
             if wp.static(owned):
                 if own == 1:
                     F = load
                     for q in range(nq):
                         F = F + sc.end_force[b, slots[q]]
-                    F = F + contact_load(cwi, sc.contact_element[b], sc.contact_xi[b], sc.contact_force[b])
+                    F = F + contact_loads(cwi, b, s, sc)
                     un, vn = leapfrog(F, un, vn, m_inv, num.alpha, dt)
                     s.u[b, t] = un
                     s.v[b, t] = vn
@@ -157,6 +152,6 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
             if kind == 1:
                 s.cable_force[b, t] = f
         if t == 0:
-            write_uplift(b, write_sample(b, n_steps, num, p, dt, s, out), w, s.u, out)
+            write_uplift(b, write_sample(b, n_steps, num, train, dt, s, out), w, s.u, out)
 
     return dict(advance_sample=advance_sample)

@@ -2,7 +2,9 @@
 
 Grouping the arrays keeps launches short and makes a swapped pair of same-typed arguments a
 name error rather than a silent wrong run. Arrays carry the instance index b first where they
-differ between instances; the topology arrays are shared by the batch.
+differ between instances; the topology arrays are shared by the batch. An instance's train has
+P pantographs (the same P for the whole batch): the pantograph arrays have B P rows, row
+b P + q the q-th pantograph (leading first) of instance b.
 """
 
 import functools
@@ -58,7 +60,7 @@ def make(dtype):
 
     @wp.struct
     class Pantograph:
-        """One instance's three-level pantograph and its run (kernels/pantograph.py)."""
+        """One pantograph's three-level model and its run (kernels/pantograph.py); a row per pantograph."""
 
         m1: dtype  # lower frame mass, kg
         m2: dtype  # upper frame mass
@@ -83,10 +85,10 @@ def make(dtype):
         v: wp.array2d(dtype=vec3)  # (B, n) velocity at half steps, m/s
         cable_force: wp.array2d(dtype=vec3)  # (B, mc) end force at I: the element Newton's warm start
         cable_flex: wp.array2d(dtype=flex_t)  # (B, mc) its flexibility, where a kernel keeps it, else empty
-        y: wp.array2d(dtype=dtype)  # (B, 3) pantograph displacements y1, y2, y3
-        yd: wp.array2d(dtype=dtype)  # (B, 3)
+        y: wp.array2d(dtype=dtype)  # (B P, 3) pantograph displacements y1, y2, y3
+        yd: wp.array2d(dtype=dtype)  # (B P, 3)
         step: wp.array(dtype=wp.int32)  # (B,) steps taken
-        force_sum: wp.array(dtype=dtype)  # (B,) contact force summed over the sample's steps
+        force_sum: wp.array(dtype=dtype)  # (B P,) contact force summed over the sample's steps
         active: wp.array(dtype=wp.int32)  # (B,) 0 once an instance has diverged
         blown: wp.array(dtype=wp.int32)  # (B,) set to 1 on NaN or runaway displacement
         diverged_at: wp.array(dtype=wp.int32)  # (B,) step of divergence, -1 while healthy
@@ -96,19 +98,19 @@ def make(dtype):
         """Passed between the phases of a step."""
 
         end_force: wp.array2d(dtype=vec3)  # (B, 2 m) force of element e on its node I (2e), J (2e+1)
-        contact_element: wp.array(dtype=wp.int32)  # (B,) contact-wire element under the head, -1: none
-        contact_xi: wp.array(dtype=dtype)  # (B,) xi of the contact point in it
-        contact_force: wp.array(dtype=dtype)  # (B,) N, upward on the wire
+        contact_element: wp.array(dtype=wp.int32)  # (B P,) contact-wire element under the head, -1: none
+        contact_xi: wp.array(dtype=dtype)  # (B P,) xi of the contact point in it
+        contact_force: wp.array(dtype=dtype)  # (B P,) N, upward on the wire
 
     @wp.struct
     class Samples:
         """`chunk` output samples of every instance (engine.SampleBuffers)."""
 
         chunk: int
-        force: wp.array2d(dtype=dtype)  # (B, chunk) mean contact force of the sample
-        x: wp.array2d(dtype=dtype)  # (B, chunk) pantograph position at the sample's end
-        head: wp.array2d(dtype=dtype)  # (B, chunk) head displacement y3
-        frame: wp.array2d(dtype=dtype)  # (B, chunk) lower-frame displacement y1
+        force: wp.array2d(dtype=dtype)  # (B P, chunk) mean contact force of the sample
+        x: wp.array2d(dtype=dtype)  # (B P, chunk) pantograph position at the sample's end
+        head: wp.array2d(dtype=dtype)  # (B P, chunk) head displacement y3
+        frame: wp.array2d(dtype=dtype)  # (B P, chunk) lower-frame displacement y1
         uplift: wp.array3d(dtype=dtype)  # (B, chunk, ns) registration-point uplift
 
     return dict(vec3=vec3, flex_t=flex_t, Wire=Wire, Numerics=Numerics, Pantograph=Pantograph, State=State, Scratch=Scratch,

@@ -139,6 +139,22 @@ def make(dtype):
         return vec3(zero, zero, zero)
 
     @wp.func
+    def train_size(rows: int, s: State):
+        """Pantographs per instance: of the `rows` rows of a pantograph array, b P .. b P + P - 1
+        are instance b's (leading first)."""
+        return rows / s.active.shape[0]
+
+    @wp.func
+    def contact_loads(c: int, b: int, s: State, sc: Scratch):
+        """Every pantograph's upward share on contact-wire node c (-1: not one) of instance b."""
+        F = vec3(zero, zero, zero)
+        if c >= 0:
+            P = train_size(sc.contact_element.shape[0], s)
+            for r in range(b * P, b * P + P):
+                F = F + contact_load(c, sc.contact_element[r], sc.contact_xi[r], sc.contact_force[r])
+        return F
+
+    @wp.func
     def leapfrog(F: vec3, u: vec3, v: vec3, inv_mass: vec3, alpha: dtype, dt: dtype):
         """Central differences: v at half steps, mass-proportional damping on the lagged velocity.
         inv_mass per coordinate, zero where a support holds it (that coordinate never moves)."""
@@ -185,7 +201,7 @@ def make(dtype):
         F = w.dead_load[i]
         for q in range(w.incidence_start[i], w.incidence_start[i + 1]):
             F = F + sc.end_force[b, w.incidence[q]]
-        F = F + contact_load(w.cw_index[i], sc.contact_element[b], sc.contact_xi[b], sc.contact_force[b])
+        F = F + contact_loads(w.cw_index[i], b, s, sc)
         un, vn = leapfrog(F, s.u[b, i], s.v[b, i], w.inv_mass[b, i], num.alpha, dt)
         o.v[b, i] = vn
         o.u[b, i] = un
@@ -215,5 +231,5 @@ def make(dtype):
         node_update(b, i, w, num, dt, s, o, sc)
 
     return dict(api, flexibility=flexibility, cable_end_forces=cable_end_forces, dropper_end_forces=dropper_end_forces,
-                contact_load=contact_load, leapfrog=leapfrog, element_force=element_force, node_update=node_update,
+                contact_load=contact_load, train_size=train_size, contact_loads=contact_loads, leapfrog=leapfrog, element_force=element_force, node_update=node_update,
                 eval_elements=eval_elements, init_flex=init_flex, integrate_nodes=integrate_nodes)

@@ -2,7 +2,9 @@
 
 Pantograph coordinates y = (y1, y2, y3): lower frame, upper frame and head displacements
 from the configuration in which every spring is unloaded and the head is at the contact wire's
-design height H. Each instance's constants are one `Pantograph` struct (kernels/interface.py).
+design height H. Each pantograph's constants are one `Pantograph` struct (kernels/interface.py);
+an instance's P pantographs are rows b P .. b P + P - 1, stepped one after the other by the
+thread that carries the instance's pantographs (they are a few scalars each).
 """
 
 import functools
@@ -18,6 +20,7 @@ def make(dtype):
     k = ocl.make(dtype)
     vec3, Wire, Numerics, Pantograph = k["vec3"], k["Wire"], k["Numerics"], k["Pantograph"]
     State, Scratch, Samples = k["State"], k["Scratch"], k["Samples"]
+    train_size = k["train_size"]
     zero = dtype(0.0)
     one = dtype(1.0)
 
@@ -85,32 +88,56 @@ def make(dtype):
         return vec3(y[0] + dt * v[0], y[1] + dt * v[1], y[2] + dt * v[2]), v
 
     @wp.func
-    def pantograph_update(b: int, p: Pantograph, fc: dtype, dt: dtype, s: State, o: State):
-        """`pantograph_step` on instance b's state (s to o); returns the new step count and y3."""
-        yn, vn = pantograph_step(p, fc, dt, vec3(s.y[b, 0], s.y[b, 1], s.y[b, 2]),
-                                 vec3(s.yd[b, 0], s.yd[b, 1], s.yd[b, 2]))
+    def pantograph_update(r: int, p: Pantograph, fc: dtype, dt: dtype, s: State, o: State):
+        """`pantograph_step` on pantograph row r's state (s to o); returns its new y3. The
+        instance's step count is the caller's (`advance_step`), once for all its pantographs."""
+        yn, vn = pantograph_step(p, fc, dt, vec3(s.y[r, 0], s.y[r, 1], s.y[r, 2]),
+                                 vec3(s.yd[r, 0], s.yd[r, 1], s.yd[r, 2]))
         for q in range(3):
-            o.yd[b, q] = vn[q]
-            o.y[b, q] = yn[q]
-        o.force_sum[b] = s.force_sum[b] + fc
-        n1 = s.step[b] + 1
-        o.step[b] = n1
-        return n1, yn[2]
+            o.yd[r, q] = vn[q]
+            o.y[r, q] = yn[q]
+        o.force_sum[r] = s.force_sum[r] + fc
+        return yn[2]
 
     @wp.func
-    def write_sample(b: int, steps_per_sample: int, num: Numerics, p: Pantograph, dt: dtype, s: State,
-                     out: Samples):
-        """Close the sample that just ended: its mean force, position and pantograph, and the
-        divergence check that takes a failed instance out of the batch. Returns its slot (the
+    def train_step(b: int, p0: Pantograph, train: wp.array(dtype=Pantograph), w: Wire, u: wp.array2d(dtype=vec3),
+                   dt: dtype, s: State, o: State, sc: Scratch):
+        """Every pantograph of instance b: its contact at the wire u and its step under it (s to
+        o), then the instance's step count. p0: the leading pantograph (row b P), which the
+        caller keeps in registers: a single pantograph loads nothing more a step."""
+        P = train_size(train.shape[0], s)
+        n0 = s.step[b]
+        for q in range(P):
+            r = b * P + q
+            p = p0
+            if q > 0:
+                p = train[r]
+            kk, xi, fc = contact_point(w, u, b, position(p, dt, n0), s.y[r, 2], p.kc, sc.contact_element[r])
+            sc.contact_element[r] = kk
+            sc.contact_xi[r] = xi
+            sc.contact_force[r] = fc
+            pantograph_update(r, p, fc, dt, s, o)
+        o.step[b] = n0 + 1
+
+    @wp.func
+    def write_sample(b: int, steps_per_sample: int, num: Numerics, train: wp.array(dtype=Pantograph), dt: dtype,
+                     s: State, out: Samples):
+        """Close the sample that just ended: each pantograph's mean force, position and state, and
+        the divergence check that takes a failed instance out of the batch. Returns its slot (the
         caller writes the registration uplift from where it keeps the wire)."""
         slot = (s.step[b] / steps_per_sample - 1) % out.chunk
-        fm = s.force_sum[b] / dtype(steps_per_sample)
-        s.force_sum[b] = zero
-        out.force[b, slot] = fm
-        out.x[b, slot] = position(p, dt, s.step[b])
-        out.head[b, slot] = s.y[b, 2]
-        out.frame[b, slot] = s.y[b, 0]
-        if s.blown[b] != 0 or not (wp.abs(fm) < num.max_force) or not (wp.abs(s.y[b, 2]) < dtype(1.0)):
+        P = train_size(train.shape[0], s)
+        bad = s.blown[b] != 0
+        for r in range(b * P, b * P + P):
+            fm = s.force_sum[r] / dtype(steps_per_sample)
+            s.force_sum[r] = zero
+            out.force[r, slot] = fm
+            out.x[r, slot] = position(train[r], dt, s.step[b])
+            out.head[r, slot] = s.y[r, 2]
+            out.frame[r, slot] = s.y[r, 0]
+            if not (wp.abs(fm) < num.max_force) or not (wp.abs(s.y[r, 2]) < dtype(1.0)):
+                bad = True
+        if bad:
             s.diverged_at[b] = s.step[b]
             s.active[b] = 0  # this instance stops here; the others carry on
         return slot
@@ -122,29 +149,36 @@ def make(dtype):
 
     @wp.kernel(module="unique", module_options=OPTIONS)
     def contact(w: Wire, train: wp.array(dtype=Pantograph), dt: dtype, s: State, sc: Scratch):
-        # the contact of the start state; each step then evaluates the next one itself
+        # the contacts of the start state (dim B); each step then evaluates the next ones itself
         b = wp.tid()
         if s.active[b] == 0:
             return
-        p = train[b]
-        kk, xi, fc = contact_point(w, s.u, b, position(p, dt, s.step[b]), s.y[b, 2], p.kc, sc.contact_element[b])
-        sc.contact_element[b] = kk
-        sc.contact_xi[b] = xi
-        sc.contact_force[b] = fc
+        P = train_size(train.shape[0], s)
+        for r in range(b * P, b * P + P):
+            p = train[r]
+            kk, xi, fc = contact_point(w, s.u, b, position(p, dt, s.step[b]), s.y[r, 2], p.kc, sc.contact_element[r])
+            sc.contact_element[r] = kk
+            sc.contact_xi[r] = xi
+            sc.contact_force[r] = fc
 
     @wp.kernel(module="unique", module_options=OPTIONS)
     def integrate_pantograph(w: Wire, train: wp.array(dtype=Pantograph), dt: dtype, s: State, o: State,
                              sc: Scratch):
+        # dim B: each pantograph's step under its contact force, then its next contact, from the
+        # wire this step's node update left in o (saves a launch)
         b = wp.tid()
         if s.active[b] == 0:
             return
-        p = train[b]
-        n1, y3 = pantograph_update(b, p, sc.contact_force[b], dt, s, o)
-        # the next step's contact, from the wire this step's node update left in o (saves a launch)
-        kk, xi, fc = contact_point(w, o.u, b, position(p, dt, n1), y3, p.kc, sc.contact_element[b])
-        sc.contact_element[b] = kk
-        sc.contact_xi[b] = xi
-        sc.contact_force[b] = fc
+        P = train_size(train.shape[0], s)
+        n1 = s.step[b] + 1
+        for r in range(b * P, b * P + P):
+            p = train[r]
+            y3 = pantograph_update(r, p, sc.contact_force[r], dt, s, o)
+            kk, xi, fc = contact_point(w, o.u, b, position(p, dt, n1), y3, p.kc, sc.contact_element[r])
+            sc.contact_element[r] = kk
+            sc.contact_xi[r] = xi
+            sc.contact_force[r] = fc
+        o.step[b] = n1
 
     @wp.kernel(module="unique", module_options=OPTIONS)
     def sample(w: Wire, num: Numerics, train: wp.array(dtype=Pantograph), dt: dtype, steps_per_sample: int,
@@ -152,8 +186,8 @@ def make(dtype):
         b = wp.tid()
         if s.active[b] == 0:
             return
-        write_uplift(b, write_sample(b, steps_per_sample, num, train[b], dt, s, out), w, s.u, out)
+        write_uplift(b, write_sample(b, steps_per_sample, num, train, dt, s, out), w, s.u, out)
 
     return dict(k, locate=locate, penalty=penalty, contact_point=contact_point, position=position,
-                pantograph_step=pantograph_step, pantograph_update=pantograph_update, write_sample=write_sample,
+                pantograph_step=pantograph_step, pantograph_update=pantograph_update, train_step=train_step, write_sample=write_sample,
                 write_uplift=write_uplift, contact=contact, integrate_pantograph=integrate_pantograph, sample=sample)

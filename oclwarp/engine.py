@@ -39,14 +39,19 @@ def _dtype(precision: int):
     return wp.float32 if precision == 32 else wp.float64
 
 
-def pantograph_rows(struct, pantographs, frame_rest, set_force, x_start, speed) -> np.ndarray:
-    """One kernels.interface.Pantograph row per instance, as a numpy record array."""
-    rows = np.zeros(len(pantographs), dtype=struct.numpy_dtype())
-    for b, p in enumerate(pantographs):
-        rows[b] = (p.lower_frame_mass_kg, p.upper_frame_mass_kg, p.head_mass_kg,
-                   p.lower_frame_stiffness_N_per_m, p.upper_frame_stiffness_N_per_m, p.head_stiffness_N_per_m,
-                   p.lower_frame_damping_N_s_per_m, p.upper_frame_damping_N_s_per_m, p.head_damping_N_s_per_m,
-                   p.contact_stiffness_N_per_m, frame_rest[b], set_force[b], x_start[b], speed[b])
+def pantograph_rows(struct, trains, frame_rest, set_force, x_start, speed) -> np.ndarray:
+    """One kernels.interface.Pantograph row per pantograph (row b P + q: pantograph q of
+    instance b), as a numpy record array. trains: B tuples of P model.Pantograph; frame_rest,
+    set_force, x_start: (B, P); speed: (B,)."""
+    P = len(trains[0])
+    rows = np.zeros(len(trains) * P, dtype=struct.numpy_dtype())
+    for b, train in enumerate(trains):
+        for q, p in enumerate(train):
+            rows[b * P + q] = (p.lower_frame_mass_kg, p.upper_frame_mass_kg, p.head_mass_kg,
+                               p.lower_frame_stiffness_N_per_m, p.upper_frame_stiffness_N_per_m,
+                               p.head_stiffness_N_per_m, p.lower_frame_damping_N_s_per_m,
+                               p.upper_frame_damping_N_s_per_m, p.head_damping_N_s_per_m, p.contact_stiffness_N_per_m,
+                               frame_rest[b, q], set_force[b, q], x_start[b, q], speed[b])
     return rows
 
 
@@ -116,14 +121,15 @@ class BatchModel:
     device: str
     precision: int
     B: int
+    P: int  # pantographs per instance
     alpha: float
     beta: float
     wire: object = None  # kernels.interface Wire
-    train: wp.array | None = None  # (B,) kernels.interface Pantograph
+    train: wp.array | None = None  # (B P,) kernels.interface Pantograph, row b P + q
     X: np.ndarray | None = None  # (B, n, 3) float64 reference configuration of every instance
-    x_start: np.ndarray | None = None
-    speed: np.ndarray | None = None
-    set_force: np.ndarray | None = None  # (B,) N, the pantographs' constant force on the lower frame
+    x_start: np.ndarray | None = None  # (B, P) m
+    speed: np.ndarray | None = None  # (B,) m/s
+    set_force: np.ndarray | None = None  # (B, P) N, the pantographs' constant force on the lower frame
     cable_force0: np.ndarray | None = None  # (B, mc, 3) TCUD end forces: the element Newton's first start
     max_incidence: int = 0  # the most end forces acting on one node
     axial_damping: bool = False
@@ -152,21 +158,28 @@ class BatchModel:
     @staticmethod
     def build(mesh: Mesh, shapes, *, pantographs, frame_rest, x_start, speed, set_force, device="cpu", precision=64,
               alpha=None, beta=None, axial_damping=False) -> "BatchModel":
-        """shapes: one TCUD Shape per instance (on `mesh`); pantographs: one model.Pantograph per
-        instance; frame_rest (m: y1 where k1 is unloaded), x_start (m), speed (m/s), set_force (N):
-        (B,). axial_damping: stiffness damping on the cables' whole tangent (else on its
-        transverse part, docs/model.md)."""
+        """shapes: one TCUD Shape per instance (on `mesh`); pantographs: per instance its train,
+        a tuple of P model.Pantograph (leading first; a single Pantograph for P = 1); frame_rest
+        (m: y1 where k1 is unloaded), x_start (m), set_force (N): (B, P) (or (B,) for P = 1);
+        speed (m/s): (B,). axial_damping: stiffness damping on the cables' whole tangent (else on
+        its transverse part, docs/model.md)."""
         B = len(shapes)
         c = mesh.catenary
-        bm = BatchModel(mesh=mesh, device=device, precision=precision, B=B,
+        trains = [(t,) if isinstance(t, Pantograph) else tuple(t) for t in pantographs]
+        P = len(trains[0])
+        if not 1 <= P <= resident.MAX_PANTOGRAPHS or any(len(t) != P for t in trains):
+            raise ModelError(f"pantographs: every instance needs the same train of 1 .. {resident.MAX_PANTOGRAPHS} "
+                             f"pantographs (got {sorted({len(t) for t in trains})})")
+        per_panto = lambda a: np.broadcast_to(np.asarray(a, float).reshape(B, -1), (B, P)).copy()  # noqa: E731
+        bm = BatchModel(mesh=mesh, device=device, precision=precision, B=B, P=P,
                         alpha=c.rayleigh_alpha_per_s if alpha is None else alpha,
                         beta=c.rayleigh_beta_s if beta is None else beta, axial_damping=bool(axial_damping),
                         bilateral=not c.dropper.slack_in_compression)
         dt_, vec3, api = bm.dtype, bm.vec3, bm.api
         X = np.stack([s.X for s in shapes])
         bm.X = X
-        bm.x_start, bm.speed = np.asarray(x_start, float), np.asarray(speed, float)
-        bm.set_force = np.asarray(set_force, float)
+        bm.x_start, bm.speed = per_panto(x_start), np.asarray(speed, float).reshape(B)
+        bm.set_force = per_panto(set_force)
         ci, cj = mesh.cable_nodes.T
         ti, tj = mesh.dropper_nodes.T
         masses = np.stack([node_masses(mesh, s.cable_l0, s.dropper_l0) for s in shapes])
@@ -197,7 +210,7 @@ class BatchModel:
         w.cw_zeta = reals(X[:, mesh.contact_wire_nodes, 2] - H)
         w.support_nodes = ints(mesh.support_node)
         bm.wire = w
-        bm.train = wp.array(pantograph_rows(api["Pantograph"], pantographs, np.broadcast_to(frame_rest, B), bm.set_force,
+        bm.train = wp.array(pantograph_rows(api["Pantograph"], trains, per_panto(frame_rest), bm.set_force,
                                             bm.x_start, bm.speed), dtype=api["Pantograph"], device=device)
         bm.max_incidence = int(np.diff(start).max())
         bm.cable_force0 = np.stack([s.cable_force for s in shapes])
@@ -209,10 +222,10 @@ class BatchState:
     u: wp.array  # (B, n) vec3 displacement from the instance's TCUD configuration, m
     v: wp.array  # (B, n) vec3 velocity (at half steps), m/s
     cable_force: wp.array  # (B, mc) vec3 end force at node I (warm start of the element Newton)
-    y: wp.array  # (B, 3) pantograph displacements, m
-    yd: wp.array  # (B, 3)
+    y: wp.array  # (B P, 3) pantograph displacements, m (row b P + q: pantograph q of instance b)
+    yd: wp.array  # (B P, 3)
     step: wp.array  # (B,) int steps taken
-    force_sum: wp.array  # (B,) contact force summed over the current sample
+    force_sum: wp.array  # (B P,) contact force summed over the current sample
     active: wp.array  # (B,) int, 0 once diverged
     blown: wp.array  # (B,) int, set by the kernels on NaN / runaway
     diverged_at: wp.array  # (B,) int step, -1 while healthy
@@ -221,14 +234,15 @@ class BatchState:
 
     @staticmethod
     def initial(bm: BatchModel, U=None, y=None) -> "BatchState":
-        B, n, d, dev = bm.B, bm.mesh.n_nodes, bm.dtype, bm.device
+        """U: (B, n, 3); y: (B, P, 3) or (B P, 3) pantograph displacements."""
+        B, P, n, d, dev = bm.B, bm.P, bm.mesh.n_nodes, bm.dtype, bm.device
         U = np.zeros((B, n, 3)) if U is None else U
-        y = np.zeros((B, 3)) if y is None else y
+        y = np.zeros((B * P, 3)) if y is None else np.asarray(y).reshape(B * P, 3)
         st = BatchState(
             u=wp.array(U, dtype=bm.vec3, device=dev), v=wp.zeros((B, n), dtype=bm.vec3, device=dev),
             cable_force=wp.array(bm.cable_force0, dtype=bm.vec3, device=dev),
-            y=wp.array(y, dtype=d, device=dev), yd=wp.zeros((B, 3), dtype=d, device=dev),
-            step=wp.zeros(B, dtype=wp.int32, device=dev), force_sum=wp.zeros(B, dtype=d, device=dev),
+            y=wp.array(y, dtype=d, device=dev), yd=wp.zeros((B * P, 3), dtype=d, device=dev),
+            step=wp.zeros(B, dtype=wp.int32, device=dev), force_sum=wp.zeros(B * P, dtype=d, device=dev),
             active=wp.ones(B, dtype=wp.int32, device=dev), blown=wp.zeros(B, dtype=wp.int32, device=dev),
             diverged_at=wp.full(B, -1, dtype=wp.int32, device=dev),
             cable_flex=wp.zeros((B, 0), dtype=bm.api["flex_t"], device=dev))
@@ -396,9 +410,9 @@ class ExplicitSolver:
         B, dev = bm.B, bm.device
         sc = bm.api["Scratch"]()
         sc.end_force = wp.zeros((B, 2 * (mesh.n_cables + mesh.n_droppers)), dtype=bm.vec3, device=dev)
-        sc.contact_element = wp.full(B, -1, dtype=wp.int32, device=dev)
-        sc.contact_xi = wp.zeros(B, dtype=bm.dtype, device=dev)
-        sc.contact_force = wp.zeros(B, dtype=bm.dtype, device=dev)
+        sc.contact_element = wp.full(B * bm.P, -1, dtype=wp.int32, device=dev)
+        sc.contact_xi = wp.zeros(B * bm.P, dtype=bm.dtype, device=dev)
+        sc.contact_force = wp.zeros(B * bm.P, dtype=bm.dtype, device=dev)
         self.scratch = sc
 
     def prepare(self, state: BatchState, dt: float) -> None:
@@ -474,21 +488,21 @@ NEWTON_ITERS = {64: 1, 32: 2}
 
 @dataclass
 class SampleBuffers:
-    """Device buffers of `chunk` output samples of every instance."""
+    """Device buffers of `chunk` output samples of every instance (and pantograph)."""
 
     chunk: int
-    force: wp.array  # (B, chunk) mean contact force of each sample
-    x: wp.array  # (B, chunk) pantograph position at the sample's end
-    head: wp.array  # (B, chunk) head displacement y3
-    frame: wp.array  # (B, chunk) lower-frame displacement y1
+    force: wp.array  # (B P, chunk) mean contact force of each sample
+    x: wp.array  # (B P, chunk) pantograph position at the sample's end
+    head: wp.array  # (B P, chunk) head displacement y3
+    frame: wp.array  # (B P, chunk) lower-frame displacement y1
     uplift: wp.array  # (B, chunk, supports) registration-point uplift
     struct: object = None  # the same as a kernels.interface Samples
 
     @staticmethod
     def zeros(bm: BatchModel, chunk: int) -> "SampleBuffers":
-        shape, dev = (bm.B, chunk), bm.device
-        buf = SampleBuffers(chunk, *(wp.zeros(shape, dtype=bm.dtype, device=dev) for _ in range(4)),
-                            wp.zeros(shape + (bm.mesh.support_node.size,), dtype=bm.dtype, device=dev))
+        dev = bm.device
+        buf = SampleBuffers(chunk, *(wp.zeros((bm.B * bm.P, chunk), dtype=bm.dtype, device=dev) for _ in range(4)),
+                            wp.zeros((bm.B, chunk, bm.mesh.support_node.size), dtype=bm.dtype, device=dev))
         buf.struct = bm.api["Samples"]()
         buf.struct.chunk = chunk
         for k in SAMPLE_KEYS:
@@ -507,7 +521,7 @@ SAMPLE_KEYS = ("force", "x", "head", "frame", "uplift")
 class BatchOutput:
     """What `run_batch` brings home: every sample of every instance, and node snapshots."""
 
-    samples: dict  # SAMPLE_KEYS -> (B, n_samples[, supports]) float64
+    samples: dict  # SAMPLE_KEYS -> (B P, n_samples) float64 per pantograph; uplift (B, n_samples, supports)
     positions: dict  # instance -> list of (n, 3) displacements at the snapshot times
     position_t: list
 

@@ -506,6 +506,10 @@ def identify_many(traces, model: Model, *, section_m=None, speeds_m_s=None, opti
     traces = list(traces)
     if not traces:
         raise ModelError("no traces: give at least one")
+    if model.trailing_pantographs:
+        raise ModelError(f"the model's train has {len(model.train)} pantographs: identification takes the trace of a "
+                         f"line run by one pantograph (an inspection train's raised one); give a model without "
+                         f"trailing_pantographs")
     c = model.catenary
     sections = []
     for tr in traces:

@@ -155,16 +155,50 @@ class Pantograph:
 
 
 @dataclass(frozen=True)
+class TrailingPantograph:
+    """A further pantograph of the train, `distance_m` behind the leading one, with its own data."""
+
+    distance_m: float = _f(200.0, 5.0, 1000.0, "behind the leading pantograph")
+    pantograph: Pantograph = _nested(Pantograph)
+
+
+MAX_PANTOGRAPHS = 4  # on one train (kernels/resident.py sizes its shared memory for as many)
+
+
+@dataclass(frozen=True)
 class Model:
     name: str = "en50318"
     catenary: Catenary = _nested(Catenary)
-    pantograph: Pantograph = _nested(Pantograph)
+    pantograph: Pantograph = _nested(Pantograph)  # the leading one
+    trailing_pantographs: tuple = ()  # of TrailingPantograph, nearest first
 
     def __post_init__(self):
         validate(self)
 
     def with_spans(self, spans: int) -> "Model":
         return dataclasses.replace(self, catenary=dataclasses.replace(self.catenary, spans=int(spans)))
+
+    def with_train(self, pantographs: int, spacing_m: float) -> "Model":
+        """`pantographs` alike at `spacing_m` from each other (the leading one's data for all)."""
+        if isinstance(pantographs, bool) or not isinstance(pantographs, int) or not 1 <= pantographs <= MAX_PANTOGRAPHS:
+            raise ModelError(f"--pantographs {pantographs!r} is out of range: allowed 1 .. {MAX_PANTOGRAPHS}")
+        lo, hi = next(f for f in dataclasses.fields(TrailingPantograph) if f.name == "distance_m").metadata["range"]
+        if pantographs > 1 and not (isinstance(spacing_m, (int, float)) and lo <= spacing_m * (pantographs - 1) <= hi
+                                    and spacing_m >= lo):
+            raise ModelError(f"--spacing {spacing_m!r} m is out of range: allowed {lo:g} .. "
+                             f"{hi / (pantographs - 1):g} m for {pantographs} pantographs (the last at most "
+                             f"{hi:g} m behind the leading one)")
+        trailing = tuple(TrailingPantograph(k * spacing_m, self.pantograph) for k in range(1, pantographs))
+        return dataclasses.replace(self, trailing_pantographs=trailing)
+
+    @property
+    def train(self) -> tuple:
+        """(distance behind the leading pantograph, m; Pantograph) of every pantograph, leading first."""
+        return ((0.0, self.pantograph),) + tuple((t.distance_m, t.pantograph) for t in self.trailing_pantographs)
+
+    @property
+    def train_length_m(self) -> float:
+        return self.train[-1][0]
 
 
 def validate(obj, path: str = "") -> None:
@@ -191,6 +225,23 @@ def validate(obj, path: str = "") -> None:
                 raise ModelError(f"{name} = {value!r} is out of range: allowed {rng[0]} .. {rng[1]}")
     if isinstance(obj, Catenary):
         _validate_droppers(obj, path)
+    if isinstance(obj, Model):
+        _validate_train(obj.trailing_pantographs)
+
+
+def _validate_train(trailing) -> None:
+    if not isinstance(trailing, tuple) or not all(isinstance(t, TrailingPantograph) for t in trailing):
+        raise ModelError("trailing_pantographs must be a list of tables (distance_m and the pantograph's fields)")
+    if len(trailing) > MAX_PANTOGRAPHS - 1:
+        raise ModelError(f"trailing_pantographs holds {len(trailing)} pantographs: allowed 0 .. {MAX_PANTOGRAPHS - 1} "
+                         f"(a train of up to {MAX_PANTOGRAPHS})")
+    prev = 0.0
+    for i, t in enumerate(trailing):
+        validate(t, f"trailing_pantographs[{i}].")
+        if not t.distance_m > prev:
+            raise ModelError(f"trailing_pantographs[{i}].distance_m = {t.distance_m!r} must increase from "
+                             f"pantograph to pantograph (> {prev:g} m)")
+        prev = t.distance_m
 
 
 def _validate_choice(name: str, value, choices, count: int) -> None:
@@ -235,6 +286,9 @@ def _from_dict(cls, data: dict, path: str):
     kwargs = {}
     for key, value in data.items():
         fld = names[key]
+        if cls is Model and key == "trailing_pantographs":
+            kwargs[key] = _trailing_from_list(value, data.get("pantograph", {}))
+            continue
         default = fld.default_factory() if fld.default_factory is not dataclasses.MISSING else fld.default
         if dataclasses.is_dataclass(default):
             kwargs[key] = _from_dict(type(default), value, f"{path}{key}.")
@@ -254,6 +308,30 @@ def _from_dict(cls, data: dict, path: str):
     obj = cls(**kwargs)
     validate(obj, path)
     return obj
+
+
+def _trailing_from_list(value, leading: dict) -> tuple:
+    """[[trailing_pantographs]] tables: distance_m, and a [trailing_pantographs.pantograph] table
+    whose missing fields are the leading pantograph's."""
+    if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+        raise ModelError("trailing_pantographs must be a list of tables ([[trailing_pantographs]] with distance_m)")
+    out = []
+    for i, entry in enumerate(value):
+        path = f"trailing_pantographs[{i}]."
+        unknown = set(entry) - {"distance_m", "pantograph"}
+        if unknown:
+            raise ModelError(f"unknown field(s) {', '.join(sorted(path + u for u in unknown))}; "
+                             f"allowed: distance_m, pantograph")
+        if "distance_m" not in entry:
+            raise ModelError(f"{path}distance_m is missing: the distance behind the leading pantograph, m")
+        panto = entry.get("pantograph", {})
+        if not isinstance(panto, dict) or not isinstance(leading, dict):
+            raise ModelError(f"{path}pantograph must be a table")
+        p = _from_dict(Pantograph, {**leading, **panto}, path + "pantograph.")
+        t = TrailingPantograph(entry["distance_m"], p)
+        validate(t, path)
+        out.append(t)
+    return tuple(out)
 
 
 def model_from_dict(data: dict) -> Model:
@@ -303,14 +381,19 @@ def _toml_value(v) -> str:
 def model_to_toml(model: Model) -> str:
     lines: list[str] = []
 
-    def emit(table: dict, prefix: str):
-        scalars = {k: v for k, v in table.items() if not isinstance(v, dict)}
+    def emit(table: dict, prefix: str, header: str = "[{}]"):
+        is_tables = lambda v: isinstance(v, (list, tuple)) and v and all(isinstance(x, dict) for x in v)  # noqa: E731
+        scalars = {k: v for k, v in table.items() if not isinstance(v, dict) and not is_tables(v)
+                   and not (k == "trailing_pantographs" and not v)}
         if prefix:
-            lines.append(f"\n[{prefix}]")
+            lines.append("\n" + header.format(prefix))
         lines.extend(f"{k} = {_toml_value(v)}" for k, v in scalars.items())
         for k, v in table.items():
             if isinstance(v, dict):
                 emit(v, f"{prefix}.{k}" if prefix else k)
+            elif is_tables(v):
+                for entry in v:  # an array of tables: [[name]] and its sub-tables
+                    emit(entry, f"{prefix}.{k}" if prefix else k, "[[{}]]")
 
     emit(model_to_dict(model), "")
     return "\n".join(lines).lstrip() + "\n"

@@ -139,8 +139,8 @@ class HostPrep:
     defects lie in the analysis section, spans away from the start.
     workers <= 1: everything in this process, when asked for."""
 
-    def __init__(self, model: Model, healthy, x0: float, set_force_N: float, guess, workers: int):
-        self.context = (model, healthy, x0, set_force_N, guess)
+    def __init__(self, model: Model, healthy, x0, set_force_N, guess, workers: int):
+        self.context = (model, healthy, x0, set_force_N, guess)  # x0, set_force_N: (P,) the train's
         self.submitted = {}  # batch -> its defect keys
         self.futures = {}  # batch -> their futures (in a pool only)
         self.pool = host_pool(workers, initializer=_init_worker, initargs=(self.context,))
@@ -199,11 +199,15 @@ def _prepare_job(key) -> Prepared:
         return Prepared(None, None, str(exc), time.perf_counter() - t0, 0.0)
     t1 = time.perf_counter()
     try:
-        start = static_contact(shape, x0, set_force_N, model.pantograph, guess, lu=_WORKER["static_lu"])
+        start = static_contact(shape, x0, set_force_N, _train(model), guess, lu=_WORKER["static_lu"])
     except (ShapeError, ModelError) as exc:
         return Prepared(None, None, f"static start: {exc}", t1 - t0, time.perf_counter() - t1)
     # the parent holds the mesh: do not send it back with every shape
     return Prepared(dataclasses.replace(shape, mesh=None), start, None, t1 - t0, time.perf_counter() - t1)
+
+
+def _train(model: Model) -> tuple:
+    return tuple(p for _, p in model.train)
 
 
 def _write_parquet(table, path: Path) -> None:
@@ -338,14 +342,15 @@ class StudyLock:
 
 @dataclass
 class StudyContext:
-    """What every batch of a study shares: the line, its speed and set force, the healthy shape
-    and static start (from which each sample's are corrections), the engine's settings and the
-    healthy reference trace the detector compares against."""
+    """What every batch of a study shares: the line, its speed and its pantographs' set forces
+    and start positions, the healthy shape and static start (from which each sample's are
+    corrections), the engine's settings and the healthy reference trace (the leading
+    pantograph's) the detector compares against."""
 
     model: Model
     speed_m_s: float
-    set_force_N: float
-    x0: float
+    set_force_N: np.ndarray  # (P,) every pantograph's, leading first
+    x0: np.ndarray  # (P,) their start positions, m
     healthy: object  # tcud.Shape
     healthy_start: object  # statics.StaticStart
     device: str | None
@@ -358,9 +363,9 @@ class StudyContext:
         return (self.model, self.healthy, self.x0, self.set_force_N, self.healthy_start)
 
     def reference_run(self) -> tuple:
-        p = self.model.pantograph
+        key = start_key((), self.set_force_N, _train(self.model))
         r = simulate(self.model, [Scenario(self.speed_m_s)], device=self.device, precision=self.precision,
-                     shapes={(): self.healthy}, starts={start_key((), self.set_force_N, p): self.healthy_start})
+                     shapes={(): self.healthy}, starts={key: self.healthy_start})
         return r.runs[0].x_m, r.runs[0].contact_force_N
 
 
@@ -382,9 +387,9 @@ def simulate_batch(ctx: StudyContext, defect_sets, idx, solved: dict, record_sam
     ok = [i for i in idx if rows[i]["status"] == "ok"]
     if not ok:
         return rows, timing, None, ok
-    p = ctx.model.pantograph
+    train = _train(ctx.model)
     shapes = {key: v.shape for key, v in solved.items() if v.shape is not None}
-    starts = {start_key(key, ctx.set_force_N, p): v.start for key, v in solved.items() if v.shape is not None}
+    starts = {start_key(key, ctx.set_force_N, train): v.start for key, v in solved.items() if v.shape is not None}
     record = {q: True for q, i in enumerate(ok) if i in set(record_samples)}
     tg = time.perf_counter()
     res = simulate(ctx.model, [Scenario(ctx.speed_m_s, defect_sets[i]) for i in ok], device=ctx.device,
@@ -429,11 +434,12 @@ def _run_locked(model, defect_sets, out, parts, manifest, *, speed_m_s, batch, d
     t0 = time.perf_counter()
     c = model.catenary
     healthy = solve_shape(model)
-    p = model.pantograph
-    set_force_N = p.set_force_N(speed_m_s)
-    _, x0, _ = run_plan(c, speed_m_s)
-    ctx = StudyContext(model, speed_m_s, set_force_N, x0, healthy, static_contact(healthy, x0, set_force_N, p),
-                       device, precision)
+    train = _train(model)
+    set_force_N = np.array([p.set_force_N(speed_m_s) for p in train])
+    _, x0, _ = run_plan(c, speed_m_s, train_length_m=model.train_length_m)
+    x_start = x0 - np.array([d for d, _ in model.train])
+    ctx = StudyContext(model, speed_m_s, set_force_N, x_start, healthy,
+                       static_contact(healthy, x_start, set_force_N, train), device, precision)
     if cluster is not None:
         cluster.ctx = ctx
     return _run_batches(ctx, cluster, defect_sets, out, parts, batch, workers, progress, stop_after_batches,
@@ -468,7 +474,7 @@ def _run_batches(ctx, cluster, defect_sets, out, parts, batch, workers, progress
         """A batch's rows: its part written atomically (the driver alone writes), the bar moved."""
         nonlocal failed
         idx = batch_idx[k]
-        _write_parquet(_batch_table(idx, defect_sets, rows), parts / f"batch_{k:05d}.parquet")
+        _write_parquet(_batch_table(idx, defect_sets, rows, len(ctx.model.train)), parts / f"batch_{k:05d}.parquet")
         done_batches.add(k)
         ran.append(k)
         for key in t:
@@ -515,6 +521,8 @@ def _sample_row(run, rate_hz, defects, reference, c) -> dict:
     if run.diverged_at_s is not None or run.stats is None:
         return {"status": f"diverged at t = {run.diverged_at_s} s"}
     row = dict(run.stats)
+    for q, p in enumerate(run.trailing, start=2):  # the leading pantograph's are the plain columns
+        row.update({f"pantograph{q}_{k}": v for k, v in (p.stats or {}).items()})
     row["local_peak_N"] = local_peak(run.x_m, run.contact_force_N, rate_hz, defects, c)
     det = locate_defect(run.x_m, run.contact_force_N, rate_hz, span_m=c.span_length_m,
                         dropper_interval_m=c.dropper_interval_m, reference=reference)
@@ -526,14 +534,18 @@ def _sample_row(run, rate_hz, defects, reference, c) -> dict:
     return row
 
 
-def _batch_table(idx, defect_sets, rows):
+def _batch_table(idx, defect_sets, rows, pantographs: int = 1):
+    """The batch's columns: the defects, the leading pantograph's statistics, each further
+    pantograph q's as pantograph{q}_<statistic>, the local peak and the detector (both on the
+    leading pantograph's trace), the status."""
     import pyarrow as pa
 
     cols = {"sample": idx,
             "defect_span": [[d.span for d in defect_sets[i]] for i in idx],
             "defect_dropper": [[d.dropper for d in defect_sets[i]] for i in idx],
             "defect_dz_mm": [[d.dz_m * 1e3 for d in defect_sets[i]] for i in idx]}
-    for key in STAT_KEYS + ("local_peak_N", "detector_score", "detector_location_m"):
+    trailing = tuple(f"pantograph{q}_{k}" for q in range(2, pantographs + 1) for k in STAT_KEYS)
+    for key in STAT_KEYS + trailing + ("local_peak_N", "detector_score", "detector_location_m"):
         cols[key] = pa.array([rows[i].get(key) for i in idx], type=pa.float64())
     for key in ("detector_flagged", "detector_hit"):
         cols[key] = pa.array([rows[i].get(key) for i in idx], type=pa.bool_())

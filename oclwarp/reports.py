@@ -34,8 +34,11 @@ def elasticity_report(points, span: int, force_N: float) -> dict:
 
 
 def run_report(res, run) -> dict:
-    """The `oclwarp simulate --json` payload of one run."""
+    """The `oclwarp simulate --json` payload of one run: the leading pantograph's set force and
+    statistics at the top, every pantograph's in `pantographs` (leading first)."""
     return {"speed_kmh": run.scenario.speed_m_s * 3.6, "set_force_N": run.set_force_N,
             "section_m": list(res.section_m), "dt_s": res.dt_s, "steps": res.steps, "wall_s": res.wall_s,
             "device": res.device, "precision": res.precision, "rate_hz": res.rate_hz,
-            "diverged_at_s": run.diverged_at_s, "stats": run.stats}
+            "diverged_at_s": run.diverged_at_s, "stats": run.stats,
+            "pantographs": [{"distance_m": p.distance_m, "set_force_N": p.set_force_N, "stats": p.stats}
+                            for p in run.pantographs]}

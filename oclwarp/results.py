@@ -34,8 +34,22 @@ class Scenario:
 
 
 @dataclass
+class PantographTrace:
+    """One pantograph's outputs in a run (samples at the run's rate)."""
+
+    distance_m: float  # behind the leading pantograph
+    set_force_N: float
+    x_m: np.ndarray
+    contact_force_N: np.ndarray
+    head_m: np.ndarray
+    frame_m: np.ndarray
+    stats: dict | None
+
+
+@dataclass
 class Run:
-    """The outputs of one instance (samples at `rate_hz`)."""
+    """The outputs of one instance (samples at `rate_hz`): the leading pantograph's in the
+    fields, every further pantograph of the train in `trailing` (nearest first)."""
 
     scenario: Scenario
     set_force_N: float
@@ -47,6 +61,14 @@ class Run:
     uplift_support_m: np.ndarray  # (samples, supports) registration-point uplift
     diverged_at_s: float | None
     stats: dict | None
+    trailing: tuple = ()  # of PantographTrace
+
+    @property
+    def pantographs(self) -> tuple:
+        """Every pantograph's trace, leading first."""
+        lead = PantographTrace(0.0, self.set_force_N, self.x_m, self.contact_force_N, self.head_m, self.frame_m,
+                               self.stats)
+        return (lead,) + tuple(self.trailing)
 
 
 @dataclass
@@ -67,20 +89,27 @@ class SimulationResult:
     shapes: list = field(default_factory=list)  # the TCUD shape of every instance
     final_u_m: np.ndarray | None = None  # (B, n, 3) displacements from the TCUD shapes at the end
     final_v_m_s: np.ndarray | None = None  # (B, n, 3) velocities (half step) at the end
-    final_y_m: np.ndarray | None = None  # (B, 3) pantograph displacements at the end
-    final_yd_m_s: np.ndarray | None = None  # (B, 3) their velocities (half step)
+    final_y_m: np.ndarray | None = None  # (B P, 3) pantograph displacements at the end (row b P + q)
+    final_yd_m_s: np.ndarray | None = None  # (B P, 3) their velocities (half step)
     kernel: dict = field(default_factory=dict)  # how the engine ran: kernel, block_dim, parts, owned
     span_length_m: float = float("nan")  # the line's structural wavelengths, for the analysis of a saved run
     dropper_interval_m: float = float("nan")
 
     def save(self, path) -> None:
-        """npz: per-instance arrays with a leading axis of length B, dropped for a single run."""
+        """npz: per-instance arrays with a leading axis of length B, dropped for a single run;
+        per-pantograph arrays (x_m, contact_force_N, head_m, frame_m) with an axis of length P
+        before the samples where the train has several pantographs (pantograph_distance_m: (P,)
+        behind the leading one)."""
         r = self.runs
         rows = (lambda a: a[0]) if len(r) == 1 else (lambda a: a)
         stack = lambda name: rows(np.stack([getattr(q, name) for q in r]))
+        P = len(r[0].pantographs)
+        by_panto = (lambda name: rows(np.stack([np.stack([getattr(p, name) for p in q.pantographs]) for q in r]))) \
+            if P > 1 else stack
         atomic_savez(
-            path, t_s=r[0].t_s, x_m=stack("x_m"), contact_force_N=stack("contact_force_N"), head_m=stack("head_m"),
-            frame_m=stack("frame_m"), uplift_support_m=stack("uplift_support_m"),
+            path, t_s=r[0].t_s, x_m=by_panto("x_m"), contact_force_N=by_panto("contact_force_N"),
+            head_m=by_panto("head_m"), frame_m=by_panto("frame_m"), uplift_support_m=stack("uplift_support_m"),
+            pantograph_distance_m=np.array([p.distance_m for p in r[0].pantographs]),
             support_x_m=self.support_x_m, speed_m_s=rows(np.array([q.scenario.speed_m_s for q in r])),
             set_force_N=rows(np.array([q.set_force_N for q in r])), dt_s=self.dt_s, rate_hz=self.rate_hz,
             section_m=np.array(self.section_m), span_length_m=self.span_length_m,
@@ -88,21 +117,46 @@ class SimulationResult:
             diverged_at_s=rows(np.array([np.nan if q.diverged_at_s is None else q.diverged_at_s for q in r])))
 
 
+def passage_window_m(distances, span_length_m: float):
+    """How near a pantograph must be to a registration point for that point's uplift to count
+    as its own passage: half the train's closest spacing, at most a span; None for a single
+    pantograph (the whole run counts)."""
+    if len(distances) < 2:
+        return None
+    return min(0.5 * float(np.min(np.diff(distances))), span_length_m)
+
+
 def defect_key(defects) -> tuple:
     return tuple(sorted(defects, key=lambda d: (d.span, d.dropper)))
 
 
-def run_plan(c, slowest_m_s, section_m=None, lead_spans=3.0, duration_s=None):
-    """Analysis section, start position and duration of a run (shared by the reference solver)."""
+def run_plan(c, slowest_m_s, section_m=None, lead_spans=3.0, duration_s=None, train_length_m=0.0):
+    """Analysis section, the leading pantograph's start position and the duration of a run
+    (shared by the reference solver). A train of several pantographs (its last one
+    train_length_m behind the leading one) starts with its last pantograph on the line (at or
+    past the first support) and runs until that one has passed the section; the leading one
+    must stay on the line, before the last support."""
     section = tuple(section_m) if section_m is not None else analysis.central_section(c.spans, c.span_length_m)
     if not (0.0 <= section[0] < section[1] <= c.length_m):
         raise ModelError(f"section_m (--section) {section} is out of range: allowed 0 <= x0 < x1 <= {c.length_m:g} m")
-    x0 = max(section[0] - lead_spans * c.span_length_m, 0.0)
+    x0 = max(section[0] - lead_spans * c.span_length_m, train_length_m)
+    if train_length_m > 0.0:
+        if x0 >= section[0]:
+            raise ModelError(f"the train ({train_length_m:g} m from first to last pantograph) does not fit before the "
+                             f"section {section[0]:g}-{section[1]:g} m: its leading pantograph would start at "
+                             f"{x0:g} m, inside it; allowed: a section starting past {train_length_m:g} m "
+                             f"(a later --section, more --spans or a shorter --spacing)")
+        if duration_s is None and section[1] + END_MARGIN_M + train_length_m > c.length_m:
+            raise ModelError(f"the train ({train_length_m:g} m) does not fit after the section: its leading pantograph "
+                             f"would run to {section[1] + END_MARGIN_M + train_length_m:g} m, past the last support "
+                             f"at {c.length_m:g} m; allowed: a section ending before "
+                             f"{c.length_m - END_MARGIN_M - train_length_m:g} m (an earlier --section, more --spans "
+                             f"or a shorter --spacing)")
     if duration_s is None:
         if slowest_m_s <= 0.0:
             raise ModelError("--speed 0 km/h is out of range for a run along the line: allowed > 0 "
                              "(a run at standstill needs its duration, simulate(duration_s=...))")
-        duration_s = (section[1] + END_MARGIN_M - x0) / slowest_m_s
+        duration_s = (section[1] + END_MARGIN_M - (x0 - train_length_m)) / slowest_m_s
     if not 0.0 < duration_s <= 600.0:
         raise ModelError(f"duration {duration_s:g} s is out of range: allowed 0 .. 600 s")
     return section, x0, duration_s

@@ -1,9 +1,11 @@
 """One call from model and scenarios to contact-force results: `simulate(model, scenarios)`.
 
 Each scenario is one instance of the batch: its own defects (hence TCUD shape), speed, set
-force and pantograph. The pantograph starts at rest in static contact `lead_spans` spans ahead
-of the analysis section and runs at constant speed until just past it. The steps: TCUD shapes,
-static starts, the time step, the batch on the engine (`engine.run_batch`), the runs.
+force and leading pantograph; the model's further pantographs (`Model.trailing_pantographs`)
+follow it at their distances on every instance. The pantographs start at rest in static
+contact, the leading one `lead_spans` spans ahead of the analysis section, and run at constant
+speed until the last one is just past it (`results.run_plan`). The steps: TCUD shapes, static
+starts, the time step, the batch on the engine (`engine.run_batch`), the runs.
 """
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ from .engine import BatchModel, BatchState, EngineOptions, ExplicitSolver, choos
 from .mesh import Mesh, build_mesh
 from .model import Model, ModelError
 from .pool import map_in_pool, progress_bar
-from .results import Run, Scenario, SimulationResult, defect_key, run_plan
+from .results import PantographTrace, Run, Scenario, SimulationResult, defect_key, passage_window_m, run_plan
 from .statics import StaticStart, start_key, static_contact
 from .tcud import HealthyLine, solve_shape
 
@@ -39,12 +41,13 @@ def default_device() -> str:
 
 @dataclass
 class _Starts:
-    """Every instance's start: wire displacements, pantograph state, k1's rest, start position."""
+    """Every instance's start: wire displacements, and per pantograph its state, k1's rest and
+    start position."""
 
     U: np.ndarray  # (B, n, 3)
-    y: np.ndarray  # (B, 3)
-    frame_rest_m: np.ndarray  # (B,)
-    x_start: np.ndarray  # (B,)
+    y: np.ndarray  # (B, P, 3)
+    frame_rest_m: np.ndarray  # (B, P)
+    x_start: np.ndarray  # (B, P)
 
 
 def _shapes(model: Model, mesh: Mesh, scenarios, cache: dict, workers) -> list:
@@ -68,13 +71,13 @@ def _static_contact_job(job) -> StaticStart:
     return static_contact(*job)
 
 
-def _starts(mesh: Mesh, scenarios, shapes: dict, pantos, set_force, x0, cache: dict, workers) -> _Starts:
-    """Static contact at x0 of every instance, each distinct (defects, force, pantograph) once."""
-    B = len(scenarios)
-    out = _Starts(np.zeros((B, mesh.n_nodes, 3)), np.zeros((B, 3)), np.zeros(B), np.full(B, x0))
-    keys = [start_key(s.defects, set_force[b], pantos[b]) for b, s in enumerate(scenarios)]
+def _starts(mesh: Mesh, scenarios, shapes: dict, trains, set_force, x_start, cache: dict, workers) -> _Starts:
+    """Static contact at x_start (P,) of every instance, each distinct (defects, forces, train) once."""
+    B, P = set_force.shape
+    out = _Starts(np.zeros((B, mesh.n_nodes, 3)), np.zeros((B, P, 3)), np.zeros((B, P)), np.tile(x_start, (B, 1)))
+    keys = [start_key(s.defects, set_force[b], trains[b]) for b, s in enumerate(scenarios)]
     todo = [k for k in dict.fromkeys(keys) if k not in cache]
-    jobs = [(shapes[k[0]], x0, k[1], k[2]) for k in todo]
+    jobs = [(shapes[k[0]], x_start, k[1], k[2]) for k in todo]
     cache.update(zip(todo, map_in_pool(_static_contact_job, jobs, workers)))
     for b, k in enumerate(keys):
         out.U[b], out.y[b], out.frame_rest_m[b] = cache[k].U, cache[k].y, cache[k].frame_rest_m
@@ -96,28 +99,41 @@ def _time_step(mesh, shape, pantos, beta, axial_damping, rate_hz, dt_s):
     return dt_s, n_sub, 1.0 / (n_sub * dt_s), limit
 
 
-def _runs(scenarios, out, diverged, set_force, frame_rest, t, dt_s, n_sub, x0, speed, rate_hz, section, mesh,
-          pantograph) -> list:
-    """One Run per instance; a diverged instance's samples from its divergence on are NaN."""
+def _runs(scenarios, out, diverged, set_force, frame_rest, distances, t, dt_s, n_sub, x0, speed, rate_hz, section,
+          mesh, pantograph) -> list:
+    """One Run per instance (a PantographTrace per further pantograph); a diverged instance's
+    samples from its divergence on are NaN. With several pantographs each one's registration
+    uplift is that of its own passage (`passage_window_m`)."""
+    B, P = set_force.shape
+    per = {k: out.samples[k].reshape(B, P, -1) for k in ("force", "x", "head", "frame")}
+    window = passage_window_m(distances, mesh.catenary.span_length_m)
     runs = []
     for b, s in enumerate(scenarios):
-        f, x, head, frame, up = (out.samples[k][b] for k in ("force", "x", "head", "frame", "uplift"))
-        frame = frame - frame_rest[b]  # from where k1 is unloaded
+        up = out.samples["uplift"][b]
+        f, x, head, frame = (per[k][b] for k in ("force", "x", "head", "frame"))
+        frame = frame - frame_rest[b][:, None]  # from where k1 is unloaded
         div = None
         if diverged[b] >= 0:
             div = diverged[b] * dt_s
             k = max(0, diverged[b] // n_sub - 1)
-            for arr in (f, x, head, frame, up):
-                arr[k:] = np.nan
+            for arr in (f, x, head, frame):  # (P, samples)
+                arr[:, k:] = np.nan
+            up[k:] = np.nan
             log.warning("instance %d diverged at t = %.4f s (x = %.1f m); the others carry on",
                         b, div, x0 + speed[b] * div)
-        stats = None
-        if pantograph and div is None:
-            try:
-                stats = analysis.contact_stats(t, x, f, rate_hz, section, up, mesh.support_x)
-            except ValueError as exc:
-                log.warning("instance %d: %s", b, exc)
-        runs.append(Run(s, float(set_force[b]), t, x, f, head, frame, up, div, stats))
+        traces = []
+        for q in range(P):
+            stats = None
+            if pantograph and div is None:
+                try:
+                    stats = analysis.contact_stats(t, x[q], f[q], rate_hz, section, up, mesh.support_x, window)
+                except ValueError as exc:
+                    log.warning("instance %d, pantograph %d: %s", b, q + 1, exc)
+            traces.append(PantographTrace(float(distances[q]), float(set_force[b, q]), x[q], f[q], head[q], frame[q],
+                                          stats))
+        lead = traces[0]
+        runs.append(Run(s, lead.set_force_N, t, lead.x_m, lead.contact_force_N, lead.head_m, lead.frame_m, up, div,
+                        lead.stats, tuple(traces[1:])))
     return runs
 
 
@@ -152,22 +168,25 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
     mesh = build_mesh(c)
     shapes = {} if shapes is None else shapes
     inst_shape = _shapes(model, mesh, scenarios, shapes, workers)
-    pantos = [s.pantograph or model.pantograph for s in scenarios]
-    set_force = np.array([p.set_force_N(s.speed_m_s) if s.set_force_N is None else s.set_force_N
-                          for s, p in zip(scenarios, pantos)])
+    distances = np.array([d for d, _ in model.train])
+    trains = [((s.pantograph or model.pantograph),) + tuple(p for _, p in model.train[1:]) for s in scenarios]
+    set_force = np.array([[p.set_force_N(s.speed_m_s) if (s.set_force_N is None or q > 0) else s.set_force_N
+                           for q, p in enumerate(train)] for s, train in zip(scenarios, trains)])
     speed = np.array([s.speed_m_s for s in scenarios])
-    section, x0, duration_s = run_plan(c, speed.min(), section_m, lead_spans, duration_s)
+    section, x0, duration_s = run_plan(c, speed.min(), section_m, lead_spans, duration_s, model.train_length_m)
     beta = c.rayleigh_beta_s if damping else 0.0
-    dt_s, n_sub, rate_hz, limit = _time_step(mesh, inst_shape[0], pantos, beta, axial_damping, rate_hz, dt_s)
+    dt_s, n_sub, rate_hz, limit = _time_step(mesh, inst_shape[0], [p for t in trains for p in t], beta, axial_damping,
+                                             rate_hz, dt_s)
     n_samples = max(1, math.ceil(duration_s * rate_hz))
 
-    B = len(scenarios)
+    B, P = set_force.shape
     if pantograph:
-        start = _starts(mesh, scenarios, shapes, pantos, set_force, x0, {} if starts is None else starts, workers)
-    else:  # the bare TCUD shape, the pantograph far outside the wire: never in contact
-        start = _Starts(np.zeros((B, mesh.n_nodes, 3)), np.zeros((B, 3)), np.zeros(B), np.full(B, -1e6))
-        set_force, speed = np.zeros(B), np.zeros(B)
-    bm = BatchModel.build(mesh, inst_shape, pantographs=pantos, frame_rest=start.frame_rest_m, x_start=start.x_start,
+        start = _starts(mesh, scenarios, shapes, trains, set_force, x0 - distances, {} if starts is None else starts,
+                        workers)
+    else:  # the bare TCUD shape, the pantographs far outside the wire: never in contact
+        start = _Starts(np.zeros((B, mesh.n_nodes, 3)), np.zeros((B, P, 3)), np.zeros((B, P)), np.full((B, P), -1e6))
+        set_force, speed = np.zeros((B, P)), np.zeros(B)
+    bm = BatchModel.build(mesh, inst_shape, pantographs=trains, frame_rest=start.frame_rest_m, x_start=start.x_start,
                           speed=speed, set_force=set_force,
                           device=device, precision=precision, alpha=c.rayleigh_alpha_per_s if damping else 0.0,
                           beta=beta, axial_damping=axial_damping)
@@ -196,8 +215,8 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
     if bar is not None:
         bar.close()
     t = (np.arange(n_samples) + 1) * n_sub * dt_s
-    runs = _runs(scenarios, out, state.diverged_at.numpy(), set_force, start.frame_rest_m, t, dt_s, n_sub, x0, speed,
-                 rate_hz, section, mesh, pantograph)
+    runs = _runs(scenarios, out, state.diverged_at.numpy(), set_force, start.frame_rest_m, distances, t, dt_s, n_sub,
+                 x0, speed, rate_hz, section, mesh, pantograph)
     return SimulationResult(runs=runs, dt_s=dt_s, dt_limit_s=limit, steps=n_samples * n_sub, rate_hz=rate_hz,
                             wall_s=time.perf_counter() - t_wall, engine_wall_s=engine_wall, device=str(device),
                             precision=precision, section_m=section, support_x_m=mesh.support_x.copy(),

@@ -66,15 +66,17 @@ def _factorised(b, mesh):
     return spla.splu(b.K_G[mesh.free_dofs][:, mesh.free_dofs].tocsc())
 
 
-def contact_wire_point_load(mesh, x_m: float, force_N: float) -> np.ndarray:
-    """Upward force at along-track position x, shared by the element's linear shape functions."""
+def contact_wire_point_load(mesh, x_m, force_N) -> np.ndarray:
+    """Upward forces at along-track positions x (scalars, or one per pantograph), each shared by
+    its element's linear shape functions."""
     cw = mesh.contact_wire_nodes
     xs = mesh.X_design[cw, 0]
-    k = int(np.clip(np.searchsorted(xs, x_m) - 1, 0, len(cw) - 2))
-    xi = (x_m - xs[k]) / (xs[k + 1] - xs[k])
     load = np.zeros((mesh.n_nodes, 3))
-    load[cw[k], 2] += force_N * (1.0 - xi)
-    load[cw[k + 1], 2] += force_N * xi
+    for x, f in zip(np.atleast_1d(x_m), np.atleast_1d(force_N)):
+        k = int(np.clip(np.searchsorted(xs, x) - 1, 0, len(cw) - 2))
+        xi = (x - xs[k]) / (xs[k + 1] - xs[k])
+        load[cw[k], 2] += f * (1.0 - xi)
+        load[cw[k + 1], 2] += f * xi
     return load
 
 
@@ -116,74 +118,101 @@ def elasticity(shape: Shape, span: int, force_N: float = 100.0) -> list[Elastici
 
 @dataclass
 class StaticStart:
-    """An instance at rest in static contact at the run's start position."""
+    """An instance at rest in static contact at the run's start: P pantographs, leading first."""
 
     U: np.ndarray  # (n, 3) wire displacements from the TCUD shape, m
-    y: np.ndarray  # (3,) pantograph displacements, m
-    contact_force_N: float
-    frame_rest_m: float  # y1 where the frame spring k1 is unloaded
-    dU_dF: np.ndarray | None = None  # (n, 3) the wire's response per newton of contact force there, m/N
-    dz_dF: float = float("nan")  # of the wire height under the head, m/N
+    y: np.ndarray  # (P, 3) pantograph displacements, m
+    contact_force_N: np.ndarray  # (P,)
+    frame_rest_m: np.ndarray  # (P,) y1 where the frame spring k1 is unloaded
+    dU_dF: np.ndarray | None = None  # (P, n, 3) the wire's response per newton at each contact point, m/N
+    dz_dF: np.ndarray | None = None  # (P, P) of the wire height under each head, m/N
 
 
-def static_contact(shape, x0, F0, pantograph: Pantograph, guess: StaticStart | None = None, lu=None) -> StaticStart:
-    """Static start of one instance: wire and pantograph at rest in contact at x0 under set force F0.
+def _train(x0, F0, pantograph):
+    xs, F0s = np.atleast_1d(np.asarray(x0, float)), np.atleast_1d(np.asarray(F0, float))
+    pantos = (pantograph,) if isinstance(pantograph, Pantograph) else tuple(pantograph)
+    if not len(xs) == len(F0s) == len(pantos):
+        raise ModelError(f"static contact: {len(xs)} positions, {len(F0s)} set forces and {len(pantos)} pantographs; "
+                         f"give one of each per pantograph")
+    return xs, F0s, pantos
+
+
+def static_contact(shape, x0, F0, pantograph, guess: StaticStart | None = None, lu=None) -> StaticStart:
+    """Static start of one instance: wire and pantographs at rest in contact, pantograph q at
+    x0[q] under set force F0[q] (scalars for a single pantograph).
 
     With the frame spring at rest at the static contact (`Pantograph.frame_spring_rest`, the
-    default) the contact force is F0 itself: one nonlinear static solve of the wire under F0,
-    and k1's rest is where the frame then stands. With k1 at rest at the design height the
-    pantograph's statics give Fc = F0 - k1 (z(Fc) + Fc (1/kc + 1/k3 + 1/k2)), z the wire height
-    minus H at x0: two static solves (at F0, then at the force this predicts) and the secant
-    through them; the wire's response between two so close forces is linear to rounding.
+    default) the contact forces are the set forces themselves: one nonlinear static solve of
+    the wire under them, and k1's rest is where each frame then stands. With k1 at rest at the
+    design height each pantograph's statics give Fc = F0 - k1 (z(Fc) + Fc (1/kc + 1/k3 + 1/k2)),
+    z the wire height minus H under its head: static solves at F0 and at F0 with each force in
+    turn 1 % aside give the secant dz/dF (P x P; the wire's response between so close forces
+    is linear to rounding), and the linear system through it the forces.
 
-    guess: the start of a line that differs from this one only spans away from x0 (the
+    guess: the start of a line that differs from this one only spans away from the heads (the
     healthy line, for a defect in the analysis section). Its displacements start the solve
     (three Newton iterations instead of ten), and for the design-height rest its secant carries
-    the solve at its force to this line's, a fraction of a newton away. lu: the guess's
+    the solve at its forces to this line's, a fraction of a newton away. lu: the guess's
     factorised stiffness (`stiffness_lu`), for chord iterations (`static_equilibrium`).
     Depends on this instance (and the guess) only, so a batch equals its single runs."""
     mesh = shape.mesh
     cw = mesh.contact_wire_nodes
-    xs = mesh.X_design[cw, 0]
+    xw = mesh.X_design[cw, 0]
     H = mesh.catenary.contact_wire_height_m
-    p = pantograph
-    k1, k2, k3, kc = (p.lower_frame_stiffness_N_per_m, p.upper_frame_stiffness_N_per_m,
-                      p.head_stiffness_N_per_m, p.contact_stiffness_N_per_m)
-    comp = 1.0 / kc + 1.0 / k3 + 1.0 / k2
+    xs, F0s, pantos = _train(x0, F0, pantograph)
+    P = len(xs)
+    k1 = np.array([p.lower_frame_stiffness_N_per_m for p in pantos])
+    comp = np.array([1.0 / p.contact_stiffness_N_per_m + 1.0 / p.head_stiffness_N_per_m
+                     + 1.0 / p.upper_frame_stiffness_N_per_m for p in pantos])
 
     def wire(F, start=None):
-        X, b = static_equilibrium(shape, contact_wire_point_load(mesh, x0, F), start=start,
-                                  lu=lu if start is not None else None)
-        return X - shape.X, float(np.interp(x0, xs, X[cw, 2])) - H, b.cable_force
+        X, b = static_equilibrium(shape, contact_wire_point_load(mesh, xs, F), start=start, lu=lu if start is not None else None)
+        return X - shape.X, np.interp(xs, xw, X[cw, 2]) - H, b.cable_force
 
-    def pantograph_at(z, Fc):
-        y3 = z + Fc / kc
-        return np.array([y3 + Fc / k3 + Fc / k2, y3 + Fc / k3, y3])
+    def heads(z, Fc):
+        out = np.empty((P, 3))
+        for q, p in enumerate(pantos):
+            y3 = z[q] + Fc[q] / p.contact_stiffness_N_per_m
+            out[q] = (y3 + Fc[q] / p.head_stiffness_N_per_m + Fc[q] / p.upper_frame_stiffness_N_per_m,
+                      y3 + Fc[q] / p.head_stiffness_N_per_m, y3)
+        return out
 
+    rests = {p.frame_spring_rest for p in pantos}
+    if len(rests) > 1:
+        raise ModelError("frame_spring_rest differs between the train's pantographs: give every pantograph the same")
     warm = None if guess is None else (guess.U, shape.cable_force)
-    if p.frame_spring_rest == "static_contact":
-        U, z, _ = wire(F0, start=warm)
-        y = pantograph_at(z, F0)
-        return StaticStart(U=U, y=y, contact_force_N=float(F0), frame_rest_m=float(y[0]))
+    if rests == {"static_contact"}:
+        U, z, _ = wire(F0s, start=warm)
+        y = heads(z, F0s)
+        return StaticStart(U=U, y=y, contact_force_N=F0s.copy(), frame_rest_m=y[:, 0].copy())
     if guess is None:
-        fa = F0
+        fa = F0s
         Ua, za, fca = wire(fa)
-        fb = max((F0 - k1 * za) / (1.0 + k1 * comp), 1e-3)
-        if abs(fb - fa) < 1e-3 * max(F0, 1.0):  # too close for a secant: step 1 % aside
-            fb = 0.99 * fa
-        Ub, zb, _ = wire(fb, start=(Ua, fca))  # a few newtons away: two Newton iterations
-        dU_dF, slope = (Ub - Ua) / (fb - fa), (zb - za) / (fb - fa)
+        dU_dF, S = np.empty((P,) + Ua.shape), np.empty((P, P))
+        for q in range(P):
+            fb = fa.copy()
+            fb[q] = max((F0s[q] - k1[q] * za[q]) / (1.0 + k1[q] * comp[q]), 1e-3)
+            if abs(fb[q] - fa[q]) < 1e-3 * max(F0s[q], 1.0):  # too close for a secant: step 1 % aside
+                fb[q] = 0.99 * fa[q]
+            Ub, zb, _ = wire(fb, start=(Ua, fca))  # a few newtons away: two Newton iterations
+            dU_dF[q], S[:, q] = (Ub - Ua) / (fb[q] - fa[q]), (zb - za) / (fb[q] - fa[q])
     else:
         fa = guess.contact_force_N
         Ua, za, _ = wire(fa, start=warm)
-        dU_dF, slope = guess.dU_dF, guess.dz_dF
-    Fc = (F0 - k1 * (za - slope * fa)) / (1.0 + k1 * (slope + comp))
-    if Fc <= 0.0:
-        raise ModelError(f"set force {F0:.1f} N cannot hold the pantograph against the wire")
-    return StaticStart(U=Ua + (Fc - fa) * dU_dF, y=pantograph_at(za + slope * (Fc - fa), Fc), contact_force_N=Fc,
-                       frame_rest_m=0.0, dU_dF=dU_dF, dz_dF=slope)
+        dU_dF, S = guess.dU_dF, guess.dz_dF
+    # F0 - k1 (za + S (Fc - fa) + comp Fc) = Fc, per pantograph
+    A = np.eye(P) + k1[:, None] * S + np.diag(k1 * comp)
+    Fc = np.linalg.solve(A, F0s - k1 * (za - S @ fa))
+    if np.any(Fc <= 0.0):
+        q = int(np.argmin(Fc))
+        raise ModelError(f"set force {F0s[q]:.1f} N cannot hold pantograph {q + 1} against the wire")
+    U = Ua + np.tensordot(Fc - fa, dU_dF, axes=1)
+    return StaticStart(U=U, y=heads(za + S @ (Fc - fa), Fc), contact_force_N=Fc, frame_rest_m=np.zeros(P),
+                       dU_dF=dU_dF, dz_dF=S)
 
 
-def start_key(defects, set_force_N, pantograph: Pantograph) -> tuple:
-    """Instances with the same defects, set force and pantograph share their static start."""
-    return defect_key(defects), float(set_force_N), pantograph
+def start_key(defects, set_force_N, pantograph) -> tuple:
+    """Instances with the same defects, set forces and pantographs share their static start
+    (scalars or one per pantograph of the train)."""
+    _, F0s, pantos = _train(np.zeros(np.size(set_force_N)), set_force_N, pantograph)
+    return defect_key(defects), tuple(float(f) for f in F0s), pantos

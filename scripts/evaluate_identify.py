@@ -2,6 +2,7 @@
 
     python scripts/evaluate_identify.py --model en50318 --set reported --device cuda:0 --out DIR
         [--element-m 0.5] [--dz-mm -10 -7 -5 -3 3 5 7 10] [--healthy 20] [--droppers 1 .. 9]
+        [--dz-per-dropper 2]
 
 Two sets, kept apart: `tuning` (the first span of the model's central section, and healthy
 traces of seeds 1000+) is what the identifier's threshold and model-error floor were set on;
@@ -44,14 +45,19 @@ SPEED_KMH = 320.0
 BANDS_MM = ((0, 3), (3, 5), (5, 7.5), (7.5, 100))
 
 
-def cases(model, which, droppers, dz_mm, healthy):
+def cases(model, which, droppers, dz_mm, healthy, per_dropper=None):
     c = model.catenary
     sec = central_section(c.spans, c.span_length_m)
     span = int(round(sec[0] / c.span_length_m)) + (1 if which == "tuning" else 2)
     seed0 = 1000 if which == "tuning" else 0
     out = [dict(defects=[], seed=seed0 + k) for k in range(healthy)]
-    out += [dict(defects=[(span, d, z / 1e3)], seed=seed0 + healthy + i)
-            for i, (d, z) in enumerate((d, z) for d in droppers for z in dz_mm)]
+    n = len(dz_mm)
+    if per_dropper:  # dropper i takes dz[(i + j n/K) mod n]: every dz in turn, each dropper both signs
+        dz_mm = sorted(dz_mm)
+        pairs = [(d, dz_mm[(i + j * n // per_dropper) % n]) for i, d in enumerate(droppers) for j in range(per_dropper)]
+    else:
+        pairs = [(d, z) for d in droppers for z in dz_mm]
+    out += [dict(defects=[(span, d, z / 1e3)], seed=seed0 + healthy + i) for i, (d, z) in enumerate(pairs)]
     return sec, out
 
 
@@ -64,6 +70,8 @@ def main():
     ap.add_argument("--dz-mm", type=float, nargs="+", default=[-10, -7, -5, -3, 3, 5, 7, 10])
     ap.add_argument("--droppers", type=int, nargs="+", default=list(range(1, 10)))
     ap.add_argument("--healthy", type=int, default=10)
+    ap.add_argument("--dz-per-dropper", type=int, default=None,
+                    help="K dz values per dropper, taken in turn from --dz-mm (default: every dz at every dropper)")
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--out", default=".")
     a = ap.parse_args()
@@ -71,7 +79,7 @@ def main():
     if a.element_m:
         model = dataclasses.replace(model, catenary=dataclasses.replace(model.catenary, max_element_length_m=a.element_m))
     c = model.catenary
-    sec, todo = cases(model, a.set, a.droppers, a.dz_mm, a.healthy)
+    sec, todo = cases(model, a.set, a.droppers, a.dz_mm, a.healthy, a.dz_per_dropper)
     mesh = build_mesh(c)
     healthy = solve_shape(model, mesh=mesh)
     feasible, infeasible = [], []

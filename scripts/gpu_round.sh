@@ -1,24 +1,30 @@
 #!/bin/sh
 # Every GPU measurement of this round in one call (GPU time is scarce; each part has its own
 # time limit and writes under $OUT as it goes, so a part cut short keeps what it did):
-#   sh scripts/gpu_round.sh OUT_DIR [BASE_CHECKOUT]
+#   sh scripts/gpu_round.sh OUT_DIR [BASE_CHECKOUT] [PART ...]   (parts: tests bench train prep study identify;
+#   default all; a call is limited to 600 s, so a round is usually split over two calls)
 # 1. the CUDA tests of the kernels (the layouts against the three-launch step, CPU-free ones);
 # 2. bench_gpu.py: throughput against batch size, every layout, old kernel side by side (BASE);
 # 3. bench_host_prep.py on all cores; 4. a 1000-sample study end to end (0.5 m elements);
-# 5. identify: one 110 m section of en50318 on the default mesh.
-OUT=${1:?OUT_DIR}; BASE=${2:-}
+# 5. identify: one 110 m section of en50318 on the default mesh; train: bench_train.py (one
+# pantograph against the checkout in $HEAD, the cost of a second one).
+OUT=${1:?OUT_DIR}; BASE=${2:-}; shift; shift
+PARTS=${*:-tests bench train prep study identify}
 mkdir -p "$OUT"
 T() { lim=$1; shift; timeout "$lim" "$@"; echo "rc=$? $*" >> "$OUT/parts.log"; }
-T 150 python -m pytest -q tests/test_engine.py -k "sample_kernels and cuda" -p no:cacheprovider > "$OUT/tests.log" 2>&1
-T 330 python scripts/bench_gpu.py --device cuda:0 --out "$OUT" ${BASE:+--base "$BASE"} --element-m 0.5 \
+has() { case " $PARTS " in *" $1 "*) return 0;; esac; return 1; }
+has tests && T 150 python -m pytest -q tests/test_engine.py -k "sample_kernels and cuda" -p no:cacheprovider > "$OUT/tests.log" 2>&1
+has bench && T 330 python scripts/bench_gpu.py --device cuda:0 --out "$OUT" ${BASE:+--base "$BASE"} --element-m 0.5 \
     --batches 1 256 1024 4096 --parts throughput > "$OUT/bench_gpu.log" 2>&1
-T 60 python scripts/bench_host_prep.py --samples 400 --workers 15 --out "$OUT/host_prep.json" > "$OUT/host_prep.log" 2>&1
-python - > "$OUT/model05.toml" <<'PY'
+has train && T 240 python scripts/bench_train.py --device cuda:0 ${HEAD:+--base "$HEAD"} --pairs 3 \
+    --out "$OUT/bench_train_gpu.json" > "$OUT/bench_train.log" 2>&1
+has prep && T 60 python scripts/bench_host_prep.py --samples 400 --workers 15 --out "$OUT/host_prep.json" > "$OUT/host_prep.log" 2>&1
+has study && python - > "$OUT/model05.toml" <<'PY'
 import dataclasses
 from oclwarp.model import load_model, model_to_toml
 m = load_model("en50318")
 print(model_to_toml(dataclasses.replace(m, name="en50318_05", catenary=dataclasses.replace(m.catenary, max_element_length_m=0.5))))
 PY
-T 120 python -m oclwarp montecarlo --model "$OUT/model05.toml" --samples 1000 --speed 320 --device cuda:0 \
+has study && T 120 python -m oclwarp montecarlo --model "$OUT/model05.toml" --samples 1000 --speed 320 --device cuda:0 \
     --batch 1000 --workers 15 --json --out "$OUT/mc.parquet" > "$OUT/mc.json" 2> "$OUT/mc.log"
-T 120 python scripts/time_identify.py --device cuda:0 --out "$OUT/identify_h100.json" > "$OUT/identify.log" 2>&1
+has identify && T 120 python scripts/time_identify.py --device cuda:0 --out "$OUT/identify_h100.json" > "$OUT/identify.log" 2>&1

@@ -81,6 +81,12 @@ CASES = {
     "identify section outside": lambda d: ["identify", _trace(d / "isec.npz"), "--section", "900", "1000"],
     "identify max defects": lambda d: ["identify", _trace(d / "imax.npz"), "--max-defects", "99"],
     "identify low rate": lambda d: ["identify", _trace(d / "irate.npz", t_s=np.arange(400) / 100.0)],
+    "pantographs five": lambda d: ["simulate", "--speed", "300", "--pantographs", "5"],
+    "spacing too small": lambda d: ["simulate", "--speed", "300", "--pantographs", "2", "--spacing", "1"],
+    "train longer than the line": lambda d: ["simulate", "--speed", "300", "--pantographs", "2", "--spacing", "300"],
+    "mc pantographs zero": lambda d: ["montecarlo", "--out", str(d / "mc.parquet"), "--pantographs", "0"],
+    "model train decreasing": lambda d: ["shape", "--model", str(d / "mtrain_bad.toml")],
+    "identify on a train": lambda d: ["identify", _trace(d / "itrain.npz"), "--model", str(d / "mtrain.toml")],
     "identify png unwritable": lambda d: ["identify", _trace(d / "ipng.npz"), "--png", str(d / "afile" / "p")],
 }
 
@@ -98,6 +104,9 @@ def inputs(tmp_path):
     (tmp_path / "m42.toml").write_text('name = 42\n')
     (tmp_path / "mnan.toml").write_text('name = "x"\n[catenary]\nspans = 4\n[catenary.contact_wire]\ntension_N = nan\n')
     (tmp_path / "garbage.toml").write_bytes(b"\x00\xff[[[ ==")
+    (tmp_path / "mtrain.toml").write_text('name = "train"\n[[trailing_pantographs]]\ndistance_m = 200.0\n')
+    (tmp_path / "mtrain_bad.toml").write_text('name = "train"\n[[trailing_pantographs]]\ndistance_m = 200.0\n'
+                                              '[[trailing_pantographs]]\ndistance_m = 100.0\n')
     return tmp_path
 
 

@@ -167,12 +167,14 @@ LAYOUTS = {"cpu": (("fused", 1, 1), ("fused", 8, 1), ("fused", 800, 1), ("reside
                     ("resident", 256, 1), ("resident", 512, 1))}
 
 
-def test_sample_kernels_equal_three_launch_steps(cpu_blocks, device):
+@pytest.mark.parametrize("pantographs", [1, 2])
+def test_sample_kernels_equal_three_launch_steps(cpu_blocks, device, pantographs):
     """The same arithmetic every way: bit for bit on the CPU; on CUDA within rounding, where the
-    compiler may order a few operations differently."""
+    compiler may order a few operations differently. With a train of two pantographs (15 m
+    apart) every pantograph's force and state too."""
     import warp as wp
 
-    m = load_model("en50318", 3)
+    m = load_model("en50318", 3).with_train(pantographs, 15.0)
     # 0.5 m elements: 800 threads own every element and node
     m = dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, max_element_length_m=0.5))
     shapes = {}
@@ -190,7 +192,9 @@ def test_sample_kernels_equal_three_launch_steps(cpu_blocks, device):
         assert one.kernel["owned"] == (kernel == "fused" and block_dim * parts >= n_owned)
         tol = 1e-9 * steps.runs[0].contact_force_N.max() if cuda else 0.0
         for a, b in zip(steps.runs, one.runs):
-            assert np.abs(a.contact_force_N - b.contact_force_N).max() <= tol, (kernel, block_dim, parts)
+            assert len(a.pantographs) == len(b.pantographs) == pantographs
+            for pa, pb in zip(a.pantographs, b.pantographs):
+                assert np.abs(pa.contact_force_N - pb.contact_force_N).max() <= tol, (kernel, block_dim, parts)
             assert np.abs(a.uplift_support_m - b.uplift_support_m).max() <= (1e-12 if cuda else 0.0)
         assert np.abs(steps.final_u_m - one.final_u_m).max() <= (1e-12 if cuda else 0.0)
         assert np.abs(steps.final_y_m - one.final_y_m).max() <= (1e-12 if cuda else 0.0)

@@ -31,18 +31,20 @@ def test_elasticity_linear_and_softest_mid_span(short):
 
 
 @pytest.mark.parametrize("rest", ["static_contact", "design_height"])
-def test_static_start_warm_from_the_healthy_line_equals_a_cold_one(rest):
+@pytest.mark.parametrize("x0", [[20.0], [60.0, 20.0]], ids=["one pantograph", "two pantographs"])
+def test_static_start_warm_from_the_healthy_line_equals_a_cold_one(rest, x0):
     """The Monte Carlo starts each defect's static contact from the healthy line's (for the
     design-height rest: one solve and the healthy secant instead of two solves). It must land on
     the same equilibrium, and the start must be an equilibrium: the wire at rest under Fc, the
-    head Fc/kc into it, the pantograph's springs balancing F0 (k1 from its rest)."""
+    head Fc/kc into it, the pantograph's springs balancing F0 (k1 from its rest); with two
+    pantographs (40 m apart) each of them."""
     from oclwarp.model import Defect, load_model
     from oclwarp.statics import static_contact
 
     m = load_model("en50318", 4)
     p = dataclasses.replace(m.pantograph, frame_spring_rest=rest)
     kc, k1 = p.contact_stiffness_N_per_m, p.lower_frame_stiffness_N_per_m
-    x0, F0 = 20.0, 160.0
+    x0, F0, p = np.array(x0), np.full(len(x0), 160.0), (p,) * len(x0)
     healthy = shape_of("en50318", 4)
     guess = static_contact(healthy, x0, F0, p)
     defect = shape_of("en50318", 4, (Defect(3, 2, -0.006),))
@@ -52,18 +54,19 @@ def test_static_start_warm_from_the_healthy_line_equals_a_cold_one(rest):
     lu = stiffness_lu(healthy, guess.U, healthy.cable_force,
                       contact_wire_point_load(healthy.mesh, x0, guess.contact_force_N))
     chord = static_contact(defect, x0, F0, p, guess, lu=lu)
+    assert cold.y.shape == (len(x0), 3) and cold.contact_force_N.shape == (len(x0),)
     for s in (warm, chord):
-        assert abs(s.contact_force_N - cold.contact_force_N) < 1e-4
+        assert np.abs(s.contact_force_N - cold.contact_force_N).max() < 1e-4
         assert np.abs(s.U - cold.U).max() < 1e-6
         assert np.abs(s.y - cold.y).max() < 1e-6
     mesh = defect.mesh
     cw = mesh.contact_wire_nodes
     X = defect.X + warm.U
     z = np.interp(x0, mesh.X_design[cw, 0], X[cw, 2]) - m.catenary.contact_wire_height_m
-    assert abs(warm.y[2] - warm.contact_force_N / kc - z) < 1e-7
-    assert abs(F0 - k1 * (warm.y[0] - warm.frame_rest_m) - warm.contact_force_N) < 1e-6
+    assert np.abs(warm.y[:, 2] - warm.contact_force_N / kc - z).max() < 1e-7
+    assert np.abs(F0 - k1 * (warm.y[:, 0] - warm.frame_rest_m) - warm.contact_force_N).max() < 1e-6
     if rest == "static_contact":
-        assert warm.contact_force_N == F0
+        assert np.all(warm.contact_force_N == F0)
     b = assemble(mesh, defect.X, defect.cable_l0, defect.dropper_l0, defect.cable_force, U=warm.U,
                  extra_load=contact_wire_point_load(mesh, x0, warm.contact_force_N))
     assert np.abs(b.residual.ravel()[mesh.free_dofs]).max() < 1e-3

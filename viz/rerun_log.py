@@ -6,6 +6,9 @@ Entity tree of instance k (prefix "instance_k/" when several instances are logge
   force/raw, force/filtered_20Hz                                   Scalars (N)
   pantograph/head_height_mm                                        Scalars (mm above H)
   uplift/support_<s>                                               Scalars (mm)
+A train's pantograph q (1: the leading one) has its own head, contact point and traces, one
+level down: ocl/pantograph_<q>/head, ocl/pantograph_<q>/contact_point, force/pantograph_<q>/raw,
+force/pantograph_<q>/filtered_20Hz, pantograph/pantograph_<q>/head_height_mm.
 Motion is shown exaggerated: every node is drawn at its TCUD position plus `exaggeration`
 times its displacement, so millimetres on a 55 m span become visible. Everything is sent with
 `send_columns`: one call per entity, not one per sample.
@@ -81,27 +84,33 @@ def log_instance(rec, res, b, shape, prefix="", exaggeration=20.0):
                                        radii=[0.01] * (ns * m)).partition([m] * ns)
         rec.send_columns(f"{prefix}ocl/{name}", indexes=[ts], columns=cols)
 
-    # pantograph head and contact point at each snapshot (exaggerated like the wire)
     t = run.t_s
     k = np.clip(np.searchsorted(t, res.positions_t_s), 0, t.size - 1)
-    xp, head = run.x_m[k], run.head_m[k]
     xs = mesh.X_design[cw, 0]
-    z_shape = np.interp(xp, xs, X[cw, 2])
-    y_wire = np.interp(xp, xs, X[cw, 1])
-    z_wire = np.array([np.interp(x, xs, Pi[cw, 2]) for x, Pi in zip(xp, P)])
-    z_head = H + head
-    for name, z, color, r in (("pantograph_head", z_head, (20, 20, 20), 0.08),
-                              ("contact_point", z_wire, (250, 200, 0), 0.05)):
-        pts = np.stack([xp, y_wire, z_shape + exaggeration * (z - z_shape)], axis=1)
-        cols = rr.Points3D.columns(positions=pts, colors=[color] * ns, radii=[r] * ns)
-        rec.send_columns(f"{prefix}ocl/{name}", indexes=[ts], columns=cols)
-
-    # time series on the same timeline, at the sample rate
     tt = rr.TimeColumn("time", duration=t)
-    ok = np.isfinite(run.contact_force_N)
-    f = run.contact_force_N
-    series = {"force/raw": f, "force/filtered_20Hz": np.where(ok, lowpass(np.where(ok, f, 0.0), res.rate_hz), np.nan),
-              "pantograph/head_height_mm": 1e3 * run.head_m}
+    series = {}
+    train = run.pantographs
+    for q, panto in enumerate(train):
+        # each pantograph's head and contact point at each snapshot (exaggerated like the wire)
+        xp, head = panto.x_m[k], panto.head_m[k]
+        z_shape = np.interp(xp, xs, X[cw, 2])
+        y_wire = np.interp(xp, xs, X[cw, 1])
+        z_wire = np.array([np.interp(x, xs, Pi[cw, 2]) for x, Pi in zip(xp, P)])
+        z_head = H + head
+        one = len(train) == 1
+        for name, z, color, r in (("pantograph_head" if one else f"pantograph_{q + 1}/head", z_head, (20, 20, 20), 0.08),
+                                  ("contact_point" if one else f"pantograph_{q + 1}/contact_point", z_wire,
+                                   (250, 200, 0), 0.05)):
+            pts = np.stack([xp, y_wire, z_shape + exaggeration * (z - z_shape)], axis=1)
+            cols = rr.Points3D.columns(positions=pts, colors=[color] * ns, radii=[r] * ns)
+            rec.send_columns(f"{prefix}ocl/{name}", indexes=[ts], columns=cols)
+        # its time series on the same timeline, at the sample rate
+        f = panto.contact_force_N
+        ok = np.isfinite(f)
+        sub = "" if one else f"pantograph_{q + 1}/"
+        series.update({f"force/{sub}raw": f,
+                       f"force/{sub}filtered_20Hz": np.where(ok, lowpass(np.where(ok, f, 0.0), res.rate_hz), np.nan),
+                       f"pantograph/{sub}head_height_mm": 1e3 * panto.head_m})
     for s, sx in enumerate(res.support_x_m):
         series[f"uplift/support_{s:02d}_x{sx:.0f}m"] = 1e3 * run.uplift_support_m[:, s]
     for path, y in series.items():
@@ -143,22 +152,26 @@ def log_run(res, instances, path, shapes=None, exaggeration=20.0) -> dict:
 
 
 def log_trace_npz(npz_path, rrd_path) -> dict:
-    """A recording of the force traces of any run .npz (t_s, x_m, contact_force_N)."""
+    """A recording of the force traces of any run .npz (t_s, x_m, contact_force_N; a train's
+    run file: every pantograph's, under pantograph_<q>/)."""
     rr = _rr()
     from oclwarp.analysis import lowpass
 
     z = np.load(npz_path)
     t = z["t_s"]
-    F = np.atleast_2d(z["contact_force_N"])
+    n_panto = int(np.size(z["pantograph_distance_m"])) if "pantograph_distance_m" in z else 1
+    F = z["contact_force_N"].reshape(-1, n_panto, t.size)  # (instances, pantographs, samples)
+    X = z["x_m"].reshape(F.shape)
     rate = 1.0 / float(np.median(np.diff(t)))
     tt = rr.TimeColumn("time", duration=t)
     with _recording(rrd_path) as rec:
-        for b, f in enumerate(F):
-            p = f"instance_{b}/" if len(F) > 1 else ""
-            series = {"force/raw": f, "force/filtered_20Hz": lowpass(f, rate),
-                      "pantograph/position_m": np.atleast_2d(z["x_m"])[b]}
-            for name, y in series.items():
-                rec.send_columns(f"{p}{name}", indexes=[tt], columns=rr.Scalars.columns(scalars=y))
+        for b in range(F.shape[0]):
+            for q in range(n_panto):
+                p = (f"instance_{b}/" if len(F) > 1 else "") + (f"pantograph_{q + 1}/" if n_panto > 1 else "")
+                series = {"force/raw": F[b, q], "force/filtered_20Hz": lowpass(F[b, q], rate),
+                          "pantograph/position_m": X[b, q]}
+                for name, y in series.items():
+                    rec.send_columns(f"{p}{name}", indexes=[tt], columns=rr.Scalars.columns(scalars=y))
     return {"path": str(rrd_path), "bytes": Path(rrd_path).stat().st_size}
 
 

@@ -38,10 +38,12 @@ def filtered_at_stats_rate(t, x, force, rate_hz, cutoff_hz: float = CUTOFF_HZ):
 STAT_KEYS = ("mean_N", "std_N", "max_N", "min_N", "stat_max_N", "stat_min_N", "contact_loss_pct", "max_uplift_mm")
 
 
-def contact_stats(t, x, force, rate_hz, section, uplift_support=None, support_x=None) -> dict:
+def contact_stats(t, x, force, rate_hz, section, uplift_support=None, support_x=None, uplift_window_m=None) -> dict:
     """Statistics of one run: mean, std, max, min, mean +- 3 sigma (N), contact loss (% of raw
     samples in the section with no contact), maximum uplift of the registration points inside the
-    section over the whole run (mm)."""
+    section over the whole run (mm). uplift_window_m: count a registration point's uplift only
+    while this pantograph (at x) is within that distance of it (a train's several pantographs
+    each get the uplift of their own passage)."""
     x0, x1 = section
     ts, xs, fs = filtered_at_stats_rate(t, x, force, rate_hz)
     sel = (xs >= x0) & (xs <= x1)
@@ -55,5 +57,8 @@ def contact_stats(t, x, force, rate_hz, section, uplift_support=None, support_x=
            "contact_loss_pct": float(100.0 * np.mean(raw <= 0.0))}
     if uplift_support is not None:
         inside = (support_x >= x0) & (support_x <= x1)
-        out["max_uplift_mm"] = float(1e3 * np.max(uplift_support[:, inside])) if inside.any() else float("nan")
+        up = uplift_support[:, inside]
+        if uplift_window_m is not None:
+            up = np.where(np.abs(x[:, None] - support_x[None, inside]) <= uplift_window_m, up, -np.inf)
+        out["max_uplift_mm"] = float(1e3 * np.max(up)) if inside.any() else float("nan")
     return out

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..model import Catenary, ModelError
+from ..results import passage_window_m
 from .detector import Detection, locate_defect
 from .psd import Peak, Spectrum, find_peaks, welch_psd
 from .stats import contact_stats
@@ -42,6 +43,8 @@ class Trace:
     geometry: LineGeometry | None = None
     uplift_support_m: np.ndarray | None = None  # (samples, supports) registration-point uplift
     support_x_m: np.ndarray | None = None
+    distance_m: float = 0.0  # behind the train's leading pantograph
+    uplift_window_m: float | None = None  # a train's pantograph: its own passages' uplift only
 
 
 def _read_npz(path: str) -> dict:
@@ -68,15 +71,29 @@ def _numeric(path, name, a, ndim=None) -> np.ndarray:
     return a
 
 
-def load_trace(path: str, row: int = 0) -> Trace:
+def pantograph_count(path: str) -> int:
+    """Pantographs whose traces a file holds (a run file of a train; 1 for any other trace)."""
+    z = _read_npz(path)
+    return int(np.size(z["pantograph_distance_m"])) if "pantograph_distance_m" in z else 1
+
+
+def load_trace(path: str, row: int = 0, pantograph: int = 0) -> Trace:
     """t_s, x_m, contact_force_N (and, where present, speed, section, the line's geometry and the
-    registration uplift) of an .npz; a batch file gives its row `row`. Missing, non-numeric,
-    misshapen or non-finite arrays are errors that name them."""
+    registration uplift) of an .npz; a batch file gives its row `row`, a train's file its
+    pantograph `pantograph` (0: the leading one). Missing, non-numeric, misshapen or non-finite
+    arrays are errors that name them."""
     z = _read_npz(path)
     missing = [k for k in ("t_s", "x_m", "contact_force_N") if k not in z]
     if missing:
         raise ModelError(f"{path}: missing array(s) {', '.join(missing)} (needs t_s, x_m, contact_force_N)")
-    pick = lambda a: a[row] if a.ndim == 2 else a  # noqa: E731
+    P = int(np.size(z["pantograph_distance_m"])) if "pantograph_distance_m" in z else 1
+    if not 0 <= pantograph < P:
+        raise ModelError(f"{path}: pantograph {pantograph + 1} is out of range: the file holds 1 .. {P}")
+    batch_ndim = 3 if P > 1 else 2  # a batch file's per-pantograph arrays: (B[, P], samples)
+
+    def pick(a):
+        a = a[row] if a.ndim == batch_ndim else a
+        return a[pantograph] if P > 1 and a.ndim == 2 else a
     t = _numeric(path, "t_s", z["t_s"], 1)
     x, f = (_numeric(path, k, pick(z[k]), 1) for k in ("x_m", "contact_force_N"))
     if not (t.shape == x.shape == f.shape) or t.size < 50:
@@ -107,6 +124,10 @@ def load_trace(path: str, row: int = 0) -> Trace:
     if "uplift_support_m" in z and "support_x_m" in z:
         u = z["uplift_support_m"]
         trace.uplift_support_m, trace.support_x_m = (u[row] if u.ndim == 3 else u), z["support_x_m"]
+    if P > 1:
+        distances = _numeric(path, "pantograph_distance_m", z["pantograph_distance_m"], 1)
+        trace.distance_m = float(distances[pantograph])
+        trace.uplift_window_m = passage_window_m(distances, trace.geometry.span_m if trace.geometry else np.inf)
     return trace
 
 
@@ -123,7 +144,7 @@ class TraceAnalysis:
     def report(self) -> dict:
         """The `oclwarp analyse --json` payload."""
         d = self.detection
-        return {"stats": self.stats, "section_m": list(self.section_m), "speed_kmh": self.trace.speed_m_s * 3.6,
+        return {"distance_m": self.trace.distance_m, "stats": self.stats, "section_m": list(self.section_m), "speed_kmh": self.trace.speed_m_s * 3.6,
                 "span_m": self.geometry.span_m, "dropper_interval_m": self.geometry.dropper_interval_m,
                 "psd": {"peaks": [{"frequency_hz": p.frequency_hz, "wavelength_m": p.wavelength_m, "power": p.power,
                                    "marks": p.near} for p in self.peaks]},
@@ -144,7 +165,8 @@ def analyse_trace(trace: Trace, reference: Trace | None = None, geometry: Catena
     if inside.sum() < 50:
         raise ModelError(f"the analysis section {section[0]:g} .. {section[1]:g} m holds {int(inside.sum())} samples "
                          f"of the trace ({x.min():g} .. {x.max():g} m); allowed: a section with >= 50")
-    stats = contact_stats(trace.t_s, x, f, rate, section, trace.uplift_support_m, trace.support_x_m)
+    stats = contact_stats(trace.t_s, x, f, rate, section, trace.uplift_support_m, trace.support_x_m,
+                          trace.uplift_window_m)
     spec = welch_psd(f[inside], rate, trace.speed_m_s)
     peaks: list[Peak] = find_peaks(spec, geo.span_m, geo.dropper_interval_m)
     ref = None if reference is None else (reference.x_m, reference.force_N)

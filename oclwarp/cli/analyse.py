@@ -1,28 +1,40 @@
 """`oclwarp analyse run.npz`: statistics, PSD peaks and the defect detector of a recorded trace."""
 from __future__ import annotations
 
-from .common import add_output_options, emit, writable
+from .common import add_output_options, emit, pantograph_label, writable
 
 
 def run(args):
-    from ..analysis.trace import analyse_trace, load_trace
+    """Every pantograph of the file (a train's run file holds several): the leading one's report
+    at the top, as for a single pantograph, and each one's in `pantographs`, leading first; a
+    reference file's pantograph q is the reference of pantograph q."""
+    from ..analysis.trace import analyse_trace, load_trace, pantograph_count
     from ..model import load_model
 
     writable(args.png, "--png", folder=True)
-    trace = load_trace(args.run)
-    reference = load_trace(args.reference) if args.reference else None
-    result = analyse_trace(trace, reference, geometry=None if trace.geometry else load_model(args.model).catenary)
+    n = pantograph_count(args.run)
+    n_ref = pantograph_count(args.reference) if args.reference else 0
+    results, lines = [], []
+    for q in range(n):
+        trace = load_trace(args.run, pantograph=q)
+        reference = load_trace(args.reference, pantograph=min(q, n_ref - 1)) if args.reference else None
+        results.append(analyse_trace(trace, reference,
+                                     geometry=None if trace.geometry else load_model(args.model).catenary))
     if args.png:
         from ..viz.plots import analysis_pngs  # matplotlib only when pictures are asked for
 
-        analysis_pngs(args.png, result)
-    rep = result.report()
-    d, s = rep["detector"], rep["stats"]
-    text = (f"mean {s['mean_N']:.1f} N, std {s['std_N']:.1f} N, max {s['max_N']:.1f} N, min {s['min_N']:.1f} N; "
-            f"PSD peaks at " + ", ".join(f"{p['wavelength_m']:.2f} m" for p in rep["psd"]["peaks"]) +
-            (f"; defect flagged at {d['location_m']:.1f} m (score {d['score']:.1f})" if d["flagged"]
-             else f"; no defect flagged (score {d['score']:.1f})"))
-    emit(args, rep, text)
+        for q, result in enumerate(results):
+            analysis_pngs(args.png if n == 1 else f"{args.png}/pantograph{q + 1}", result)
+    reports = [r.report() for r in results]
+    for q, rep in enumerate(reports):
+        d, s = rep["detector"], rep["stats"]
+        lines.append(("" if n == 1 else f"{pantograph_label(q, rep['distance_m'])}: ") +
+                     f"mean {s['mean_N']:.1f} N, std {s['std_N']:.1f} N, max {s['max_N']:.1f} N, "
+                     f"min {s['min_N']:.1f} N; PSD peaks at " +
+                     ", ".join(f"{p['wavelength_m']:.2f} m" for p in rep["psd"]["peaks"]) +
+                     (f"; defect flagged at {d['location_m']:.1f} m (score {d['score']:.1f})" if d["flagged"]
+                      else f"; no defect flagged (score {d['score']:.1f})"))
+    emit(args, dict(reports[0], pantographs=reports), "\n".join(lines))
 
 
 def register(sub) -> None:

@@ -23,6 +23,19 @@ def add_model_options(p: argparse.ArgumentParser, defects: bool = True) -> None:
         p.add_argument("--seed", type=int, default=0, help="seed of a random --irregularity")
 
 
+def add_train_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--pantographs", type=int, default=None, metavar="N",
+                   help="pantographs on the train, 1 .. 4, alike (default: the model's, 1 unless its file lists "
+                        "[[trailing_pantographs]])")
+    p.add_argument("--spacing", type=float, default=200.0, metavar="M",
+                   help="distance between neighbouring pantographs, m (with --pantographs; default 200)")
+
+
+def pantograph_label(q: int, distance_m: float) -> str:
+    """How the text output names pantograph q (0-based) of a train."""
+    return f"pantograph {q + 1} ({'leading' if q == 0 else f'{distance_m:g} m behind'})"
+
+
 def add_output_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print only JSON on stdout")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress to stderr")
@@ -31,6 +44,8 @@ def add_output_options(p: argparse.ArgumentParser) -> None:
 def model_and_defects(args):
     """The model and the line's defects: the --defect ones, added to an --irregularity's."""
     model = load_model(args.model, args.spans)
+    if getattr(args, "pantographs", None) is not None:
+        model = model.with_train(args.pantographs, args.spacing)
     defects = [Defect.parse(d) for d in getattr(args, "defect", [])]
     Defect.check_all(defects, model.catenary)
     if getattr(args, "irregularity", None) and hasattr(args, "defect"):

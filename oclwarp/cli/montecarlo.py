@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..model import ModelError
-from .common import add_model_options, add_output_options, emit, engine_device, model_and_defects, writable
+from .common import add_model_options, add_output_options, add_train_options, emit, engine_device, model_and_defects, writable
 
 
 def _samples(text):
@@ -83,6 +83,7 @@ def run(args):
 def register(sub) -> None:
     p = sub.add_parser("montecarlo", help="batched defect Monte Carlo to a Parquet table (resumable)")
     add_model_options(p, defects=False)
+    add_train_options(p)
     add_output_options(p)
     p.add_argument("--speed", type=float, default=320.0, help="train speed, km/h")
     p.add_argument("--samples", type=int, default=1000, help="lines with defects drawn at random")

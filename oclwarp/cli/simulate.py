@@ -4,7 +4,8 @@ from __future__ import annotations
 import logging
 
 from ..model import ModelError
-from .common import add_model_options, add_output_options, emit, engine_device, model_and_defects, writable
+from .common import (add_model_options, add_output_options, add_train_options, emit, engine_device, model_and_defects,
+                     pantograph_label, writable)
 
 log = logging.getLogger("oclwarp")
 
@@ -44,13 +45,21 @@ def run(args):
     if run_.stats is None:
         text = f"run diverged at t = {run_.diverged_at_s} s"
     else:
-        s = run_.stats
-        text = (f"{model.name} at {args.speed:g} km/h, set force {run_.set_force_N:.1f} N, section "
-                f"{res.section_m[0]:g}-{res.section_m[1]:g} m: mean {s['mean_N']:.1f} N "
-                f"({100 * (s['mean_N'] / run_.set_force_N - 1):+.1f} % of set), std {s['std_N']:.1f} N, "
-                f"max {s['max_N']:.1f} N, min {s['min_N']:.1f} N, contact loss {s['contact_loss_pct']:.2f} %, "
-                f"max uplift {s['max_uplift_mm']:.1f} mm ({res.steps} steps of {res.dt_s:.3e} s on "
-                f"{res.device}, {res.wall_s:.1f} s)")
+        def stats_text(p):
+            s = p.stats
+            return (f"mean {s['mean_N']:.1f} N ({100 * (s['mean_N'] / p.set_force_N - 1):+.1f} % of set), "
+                    f"std {s['std_N']:.1f} N, max {s['max_N']:.1f} N, min {s['min_N']:.1f} N, contact loss "
+                    f"{s['contact_loss_pct']:.2f} %, max uplift {s['max_uplift_mm']:.1f} mm")
+
+        cost = f"{res.steps} steps of {res.dt_s:.3e} s on {res.device}, {res.wall_s:.1f} s"
+        where = f"section {res.section_m[0]:g}-{res.section_m[1]:g} m"
+        if not run_.trailing:
+            text = (f"{model.name} at {args.speed:g} km/h, set force {run_.set_force_N:.1f} N, {where}: "
+                    f"{stats_text(run_.pantographs[0])} ({cost})")
+        else:
+            text = f"{model.name} at {args.speed:g} km/h, {where} ({cost}):" + "".join(
+                f"\n  {pantograph_label(q, p.distance_m)}, set force {p.set_force_N:.1f} N: "
+                f"{stats_text(p)}" for q, p in enumerate(run_.pantographs))
     emit(args, run_report(res, run_), text)
     if run_.diverged_at_s is not None:
         raise ModelError(f"the run diverged at t = {run_.diverged_at_s:.4f} s; try a smaller --dt")
@@ -59,10 +68,11 @@ def run(args):
 def register(sub) -> None:
     p = sub.add_parser("simulate", help="pantograph-OCL dynamic interaction at constant speed")
     add_model_options(p)
+    add_train_options(p)
     add_output_options(p)
     p.add_argument("--speed", type=float, required=True, help="train speed, km/h")
     p.add_argument("--set-force", type=float, default=None, metavar="N",
-                   help="the pantograph's set force, the constant force on its lower frame, N (default: "
+                   help="the (leading) pantograph's set force, the constant force on its lower frame, N (default: "
                         "0.00097 v^2 + 70 with v in km/h, EN 50367's target mean)")
     p.add_argument("--device", default=None, help="cpu | cuda | cuda:N (default: CUDA where present)")
     p.add_argument("--precision", type=int, default=64, choices=(32, 64), help="float width of the engine")

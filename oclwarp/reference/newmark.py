@@ -1,13 +1,13 @@
 """Newmark average-acceleration integration of pantograph and OCL, float64, SciPy sparse LU.
 
 Per step, Newton iterations on the coupled residual of the free wire coordinates and the three
-pantograph coordinates:
-  M a + alpha M v + beta K_t v - F(u) - N^T Fc = 0          (wire)
-  m_p a_p + C_p v_p + K_p y - (F0 + k1 y1_rest) e_1 + Fc e_3 = 0   (pantograph)
+coordinates of each pantograph q of the train:
+  M a + alpha M v + beta K_t v - F(u) - sum_q N_q^T Fc_q = 0          (wire)
+  m_p a_p + C_p v_p + K_p y_q - (F0_q + k1 y1_rest,q) e_1 + Fc_q e_3 = 0   (pantograph q)
 with a = 4/dt^2 (u - u_n) - 4/dt v_n - a_n, v = 2/dt (u - u_n) - v_n, F the nodal forces of
 equilibrium.assemble (unilateral droppers), K_t = -dF/du its analytic tangent and
-Fc = kc max(0, y3 - w) the penalty contact on the contact wire under the head (linear shape
-functions N). The damping tangent's own dependence on u is left out of the Jacobian (it only
+Fc_q = kc max(0, y3_q - w) the penalty contact on the contact wire under head q (linear shape
+functions N_q). The damping tangent's own dependence on u is left out of the Jacobian (it only
 slows Newton a little). Shares the model, mesh, element laws and static start with the engine;
 shares none of its kernels.
 """
@@ -24,7 +24,7 @@ import scipy.sparse.linalg as spla
 from .. import analysis
 from ..equilibrium import assemble, node_masses
 from ..model import Model, ModelError
-from ..results import Run, Scenario, run_plan
+from ..results import PantographTrace, Run, Scenario, passage_window_m, run_plan
 from ..statics import static_contact
 from ..tcud import solve_shape
 
@@ -54,30 +54,38 @@ def _contact(mesh, xs, x, U, y3, zeta):
 def simulate_reference(model: Model, scenario: Scenario, *, dt_s: float = 2.5e-4, rate_hz: float = 1000.0,
                        section_m=None, lead_spans: float = 3.0, duration_s: float | None = None,
                        tol_N: float = 1e-5, max_iter: int = 40, shape=None) -> ReferenceRun:
-    """One run of the implicit reference; samples at rate_hz are point values at step ends."""
+    """One run of the implicit reference (every pantograph of the model's train); samples at
+    rate_hz are point values at step ends."""
     t_wall = time.perf_counter()
     scenario.check(model)
     c = model.catenary
     shape = solve_shape(model, scenario.defects) if shape is None else shape
     mesh = shape.mesh
-    p = scenario.pantograph or model.pantograph
-    F0 = p.set_force_N(scenario.speed_m_s) if scenario.set_force_N is None else scenario.set_force_N
-    section, x0, duration = run_plan(c, scenario.speed_m_s, section_m, lead_spans, duration_s)
+    v_train = scenario.speed_m_s
+    distances = np.array([d for d, _ in model.train])
+    train = [scenario.pantograph or model.pantograph] + [p for _, p in model.train[1:]]
+    P = len(train)
+    F0 = np.array([p.set_force_N(v_train) if (scenario.set_force_N is None or q > 0) else scenario.set_force_N
+                   for q, p in enumerate(train)])
+    section, x0, duration = run_plan(c, v_train, section_m, lead_spans, duration_s, model.train_length_m)
     per_sample = max(1, round(1.0 / (rate_hz * dt_s)))
     dt = 1.0 / (rate_hz * per_sample)
     n_samples = int(np.ceil(duration * rate_hz))
-    start = static_contact(shape, x0, F0, p)
-    U, y = start.U, start.y
+    x_start = x0 - distances
+    start = static_contact(shape, x_start, F0, tuple(train))
+    U = start.U
+    y = start.y.ravel().copy()  # 3 per pantograph
     dofs = mesh.free_dofs
     nd = dofs.size
     m_node = node_masses(mesh, shape.cable_l0, shape.dropper_l0)
     M = np.repeat(m_node, 3)[dofs]
-    m_p = np.array([p.lower_frame_mass_kg, p.upper_frame_mass_kg, p.head_mass_kg])
-    k1, k2, k3 = p.lower_frame_stiffness_N_per_m, p.upper_frame_stiffness_N_per_m, p.head_stiffness_N_per_m
-    c1, c2, c3 = p.lower_frame_damping_N_s_per_m, p.upper_frame_damping_N_s_per_m, p.head_damping_N_s_per_m
-    K_p = np.array([[k1 + k2, -k2, 0.0], [-k2, k2 + k3, -k3], [0.0, -k3, k3]])
-    C_p = np.array([[c1 + c2, -c2, 0.0], [-c2, c2 + c3, -c3], [0.0, -c3, c3]])
-    kc = p.contact_stiffness_N_per_m
+    m_p = np.concatenate([[p.lower_frame_mass_kg, p.upper_frame_mass_kg, p.head_mass_kg] for p in train])
+    K_p = sp.block_diag([_chain(p.lower_frame_stiffness_N_per_m, p.upper_frame_stiffness_N_per_m,
+                                p.head_stiffness_N_per_m) for p in train]).toarray()
+    C_p = sp.block_diag([_chain(p.lower_frame_damping_N_s_per_m, p.upper_frame_damping_N_s_per_m,
+                                p.head_damping_N_s_per_m) for p in train]).toarray()
+    lift = np.zeros(3 * P)  # the set force and k1's rest on each lower frame
+    lift[0::3] = F0 + np.array([p.lower_frame_stiffness_N_per_m for p in train]) * start.frame_rest_m
     alpha, beta = c.rayleigh_alpha_per_s, c.rayleigh_beta_s
     H = c.contact_wire_height_m
     xs = mesh.X_design[mesh.contact_wire_nodes, 0]
@@ -85,14 +93,15 @@ def simulate_reference(model: Model, scenario: Scenario, *, dt_s: float = 2.5e-4
     pos = {int(d) // 3: i for i, d in enumerate(dofs) if d % 3 == 2}  # node -> row of its z
     u = U.ravel()[dofs].copy()
     v, a = np.zeros(nd), np.zeros(nd)
-    vp, ap = np.zeros(3), np.zeros(3)
+    vp, ap = np.zeros(3 * P), np.zeros(3 * P)
     f = shape.cable_force
-    out = {k: np.empty(n_samples) for k in ("force", "x", "head", "frame")}
+    out = {k: np.empty((P, n_samples)) for k in ("force", "x", "head", "frame")}
     uplift = np.empty((n_samples, mesh.support_node.size))
     iters = 0
     Ufull = U.copy()
+
     def residual(u, y, xp, Kd, un, vn, an, yn, vpn, apn, f, jacobian):
-        """Coupled residual (and its Jacobian) at the trial state u, y."""
+        """Coupled residual (and its Jacobian) at the trial state u, y; xp: the heads' positions."""
         a = 4 / dt**2 * (u - un) - 4 / dt * vn - an
         v = 2 / dt * (u - un) - vn
         ap = 4 / dt**2 * (y - yn) - 4 / dt * vpn - apn
@@ -101,29 +110,32 @@ def simulate_reference(model: Model, scenario: Scenario, *, dt_s: float = 2.5e-4
         b = assemble(mesh, shape.X, shape.cable_l0, shape.dropper_l0, f, U=Ufull)
         Kt = -b.K_G[dofs][:, dofs]
         r_w = M * a + alpha * M * v + beta * (Kd @ v) - b.residual.ravel()[dofs]
-        r_p = m_p * ap + C_p @ vp + K_p @ y - np.array([F0 + k1 * start.frame_rest_m, 0.0, 0.0])
-        con = _contact(mesh, xs, xp, Ufull, y[2], zeta)
+        r_p = m_p * ap + C_p @ vp + K_p @ y - lift
         rows, cols, vals = [], [], []
-        fc = 0.0
-        if con is not None and con[2] < 0.0:
+        fc = np.zeros(P)
+        for q in range(P):
+            con = _contact(mesh, xs, xp[q], Ufull, y[3 * q + 2], zeta)
+            if con is None or con[2] >= 0.0:
+                continue
+            kc, h = train[q].contact_stiffness_N_per_m, nd + 3 * q + 2  # h: the row of head q
             (ia, ib), (na, nb), gap = con
-            fc = -kc * gap
-            r_p[2] += fc
+            fc[q] = -kc * gap
+            r_p[3 * q + 2] += fc[q]
             # contact-wire nodes that move (an anchor at the end of the wire does not)
             moving = [(pos[i], n_) for i, n_ in ((ia, na), (ib, nb)) if i in pos]
             for r_, n_ in moving:
-                r_w[r_] -= n_ * fc
+                r_w[r_] -= n_ * fc[q]
             # d fc / d u_z(a, b) = -kc N, d fc / d y3 = kc
             for r_, n_ in moving:
                 for c_, m_ in moving:
                     rows.append(r_)
                     cols.append(c_)
                     vals.append(kc * n_ * m_)
-                rows += [r_, nd + 2]
-                cols += [nd + 2, r_]
+                rows += [r_, h]
+                cols += [h, r_]
                 vals += [-kc * n_, -kc * n_]
-            rows.append(nd + 2)
-            cols.append(nd + 2)
+            rows.append(h)
+            cols.append(h)
             vals.append(kc)
         R = np.concatenate([r_w, r_p])
         J = None
@@ -139,7 +151,7 @@ def simulate_reference(model: Model, scenario: Scenario, *, dt_s: float = 2.5e-4
     Kt_start = -b0.K_G[dofs][:, dofs]
     for step in range(n_samples * per_sample):
         t1 = (step + 1) * dt
-        xp = x0 + scenario.speed_m_s * t1
+        xp = x_start + v_train * t1
         prev = (u.copy(), v.copy(), a.copy(), y.copy(), vp.copy(), ap.copy())
         # the damping matrix is the tangent at the step's start: a dropper going slack inside
         # the step would otherwise switch its damping force off discontinuously
@@ -168,11 +180,23 @@ def simulate_reference(model: Model, scenario: Scenario, *, dt_s: float = 2.5e-4
         a, v, ap, vp = kin
         if (step + 1) % per_sample == 0:
             k = (step + 1) // per_sample - 1
-            out["force"][k], out["x"][k], out["head"][k], out["frame"][k] = fc, xp, y[2], y[0] - start.frame_rest_m
+            out["force"][:, k], out["x"][:, k] = fc, xp
+            out["head"][:, k], out["frame"][:, k] = y[2::3], y[0::3] - start.frame_rest_m
             uplift[k] = Ufull[mesh.support_node, 2]
     t = (np.arange(n_samples) + 1) / rate_hz
-    stats = analysis.contact_stats(t, out["x"], out["force"], rate_hz, section, uplift, mesh.support_x)
+    window = passage_window_m(distances, c.span_length_m)
+    traces = [PantographTrace(float(distances[q]), float(F0[q]), out["x"][q], out["force"][q], out["head"][q],
+                              out["frame"][q], analysis.contact_stats(t, out["x"][q], out["force"][q], rate_hz, section,
+                                                                      uplift, mesh.support_x, window))
+              for q in range(P)]
     log.info("reference: %d steps, %d Newton iterations, %.1f s", n_samples * per_sample, iters,
              time.perf_counter() - t_wall)
-    return ReferenceRun(scenario, float(F0), t, out["x"], out["force"], out["head"], out["frame"], uplift, None,
-                        stats, wall_s=time.perf_counter() - t_wall, newton_iterations=iters, dt_s=dt)
+    lead = traces[0]
+    return ReferenceRun(scenario, lead.set_force_N, t, lead.x_m, lead.contact_force_N, lead.head_m, lead.frame_m, uplift,
+                        None, lead.stats, tuple(traces[1:]), wall_s=time.perf_counter() - t_wall,
+                        newton_iterations=iters, dt_s=dt)
+
+
+def _chain(k1, k2, k3) -> np.ndarray:
+    """The three-mass chain's matrix of springs (or dampers) k1 (to the car body), k2, k3."""
+    return np.array([[k1 + k2, -k2, 0.0], [-k2, k2 + k3, -k3], [0.0, -k3, k3]])
