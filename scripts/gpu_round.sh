@@ -1,15 +1,17 @@
 #!/bin/sh
 # Every GPU measurement of this round in one call (GPU time is scarce; each part has its own
 # time limit and writes under $OUT as it goes, so a part cut short keeps what it did):
-#   sh scripts/gpu_round.sh OUT_DIR [BASE_CHECKOUT] [PART ...]   (parts: tests bench train prep study identify;
+#   sh scripts/gpu_round.sh OUT_DIR [BASE_CHECKOUT] [PART ...]   (parts: tests bench train prep study identify
+#   irregularity evaluate;
 #   default all; a call is limited to 600 s, so a round is usually split over two calls)
 # 1. the CUDA tests of the kernels (the layouts against the three-launch step, CPU-free ones);
 # 2. bench_gpu.py: throughput against batch size, every layout, old kernel side by side (BASE);
 # 3. bench_host_prep.py on all cores; 4. a 1000-sample study end to end (0.5 m elements);
 # 5. identify: one 110 m section of en50318 on the default mesh; train: bench_train.py (one
-# pantograph against the checkout in $HEAD, the cost of a second one).
+# pantograph against the checkout in $HEAD, the cost of a second one); irregularity: the
+# irregularity study (default mesh); evaluate: identify's reported set on seed18.
 OUT=${1:?OUT_DIR}; BASE=${2:-}; shift; shift
-PARTS=${*:-tests bench train prep study identify}
+PARTS=${*:-tests bench train prep study identify irregularity evaluate}
 mkdir -p "$OUT"
 T() { lim=$1; shift; timeout "$lim" "$@"; echo "rc=$? $*" >> "$OUT/parts.log"; }
 has() { case " $PARTS " in *" $1 "*) return 0;; esac; return 1; }
@@ -28,3 +30,7 @@ PY
 has study && T 120 python -m oclwarp montecarlo --model "$OUT/model05.toml" --samples 1000 --speed 320 --device cuda:0 \
     --batch 1000 --workers 15 --json --out "$OUT/mc.parquet" > "$OUT/mc.json" 2> "$OUT/mc.log"
 has identify && T 120 python scripts/time_identify.py --device cuda:0 --out "$OUT/identify_h100.json" > "$OUT/identify.log" 2>&1
+has irregularity && T 240 python scripts/irregularity_study.py --model en50318 --std-mm 0 2 4 6 8 10 --lines 8 \
+    --corr-m 110 --pantographs 1 2 --spacing 100 --device cuda:0 --workers 15 --out "$OUT" > "$OUT/irregularity.log" 2>&1
+has evaluate && T 330 python scripts/evaluate_identify.py --model seed18 --set reported --device cuda:0 --element-m 0.5 \
+    --healthy 6 --dz-per-dropper 2 --workers 15 --out "$OUT" > "$OUT/evaluate.log" 2>&1
