@@ -178,6 +178,11 @@ class Model:
     def with_spans(self, spans: int) -> "Model":
         return dataclasses.replace(self, catenary=dataclasses.replace(self.catenary, spans=int(spans)))
 
+    def with_element_length(self, max_element_length_m: float) -> "Model":
+        """The same line on another mesh (`Catenary.max_element_length_m`)."""
+        return dataclasses.replace(self, catenary=dataclasses.replace(self.catenary,
+                                                                      max_element_length_m=max_element_length_m))
+
     def with_train(self, pantographs: int, spacing_m: float) -> "Model":
         """`pantographs` alike at `spacing_m` from each other (the leading one's data for all)."""
         if isinstance(pantographs, bool) or not isinstance(pantographs, int) or not 1 <= pantographs <= MAX_PANTOGRAPHS:

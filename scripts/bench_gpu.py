@@ -79,7 +79,7 @@ def copy_bandwidth(device, nbytes=1 << 30):
 
 def model_at(element_m):
     m = load_model("en50318")
-    return dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, max_element_length_m=element_m))
+    return m.with_element_length(element_m)
 
 
 class Report:

@@ -10,7 +10,6 @@ CPU slot of `--ray-workers` on a CPU study). Reports both wall times, their rati
 the two tables are equal.
 """
 import argparse
-import dataclasses
 import json
 import sys
 import tempfile
@@ -39,7 +38,7 @@ def main():
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     m = load_model(a.model)
-    m = dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, max_element_length_m=a.element_m))
+    m = m.with_element_length(a.element_m)
     prec = a.precision or (64 if a.device == "cpu" else 32)
     sets = sample_defects(m, a.samples, 0, DzDistribution.parse("uniform:-10:5"))
     rep = dict(model=a.model, element_m=a.element_m, device=a.device, precision=prec, samples=a.samples,

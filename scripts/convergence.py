@@ -10,7 +10,6 @@ after the other in this process.
 float64.
 """
 import argparse
-import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -41,7 +40,7 @@ def main():
     rows = []
 
     def run(v, h, dt=None, axial_damping=False, label="", **extra):
-        m = dataclasses.replace(base, catenary=dataclasses.replace(base.catenary, max_element_length_m=h))
+        m = base.with_element_length(h)
         r = simulate(m, [Scenario(v / 3.6)], device=a.device, dt_s=dt, axial_damping=axial_damping, **{**kw, **extra})
         q = r.runs[0]
         row = {"speed_kmh": v, "element_m": h, "label": label, "axial_damping": axial_damping, "dt_s": r.dt_s,

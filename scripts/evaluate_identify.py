@@ -19,7 +19,6 @@ Writes DIR/identify_<model>_<set>.json (every case, then a summary by |dz| band 
 it goes, and prints the summary.
 """
 import argparse
-import dataclasses
 import json
 import os
 import sys
@@ -77,7 +76,7 @@ def main():
     a = ap.parse_args()
     model = load_model(a.model)
     if a.element_m:
-        model = dataclasses.replace(model, catenary=dataclasses.replace(model.catenary, max_element_length_m=a.element_m))
+        model = model.with_element_length(a.element_m)
     c = model.catenary
     sec, todo = cases(model, a.set, a.droppers, a.dz_mm, a.healthy, a.dz_per_dropper)
     mesh = build_mesh(c)

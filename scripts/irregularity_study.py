@@ -12,7 +12,6 @@ highest. Writes DIR/irregularity_<model>.json (every run), DIR/irregularity_<mod
 prints the table as markdown.
 """
 import argparse
-import dataclasses
 import json
 import os
 import sys
@@ -119,7 +118,7 @@ def main():
     a = ap.parse_args()
     model = load_model(a.model)
     if a.element_m:
-        model = dataclasses.replace(model, catenary=dataclasses.replace(model.catenary, max_element_length_m=a.element_m))
+        model = model.with_element_length(a.element_m)
     c = model.catenary
     mesh = build_mesh(c)
     t0 = time.perf_counter()

@@ -36,7 +36,7 @@ def main():
 
     m = load_model("en50318")
     if a.element_m:
-        m = dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, max_element_length_m=a.element_m))
+        m = m.with_element_length(a.element_m)
     v = 320 / 3.6
     true = Defect(6, 4, -0.005)
     run = simulate(m, [Scenario(v, (true,))], device=a.device, workers=a.workers).runs[0]

@@ -1,6 +1,5 @@
 """Monte Carlo on Ray (a local cluster of two CPU workers): the same table as one process, and
 a worker killed mid-study survived with the same table."""
-import dataclasses
 import glob
 import os
 import signal
@@ -29,7 +28,7 @@ def cluster():
 @pytest.fixture(scope="module")
 def small():
     m = load_model("en50318", 3)
-    return dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, max_element_length_m=1.0))
+    return m.with_element_length(1.0)
 
 
 def study(small, sets, out, **kw):

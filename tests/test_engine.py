@@ -95,7 +95,7 @@ def test_stats_are_plausible(run250):
 def test_slow_pantograph_lifts_wire_by_static_elasticity():
     """10 km/h from the first support to mid-span: dynamic uplift = static response within 5 %."""
     m = load_model("en50318", 2)
-    m = dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, max_element_length_m=1.0))
+    m = m.with_element_length(1.0)
     shape = solve_shape(m)  # 1 m elements: the quasi-static check needs no finer mesh
     r = simulate(m, [Scenario(10 / 3.6)], device=CPU, section_m=(0.0, 40.0), lead_spans=0.0,
                  duration_s=27.5 / (10 / 3.6), shapes={(): shape})
@@ -176,7 +176,7 @@ def test_sample_kernels_equal_three_launch_steps(cpu_blocks, device, pantographs
 
     m = load_model("en50318", 3).with_train(pantographs, 15.0)
     # 0.5 m elements: 800 threads own every element and node
-    m = dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, max_element_length_m=0.5))
+    m = m.with_element_length(0.5)
     shapes = {}
     sc = [Scenario(320 / 3.6, (Defect(2, 3, -0.005),)), Scenario(250 / 3.6)]
     steps = _short(m, sc, device, shapes=shapes, engine=EngineOptions(kernel="steps"))

@@ -1,6 +1,5 @@
 """Defect identification from a trace: its pieces against exact answers, and end to end on a
 short line (a trace the identifier is not told the defect of, with noise and a speed error)."""
-import dataclasses
 import json
 import math
 
@@ -76,7 +75,7 @@ FAST = ident.IdentifyOptions(speed_span=0.02, candidates_refined=2, max_defects=
 
 def short_line():
     m = load_model("en50318", SHORT["spans"])
-    return dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, max_element_length_m=SHORT["element_m"]))
+    return m.with_element_length(SHORT["element_m"])
 
 
 def synthetic(model, defect_sets, speed_error, seed=0):

@@ -13,7 +13,7 @@ from oclwarp.montecarlo import DzDistribution, run_study, sample_defects
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
     m = load_model("en50318", 3)
-    return dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, max_element_length_m=1.0))
+    return m.with_element_length(1.0)
 
 
 def test_sampler_is_deterministic(small):

@@ -1,5 +1,4 @@
 """The Warp engine against the independent implicit (Newmark) reference on a short model."""
-import dataclasses
 
 import numpy as np
 import pytest
@@ -28,7 +27,7 @@ def test_engine_agrees_with_implicit_reference_short_model():
     """3 spans of 1 m elements at 300 km/h: the engine's transverse stiffness damping and single
     Newton correction against the reference's full Rayleigh damping and converged Newmark steps."""
     m = load_model("en50318", 3)
-    m = dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, max_element_length_m=1.0))
+    m = m.with_element_length(1.0)
     worst, corr = _agreement(m, 300.0, 5e-4)
     assert worst < 0.02 and corr > 0.99
 

@@ -14,7 +14,7 @@ from oclwarp.simulate import Scenario, simulate
 
 def _coarse(name="en50318", spans=None, element_m=1.0):
     m = load_model(name, spans)
-    return dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, max_element_length_m=element_m))
+    return m.with_element_length(element_m)
 
 
 def _worst(a: dict, b: dict) -> float:
