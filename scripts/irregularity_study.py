@@ -158,7 +158,7 @@ def main():
     tmp.write_text(json.dumps(rep, indent=1))
     os.replace(tmp, path)
     figure(rows, out / f"irregularity_{a.model}.png",
-           f"{a.model}, {c.max_element_length_m:g} m elements, section {res.section_m[0]:g}-{res.section_m[1]:g} m: "
+           f"{a.model}, {c.max_element_length_m:g} m elements, section {res.section_m[0]:g}-{res.section_m[1]:g} m:\n"
            f"{a.lines} random lines per std (correlation {a.corr_m:g} m), two pantographs {a.spacing:g} m apart; "
            f"bands: lowest to highest line")
     print(markdown(rows))

@@ -100,6 +100,75 @@ def paper_section(ps) -> list:
     return md
 
 
+def train_section(meas) -> list:
+    """Two pantographs against the reference (scripts/reference_runs.py --pantographs 2)."""
+    rows = _load(meas / "reference_train.json")
+    md = ["## Two pantographs against the implicit reference", ""]
+    if not rows:
+        return md + ["(not measured: `scripts/reference_runs.py --pantographs 2`)", ""]
+    r0 = rows[0]
+    md += [f"`scripts/reference_runs.py --model {r0['model']} --spans 3 --element-m {r0['element_m']:g} --speeds "
+           f"{r0['speed_kmh']:g} --pantographs 2 --spacing {rows[1]['distance_m']:g} --section "
+           f"{r0['section_m'][0]:g} {r0['section_m'][1]:g}` on this CPU: a train of two pantographs "
+           f"{rows[1]['distance_m']:g} m apart, the trailing one in the leading one's waves, on 3 spans of "
+           f"{r0['element_m']:g} m elements; the reference at dt = {r0['reference_dt_s']:.3g} s "
+           "(`tests/test_train.py` holds 2 % and a correlation of 0.99 for each pantograph).", "",
+           _table(["pantograph", "statistic", "engine", "reference", "difference"],
+                  [("leading" if r["pantograph"] == 1 else f"{r['distance_m']:g} m behind", k, f"{r['engine'][k]:.2f}",
+                    f"{r['reference'][k]:.2f}", f"{100 * r['rel_diff'][k]:+.3f} %")
+                   for r in rows for k in STATS if k in r["rel_diff"]]), "",
+           "Correlation of the 20 Hz traces over the section: " +
+           ", ".join(f"pantograph {r['pantograph']} {r['corr_20Hz_section']:.5f}" for r in rows) + ".", ""]
+    bt = _load(meas / "bench_train_cpu.json")
+    if bt and bt.get("second_pantograph"):
+        one, two = bt["second_pantograph"][0]["one"], bt["second_pantograph"][0]["two"]
+        md += ["**seed18 at 320 km/h, two pantographs 200 m apart** (default 0.22 m mesh, float64, central section "
+               "440-550 m; `scripts/bench_train.py --device cpu`, this CPU), against the single pantograph:", "",
+               _table(["run", "pantograph"] + list(STATS),
+                      [("one pantograph", "alone", *(f"{one['stats'][0][k]:.2f}" for k in STATS))] +
+                      [("two, 200 m apart", "leading" if q == 0 else "200 m behind", *(f"{st[k]:.2f}" for k in STATS))
+                       for q, st in enumerate(two["stats"])]), "",
+               "The leading pantograph rides as it does alone (std within 0.6 %); the trailing one, in the "
+               "leading one's waves, has here a smaller std and a higher minimum. How a trailing pantograph fares "
+               "depends strongly on the spacing and the line: on `en50318` at 320 km/h with 100 m (the study "
+               "below) the trailing one's std is 30 % above the leading one's with contact loss, and at 200 m "
+               "and 300 km/h on the 1 m mesh (`tests/test_train.py`'s isolation case) 68 % above. Both solvers "
+               "agree on such a trailing pantograph (the table above), so it is what the model says; the paper "
+               "has no result for several pantographs to compare with.", ""]
+    return md
+
+
+def irregularity_section(meas) -> list:
+    """The irregularity study (scripts/irregularity_study.py), its table and figure."""
+    import importlib.util
+
+    md = ["## A study: contact force against the contact wire's irregularity, one and two pantographs", ""]
+    for name in ("irregularity_en50318.json",):
+        r = _load(meas / name)
+        if not r:
+            return md + ["(not run: `scripts/irregularity_study.py`)", ""]
+        spec = importlib.util.spec_from_file_location("irregularity_study", Path(__file__).with_name("irregularity_study.py"))
+        study = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(study)
+        where = "this CPU" if r["device"] == "cpu" else r["device"]
+        md += [f"`scripts/irregularity_study.py --model {r['model']} --std-mm {' '.join(f'{x:g}' for x in r['std_mm'])} "
+               f"--lines {r['lines']} --corr-m {r['corr_m']:g} --pantographs 1 2 --spacing {r['spacing_m']:g}"
+               + (f" --element-m {r['element_m']:g}" if r["element_m"] != 0.22 else "") + f"` on {where}: "
+               f"{r['element_m']:g} m elements, section {r['section_m'][0]:g}-{r['section_m'][1]:g} m, "
+               f"{', '.join(f'{v:g}' for v in r['speeds_kmh'])} km/h. The contact wire is off its design height at "
+               f"every dropper by a seeded Gaussian line of the given standard deviation with exponential correlation "
+               f"over {r['corr_m']:g} m (`oclwarp.irregularity.random_line`, lines (seed, i)), built into the TCUD "
+               f"targets; the same {r['lines']} lines at every speed and train (0 mm: the design line). Lines a TCUD "
+               "solve cannot build (a dropper would push) are left out: " +
+               ", ".join(f"{k} mm: {v}" for k, v in r["infeasible_lines"].items()) + " of each. Two pantographs: "
+               f"{r['spacing_m']:g} m apart (a 550 m line holds that train with two spans of lead before the central "
+               "section; 200 m does not fit it, `seed18` below). Mean over the lines, the lowest and highest line "
+               "in brackets.", "",
+               study.markdown(r["summary"]), "",
+               f"![contact force against irregularity](figures/{Path(name).stem}.png)", ""]
+    return md
+
+
 def identify_section(meas) -> list:
     """`oclwarp identify` on synthetic traces (scripts/evaluate_identify.py)."""
     md = ["## Defect identification from a trace (scripts/evaluate_identify.py)", "",
@@ -141,7 +210,9 @@ def identify_section(meas) -> list:
                 continue
             any_run = True
             s = r["summary"]
+            dzs = sorted({c["defects_true"][0][2] for c in r["cases"] if c["defects_true"]})
             md += [f"**{name}, {which} set** ({r['traces']} traces, span {r['cases'][-1]['defects_true'][0][0] if r['cases'][-1]['defects_true'] else '?'}, "
+                   f"dz {', '.join(f'{z:+g}' for z in dzs)} mm, "
                    f"{r['element_m']} m elements, {r['device']}; {r['lines_simulated']} lines simulated in "
                    f"{r['identify_s']:.0f} s for all traces together; "
                    f"{len(r['infeasible'])} cases left out because the line cannot be built):", ""]
@@ -259,6 +330,8 @@ def main():
     else:
         md += ["(not measured: run `scripts/reference_runs.py`)", ""]
 
+    md += train_section(meas)
+
     md += ["## Convergence under mesh and step refinement (en50318, float64)", ""]
     for name, where in (("convergence_cpu.json", "this CPU"), ("convergence_h200.json", "the H200")):
         conv = _load(meas / name)
@@ -311,6 +384,7 @@ def main():
     md.append("")
 
     md += identify_section(meas)
+    md += irregularity_section(meas)
 
     ps = _load(meas / "paper_study.json")
     md += ["## The paper's defect study on the corrected model (seed18, defects in span 10)", ""]
