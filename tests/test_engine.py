@@ -258,17 +258,20 @@ def test_float32_batch_of_identical_instances(device):
     assert np.array_equal(f[0], f[7]) and all(q.diverged_at_s is None for q in r.runs)
 
 
-def test_nan_instance_is_flagged_and_isolated(device):
-    m = load_model("en50318", 3)
+@pytest.mark.parametrize("pantographs", [1, 2])
+def test_nan_instance_is_flagged_and_isolated(device, pantographs):
+    m = load_model("en50318", 3).with_train(pantographs, 15.0)
     shapes = {}
     sc = [Scenario(300 / 3.6)] * 3
     clean = _short(m, sc, device, shapes=shapes)
     poisoned = _short(m, sc, device, shapes=shapes, engine=EngineOptions(poison=(1,)))
     assert poisoned.runs[1].diverged_at_s is not None
     assert np.isnan(poisoned.runs[1].contact_force_N[-1])
+    assert all(np.isnan(p.contact_force_N[-1]) for p in poisoned.runs[1].pantographs)
     for b in (0, 2):
         assert poisoned.runs[b].diverged_at_s is None
-        assert np.array_equal(poisoned.runs[b].contact_force_N, clean.runs[b].contact_force_N)
+        for p, q in zip(poisoned.runs[b].pantographs, clean.runs[b].pantographs):
+            assert np.array_equal(p.contact_force_N, q.contact_force_N)
 
 
 def test_step_above_stability_limit_is_refused():
