@@ -10,6 +10,11 @@ section. Lines a TCUD solve cannot build (a dropper would have to push) are coun
 out. For each pantograph the contact-force std, max and min over the lines: mean, lowest and
 highest. Writes DIR/irregularity_<model>.json (every run), DIR/irregularity_<model>.png and
 prints the table as markdown.
+
+    python scripts/irregularity_study.py --feasibility 10 55 110 --out DIR
+
+counts instead, for each correlation length given, how many of the `lines` random lines of each
+standard deviation a TCUD solve can build (DIR/irregularity_feasibility_<model>.json).
 """
 import argparse
 import json
@@ -101,6 +106,21 @@ def figure(rows, path, title):
     plt.close(fig)
 
 
+def feasibility(a, model, mesh):
+    """How many random lines of each std and correlation length can be built."""
+    rows = []
+    for corr in a.feasibility:
+        for std in (x for x in a.std_mm if x > 0):
+            keys = [defect_key(d) for d in random_lines(model.catenary, std / 1e3, corr, a.seed, a.lines)]
+            built = sum(not isinstance(r, str) for r in map_in_pool(_solve, [(model, mesh, k) for k in keys], a.workers))
+            rows.append(dict(corr_m=corr, std_mm=std, lines=len(keys), buildable=built))
+            print(json.dumps(rows[-1]), flush=True)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"irregularity_feasibility_{a.model}.json").write_text(json.dumps(
+        dict(model=a.model, element_m=model.catenary.max_element_length_m, seed=a.seed, rows=rows), indent=1))
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--model", default="en50318")
@@ -114,6 +134,8 @@ def main():
     ap.add_argument("--element-m", type=float, default=None, help="element length (default: the model's)")
     ap.add_argument("--device", default=None)
     ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--feasibility", type=float, nargs="+", default=None, metavar="CORR_M",
+                    help="only count the buildable lines for these correlation lengths, m")
     ap.add_argument("--out", default=".")
     a = ap.parse_args()
     model = load_model(a.model)
@@ -121,6 +143,8 @@ def main():
         model = model.with_element_length(a.element_m)
     c = model.catenary
     mesh = build_mesh(c)
+    if a.feasibility:
+        return feasibility(a, model, mesh)
     t0 = time.perf_counter()
     lines = {0.0: [()]}
     for std in a.std_mm:

@@ -166,6 +166,36 @@ def irregularity_section(meas) -> list:
                "in brackets.", "",
                study.markdown(r["summary"]), "",
                f"![contact force against irregularity](figures/{Path(name).stem}.png)", ""]
+        row = {(x["pantographs"], x["speed_kmh"], x["std_mm"], x["pantograph"]): x for x in r["summary"]}
+        lo, hi = min(r["std_mm"]), max(r["std_mm"])
+        said = []
+        for v in r["speeds_kmh"]:
+            a, b = row.get((1, v, lo, 1)), row.get((1, v, hi, 1))
+            t, l2 = row.get((2, v, lo, 2)), row.get((2, v, lo, 1))
+            if a and b and t and l2:
+                said.append(f"at {v:g} km/h one pantograph's std rises from {a['std_N']['mean']:.1f} N ({lo:g} mm) to "
+                            f"{b['std_N']['mean']:.1f} N ({hi:g} mm, lines {b['std_N']['lo']:.1f} to "
+                            f"{b['std_N']['hi']:.1f}), its maximum from {a['max_N']['mean']:.0f} to "
+                            f"{b['max_N']['mean']:.0f} N and its minimum falls from {a['min_N']['mean']:.0f} to "
+                            f"{b['min_N']['mean']:.0f} N; on the design line the train's trailing pantograph has a std "
+                            f"{100 * (t['std_N']['mean'] / l2['std_N']['mean'] - 1):.0f} % above the leading one's")
+        if said:
+            md += ["What it shows: " + "; ".join(said) + ". The irregularity moves the maximum and the minimum "
+                   "more than the std (relative to their values; likely, not shown here: local peaks at a line's "
+                   "lowest droppers); the train's leading pantograph rides as a single one does, within the spread "
+                   "of the lines.", ""]
+    f = _load(meas / "irregularity_feasibility_en50318.json")
+    if f:
+        corrs = sorted({x["corr_m"] for x in f["rows"]})
+        stds = sorted({x["std_mm"] for x in f["rows"]})
+        cell = {(x["corr_m"], x["std_mm"]): f"{x['buildable']}/{x['lines']}" for x in f["rows"]}
+        md += ["Why the correlation length is two spans: a random line with a short correlation length soon asks "
+               "a dropper to push (most often the second dropper of a span, next to the support, which carries "
+               "little). Lines a TCUD solve can build of those drawn (`scripts/irregularity_study.py --feasibility "
+               + " ".join(f"{c:g}" for c in corrs) + f" --lines {f['rows'][0]['lines']}`, {f['element_m']:g} m "
+               "elements, this CPU):", "",
+               _table(["correlation (m)"] + [f"{s:g} mm" for s in stds],
+                      [(f"{c:g}", *(cell.get((c, s), "-") for s in stds)) for c in corrs]), ""]
     return md
 
 
