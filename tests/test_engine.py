@@ -113,13 +113,16 @@ def test_slow_pantograph_lifts_wire_by_static_elasticity():
     assert abs(uplift_dyn - uplift_static) < 0.05 * uplift_static
 
 
-def test_float32_matches_float64():
-    m = load_model("en50318", 3)
-    shapes = {}
-    s64 = simulate(m, [Scenario(320 / 3.6)], device=CPU, precision=64, shapes=shapes).runs[0].stats
-    s32 = simulate(m, [Scenario(320 / 3.6)], device=CPU, precision=32, shapes=shapes).runs[0].stats
-    for key in ("mean_N", "std_N", "max_N", "min_N", "stat_max_N", "max_uplift_mm"):
-        assert abs(s32[key] - s64[key]) < 0.005 * abs(s64[key]), key
+@pytest.mark.parametrize("pantographs", [1, 2])
+def test_float32_matches_float64(pantographs):
+    """Every pantograph's statistics within 0.5 % (a train of two 20 m apart on the 55-110 m section)."""
+    m = load_model("en50318", 3).with_train(pantographs, 20.0)
+    shapes, section = {}, ((55.0, 110.0) if pantographs > 1 else None)
+    r64 = simulate(m, [Scenario(320 / 3.6)], device=CPU, precision=64, shapes=shapes, section_m=section).runs[0]
+    r32 = simulate(m, [Scenario(320 / 3.6)], device=CPU, precision=32, shapes=shapes, section_m=section).runs[0]
+    for p64, p32 in zip(r64.pantographs, r32.pantographs):
+        for key in ("mean_N", "std_N", "max_N", "min_N", "stat_max_N", "max_uplift_mm"):
+            assert abs(p32.stats[key] - p64.stats[key]) < 0.005 * abs(p64.stats[key]), key
 
 
 def _short(m, scenarios, device=CPU, **kw):
