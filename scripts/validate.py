@@ -262,6 +262,12 @@ def identify_section(meas) -> list:
                        ", ".join(f"{d}: {v[1]}/{v[0]}" for d, v in byd.items()) + ".", ""]
             h = s["healthy"]
             md += [f"Healthy traces: {h['false_defects']} of {h['traces']} with a false defect.", ""]
+            missed = [c for c in r["cases"] if c["defects_true"] and not c["exact"]]
+            if missed:
+                md += ["Not found exactly: " + "; ".join(
+                    "true " + ", ".join(f"{t[0]}:{t[1]} {t[2]:+g} mm" for t in c["defects_true"]) + ", found "
+                    + (", ".join(f"{f['span']}:{f['dropper']} {f['dz_mm']:+.2f} mm" for f in c["found"]) or "none")
+                    for c in missed) + ".", ""]
     if not any_run:
         md += ["(not run: `scripts/evaluate_identify.py`)", ""]
     t = [(_load(meas / f) or {}) for f in ("identify_time_cpu.json", "identify_time_h100.json")]
