@@ -364,7 +364,7 @@ class ExplicitSolver:
         self.bm = bm
         self.ocl_kernels = ocl.make(bm.dtype)
         self.pantograph_kernels = pk.make(bm.dtype)
-        self.newton_iters = int(NEWTON_ITERS[bm.precision] if newton_iters is None else newton_iters)
+        self.newton_iters = int(default_newton_iters(bm.precision, bm.mesh) if newton_iters is None else newton_iters)
         mesh = bm.mesh
         device = wp.get_device(bm.device)
         if kernel is None:
@@ -466,7 +466,7 @@ class ExplicitSolver:
 @dataclass(frozen=True)
 class EngineOptions:
     """How the engine runs a batch: numerical and layout knobs that leave the model alone, and
-    test hooks. newton_iters None: NEWTON_ITERS[precision]; kernel ("steps", "fused",
+    test hooks. newton_iters None: `default_newton_iters`; kernel ("steps", "fused",
     "resident"), block_dim, parts: the layout (`ExplicitSolver`); all None: measured on CUDA
     (`choose_layout`, unless measure is False), the fused kernel on the CPU; poison: instances
     whose start is set to NaN (divergence isolation); start_state: (U, V) (B, n, 3) to start from."""
@@ -484,6 +484,17 @@ class EngineOptions:
 # enough in float64 (statistics within 1e-5 of two, docs/validation.md); in float32 the single
 # correction's rounding drives the undamped axial modes unstable, two keep them at rest
 NEWTON_ITERS = {64: 1, 32: 2}
+# Elements longer than this take two corrections in float64 too: with 1 m elements the stable step
+# is about 3.6 times the default mesh's, the chord moves that much further a step, and one
+# correction let en50318 and seed18 diverge at 320 km/h (two ran clean; 0.5 m and 0.22 m ran
+# clean with one; docs/model.md)
+ONE_CORRECTION_MAX_ELEMENT_M = 0.5
+
+
+def default_newton_iters(precision: int, mesh: Mesh) -> int:
+    if precision == 64 and mesh.catenary.max_element_length_m > ONE_CORRECTION_MAX_ELEMENT_M:
+        return 2
+    return NEWTON_ITERS[precision]
 
 
 @dataclass

@@ -277,6 +277,17 @@ def test_nan_instance_is_flagged_and_isolated(device, pantographs):
             assert np.array_equal(p.contact_force_N, q.contact_force_N)
 
 
+def test_a_coarse_mesh_runs_clean_at_its_default_step():
+    """1 m elements at 320 km/h: one Newton correction a step let this run diverge at 1.74 s
+    (docs/model.md); the engine gives elements over 0.5 m two, and the run stays clean and equal
+    in its statistics to the same run at half the step."""
+    m = load_model("en50318").with_element_length(1.0)
+    full = simulate(m, [Scenario(320 / 3.6)], device=CPU, workers=1)
+    assert full.runs[0].diverged_at_s is None and full.dt_s == pytest.approx(2.0e-4)
+    half = simulate(m, [Scenario(320 / 3.6)], device=CPU, workers=1, dt_s=1.0e-4).runs[0]
+    assert abs(full.runs[0].stats["std_N"] - half.stats["std_N"]) < 0.01 * half.stats["std_N"]
+
+
 def test_step_above_stability_limit_is_refused():
     m = load_model("en50318", 2)
     with pytest.raises(ModelError, match=r"stability limit \d\.\d+e-0\d s"):
