@@ -71,6 +71,14 @@ def _numeric(path, name, a, ndim=None) -> np.ndarray:
     return a
 
 
+def _first(path, name, a) -> np.ndarray:
+    """A numeric array that holds at least one value (its values, flat)."""
+    v = np.ravel(_numeric(path, name, a))
+    if v.size == 0:
+        raise ModelError(f"{path}: {name} is empty; allowed: a number")
+    return v
+
+
 def pantograph_count(path: str) -> int:
     """Pantographs whose traces a file holds (a run file of a train; 1 for any other trace)."""
     z = _read_npz(path)
@@ -101,9 +109,9 @@ def load_trace(path: str, row: int = 0, pantograph: int = 0) -> Trace:
     if not np.all(np.diff(t) > 0):
         raise ModelError(f"{path}: t_s must increase from sample to sample")
     if "speed_kmh" in z:
-        speed = float(np.ravel(_numeric(path, "speed_kmh", z["speed_kmh"]))[0]) / 3.6
+        speed = float(_first(path, "speed_kmh", z["speed_kmh"])[0]) / 3.6
     elif "speed_m_s" in z:
-        v = np.ravel(_numeric(path, "speed_m_s", z["speed_m_s"]))
+        v = _first(path, "speed_m_s", z["speed_m_s"])
         speed = float(v[row if v.size > 1 else 0])
     else:
         speed = float((x[-1] - x[0]) / (t[-1] - t[0]))
@@ -116,7 +124,7 @@ def load_trace(path: str, row: int = 0, pantograph: int = 0) -> Trace:
             raise ModelError(f"{path}: section_m {section} must be two positions x0 < x1, m")
     trace = Trace(t, x, f, 1.0 / float(np.median(np.diff(t))), speed, section)
     if "span_length_m" in z and "dropper_interval_m" in z:
-        span, interval = (float(np.ravel(_numeric(path, k, z[k]))[0]) for k in ("span_length_m", "dropper_interval_m"))
+        span, interval = (float(_first(path, k, z[k])[0]) for k in ("span_length_m", "dropper_interval_m"))
         if not 0.0 < interval < span:
             raise ModelError(f"{path}: span_length_m {span:g} and dropper_interval_m {interval:g} must satisfy "
                              f"0 < interval < span")
