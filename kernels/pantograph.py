@@ -90,7 +90,7 @@ def make(dtype):
     @wp.func
     def pantograph_update(r: int, p: Pantograph, fc: dtype, dt: dtype, s: State, o: State):
         """`pantograph_step` on pantograph row r's state (s to o); returns its new y3. The
-        instance's step count is the caller's (`advance_step`), once for all its pantographs."""
+        instance's step count is the caller's (`train_step`, the kernels), once for all its pantographs."""
         yn, vn = pantograph_step(p, fc, dt, vec3(s.y[r, 0], s.y[r, 1], s.y[r, 2]),
                                  vec3(s.yd[r, 0], s.yd[r, 1], s.yd[r, 2]))
         for q in range(3):

@@ -202,6 +202,16 @@ class Model:
         return ((0.0, self.pantograph),) + tuple((t.distance_m, t.pantograph) for t in self.trailing_pantographs)
 
     @property
+    def pantographs(self) -> tuple:
+        """Every pantograph of the train, leading first."""
+        return tuple(p for _, p in self.train)
+
+    @property
+    def distances_m(self) -> tuple:
+        """Every pantograph's distance behind the leading one, m (leading first: 0)."""
+        return tuple(d for d, _ in self.train)
+
+    @property
     def train_length_m(self) -> float:
         return self.train[-1][0]
 

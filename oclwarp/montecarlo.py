@@ -199,15 +199,11 @@ def _prepare_job(key) -> Prepared:
         return Prepared(None, None, str(exc), time.perf_counter() - t0, 0.0)
     t1 = time.perf_counter()
     try:
-        start = static_contact(shape, x0, set_force_N, _train(model), guess, lu=_WORKER["static_lu"])
+        start = static_contact(shape, x0, set_force_N, model.pantographs, guess, lu=_WORKER["static_lu"])
     except (ShapeError, ModelError) as exc:
         return Prepared(None, None, f"static start: {exc}", t1 - t0, time.perf_counter() - t1)
     # the parent holds the mesh: do not send it back with every shape
     return Prepared(dataclasses.replace(shape, mesh=None), start, None, t1 - t0, time.perf_counter() - t1)
-
-
-def _train(model: Model) -> tuple:
-    return tuple(p for _, p in model.train)
 
 
 def _write_parquet(table, path: Path) -> None:
@@ -363,7 +359,7 @@ class StudyContext:
         return (self.model, self.healthy, self.x0, self.set_force_N, self.healthy_start)
 
     def reference_run(self) -> tuple:
-        key = start_key((), self.set_force_N, _train(self.model))
+        key = start_key((), self.set_force_N, self.model.pantographs)
         r = simulate(self.model, [Scenario(self.speed_m_s)], device=self.device, precision=self.precision,
                      shapes={(): self.healthy}, starts={key: self.healthy_start})
         return r.runs[0].x_m, r.runs[0].contact_force_N
@@ -387,7 +383,7 @@ def simulate_batch(ctx: StudyContext, defect_sets, idx, solved: dict, record_sam
     ok = [i for i in idx if rows[i]["status"] == "ok"]
     if not ok:
         return rows, timing, None, ok
-    train = _train(ctx.model)
+    train = ctx.model.pantographs
     shapes = {key: v.shape for key, v in solved.items() if v.shape is not None}
     starts = {start_key(key, ctx.set_force_N, train): v.start for key, v in solved.items() if v.shape is not None}
     record = {q: True for q, i in enumerate(ok) if i in set(record_samples)}
@@ -434,10 +430,10 @@ def _run_locked(model, defect_sets, out, parts, manifest, *, speed_m_s, batch, d
     t0 = time.perf_counter()
     c = model.catenary
     healthy = solve_shape(model)
-    train = _train(model)
-    set_force_N = np.array([p.set_force_N(speed_m_s) for p in train])
+    train = model.pantographs
+    set_force_N = Scenario(speed_m_s).set_forces_N(model)
     _, x0, _ = run_plan(c, speed_m_s, train_length_m=model.train_length_m)
-    x_start = x0 - np.array([d for d, _ in model.train])
+    x_start = x0 - np.array(model.distances_m)
     ctx = StudyContext(model, speed_m_s, set_force_N, x_start, healthy,
                        static_contact(healthy, x_start, set_force_N, train), device, precision)
     if cluster is not None:

@@ -25,6 +25,17 @@ class Scenario:
     set_force_N: float | None = None
     pantograph: Pantograph | None = None
 
+    def train(self, model: Model) -> tuple:
+        """The pantographs this scenario runs, leading first: its own leading one where it gives
+        one, the model's further ones behind it."""
+        return ((self.pantograph or model.pantograph),) + model.pantographs[1:]
+
+    def set_forces_N(self, model: Model) -> np.ndarray:
+        """Each pantograph's set force: set_force_N for the leading one where given, else each
+        one's set-force law at this speed."""
+        return np.array([self.set_force_N if (q == 0 and self.set_force_N is not None) else p.set_force_N(self.speed_m_s)
+                         for q, p in enumerate(self.train(model))])
+
     def check(self, model: Model) -> None:
         if not 0.0 <= self.speed_m_s <= 150.0:
             raise ModelError(f"speed {self.speed_m_s * 3.6:g} km/h is out of range: allowed 0 .. 540 km/h")
@@ -62,6 +73,13 @@ class Run:
     diverged_at_s: float | None
     stats: dict | None
     trailing: tuple = ()  # of PantographTrace
+
+    @classmethod
+    def from_traces(cls, scenario, t_s, traces, uplift_support_m, diverged_at_s, **extra) -> "Run":
+        """A run from every pantograph's trace (leading first)."""
+        lead = traces[0]
+        return cls(scenario, lead.set_force_N, t_s, lead.x_m, lead.contact_force_N, lead.head_m, lead.frame_m,
+                   uplift_support_m, diverged_at_s, lead.stats, tuple(traces[1:]), **extra)
 
     @property
     def pantographs(self) -> tuple:

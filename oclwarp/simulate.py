@@ -131,9 +131,7 @@ def _runs(scenarios, out, diverged, set_force, frame_rest, distances, t, dt_s, n
                     log.warning("instance %d, pantograph %d: %s", b, q + 1, exc)
             traces.append(PantographTrace(float(distances[q]), float(set_force[b, q]), x[q], f[q], head[q], frame[q],
                                           stats))
-        lead = traces[0]
-        runs.append(Run(s, lead.set_force_N, t, lead.x_m, lead.contact_force_N, lead.head_m, lead.frame_m, up, div,
-                        lead.stats, tuple(traces[1:])))
+        runs.append(Run.from_traces(s, t, traces, up, div))
     return runs
 
 
@@ -168,10 +166,9 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
     mesh = build_mesh(c)
     shapes = {} if shapes is None else shapes
     inst_shape = _shapes(model, mesh, scenarios, shapes, workers)
-    distances = np.array([d for d, _ in model.train])
-    trains = [((s.pantograph or model.pantograph),) + tuple(p for _, p in model.train[1:]) for s in scenarios]
-    set_force = np.array([[p.set_force_N(s.speed_m_s) if (s.set_force_N is None or q > 0) else s.set_force_N
-                           for q, p in enumerate(train)] for s, train in zip(scenarios, trains)])
+    distances = np.array(model.distances_m)
+    trains = [s.train(model) for s in scenarios]
+    set_force = np.array([s.set_forces_N(model) for s in scenarios])
     speed = np.array([s.speed_m_s for s in scenarios])
     section, x0, duration_s = run_plan(c, speed.min(), section_m, lead_spans, duration_s, model.train_length_m)
     beta = c.rayleigh_beta_s if damping else 0.0

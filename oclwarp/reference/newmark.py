@@ -62,17 +62,16 @@ def simulate_reference(model: Model, scenario: Scenario, *, dt_s: float = 2.5e-4
     shape = solve_shape(model, scenario.defects) if shape is None else shape
     mesh = shape.mesh
     v_train = scenario.speed_m_s
-    distances = np.array([d for d, _ in model.train])
-    train = [scenario.pantograph or model.pantograph] + [p for _, p in model.train[1:]]
+    distances = np.array(model.distances_m)
+    train = scenario.train(model)
     P = len(train)
-    F0 = np.array([p.set_force_N(v_train) if (scenario.set_force_N is None or q > 0) else scenario.set_force_N
-                   for q, p in enumerate(train)])
+    F0 = scenario.set_forces_N(model)
     section, x0, duration = run_plan(c, v_train, section_m, lead_spans, duration_s, model.train_length_m)
     per_sample = max(1, round(1.0 / (rate_hz * dt_s)))
     dt = 1.0 / (rate_hz * per_sample)
     n_samples = int(np.ceil(duration * rate_hz))
     x_start = x0 - distances
-    start = static_contact(shape, x_start, F0, tuple(train))
+    start = static_contact(shape, x_start, F0, train)
     U = start.U
     y = start.y.ravel().copy()  # 3 per pantograph
     dofs = mesh.free_dofs
@@ -191,10 +190,8 @@ def simulate_reference(model: Model, scenario: Scenario, *, dt_s: float = 2.5e-4
               for q in range(P)]
     log.info("reference: %d steps, %d Newton iterations, %.1f s", n_samples * per_sample, iters,
              time.perf_counter() - t_wall)
-    lead = traces[0]
-    return ReferenceRun(scenario, lead.set_force_N, t, lead.x_m, lead.contact_force_N, lead.head_m, lead.frame_m, uplift,
-                        None, lead.stats, tuple(traces[1:]), wall_s=time.perf_counter() - t_wall,
-                        newton_iterations=iters, dt_s=dt)
+    return ReferenceRun.from_traces(scenario, t, traces, uplift, None, wall_s=time.perf_counter() - t_wall,
+                                    newton_iterations=iters, dt_s=dt)
 
 
 def _chain(k1, k2, k3) -> np.ndarray:
