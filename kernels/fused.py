@@ -37,14 +37,22 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
     (the kernel is large; unbounded, 1024 threads would ask for more registers than an SM has).
     parts: blocks per instance, one cluster. owned: see the module's docstring. cached: the
     strided threads carry each cable's flexibility in State.cable_flex (owning threads keep
-    theirs in registers)."""
+    theirs in registers).
+
+    Where one thread carries the instance (the CPU), each element adds its end forces to its
+    nodes' Scratch.node_force as it goes, and each node takes its sum and leaves its dead load
+    for the next step: no gather through the incidence (30 % of such a step was the node
+    update). The slots are in element order at every node (engine._incidence), so the sums
+    are those of the gather, bit for bit."""
     p = pantograph.make(dtype)
     vec3, Wire, Numerics, Pantograph = p["vec3"], p["Wire"], p["Numerics"], p["Pantograph"]
     State, Scratch, Samples = p["State"], p["Scratch"], p["Samples"]
     slots_t = wp.types.vector(MAX_INCIDENCE, wp.int32)
     flex_t = p["flex_t"]
     zero = dtype(0.0)
-    element_force, node_update = p["element_force"], p["node_update"]
+    element_force, store_end_forces, gathered_force = p["element_force"], p["store_end_forces"], p["gathered_force"]
+    node_update = p["node_update"]
+    one_thread = parts * block_dim == 1
     cable_end_forces, dropper_end_forces, flexibility = p["cable_end_forces"], p["dropper_end_forces"], p["flexibility"]
     contact_loads, leapfrog, train_size, train_step = p["contact_loads"], p["leapfrog"], p["train_size"], p["train_step"]
     write_sample, write_uplift = p["write_sample"], p["write_uplift"]
@@ -63,7 +71,8 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
         mc = w.cable_nodes.shape[0]
         n_elem = mc + w.dropper_nodes.shape[0]
         n_nodes = w.moving.shape[0]
-        p = train[b * train_size(train.shape[0], s)]  # the leading pantograph, in registers
+        P = train_size(train.shape[0], s)
+        p = train[b * P]  # the leading pantograph, in registers
         if wp.static(owned):
             # this thread's element e = t and node t, loaded once
             kind = int(0)  # 1 cable, 2 dropper
@@ -127,9 +136,14 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
                                                 num.beta, num.bilateral)
                     sc.end_force[b, 2 * t] = fi
                     sc.end_force[b, 2 * t + 1] = fj
+            elif wp.static(one_thread):
+                for e in range(n_elem):
+                    i, j, fi, fj = element_force(b, e, w, num, s, s, wp.static(int(cached)))
+                    sc.node_force[b, i] = sc.node_force[b, i] + fi
+                    sc.node_force[b, j] = sc.node_force[b, j] + fj
             else:
                 for e in range(t, n_elem, nt):
-                    element_force(b, e, w, num, s, s, sc, wp.static(int(cached)))
+                    store_end_forces(b, e, w, num, s, s, sc, wp.static(int(cached)))
             if t == nt - 1:  # the last thread has the fewest elements: it carries the pantographs
                 train_step(b, p, train, w, s.u, dt, s, s, sc)
             cluster_barrier()
@@ -138,15 +152,20 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
                     F = load
                     for q in range(nq):
                         F = F + sc.end_force[b, slots[q]]
-                    F = F + contact_loads(cwi, b, s, sc)
+                    F = F + contact_loads(cwi, b, P, sc)
                     un, vn = leapfrog(F, un, vn, m_inv, num.alpha, dt)
                     s.u[b, t] = un
                     s.v[b, t] = vn
-                    if not (wp.length(un) < num.max_displacement):  # also true for NaN
+                    if not (wp.dot(un, un) < num.max_displacement * num.max_displacement):  # also true for NaN
                         s.blown[b] = 1
+            elif wp.static(one_thread):
+                for i in range(n_nodes):
+                    F = sc.node_force[b, i]
+                    sc.node_force[b, i] = w.dead_load[i]
+                    node_update(b, i, P, F, w, num, dt, s, s, sc)
             else:
                 for i in range(t, n_nodes, nt):
-                    node_update(b, i, w, num, dt, s, s, sc)
+                    node_update(b, i, P, gathered_force(b, i, w, sc), w, num, dt, s, s, sc)
             cluster_barrier()
         if wp.static(owned):
             if kind == 1:

@@ -98,6 +98,8 @@ def make(dtype):
         """Passed between the phases of a step."""
 
         end_force: wp.array2d(dtype=vec3)  # (B, 2 m) force of element e on its node I (2e), J (2e+1)
+        node_force: wp.array2d(dtype=vec3)  # (B, n) dead load plus the end forces added so far, where
+        # one thread carries an instance and adds them as it goes (kernels/fused.py), else empty
         contact_element: wp.array(dtype=wp.int32)  # (B P,) contact-wire element under the head, -1: none
         contact_xi: wp.array(dtype=dtype)  # (B P,) xi of the contact point in it
         contact_force: wp.array(dtype=dtype)  # (B P,) N, upward on the wire

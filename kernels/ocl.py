@@ -27,12 +27,15 @@ def make(dtype):
     def log1p_ratio(a: dtype):
         # ln(1 + a)/a; the series keeps it exact where the log would cancel
         if wp.abs(a) < dtype(1.0e-2):
-            return one - a * (half - a * (dtype(1.0 / 3.0) - a * (dtype(0.25) - a * (dtype(0.2) - a / dtype(6.0)))))
+            return one - a * (half - a * (dtype(1.0 / 3.0) - a * (dtype(0.25) - a * (dtype(0.2) - a * dtype(1.0 / 6.0)))))
         return wp.log(one + a) / a
 
     @wp.func
     def cable_flex(f: vec3, l0: dtype, EA: dtype, w: dtype):
-        """Chord l(f) and the symmetric flexibility F = dl/df (as 6 entries) of paper Eqs. (1)-(2)."""
+        """Chord l(f) and the symmetric flexibility F = dl/df (as 6 entries) of paper Eqs. (1)-(2).
+
+        Each denominator is inverted once and multiplied where it recurs: divisions are the
+        slowest of its operations."""
         f1 = f[0]
         f2 = f[1]
         f3 = f[2]
@@ -41,22 +44,24 @@ def make(dtype):
         Ti = wp.sqrt(h2 + f3 * f3)
         f6 = s - f3
         Tj = wp.sqrt(h2 + f6 * f6)
-        Ti_m = Ti - f3
+        r_Ti_m = one / (Ti - f3)  # 1/(Ti - f3), without the cancellation where f3 > 0
         if f3 > zero:
-            Ti_m = h2 / (Ti + f3)
-        Tj_p = Tj + f6
+            r_Ti_m = (Ti + f3) / h2
+        r_Tj_p = one / (Tj + f6)
         if f6 < zero:
-            Tj_p = h2 / (Tj - f6)
-        S = Ti + Tj
-        c = one + (s - two * f3) / S
-        Gw = l0 * c * log1p_ratio(s * c / Ti_m) / Ti_m
+            r_Tj_p = (Tj - f6) / h2
+        r_TiTj = one / (Ti * Tj)
+        r_Tj = Ti * r_TiTj
+        q = (s - two * f3) / (Ti + Tj)
+        c = one + q
+        Gw = l0 * c * log1p_ratio(s * c * r_Ti_m) * r_Ti_m
         e = l0 / EA
-        l = vec3(-f1 * (e + Gw), -f2 * (e + Gw), -f3 * e + half * s * e + l0 * (s - two * f3) / S)
-        P = l0 * ((two * f3 - s) + f3 * (s - two * f3) / S - Tj) / (Tj * Tj_p * Ti * Ti_m)
-        Q = l0 * (s - two * f3) / (S * Ti * Tj)
+        l = vec3(-f1 * (e + Gw), -f2 * (e + Gw), -f3 * e + half * s * e + l0 * q)
+        P = l0 * ((two * f3 - s) + f3 * q - Tj) * (r_TiTj * r_Tj_p * r_Ti_m)
+        Q = l0 * q * r_TiTj
         F00 = -e - Gw - f1 * f1 * P
         F11 = -e - Gw - f2 * f2 * P
-        F22 = -e - l0 / Tj - f3 * Q
+        F22 = -e - l0 * r_Tj - f3 * Q
         F01 = -f1 * f2 * P
         F02 = -f1 * Q
         F12 = -f2 * Q
@@ -82,11 +87,29 @@ def make(dtype):
                     c[7] * r[0] + c[8] * r[1] + c[5] * r[2])
 
     @wp.func
+    def cable_damping(c: flex_t, l: vec3, dv: vec3, beta: dtype, axial_damping: int):
+        """Stiffness-proportional damping force beta K (v_J - v_I) of a cable of chord l and
+        stiffness K (in c). Without axial_damping, on the element's transverse motion only
+        (P K P, P the projection off the chord, x - l (l.x)/(l.l)): the mesh-scale axial modes
+        that it would overdamp set the explicit step (docs/model.md)."""
+        if axial_damping != 0:
+            return beta * flex_solve(c, dv)
+        r_ll = one / wp.dot(l, l)
+        fd = flex_solve(c, dv - l * (wp.dot(l, dv) * r_ll))
+        return beta * (fd - l * (wp.dot(l, fd) * r_ll))
+
+    @wp.func
     def cable_step(f: vec3, c: flex_t, l: vec3, dv: vec3, le: dtype, ea: dtype, we: dtype, beta: dtype,
                    newton_iters: int, axial_damping: int):
         """End force at I for chord l (warm-started Newton on Eq. 1), its flexibility and its
         damping force. c: the flexibility at the warm start f (`flexibility`; the last step
-        ends with it, so a kernel that keeps it saves one evaluation a step)."""
+        ends with it, so a kernel that keeps it saves one evaluation a step).
+
+        The damping takes the stiffness of the warm start, the last step's chord: one step
+        behind, as the velocity it multiplies is half a step behind. It leaves the catenary
+        law, the step's longest chain of dependent operations, to the next step's warm start
+        alone (a CPU run about 1.2 times faster, docs/performance.md)."""
+        fd = cable_damping(c, l, dv, beta, axial_damping)
         for it in range(newton_iters):
             df = flex_solve(c, l - vec3(c[0], c[1], c[2]))
             # a cable cannot push: never let one step flip the end force (squares: no roots unless capped)
@@ -97,14 +120,7 @@ def make(dtype):
                     df = df * (half * T / step)
             f = f + df
             c = flexibility(f, le, ea, we)
-        # stiffness-proportional damping beta K (v_J - v_I), K = F^-1. Without axial_damping, on the
-        # element's transverse motion only (P K P, P the projection off the chord): the mesh-scale
-        # axial modes that it would overdamp set the explicit step (docs/model.md)
-        if axial_damping != 0:
-            return f, c, beta * flex_solve(c, dv)
-        n = wp.normalize(l)
-        fd = flex_solve(c, dv - n * wp.dot(n, dv))
-        return f, c, beta * (fd - n * wp.dot(n, fd))
+        return f, c, fd
 
     @wp.func
     def cable_end_forces(f: vec3, c: flex_t, l: vec3, dv: vec3, le: dtype, ea: dtype, we: dtype, beta: dtype,
@@ -119,7 +135,7 @@ def make(dtype):
     def dropper_end_forces(l: vec3, dv: vec3, k: dtype, l0: dtype, w: dtype, beta: dtype, bilateral: int):
         """Dropper (truss) from contact wire I to messenger J: forces on I and J."""
         L = wp.length(l)
-        n = l / L
+        n = l * (one / L)
         t = k * (L - l0)
         if t < zero and bilateral == 0:  # slack: a dropper carries no compression, and no damping force
             t = zero
@@ -145,11 +161,11 @@ def make(dtype):
         return rows / s.active.shape[0]
 
     @wp.func
-    def contact_loads(c: int, b: int, s: State, sc: Scratch):
-        """Every pantograph's upward share on contact-wire node c (-1: not one) of instance b."""
+    def contact_loads(c: int, b: int, P: int, sc: Scratch):
+        """Every pantograph's upward share on contact-wire node c (-1: not one) of instance b
+        (P pantographs: `train_size`, found once per kernel, not per node: it divides)."""
         F = vec3(zero, zero, zero)
         if c >= 0:
-            P = train_size(sc.contact_element.shape[0], s)
             for r in range(b * P, b * P + P):
                 F = F + contact_load(c, sc.contact_element[r], sc.contact_xi[r], sc.contact_force[r])
         return F
@@ -162,24 +178,28 @@ def make(dtype):
         return u + dt * vn, vn
 
     @wp.func
-    def element_force(b: int, e: int, w: Wire, num: Numerics, s: State, o: State, sc: Scratch, cached: int):
-        """End forces of element e (cables 0 .. mc-1, then the droppers) of instance b on its
-        nodes I (slot 2e) and J (2e+1), from state s; the cable's new end force goes to o.
-        cached: the state carries each cable's flexibility (State.cable_flex), else it is
-        evaluated from the warm start."""
+    def element_force(b: int, e: int, w: Wire, num: Numerics, s: State, o: State, cached: int):
+        """Nodes I, J of element e (cables 0 .. mc-1, then the droppers) of instance b and its
+        forces on them, from state s; the cable's new end force goes to o. cached: the state
+        carries each cable's flexibility (State.cable_flex), else it is evaluated from the warm
+        start."""
         mc = w.cable_nodes.shape[0]
+        i = int(0)
+        j = int(0)
+        fi = vec3()
+        fj = vec3()
         if e < mc:
             i = w.cable_nodes[e, 0]
             j = w.cable_nodes[e, 1]
-            l = w.cable_chord[b, e] + (s.u[b, j] - s.u[b, i])
             f0 = s.cable_force[b, e]
             c = flex_t()
             if cached != 0:
                 c = s.cable_flex[b, e]
             else:
                 c = flexibility(f0, w.cable_l0[b, e], w.cable_EA[e], w.cable_w[e])
-            f, c, fi, fj = cable_end_forces(f0, c, l, s.v[b, j] - s.v[b, i], w.cable_l0[b, e], w.cable_EA[e],
-                                            w.cable_w[e], num.beta, num.newton_iters, num.axial_damping)
+            f, c, fi, fj = cable_end_forces(f0, c, w.cable_chord[b, e] + (s.u[b, j] - s.u[b, i]),
+                                            s.v[b, j] - s.v[b, i], w.cable_l0[b, e], w.cable_EA[e], w.cable_w[e],
+                                            num.beta, num.newton_iters, num.axial_damping)
             o.cable_force[b, e] = f
             if cached != 0:
                 o.cable_flex[b, e] = c
@@ -187,25 +207,38 @@ def make(dtype):
             d = e - mc
             i = w.dropper_nodes[d, 0]
             j = w.dropper_nodes[d, 1]
-            l = w.dropper_chord[b, d] + (s.u[b, j] - s.u[b, i])
-            fi, fj = dropper_end_forces(l, s.v[b, j] - s.v[b, i], w.dropper_k[d], w.dropper_l0[b, d], w.dropper_w[d],
-                                        num.beta, num.bilateral)
+            fi, fj = dropper_end_forces(w.dropper_chord[b, d] + (s.u[b, j] - s.u[b, i]), s.v[b, j] - s.v[b, i],
+                                        w.dropper_k[d], w.dropper_l0[b, d], w.dropper_w[d], num.beta, num.bilateral)
+        return i, j, fi, fj
+
+    @wp.func
+    def store_end_forces(b: int, e: int, w: Wire, num: Numerics, s: State, o: State, sc: Scratch, cached: int):
+        """`element_force` of element e into its end-force slots, I at 2e and J at 2e+1, for the
+        nodes to gather (`gathered_force`)."""
+        i, j, fi, fj = element_force(b, e, w, num, s, o, cached)
         sc.end_force[b, 2 * e] = fi
         sc.end_force[b, 2 * e + 1] = fj
 
     @wp.func
-    def node_update(b: int, i: int, w: Wire, num: Numerics, dt: dtype, s: State, o: State, sc: Scratch):
-        """Update node i of instance b from its gathered end forces (s to o; o may be s)."""
-        if w.moving[i] == 0:
-            return
+    def gathered_force(b: int, i: int, w: Wire, sc: Scratch):
+        """Dead load and end forces on node i of instance b, in slot order (the CSR incidence)."""
         F = w.dead_load[i]
         for q in range(w.incidence_start[i], w.incidence_start[i + 1]):
             F = F + sc.end_force[b, w.incidence[q]]
-        F = F + contact_loads(w.cw_index[i], b, s, sc)
-        un, vn = leapfrog(F, s.u[b, i], s.v[b, i], w.inv_mass[b, i], num.alpha, dt)
+        return F
+
+    @wp.func
+    def node_update(b: int, i: int, P: int, F: vec3, w: Wire, num: Numerics, dt: dtype, s: State, o: State,
+                    sc: Scratch):
+        """Update node i of instance b (P pantographs) under F, its dead load and end forces
+        (s to o; o may be s)."""
+        if w.moving[i] == 0:
+            return
+        un, vn = leapfrog(F + contact_loads(w.cw_index[i], b, P, sc), s.u[b, i], s.v[b, i], w.inv_mass[b, i],
+                          num.alpha, dt)
         o.v[b, i] = vn
         o.u[b, i] = un
-        if not (wp.length(un) < num.max_displacement):  # also true for NaN
+        if not (wp.dot(un, un) < num.max_displacement * num.max_displacement):  # also true for NaN
             s.blown[b] = 1
 
     @wp.kernel(module="unique", module_options=OPTIONS)
@@ -214,7 +247,7 @@ def make(dtype):
         b, e = wp.tid()
         if s.active[b] == 0:
             return
-        element_force(b, e, w, num, s, o, sc, 0)
+        store_end_forces(b, e, w, num, s, o, sc, 0)
 
     @wp.kernel(module="unique", module_options=OPTIONS)
     def init_flex(w: Wire, s: State):
@@ -228,8 +261,9 @@ def make(dtype):
         b, i = wp.tid()
         if s.active[b] == 0:
             return
-        node_update(b, i, w, num, dt, s, o, sc)
+        node_update(b, i, train_size(sc.contact_element.shape[0], s), gathered_force(b, i, w, sc), w, num, dt, s, o, sc)
 
     return dict(api, flexibility=flexibility, cable_end_forces=cable_end_forces, dropper_end_forces=dropper_end_forces,
-                contact_load=contact_load, train_size=train_size, contact_loads=contact_loads, leapfrog=leapfrog, element_force=element_force, node_update=node_update,
+                cable_damping=cable_damping, contact_load=contact_load, train_size=train_size, contact_loads=contact_loads, leapfrog=leapfrog, element_force=element_force, store_end_forces=store_end_forces, gathered_force=gathered_force,
+                node_update=node_update,
                 eval_elements=eval_elements, init_flex=init_flex, integrate_nodes=integrate_nodes)

@@ -131,7 +131,7 @@ def make(dtype, block_dim: int, n_nodes: int, n_cables: int, n_droppers: int):
                     un, vn = leapfrog(F, u[i], v[i], w.inv_mass[b, i], num.alpha, dt)
                     shared_set(u, i, un)
                     shared_set(v, i, vn)
-                    if not (wp.length(un) < num.max_displacement):  # also true for NaN
+                    if not (wp.dot(un, un) < num.max_displacement * num.max_displacement):  # also true for NaN
                         s.blown[b] = 1
             cluster_barrier()
         for i in range(lane, N_NODES, nt):

@@ -413,6 +413,9 @@ class ExplicitSolver:
         sc.contact_element = wp.full(B * bm.P, -1, dtype=wp.int32, device=dev)
         sc.contact_xi = wp.zeros(B * bm.P, dtype=bm.dtype, device=dev)
         sc.contact_force = wp.zeros(B * bm.P, dtype=bm.dtype, device=dev)
+        # the fused kernel of one thread per instance adds the end forces to the nodes as it goes
+        self.node_sums = kernel == "fused" and self.block_dim * self.parts == 1 and not owned
+        sc.node_force = wp.zeros((B, mesh.n_nodes if self.node_sums else 0), dtype=bm.vec3, device=dev)
         self.scratch = sc
 
     def prepare(self, state: BatchState, dt: float) -> None:
@@ -422,6 +425,8 @@ class ExplicitSolver:
         bm = self.bm
         wp.launch(self.pantograph_kernels["contact"], dim=bm.B, device=bm.device,
                   inputs=[bm.wire, bm.train, bm.dtype(dt), state.struct, self.scratch])
+        if self.node_sums:  # each node's sum starts from its dead load
+            self.scratch.node_force.assign(np.broadcast_to(bm.wire.dead_load.numpy(), (bm.B, bm.mesh.n_nodes, 3)))
         if self.cached:
             if state.cable_flex.shape[1] != bm.mesh.n_cables:
                 state.cable_flex = wp.zeros((bm.B, bm.mesh.n_cables), dtype=bm.api["flex_t"], device=bm.device)

@@ -115,3 +115,59 @@ def test_dropper_slack_and_stiffness_fd():
         assert np.abs(fd - K[:, :, i]).max() / 2e5 < 1e-6
     fd = (force(l, l0 + 1e-7) - force(l, l0 - 1e-7)) / 2e-7
     assert np.abs(fd - Kl).max() / 2e5 < 1e-6
+
+
+def _kernel_law(dtype, f, l0, l, dv, beta):
+    """The Warp kernels' cable law (kernels/ocl.py `flexibility`, `cable_damping`) on the CPU."""
+    import warp as wp
+
+    from oclwarp.kernels import ocl
+
+    k = ocl.make(dtype)
+    vec3, flex_t, flexibility, cable_damping = k["vec3"], k["flex_t"], k["flexibility"], k["cable_damping"]
+
+    @wp.kernel(module="unique")
+    def probe(f: wp.array(dtype=vec3), l0: wp.array(dtype=dtype), l: wp.array(dtype=vec3), dv: wp.array(dtype=vec3),
+              beta: dtype, c: wp.array(dtype=flex_t), fd: wp.array(dtype=vec3)):
+        e = wp.tid()
+        c[e] = flexibility(f[e], l0[e], dtype(EA), dtype(W))
+        fd[e] = cable_damping(c[e], l[e], dv[e], beta, 0)
+
+    arr = lambda x, t: wp.array(x, dtype=t, device="cpu")
+    c = wp.zeros(len(l0), dtype=flex_t, device="cpu")
+    fd = wp.zeros(len(l0), dtype=vec3, device="cpu")
+    wp.launch(probe, dim=len(l0), device="cpu",
+              inputs=[arr(f, vec3), arr(l0, dtype), arr(l, vec3), arr(dv, vec3), dtype(beta), c, fd])
+    c = c.numpy().astype(float)
+    K = c[:, [[3, 6, 7], [6, 4, 8], [7, 8, 5]]]
+    return c[:, :3], K, fd.numpy().astype(float)
+
+
+@pytest.mark.parametrize("precision,tol", [(64, 1e-11), (32, 1e-4)])
+def test_kernel_law_equals_the_host_law(precision, tol):
+    """The kernels evaluate the catenary law with its denominators inverted once; it must equal
+    the host law (chord and stiffness K = F^-1), on both sides of the series switch and for steep
+    end forces (f3 > 0, f6 < 0), and the transverse damping must be beta P K P dv. K's error is
+    relative to its condition: the inversion of F in either law loses that much."""
+    import warp as wp
+
+    f, l0 = _random_cables(40, seed=5)
+    f[:5, 2] = 3.0 * np.abs(f[:5, 0])  # steep at I: f3 > 0 large
+    f[5:10, 2] = W * l0[5:10] + 3.0 * np.abs(f[5:10, 0])  # steep at J: f6 < 0
+    f[10:15, :2] *= 1e-3  # slack: a = s c / (Ti - f3) well above the series switch
+    t = el._cable_terms(f, l0, W)
+    a = t.s * (1 + (t.s - 2 * t.f3) / t.S) / t.Ti_m
+    assert (np.abs(a) >= 1e-2).any() and (np.abs(a) < 1e-2).any()  # both branches of ln(1 + a)/a
+    l = el.cable_lengths(f, l0, EA, W)
+    dv = np.random.default_rng(6).normal(size=f.shape)
+    beta = 1e-4
+    lk, K, fd = _kernel_law(wp.float64 if precision == 64 else wp.float32, f, l0, l, dv, beta)
+    F = el.cable_flexibility(f, l0, EA, W)[0]
+    K_host = np.linalg.inv(F)
+    scale = np.abs(K_host).max(axis=(1, 2)) * np.linalg.cond(F)
+    assert (np.abs(lk - l).max(axis=1) / np.abs(l).max(axis=1)).max() < tol
+    assert (np.abs(K - K_host).max(axis=(1, 2)) / scale).max() < tol
+    n = l / np.linalg.norm(l, axis=1)[:, None]
+    P = np.eye(3) - n[:, :, None] * n[:, None, :]
+    fd_host = beta * np.einsum("eij,ejk,ekl,el->ei", P, K_host, P, dv)
+    assert (np.abs(fd - fd_host).max(axis=1) / (beta * scale * np.abs(dv).max(axis=1))).max() < tol
