@@ -22,14 +22,15 @@ RUN = """
 import json
 from oclwarp.model import load_model
 from oclwarp.simulate import simulate, Scenario
-r = simulate(load_model("en50318"), [Scenario({speed} / 3.6)], device="cpu")
+from oclwarp.engine import EngineOptions
+r = simulate(load_model("en50318"), [Scenario({speed} / 3.6)], device="cpu", **({{"engine": EngineOptions(kernel="{kernel}")}} if "{kernel}" else {{}}))
 s = r.runs[0].stats
 print("RESULT", json.dumps(dict(engine_s=r.engine_wall_s, **{{k: s[k] for k in ("mean_N", "std_N", "max_N", "min_N")}})))
 """
 
 
-def one_run(tree: Path, speed: float, core: int | None) -> dict:
-    cmd = [sys.executable, "-c", RUN.format(speed=speed)]
+def one_run(tree: Path, speed: float, core: int | None, kernel: str) -> dict:
+    cmd = [sys.executable, "-c", RUN.format(speed=speed, kernel=kernel)]
     if core is not None:
         cmd = ["taskset", "-c", str(core)] + cmd
     env = dict(os.environ, PYTHONPATH=str(tree))
@@ -43,16 +44,17 @@ def main():
     ap.add_argument("--pairs", type=int, default=6)
     ap.add_argument("--core", type=int, default=None, help="pin every run to this core")
     ap.add_argument("--speed", type=float, default=320.0, help="km/h")
+    ap.add_argument("--kernel", default="", choices=("", "steps", "fused"), help="a layout (default: the engine's)")
     ap.add_argument("--out", default="cpu_single_run_side_by_side.json")
     a = ap.parse_args()
     before = Path(a.before).resolve()
     commit = lambda tree: subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],
                                          capture_output=True, text=True).stdout.strip()
     for tree in (before, HERE):  # compile both trees' kernels before timing
-        one_run(tree, a.speed, a.core)
+        one_run(tree, a.speed, a.core, a.kernel)
     pairs = []
     for k in range(a.pairs):
-        pair = [one_run(before, a.speed, a.core), one_run(HERE, a.speed, a.core)]
+        pair = [one_run(before, a.speed, a.core, a.kernel), one_run(HERE, a.speed, a.core, a.kernel)]
         pairs.append(pair)
         print(json.dumps({"pair": k, "before_s": pair[0]["engine_s"], "after_s": pair[1]["engine_s"],
                           "ratio": pair[0]["engine_s"] / pair[1]["engine_s"]}), flush=True)
@@ -60,7 +62,7 @@ def main():
     n = len(ratios)
     rep = {"what": f"one en50318 run at {a.speed:g} km/h, float64, default mesh, device cpu; engine seconds of "
                    f"commit {commit(before)} (before) and {commit(HERE)} (after, with the working tree's changes), "
-                   f"alternated, each in a fresh process" + (f" pinned to core {a.core}" if a.core is not None else ""),
+                   f"alternated, each in a fresh process, kernel {a.kernel or 'the engine default'}" + (f" pinned to core {a.core}" if a.core is not None else ""),
            "command": " ".join(["python", "scripts/bench_cpu_run.py"] + sys.argv[1:]),
            "pairs_engine_s": [[round(p[0]["engine_s"], 2), round(p[1]["engine_s"], 2)] for p in pairs],
            "statistics_before": pairs[0][0], "statistics_after": pairs[0][1],
