@@ -154,6 +154,12 @@ class HealthyLine:
 
 
 ARM_TURN_REFACTOR_M = 1e-3  # hinge move beyond which the correction starts from a fresh Jacobian
+# the correction refactorises where an iteration cuts the residual by less than this factor: a
+# factorisation (an assembly with the Jacobian, then SuperLU) costs several chord iterations,
+# so a steady contraction of 0.3-0.7 is cheaper to iterate through (default mesh, the study's
+# default draw of 200, one worker: 37-43 ms a shape against 47-48 ms with 0.25,
+# scripts/bench_host_prep.py)
+SLOW_CONTRACTION = 0.7
 
 
 def _correct(healthy: HealthyLine, mesh: Mesh, X, tol_N: float, max_iter: int, max_factorisations: int = 3):
@@ -220,7 +226,7 @@ def _correct(healthy: HealthyLine, mesh: Mesh, X, tol_N: float, max_iter: int, m
         if accepted:
             x, b, r, R = x + delta, b1, r1, R1
             history.append(r)
-        if r > tol_N and (not accepted or r > 0.25 * history[-2]):
+        if r > tol_N and (not accepted or r > SLOW_CONTRACTION * history[-2]):
             if factorisations == max_factorisations:
                 log.debug("TCUD correction did not converge: %s", history)
                 return None
