@@ -31,6 +31,12 @@ from .native import cluster_barrier
 
 MAX_INCIDENCE = 4  # end forces on one node that an owning thread keeps in registers
 
+def node_sums(block_dim: int, parts: int, owned: bool) -> bool:
+    """Whether the kernel of this layout adds the end forces to Scratch.node_force (see `make`):
+    where one thread carries the instance."""
+    return parts * block_dim == 1 and not owned
+
+
 @functools.lru_cache(maxsize=None)
 def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: bool = False):
     """block_dim: the launch's threads per block, a bound the CUDA compiler fits registers to
@@ -52,9 +58,10 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
     zero = dtype(0.0)
     element_force, store_end_forces, gathered_force = p["element_force"], p["store_end_forces"], p["gathered_force"]
     node_update = p["node_update"]
-    one_thread = parts * block_dim == 1
+    one_thread = node_sums(block_dim, parts, owned)
     cable_end_forces, dropper_end_forces, flexibility = p["cable_end_forces"], p["dropper_end_forces"], p["flexibility"]
     contact_loads, leapfrog, train_size, train_step = p["contact_loads"], p["leapfrog"], p["train_size"], p["train_step"]
+    runaway = p["runaway"]
     write_sample, write_uplift = p["write_sample"], p["write_uplift"]
 
     @wp.kernel(module="unique", module_options=OPTIONS, launch_bounds=block_dim, enable_backward=False,
@@ -156,7 +163,7 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
                     un, vn = leapfrog(F, un, vn, m_inv, num.alpha, dt)
                     s.u[b, t] = un
                     s.v[b, t] = vn
-                    if not (wp.dot(un, un) < num.max_displacement * num.max_displacement):  # also true for NaN
+                    if runaway(un, num):
                         s.blown[b] = 1
             elif wp.static(one_thread):
                 for i in range(n_nodes):

@@ -228,6 +228,11 @@ def make(dtype):
         return F
 
     @wp.func
+    def runaway(u: vec3, num: Numerics):
+        """Whether a node displaced by u has diverged (also true for NaN); squares, no root."""
+        return not (wp.dot(u, u) < num.max_displacement * num.max_displacement)
+
+    @wp.func
     def node_update(b: int, i: int, P: int, F: vec3, w: Wire, num: Numerics, dt: dtype, s: State, o: State,
                     sc: Scratch):
         """Update node i of instance b (P pantographs) under F, its dead load and end forces
@@ -238,7 +243,7 @@ def make(dtype):
                           num.alpha, dt)
         o.v[b, i] = vn
         o.u[b, i] = un
-        if not (wp.dot(un, un) < num.max_displacement * num.max_displacement):  # also true for NaN
+        if runaway(un, num):
             s.blown[b] = 1
 
     @wp.kernel(module="unique", module_options=OPTIONS)
@@ -256,14 +261,14 @@ def make(dtype):
         s.cable_flex[b, e] = flexibility(s.cable_force[b, e], w.cable_l0[b, e], w.cable_EA[e], w.cable_w[e])
 
     @wp.kernel(module="unique", module_options=OPTIONS)
-    def integrate_nodes(w: Wire, num: Numerics, dt: dtype, s: State, o: State, sc: Scratch):
-        # dim (B, nodes)
+    def integrate_nodes(w: Wire, num: Numerics, dt: dtype, P: int, s: State, o: State, sc: Scratch):
+        # dim (B, nodes); P: pantographs per instance, from the host (`train_size` divides)
         b, i = wp.tid()
-        if s.active[b] == 0:
+        if s.active[b] == 0 or w.moving[i] == 0:  # no gather for a held node
             return
-        node_update(b, i, train_size(sc.contact_element.shape[0], s), gathered_force(b, i, w, sc), w, num, dt, s, o, sc)
+        node_update(b, i, P, gathered_force(b, i, w, sc), w, num, dt, s, o, sc)
 
     return dict(api, flexibility=flexibility, cable_end_forces=cable_end_forces, dropper_end_forces=dropper_end_forces,
-                cable_damping=cable_damping, contact_load=contact_load, train_size=train_size, contact_loads=contact_loads, leapfrog=leapfrog, element_force=element_force, store_end_forces=store_end_forces, gathered_force=gathered_force,
+                cable_damping=cable_damping, contact_load=contact_load, train_size=train_size, contact_loads=contact_loads, leapfrog=leapfrog, runaway=runaway, element_force=element_force, store_end_forces=store_end_forces, gathered_force=gathered_force,
                 node_update=node_update,
                 eval_elements=eval_elements, init_flex=init_flex, integrate_nodes=integrate_nodes)

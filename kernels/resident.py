@@ -38,7 +38,8 @@ def make(dtype, block_dim: int, n_nodes: int, n_cables: int, n_droppers: int):
     vec3, Wire, Numerics, Pantograph = p["vec3"], p["Wire"], p["Numerics"], p["Pantograph"]
     State, Scratch, Samples = p["State"], p["Scratch"], p["Samples"]
     cable_end_forces, dropper_end_forces, flexibility = p["cable_end_forces"], p["dropper_end_forces"], p["flexibility"]
-    contact_load, leapfrog, locate, penalty = p["contact_load"], p["leapfrog"], p["locate"], p["penalty"]
+    contact_load, leapfrog, locate, penalty, runaway = (p["contact_load"], p["leapfrog"], p["locate"], p["penalty"],
+                                                        p["runaway"])
     pantograph_update, position, write_sample = p["pantograph_update"], p["position"], p["write_sample"]
     train_size = p["train_size"]
     zero = dtype(0.0)
@@ -131,7 +132,7 @@ def make(dtype, block_dim: int, n_nodes: int, n_cables: int, n_droppers: int):
                     un, vn = leapfrog(F, u[i], v[i], w.inv_mass[b, i], num.alpha, dt)
                     shared_set(u, i, un)
                     shared_set(v, i, vn)
-                    if not (wp.dot(un, un) < num.max_displacement * num.max_displacement):  # also true for NaN
+                    if runaway(un, num):
                         s.blown[b] = 1
             cluster_barrier()
         for i in range(lane, N_NODES, nt):

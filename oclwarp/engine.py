@@ -414,7 +414,7 @@ class ExplicitSolver:
         sc.contact_xi = wp.zeros(B * bm.P, dtype=bm.dtype, device=dev)
         sc.contact_force = wp.zeros(B * bm.P, dtype=bm.dtype, device=dev)
         # the fused kernel of one thread per instance adds the end forces to the nodes as it goes
-        self.node_sums = kernel == "fused" and self.block_dim * self.parts == 1 and not owned
+        self.node_sums = kernel == "fused" and fused.node_sums(self.block_dim, self.parts, owned)
         sc.node_force = wp.zeros((B, mesh.n_nodes if self.node_sums else 0), dtype=bm.vec3, device=dev)
         self.scratch = sc
 
@@ -443,7 +443,7 @@ class ExplicitSolver:
         wp.launch(self.ocl_kernels["eval_elements"], dim=(bm.B, mesh.n_cables + mesh.n_droppers), device=bm.device,
                   inputs=[w, num, s, o, sc])
         wp.launch(self.ocl_kernels["integrate_nodes"], dim=(bm.B, mesh.n_nodes), device=bm.device,
-                  inputs=[w, num, dt_, s, o, sc])
+                  inputs=[w, num, dt_, bm.P, s, o, sc])
         wp.launch(self.pantograph_kernels["integrate_pantograph"], dim=bm.B, device=bm.device,
                   inputs=[w, bm.train, dt_, s, o, sc])
 
