@@ -270,12 +270,13 @@ def identify_section(meas) -> list:
                     for c in missed) + ".", ""]
     if not any_run:
         md += ["(not run: `scripts/evaluate_identify.py`)", ""]
-    t = [(_load(meas / f) or {}) for f in ("identify_time_cpu.json", "identify_time_h100.json")]
+    t = [(_load(meas / f) or {}) for f in ("identify_time_cpu.json", "identify_time_cpu_default.json",
+                                         "identify_time_h100.json")]
     for tt in t:
         if tt:
             md += [f"One 110 m section (`scripts/time_identify.py`, {tt['device']}, {tt['element_m']} m elements): "
-                   f"{tt['wall_s']:.1f} s wall" + (f", {tt['process_cpu_s']:.1f} s of one core's CPU time (the "
-                   "machine shared with other runs: the CPU time is the cost)" if "process_cpu_s" in tt and
+                   f"{tt['wall_s']:.1f} s wall" + (f", {tt['process_cpu_s']:.1f} s of one core's CPU time (one "
+                   "process pinned to one core, `--workers 1`: its CPU time is the cost)" if "process_cpu_s" in tt and
                    tt["device"] == "cpu" else "") + f", {tt['lines_simulated']} lines simulated; answer "
                    + (", ".join(f"span {d['span']} dropper {d['dropper']} {d['dz_mm']:+.2f} +- {d['dz_sigma_mm']:.2f} mm"
                                 for d in tt["answer"]) or "none") + f" (true: span {tt['true'][0]} dropper "
@@ -356,7 +357,13 @@ def main():
                        for r in ref]), "",
                "On this CPU, `scripts/reference_runs.py` once per speed (the speeds in processes side by "
                "side); the engine with its defaults (0.22 m, transverse stiffness damping, one Newton correction, "
-               "float64), the reference with full Rayleigh damping and dt = 2.5e-4 s on the same mesh.", ""]
+               "float64), the reference with full Rayleigh damping and dt = 2.5e-4 s on the same mesh.", "",
+               # a note by hand: the table's runs predate the damping change, which is too small to rerun them for
+               "The table was measured before the cables' damping took the tangent of the step's warm start "
+               "(docs/model.md); that change moved the default 320 km/h run's statistics by at most 2e-6 "
+               "relative (std 48.5562 to 48.5563 N, max 302.077 to 302.078 N, min 87.419 to 87.418 N), below the "
+               "table's digits and a hundredth of the engine's distance from the reference; "
+               "`tests/test_reference.py` holds the engine to the reference with today's engine.", ""]
         fine = _load(meas / "reference_en50318_320_dt1.25e-4.json")
         if fine:
             r = fine[0]
