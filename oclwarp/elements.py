@@ -106,24 +106,36 @@ def cable_straight_guess(l, l0, EA, w):
 def cable_forces(l, l0, EA, w, f_guess=None, rtol=1e-10, max_iter=50):
     """Solve Eq. (1) for the end force f given the distances l: Newton on the flexibility.
 
-    Stops once the last Newton correction is below rtol of the tension, which (quadratic
-    convergence) leaves the force exact to rounding. Raises if an element does not converge.
+    An element stops once its last Newton correction is below rtol of its tension, which
+    (quadratic convergence) leaves the force exact to rounding; later iterations run on the
+    elements still moving only (warm-started from a nearby solution, a few percent of a mesh
+    after the first). Raises if an element does not converge.
     """
     l = np.asarray(l, dtype=float)
     f = cable_straight_guess(l, l0, EA, w) if f_guess is None else np.array(f_guess, dtype=float)
+    shape = f.shape
+    f = f.reshape(-1, 3)
+    l = np.broadcast_to(l, shape).reshape(-1, 3)
+    l0, EA, w = (np.broadcast_to(np.asarray(x, dtype=float), shape[:-1]).ravel() for x in (l0, EA, w))
+    moving = np.arange(len(f))
+    every = slice(None)  # the first iteration takes every element, as views
     for it in range(max_iter):
-        t = _cable_terms(f, l0, w)
-        r = cable_lengths(f, l0, EA, w, t) - l
-        F, _ = cable_flexibility(f, l0, EA, w, t)
+        sel = every if it == 0 else moving
+        fa, l0a, EAa, wa = f[sel], l0[sel], EA[sel], w[sel]
+        t = _cable_terms(fa, l0a, wa)
+        r = cable_lengths(fa, l0a, EAa, wa, t) - l[sel]
+        F, _ = cable_flexibility(fa, l0a, EAa, wa, t)
         df = -sym3_solve(F, r)
         # keep the Newton step from flipping the tension (cables cannot push)
         step = np.linalg.norm(df, axis=-1)
-        T = np.linalg.norm(f, axis=-1)
+        T = np.linalg.norm(fa, axis=-1)
         lim = np.minimum(1.0, 0.5 * T / np.maximum(step, 1e-300))
-        f = f + df * lim[..., None]
-        if np.all(step <= rtol * T):
-            return f, it + 1
-    bad = int(np.argmax(step / T))
+        f[sel] = fa + df * lim[..., None]
+        still = step > rtol * T
+        if not still.any():
+            return f.reshape(shape), it + 1
+        moving = moving[still]
+    bad = int(moving[np.argmax(step[still] / T[still])])
     raise ArithmeticError(f"cable element {bad} did not converge in {max_iter} Newton iterations")
 
 

@@ -92,6 +92,22 @@ def test_forces_distances_forces_round_trip():
     assert iters < 50
 
 
+def test_forces_of_a_batch_equal_each_element_solved_alone():
+    """The Newton iterates only the elements still moving: elements warm-started at their
+    solution, near it and from the straight bar converge at different iterations, and each one
+    must still get its own force (a mixed-up subset would hand one element another's)."""
+    f, l0 = _random_cables(30, seed=5)
+    l = el.cable_lengths(f, l0, EA, W)
+    guess = el.cable_straight_guess(l, l0, EA, W)
+    guess[:10] = f[:10]  # at the solution: done after one iteration
+    guess[10:20] = f[10:20] * (1 + 1e-4)  # near it: two or three
+    g, iters = el.cable_forces(l, l0, EA, W, guess)
+    assert iters > 3  # the straight-bar starts keep iterating after the others stopped
+    alone = np.array([el.cable_forces(l[k], l0[k], EA, W, guess[k])[0] for k in range(len(f))])
+    assert np.abs(g - alone).max() <= 1e-12 * np.abs(f).max()
+    assert np.abs(g - f).max() / np.abs(f).max() < 1e-9
+
+
 def test_phi_is_smooth_across_series_switch():
     a = np.array([-1.0000001e-2, -0.99999e-2, 0.99999e-2, 1.0000001e-2, 1e-9, -1e-9])
     assert np.allclose(el.log1p_ratio(a), np.log1p(a) / a, rtol=1e-13)
