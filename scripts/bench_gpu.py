@@ -122,6 +122,7 @@ def row_of(r, mesh, B, element_m, peak, copy_bw, part, **extra):
 
 BASE_SNIPPET = r"""
 import dataclasses, json, sys, time
+import oclwarp
 from oclwarp.model import load_model
 from oclwarp.simulate import Scenario, simulate
 m = load_model("en50318")
@@ -132,7 +133,7 @@ for B in map(int, sys.argv[2].split(",")):
     r = simulate(m, [Scenario(320 / 3.6)] * B, device="cuda:0", precision=32, shapes=shapes, starts=starts)
     print(json.dumps(dict(B=B, kernel=r.kernel, steps=r.steps, engine_s=r.engine_wall_s,
                           runs_per_hour=3600 * B / r.engine_wall_s, realtime_factor=r.runs[0].t_s[-1] / r.engine_wall_s,
-                          mean_N=r.runs[0].stats["mean_N"], std_N=r.runs[0].stats["std_N"])), flush=True)
+                          mean_N=r.runs[0].stats["mean_N"], std_N=r.runs[0].stats["std_N"], src=oclwarp.__file__)), flush=True)
 """
 
 
@@ -145,11 +146,16 @@ def main():
                     help="batch sizes for element lengths under 0.3 m (a run costs about five times more)")
     ap.add_argument("--parts", nargs="+", default=["throughput", "newton"])
     ap.add_argument("--base", default=None, help="an older checkout to run side by side (its default kernel)")
-    ap.add_argument("--only", nargs="*", default=None, choices=("steps", "fused", "resident"),
-                    help="measure these kernels only (and not the engine's measured choice)")
+    ap.add_argument("--only", nargs="*", default=None, metavar="KERNEL[:BLOCK_DIM]",
+                    help="measure these layouts only (steps, fused, resident, or one block size of one, "
+                         "e.g. resident:512), and not the engine's measured choice")
     ap.add_argument("--peak-tflops", type=float, default=67.0, help="nominal float32 rate (H100 SXM data sheet)")
     ap.add_argument("--out", default=".")
     a = ap.parse_args()
+    for o in a.only or ():
+        kern, _, dim = o.partition(":")
+        if kern not in ("steps", "fused", "resident") or (dim and not dim.isdigit()):
+            ap.error(f"--only {o}: allowed steps, fused or resident, each optionally :BLOCK_DIM (e.g. resident:512)")
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     dev = wp.get_device(a.device)
@@ -164,8 +170,11 @@ def main():
         batches = a.batches if element_m >= 0.3 else a.batches_fine
         if "throughput" in a.parts:
             if a.base:
+                # cwd: `python -c` puts its working directory first on sys.path, ahead of PYTHONPATH;
+                # run from this checkout's root it would import today's oclwarp, not the base's
                 proc = subprocess.run([sys.executable, "-c", BASE_SNIPPET, str(element_m), ",".join(map(str, batches))],
-                                      env=dict(os.environ, PYTHONPATH=os.pathsep.join([a.base, os.environ.get("PYTHONPATH", "")])), capture_output=True, text=True)
+                                      cwd=a.base, env=dict(os.environ, PYTHONPATH=os.pathsep.join(
+                                          [a.base, os.environ.get("PYTHONPATH", "")])), capture_output=True, text=True)
                 for line in proc.stdout.splitlines():
                     if line.startswith("{"):
                         rep.add(dict(json.loads(line), part="base", element_m=element_m, nodes=mesh.n_nodes))
@@ -173,7 +182,7 @@ def main():
                     rep.add(dict(part="base", element_m=element_m, error=proc.stderr[-2000:]))
             for B in batches:
                 for c in candidate_layouts(mesh, B, 32, a.device):
-                    if a.only and c["kernel"] not in a.only:
+                    if a.only and c["kernel"] not in a.only and f"{c['kernel']}:{c['block_dim']}" not in a.only:
                         continue
                     opt = EngineOptions(kernel=c["kernel"], block_dim=c["block_dim"] or None, parts=c["parts"] or None)
                     try:

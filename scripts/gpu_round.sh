@@ -2,7 +2,7 @@
 # Every GPU measurement of this round in one call (GPU time is scarce; each part has its own
 # time limit and writes under $OUT as it goes, so a part cut short keeps what it did):
 #   sh scripts/gpu_round.sh OUT_DIR [BASE_CHECKOUT] [PART ...]   (parts: tests bench train prep study identify
-#   irregularity evaluate;
+#   irregularity evaluate, and side study2, not in the default;
 #   default all; a call is limited to 600 s, so a round is usually split over two calls)
 # 1. the CUDA tests of the kernels (the layouts against the three-launch step, CPU-free ones);
 # 2. bench_gpu.py: throughput against batch size, every layout, old kernel side by side (BASE);
@@ -21,7 +21,7 @@ has bench && T 330 python scripts/bench_gpu.py --device cuda:0 --out "$OUT" ${BA
 has train && T 240 python scripts/bench_train.py --device cuda:0 ${HEAD:+--base "$HEAD"} --pairs 3 \
     --out "$OUT/bench_train_gpu.json" > "$OUT/bench_train.log" 2>&1
 has prep && T 60 python scripts/bench_host_prep.py --samples 400 --workers 15 --out "$OUT/host_prep.json" > "$OUT/host_prep.log" 2>&1
-has study && python - > "$OUT/model05.toml" <<'PY'
+{ has study || has study2; } && python - > "$OUT/model05.toml" <<'PY'
 import dataclasses
 from oclwarp.model import load_model, model_to_toml
 m = load_model("en50318")
@@ -29,6 +29,16 @@ print(model_to_toml(dataclasses.replace(m, name="en50318_05", catenary=dataclass
 PY
 has study && T 120 python -m oclwarp montecarlo --model "$OUT/model05.toml" --samples 1000 --speed 320 --device cuda:0 \
     --batch 1000 --workers 15 --json --out "$OUT/mc.parquet" > "$OUT/mc.json" 2> "$OUT/mc.log"
+# side: the older checkout's default kernel and today's fastest layouts only, in one process's
+# run each, side by side (a short call where the full bench does not fit)
+has side && T 200 python scripts/bench_gpu.py --device cuda:0 --out "$OUT/side" ${BASE:+--base "$BASE"} --element-m 0.5 \
+    --batches 1 256 4096 --parts throughput --only fused:160 resident:512 > "$OUT/bench_side.log" 2>&1
+# study2: the study warm (the first run compiles the kernels a fresh machine lacks), in batches of
+# 250 (host preparation of one batch behind the engine's run of the one before) and of 1000
+for run in c250 w250 w1000; do  # c: cold, w: warm; then the batch
+  has study2 && T 60 python -m oclwarp montecarlo --model "$OUT/model05.toml" --samples 1000 --speed 320 --device cuda:0 \
+      --batch "${run#?}" --workers 15 --json --out "$OUT/mc_$run.parquet" > "$OUT/mc_$run.json" 2> "$OUT/mc_$run.log"
+done
 has identify && T 120 python scripts/time_identify.py --device cuda:0 --out "$OUT/identify_h100.json" > "$OUT/identify.log" 2>&1
 has irregularity && T 240 python scripts/irregularity_study.py --model en50318 --std-mm 0 2 4 6 8 10 --lines 8 \
     --corr-m 110 --pantographs 1 2 --spacing 100 --device cuda:0 --workers 15 --out "$OUT" > "$OUT/irregularity.log" 2>&1
