@@ -130,8 +130,9 @@ def train_section(meas) -> list:
                        for q, st in enumerate(two["stats"])]), "",
                "The leading pantograph rides as it does alone (std within 0.6 %); the trailing one, in the "
                "leading one's waves, has here a smaller std and a higher minimum. How a trailing pantograph fares "
-               "depends strongly on the spacing and the line: on `en50318` at 320 km/h with 100 m (the study "
-               "below) the trailing one's std is 30 % above the leading one's with contact loss, and at 200 m "
+               "depends strongly on the spacing, the line and the mesh: on `en50318` at 320 km/h with 100 m (the "
+               "study below, design line) the trailing one's std is 11 % above the leading one's on the default "
+               "mesh and 31 % above, with contact loss, on 0.5 m elements, and at 200 m "
                "and 300 km/h on the 1 m mesh (`tests/test_train.py`'s isolation case) 68 % above. Both solvers "
                "agree on such a trailing pantograph (the table above), so it is what the model says; the paper "
                "has no result for several pantographs to compare with.", ""]
@@ -150,7 +151,7 @@ def irregularity_section(meas) -> list:
         spec = importlib.util.spec_from_file_location("irregularity_study", Path(__file__).with_name("irregularity_study.py"))
         study = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(study)
-        where = "this CPU" if r["device"] == "cpu" else r["device"]
+        where = "this CPU" if r["device"] == "cpu" else r.get("machine", r["device"])
         md += [f"`scripts/irregularity_study.py --model {r['model']} --std-mm {' '.join(f'{x:g}' for x in r['std_mm'])} "
                f"--lines {r['lines']} --corr-m {r['corr_m']:g} --pantographs 1 2 --spacing {r['spacing_m']:g}"
                + (f" --element-m {r['element_m']:g}" if r["element_m"] != 0.22 else "") + f"` on {where}: "
@@ -274,7 +275,8 @@ def identify_section(meas) -> list:
                                          "identify_time_h100.json")]
     for tt in t:
         if tt:
-            md += [f"One 110 m section (`scripts/time_identify.py`, {tt['device']}, {tt['element_m']} m elements): "
+            where = "this CPU" if tt["device"] == "cpu" else "the H100" if "H100" in tt.get("machine", "") else tt["device"]
+            md += [f"One 110 m section (`scripts/time_identify.py --device {tt['device']}`, {where}, {tt['element_m']} m elements): "
                    f"{tt['wall_s']:.1f} s wall" + (f", {tt['process_cpu_s']:.1f} s of one core's CPU time (one "
                    "process pinned to one core, `--workers 1`: its CPU time is the cost)" if "process_cpu_s" in tt and
                    tt["device"] == "cpu" else "") + f", {tt['lines_simulated']} lines simulated; answer "
