@@ -6,6 +6,8 @@ are over the samples whose pantograph position lies in the section.
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy import signal
 
@@ -20,9 +22,16 @@ def central_section(spans: int, span_length_m: float) -> tuple[float, float]:
     return c - half, c + half
 
 
+@functools.lru_cache(maxsize=64)
+def _butter_sos(cutoff_hz: float, rate_hz: float) -> np.ndarray:
+    """The filter's design (a millisecond: most of a study's analysis of one trace when redone
+    for every call); the same arguments give the same coefficients."""
+    return signal.butter(4, cutoff_hz, fs=rate_hz, output="sos")
+
+
 def lowpass(force: np.ndarray, rate_hz: float, cutoff_hz: float = CUTOFF_HZ) -> np.ndarray:
     """Zero-phase 4th-order Butterworth low-pass (forward-backward, so order 8 in effect)."""
-    sos = signal.butter(4, cutoff_hz, fs=rate_hz, output="sos")
+    sos = _butter_sos(float(cutoff_hz), float(rate_hz)).copy()  # scipy takes it writeable
     n = np.shape(force)[-1]
     return signal.sosfiltfilt(sos, force, axis=-1, padlen=min(n - 1, 3 * (2 * len(sos) + 1)))
 
