@@ -397,26 +397,27 @@ def simulate_batch(ctx: StudyContext, defect_sets, idx, solved: dict, record_sam
     return rows, timing, res, ok
 
 
-def _run_in_process(ctx, defect_sets, todo, batch_idx, finish, workers, record_samples, on_record, timing):
-    """The batches one after another on this process's engine, their host preparation in a
-    pool of `workers` processes LOOKAHEAD_BATCHES ahead."""
-    prep = HostPrep(ctx.model, ctx.healthy, ctx.x0, ctx.set_force_N, ctx.healthy_start, workers)
-    try:
-        for j, k in enumerate(todo):
-            for ahead in todo[j:j + LOOKAHEAD_BATCHES + 1]:  # keep the workers a batch or two ahead
-                if ahead not in prep.futures:
-                    prep.submit(ahead, [defect_key(defect_sets[i]) for i in batch_idx[ahead]])
-            tw = time.perf_counter()
-            solved = prep.take(k)
-            timing["wait_s"] += time.perf_counter() - tw
-            rows, t, res, ok = simulate_batch(ctx, defect_sets, batch_idx[k], solved, record_samples)
-            if on_record is not None and res is not None:
-                for q, i in enumerate(ok):
-                    if i in set(record_samples):
-                        on_record(res, q, i)
-            finish(k, rows, t)
-    finally:
-        prep.close()
+def _submit_ahead(prep, todo, j, defect_sets, batch_idx) -> None:
+    """Keep the workers a batch or two ahead of batch todo[j]."""
+    for ahead in todo[j:j + LOOKAHEAD_BATCHES + 1]:
+        if ahead not in prep.futures:
+            prep.submit(ahead, [defect_key(defect_sets[i]) for i in batch_idx[ahead]])
+
+
+def _run_in_process(ctx, defect_sets, todo, batch_idx, finish, prep, record_samples, on_record, timing):
+    """The batches one after another on this process's engine, their host preparation in
+    `prep`'s pool LOOKAHEAD_BATCHES ahead."""
+    for j, k in enumerate(todo):
+        _submit_ahead(prep, todo, j, defect_sets, batch_idx)
+        tw = time.perf_counter()
+        solved = prep.take(k)
+        timing["wait_s"] += time.perf_counter() - tw
+        rows, t, res, ok = simulate_batch(ctx, defect_sets, batch_idx[k], solved, record_samples)
+        if on_record is not None and res is not None:
+            for q, i in enumerate(ok):
+                if i in set(record_samples):
+                    on_record(res, q, i)
+        finish(k, rows, t)
 
 
 def _run_locked(model, defect_sets, out, parts, manifest, *, speed_m_s, batch, device, precision, workers, progress,
@@ -444,27 +445,17 @@ def _run_locked(model, defect_sets, out, parts, manifest, *, speed_m_s, batch, d
 
 def _run_batches(ctx, cluster, defect_sets, out, parts, batch, workers, progress, stop_after_batches, record_samples,
                  on_record, t0, pa) -> dict:
-    ref_path = parts / "reference.npz"
-    if ref_path.exists():
-        z = np.load(ref_path)
-        ctx.reference = (z["x_m"], z["contact_force_N"])
-    else:
-        log.info("the healthy line's reference run")
-        ctx.reference = ctx.reference_run() if cluster is None else cluster.reference_run()
-        atomic_savez(ref_path, x_m=ctx.reference[0], contact_force_N=ctx.reference[1])
     n_batches = (len(defect_sets) + batch - 1) // batch
     done_batches = {k for k in range(n_batches) if (parts / f"batch_{k:05d}.parquet").exists()}
     todo = [k for k in range(n_batches) if k not in done_batches]
     if stop_after_batches is not None:
         todo = todo[:stop_after_batches]
-    bar = progress_bar(total=len(defect_sets), initial=sum(min(batch, len(defect_sets) - k * batch)
-                                                           for k in done_batches),
-                       unit="sample", desc="montecarlo") if progress else None
     workers = max(1, (os.cpu_count() or 2) - 1) if workers is None else workers  # one core drives the GPU
     batch_idx = {k: list(range(k * batch, min(len(defect_sets), (k + 1) * batch))) for k in todo}
     timing = {"tcud_s": 0.0, "static_s": 0.0, "shapes": 0, "wait_s": 0.0, "engine_s": 0.0, "gpu_call_s": 0.0}
     ran = []
     failed = 0
+    bar = None
 
     def finish(k, rows, t):
         """A batch's rows: its part written atomically (the driver alone writes), the bar moved."""
@@ -480,12 +471,32 @@ def _run_batches(ctx, cluster, defect_sets, out, parts, batch, workers, progress
             bar.set_postfix(failed=failed, refresh=False)
             bar.update(len(idx))
 
+    # in one process the host's workers start on the first batches while the engine runs the
+    # healthy reference
+    prep = None if cluster is not None or not todo else HostPrep(ctx.model, ctx.healthy, ctx.x0, ctx.set_force_N,
+                                                                 ctx.healthy_start, workers)
     try:
+        if prep is not None:
+            _submit_ahead(prep, todo, 0, defect_sets, batch_idx)
+        ref_path = parts / "reference.npz"
+        if ref_path.exists():
+            z = np.load(ref_path)
+            ctx.reference = (z["x_m"], z["contact_force_N"])
+        else:
+            log.info("the healthy line's reference run")
+            ctx.reference = ctx.reference_run() if cluster is None else cluster.reference_run()
+            atomic_savez(ref_path, x_m=ctx.reference[0], contact_force_N=ctx.reference[1])
+        bar = progress_bar(total=len(defect_sets), initial=sum(min(batch, len(defect_sets) - k * batch)
+                                                               for k in done_batches),
+                           unit="sample", desc="montecarlo") if progress else None
         if cluster is None:
-            _run_in_process(ctx, defect_sets, todo, batch_idx, finish, workers, record_samples, on_record, timing)
+            if prep is not None:
+                _run_in_process(ctx, defect_sets, todo, batch_idx, finish, prep, record_samples, on_record, timing)
         else:
             cluster.run(defect_sets, todo, batch_idx, finish)
     finally:
+        if prep is not None:
+            prep.close()
         if bar:
             bar.close()
     complete = len(done_batches) == n_batches
