@@ -67,7 +67,8 @@ def main():
     ap.add_argument("--device", default=None)
     ap.add_argument("--element-m", type=float, default=None, help="element length (default: the model's)")
     ap.add_argument("--dz-mm", type=float, nargs="+", default=[-10, -7, -5, -3, 3, 5, 7, 10])
-    ap.add_argument("--droppers", type=int, nargs="+", default=list(range(1, 10)))
+    ap.add_argument("--droppers", type=int, nargs="*", default=list(range(1, 10)),
+                    help="droppers of the span with a defect (none: healthy traces only)")
     ap.add_argument("--healthy", type=int, default=10)
     ap.add_argument("--dz-per-dropper", type=int, default=None,
                     help="K dz values per dropper, taken in turn from --dz-mm (default: every dz at every dropper)")
