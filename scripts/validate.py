@@ -263,6 +263,14 @@ def identify_section(meas) -> list:
                        ", ".join(f"{d}: {v[1]}/{v[0]}" for d, v in byd.items()) + ".", ""]
             h = s["healthy"]
             md += [f"Healthy traces: {h['false_defects']} of {h['traces']} with a false defect.", ""]
+            more = _load(meas / f"identify_{name}_{which}_healthy.json")  # a run of healthy traces alone
+            if more:
+                hm, seeds = more["summary"]["healthy"], [c["seed"] for c in more["cases"]]
+                md += [f"Healthy traces alone (`scripts/evaluate_identify.py --model {name} --set {which} --healthy "
+                       f"{hm['traces']} --droppers`, seeds {min(seeds)}-{max(seeds)}, the first {h['traces']} of them the "
+                       f"set's own above, {more['element_m']} m elements, {more['device']}; {more['lines_simulated']} lines in "
+                       f"{more['identify_s']:.0f} s): **{hm['false_defects']} of {hm['traces']} with a false "
+                       "defect**.", ""]
             missed = [c for c in r["cases"] if c["defects_true"] and not c["exact"]]
             if missed:
                 md += ["Not found exactly: " + "; ".join(
