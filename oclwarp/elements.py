@@ -117,10 +117,8 @@ def cable_forces(l, l0, EA, w, f_guess=None, rtol=1e-10, max_iter=50):
     f = f.reshape(-1, 3)
     l = np.broadcast_to(l, shape).reshape(-1, 3)
     l0, EA, w = (np.broadcast_to(np.asarray(x, dtype=float), shape[:-1]).ravel() for x in (l0, EA, w))
-    moving = np.arange(len(f))
-    every = slice(None)  # the first iteration takes every element, as views
+    sel = slice(None)  # the elements still moving: all of them first (as views), then their indices
     for it in range(max_iter):
-        sel = every if it == 0 else moving
         fa, l0a, EAa, wa = f[sel], l0[sel], EA[sel], w[sel]
         t = _cable_terms(fa, l0a, wa)
         r = cable_lengths(fa, l0a, EAa, wa, t) - l[sel]
@@ -134,8 +132,8 @@ def cable_forces(l, l0, EA, w, f_guess=None, rtol=1e-10, max_iter=50):
         still = step > rtol * T
         if not still.any():
             return f.reshape(shape), it + 1
-        moving = moving[still]
-    bad = int(moving[np.argmax(step[still] / T[still])])
+        sel = np.flatnonzero(still) if it == 0 else sel[still]
+    bad = int(sel[np.argmax(step[still] / T[still])])
     raise ArithmeticError(f"cable element {bad} did not converge in {max_iter} Newton iterations")
 
 

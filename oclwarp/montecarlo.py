@@ -489,11 +489,10 @@ def _run_batches(ctx, cluster, defect_sets, out, parts, batch, workers, progress
         bar = progress_bar(total=len(defect_sets), initial=sum(min(batch, len(defect_sets) - k * batch)
                                                                for k in done_batches),
                            unit="sample", desc="montecarlo") if progress else None
-        if cluster is None:
-            if prep is not None:
-                _run_in_process(ctx, defect_sets, todo, batch_idx, finish, prep, record_samples, on_record, timing)
-        else:
+        if cluster is not None:
             cluster.run(defect_sets, todo, batch_idx, finish)
+        elif prep is not None:  # None: nothing left to run
+            _run_in_process(ctx, defect_sets, todo, batch_idx, finish, prep, record_samples, on_record, timing)
     finally:
         if prep is not None:
             prep.close()
