@@ -123,17 +123,23 @@ def make(dtype):
         return f, c, fd
 
     @wp.func
+    def cable_node_forces(ft: vec3, weight: dtype):
+        """A cable's forces on its nodes I and J from its end force at I with damping, ft, and
+        its weight w l0: the element's equilibrium (J carries ft less the weight)."""
+        return -ft, ft - vec3(zero, zero, weight)
+
+    @wp.func
     def cable_end_forces(f: vec3, c: flex_t, l: vec3, dv: vec3, le: dtype, ea: dtype, we: dtype, beta: dtype,
                          newton_iters: int, axial_damping: int):
         """Cable element: its new end force at I and flexibility (the Newton's next warm start)
         and the forces it puts on its nodes I and J, damping included."""
         f, c, fd = cable_step(f, c, l, dv, le, ea, we, beta, newton_iters, axial_damping)
-        ft = f + fd
-        return f, c, -ft, ft - vec3(zero, zero, we * le)
+        fi, fj = cable_node_forces(f + fd, we * le)
+        return f, c, fi, fj
 
     @wp.func
-    def dropper_end_forces(l: vec3, dv: vec3, k: dtype, l0: dtype, w: dtype, beta: dtype, bilateral: int):
-        """Dropper (truss) from contact wire I to messenger J: forces on I and J."""
+    def dropper_tension(l: vec3, dv: vec3, k: dtype, l0: dtype, beta: dtype, bilateral: int):
+        """A dropper's pull on contact wire I, toward messenger J (t n), damping included."""
         L = wp.length(l)
         n = l * (one / L)
         t = k * (L - l0)
@@ -141,8 +147,41 @@ def make(dtype):
             t = zero
         else:
             t = t + beta * k * wp.dot(n, dv)
-        wt = vec3(zero, zero, -half * w * l0)
-        return t * n + wt, -t * n + wt
+        return t * n
+
+    @wp.func
+    def dropper_weight(w: dtype, l0: dtype):
+        """The vertical load of half a dropper's weight, which each of its ends carries (N, < 0)."""
+        return -half * w * l0
+
+    @wp.func
+    def dropper_node_forces(tn: vec3, weight: dtype):
+        """A dropper's forces on its nodes I and J from its pull tn (`dropper_tension`) and the
+        half weight of `dropper_weight`."""
+        wt = vec3(zero, zero, weight)
+        return tn + wt, -tn + wt
+
+    @wp.func
+    def dropper_end_forces(l: vec3, dv: vec3, k: dtype, l0: dtype, w: dtype, beta: dtype, bilateral: int):
+        """Dropper (truss) from contact wire I to messenger J: forces on I and J."""
+        fi, fj = dropper_node_forces(dropper_tension(l, dv, k, l0, beta, bilateral), dropper_weight(w, l0))
+        return fi, fj
+
+    @wp.func
+    def slot_force(slot: int, g: vec3, weight: dtype, n_cables: int):
+        """The force at end-force slot `slot` (2e: node I, 2e+1: node J of element e; cables
+        first) of an element kept as one vector g (a cable's ft, a dropper's pull) and its
+        weight term: what `cable_end_forces` or `dropper_end_forces` would have stored there,
+        bit for bit."""
+        fi = vec3()
+        fj = vec3()
+        if (slot >> 1) < n_cables:
+            fi, fj = cable_node_forces(g, weight)
+        else:
+            fi, fj = dropper_node_forces(g, weight)
+        if (slot & 1) == 1:
+            return fj
+        return fi
 
     @wp.func
     def contact_load(c: int, k: int, xi: dtype, fc: dtype):
@@ -268,7 +307,8 @@ def make(dtype):
             return
         node_update(b, i, P, gathered_force(b, i, w, sc), w, num, dt, s, o, sc)
 
-    return dict(api, flexibility=flexibility, cable_end_forces=cable_end_forces, dropper_end_forces=dropper_end_forces,
-                cable_damping=cable_damping, contact_load=contact_load, train_size=train_size, contact_loads=contact_loads, leapfrog=leapfrog, runaway=runaway, element_force=element_force, store_end_forces=store_end_forces, gathered_force=gathered_force,
+    return dict(api, flexibility=flexibility, cable_step=cable_step, cable_end_forces=cable_end_forces,
+                dropper_end_forces=dropper_end_forces, dropper_tension=dropper_tension, dropper_weight=dropper_weight,
+                slot_force=slot_force, cable_damping=cable_damping, contact_load=contact_load, train_size=train_size, contact_loads=contact_loads, leapfrog=leapfrog, runaway=runaway, element_force=element_force, store_end_forces=store_end_forces, gathered_force=gathered_force,
                 node_update=node_update,
                 eval_elements=eval_elements, init_flex=init_flex, integrate_nodes=integrate_nodes)

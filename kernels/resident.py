@@ -2,15 +2,22 @@
 
 The three-launch step streams every instance's whole state through global memory at every
 step (about 190 B per node-step), which bounds a large batch by memory bandwidth. Here the
-block loads its instance's displacements, velocities and cable warm starts into shared memory
-(Warp tiles with shared storage) once per sample, runs the sample's steps there with the
-block's barrier between the phases, and writes the state back once. Per step only the
-instance's read-only reference arrays (chords, unstrained lengths, inverse masses) and the
-shared topology are read, which the L2 cache holds for the instances resident at a time.
+block loads its instance's displacements and velocities into shared memory (Warp tiles with
+shared storage) once per sample, runs the sample's steps there with the block's barrier
+between the phases, and writes them back once. Each element keeps one vector in shared
+memory, not its two end forces: a cable's end force at I with damping (its force on J is that
+less its weight, `cable_node_forces`), a dropper's pull (`dropper_node_forces`); the weights are
+constants of the instance, loaded once. Each cable's Newton warm start stays in global memory,
+read and written by the thread that owns the element (a load beside the element's own chord and
+length, off the step's chain). So an instance needs about 12 B a node and 16 B an element
+(float32): two blocks share an SM for the 0.5 m mesh, where the two end forces and the warm
+starts in shared memory (145 kB) left room for one. Per step only the read-only reference
+arrays and the warm starts go to global memory, which the L2 cache holds for the resident
+instances.
 
-Order within a step and the arithmetic are those of kernels/fused.py (`cable_end_forces`,
-`dropper_end_forces`, `locate`, `penalty`, `pantograph_update`, `contact_load`, `leapfrog`,
-`write_sample`), so the results equal the fused kernel's bitwise on the same device.
+Order within a step and the arithmetic are those of kernels/fused.py (`cable_step`,
+`dropper_tension`, `slot_force`, `locate`, `penalty`, `pantograph_update`, `contact_load`,
+`leapfrog`, `write_sample`), so the results equal the fused kernel's bitwise on the CPU.
 The tile sizes are compile-time constants: one kernel per mesh size (`make`), and the mesh
 must fit the block's shared memory (`shared_bytes`).
 """
@@ -24,20 +31,39 @@ from .interface import OPTIONS
 from .native import cluster_barrier, shared_set
 
 MAX_PANTOGRAPHS = 4  # contacts a block keeps in shared memory (oclwarp.model.MAX_PANTOGRAPHS)
+TILE_ALIGNMENT = 16  # bytes: Warp aligns every shared tile (native tile.h, tile_alignment)
 
 
-def shared_bytes(n_nodes: int, n_cables: int, n_droppers: int, real_bytes: int) -> int:
-    """Shared memory of one block: u, v per node, two end forces per element, a warm start
-    per cable (vec3 each), and each pantograph's contact (three scalars)."""
-    return 3 * real_bytes * (2 * n_nodes + 2 * (n_cables + n_droppers) + n_cables) + 3 * 8 * MAX_PANTOGRAPHS
+def _tile(nbytes: int) -> int:
+    return -(-nbytes // TILE_ALIGNMENT) * TILE_ALIGNMENT
+
+
+def shared_bytes(n_nodes: int, n_cables: int, n_droppers: int, real_bytes: int, block_dim: int = 1) -> int:
+    """Shared memory of one block: u, v per node and one vector per element (vec3 each), a
+    weight per element, each pantograph's contact (an int and two scalars), and Warp's own
+    offset slot per thread."""
+    m = n_cables + n_droppers
+    tiles = (2 * _tile(3 * real_bytes * n_nodes) + _tile(3 * real_bytes * m) + _tile(real_bytes * m)
+             + _tile(4 * MAX_PANTOGRAPHS) + _tile(2 * real_bytes * MAX_PANTOGRAPHS))
+    return tiles + 4 * block_dim
+
+
+def blocks_per_sm(need: int, block_dim: int, sm_shared: int) -> int:
+    """Blocks of `block_dim` threads, each needing `need` bytes of shared memory (`shared_bytes`),
+    that one SM of `sm_shared` bytes holds (CUDA keeps 1 kB a block), and no more than leave
+    each thread 64 registers (1024 threads an SM): the kernel's launch bound, which caps the
+    registers so that they do not halve the blocks that shared memory allows."""
+    return max(1, min(sm_shared // (need + 1024), 1024 // block_dim))
 
 
 @functools.lru_cache(maxsize=None)
-def make(dtype, block_dim: int, n_nodes: int, n_cables: int, n_droppers: int):
+def make(dtype, block_dim: int, blocks: int, n_nodes: int, n_cables: int, n_droppers: int):
+    """block_dim threads a block, `blocks` blocks an SM (`blocks_per_sm`: the launch bound)."""
     p = pantograph.make(dtype)
     vec3, Wire, Numerics, Pantograph = p["vec3"], p["Wire"], p["Numerics"], p["Pantograph"]
     State, Scratch, Samples = p["State"], p["Scratch"], p["Samples"]
-    cable_end_forces, dropper_end_forces, flexibility = p["cable_end_forces"], p["dropper_end_forces"], p["flexibility"]
+    cable_step, dropper_tension, dropper_weight = p["cable_step"], p["dropper_tension"], p["dropper_weight"]
+    flexibility, slot_force = p["flexibility"], p["slot_force"]
     contact_load, leapfrog, locate, penalty, runaway = (p["contact_load"], p["leapfrog"], p["locate"], p["penalty"],
                                                         p["runaway"])
     pantograph_update, position, write_sample = p["pantograph_update"], p["position"], p["write_sample"]
@@ -46,11 +72,10 @@ def make(dtype, block_dim: int, n_nodes: int, n_cables: int, n_droppers: int):
     N_NODES = n_nodes
     N_CABLES = n_cables
     N_ELEMENTS = n_cables + n_droppers
-    N_ENDS = 2 * N_ELEMENTS
     N_PANTOGRAPHS = MAX_PANTOGRAPHS  # tile shapes: compile-time constants of this closure
     N_CONTACT = 2 * MAX_PANTOGRAPHS
 
-    @wp.kernel(module="unique", module_options=OPTIONS, launch_bounds=block_dim, enable_backward=False)
+    @wp.kernel(module="unique", module_options=OPTIONS, launch_bounds=(block_dim, blocks), enable_backward=False)
     def advance_sample(n_steps: int, dt: dtype, w: Wire, num: Numerics, train: wp.array(dtype=Pantograph),
                        s: State, sc: Scratch, out: Samples):
         b, lane = wp.tid()
@@ -59,15 +84,19 @@ def make(dtype, block_dim: int, n_nodes: int, n_cables: int, n_droppers: int):
         nt = wp.block_dim()
         u = wp.tile_zeros(shape=N_NODES, dtype=vec3, storage="shared")
         v = wp.tile_zeros(shape=N_NODES, dtype=vec3, storage="shared")
-        end_force = wp.tile_zeros(shape=N_ENDS, dtype=vec3, storage="shared")
-        warm = wp.tile_zeros(shape=N_CABLES, dtype=vec3, storage="shared")
+        element = wp.tile_zeros(shape=N_ELEMENTS, dtype=vec3, storage="shared")  # a cable's ft, a dropper's pull
+        weight = wp.tile_zeros(shape=N_ELEMENTS, dtype=dtype, storage="shared")  # their weight terms
         contact_element = wp.tile_zeros(shape=N_PANTOGRAPHS, dtype=wp.int32, storage="shared")
         contact = wp.tile_zeros(shape=N_CONTACT, dtype=dtype, storage="shared")  # xi, force of each
         for i in range(lane, N_NODES, nt):
             shared_set(u, i, s.u[b, i])
             shared_set(v, i, s.v[b, i])
-        for e in range(lane, N_CABLES, nt):
-            shared_set(warm, e, s.cable_force[b, e])
+        for e in range(lane, N_ELEMENTS, nt):
+            if e < N_CABLES:
+                shared_set(weight, e, w.cable_w[e] * w.cable_l0[b, e])  # as cable_end_forces
+            else:
+                d = e - N_CABLES
+                shared_set(weight, e, dropper_weight(w.dropper_w[d], w.dropper_l0[b, d]))
         P = train_size(train.shape[0], s)
         p = train[b * P]  # the leading pantograph, in registers
         nc = w.cw_x.shape[0]
@@ -84,21 +113,18 @@ def make(dtype, block_dim: int, n_nodes: int, n_cables: int, n_droppers: int):
                     le = w.cable_l0[b, e]
                     ea = w.cable_EA[e]
                     we = w.cable_w[e]
-                    f0 = warm[e]
-                    f, c, fi, fj = cable_end_forces(f0, flexibility(f0, le, ea, we), w.cable_chord[b, e] + (u[j] - u[i]),
-                                                    v[j] - v[i], le, ea, we, num.beta, num.newton_iters,
-                                                    num.axial_damping)
-                    shared_set(warm, e, f)
-                    shared_set(end_force, 2 * e, fi)
-                    shared_set(end_force, 2 * e + 1, fj)
+                    f0 = s.cable_force[b, e]
+                    f, c, fd = cable_step(f0, flexibility(f0, le, ea, we), w.cable_chord[b, e] + (u[j] - u[i]),
+                                          v[j] - v[i], le, ea, we, num.beta, num.newton_iters, num.axial_damping)
+                    s.cable_force[b, e] = f
+                    shared_set(element, e, f + fd)
                 else:
                     d = e - N_CABLES
                     i = w.dropper_nodes[d, 0]
                     j = w.dropper_nodes[d, 1]
-                    fi, fj = dropper_end_forces(w.dropper_chord[b, d] + (u[j] - u[i]), v[j] - v[i], w.dropper_k[d],
-                                                w.dropper_l0[b, d], w.dropper_w[d], num.beta, num.bilateral)
-                    shared_set(end_force, 2 * e, fi)
-                    shared_set(end_force, 2 * e + 1, fj)
+                    shared_set(element, e, dropper_tension(w.dropper_chord[b, d] + (u[j] - u[i]), v[j] - v[i],
+                                                           w.dropper_k[d], w.dropper_l0[b, d], num.beta,
+                                                           num.bilateral))
             if lane == nt - 1:  # the contacts at u_n and the pantographs' steps under them (as fused.py)
                 n0 = s.step[b]
                 for q in range(P):
@@ -124,7 +150,8 @@ def make(dtype, block_dim: int, n_nodes: int, n_cables: int, n_droppers: int):
                 if w.moving[i] != 0:
                     F = w.dead_load[i]
                     for q in range(w.incidence_start[i], w.incidence_start[i + 1]):
-                        F = F + end_force[w.incidence[q]]
+                        slot = w.incidence[q]
+                        F = F + slot_force(slot, element[slot >> 1], weight[slot >> 1], N_CABLES)
                     cwi = w.cw_index[i]
                     if cwi >= 0:
                         for q in range(P):
@@ -138,8 +165,6 @@ def make(dtype, block_dim: int, n_nodes: int, n_cables: int, n_droppers: int):
         for i in range(lane, N_NODES, nt):
             s.u[b, i] = u[i]
             s.v[b, i] = v[i]
-        for e in range(lane, N_CABLES, nt):
-            s.cable_force[b, e] = warm[e]
         if lane == nt - 1:
             for q in range(P):
                 sc.contact_element[b * P + q] = contact_element[q]

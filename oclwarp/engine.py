@@ -257,7 +257,7 @@ STATE_KEYS = ("u", "v", "cable_force", "y", "yd", "step", "force_sum", "active",
 
 STRIDED_BLOCK_DIM = 256  # threads per instance when an instance gets one block (many instances)
 CLUSTER_PARTS = (16, 8, 4, 2)  # blocks per instance the fused kernel's clusters may have
-RESIDENT_BLOCK_DIMS = (256, 512)  # threads per instance of the resident kernel to measure on CUDA
+RESIDENT_BLOCK_DIMS = (256, 512, 1024)  # threads per instance of the resident kernel to measure on CUDA
 KERNELS = ("steps", "fused", "resident")
 
 
@@ -279,11 +279,21 @@ def fused_layouts(mesh: Mesh, B: int, device) -> list[tuple[int, int]]:
 CPU_TILE_ARENA_BYTES = 256 * 1024  # Warp's CPU shared-tile arena per block
 
 
-def resident_fits(mesh: Mesh, precision: int, device) -> bool:
+def resident_fits(mesh: Mesh, precision: int, device, block_dim: int = 1) -> bool:
     """Whether an instance's state fits one block's shared memory (kernels/resident.py)."""
     device = wp.get_device(device)
-    need = resident.shared_bytes(mesh.n_nodes, mesh.n_cables, mesh.n_droppers, precision // 8)
+    need = resident.shared_bytes(mesh.n_nodes, mesh.n_cables, mesh.n_droppers, precision // 8, block_dim)
     return need <= (device.max_shared_memory_per_block if device.is_cuda else CPU_TILE_ARENA_BYTES)
+
+
+def resident_blocks_per_sm(mesh: Mesh, precision: int, device, block_dim: int) -> int:
+    """Blocks of the resident kernel an SM holds (`resident.blocks_per_sm`): the SM's shared
+    memory is the opt-in maximum of a block and the 1 kB CUDA keeps for it. 1 on the CPU."""
+    device = wp.get_device(device)
+    if not device.is_cuda:
+        return 1
+    need = resident.shared_bytes(mesh.n_nodes, mesh.n_cables, mesh.n_droppers, precision // 8, block_dim)
+    return resident.blocks_per_sm(need, block_dim, device.max_shared_memory_per_block + 1024)
 
 
 def candidate_layouts(mesh: Mesh, B: int, precision: int, device) -> list[dict]:
@@ -296,8 +306,8 @@ def candidate_layouts(mesh: Mesh, B: int, precision: int, device) -> list[dict]:
         return [dict(kernel="fused", block_dim=1, parts=1)]
     out = [dict(kernel="steps", block_dim=0, parts=0)]
     out += [dict(kernel="fused", block_dim=b, parts=p) for b, p in fused_layouts(mesh, B, device)]
-    if resident_fits(mesh, precision, device):
-        out += [dict(kernel="resident", block_dim=b, parts=1) for b in RESIDENT_BLOCK_DIMS]
+    out += [dict(kernel="resident", block_dim=b, parts=1) for b in RESIDENT_BLOCK_DIMS
+            if resident_fits(mesh, precision, device, b)]
     return out
 
 
@@ -376,11 +386,11 @@ class ExplicitSolver:
             raise ModelError(f"kernel {kernel!r} is out of range: allowed {', '.join(KERNELS)}")
         self.kernel = kernel
         if kernel == "resident":
-            if not resident_fits(mesh, bm.precision, device):
-                raise ModelError(f"kernel 'resident': an instance of {mesh.n_nodes} nodes in float{bm.precision} "
-                                 f"needs more shared memory than a block of {bm.device} has")
             parts = 1
             block_dim = block_dim or (RESIDENT_BLOCK_DIMS[0] if device.is_cuda else 1)
+            if not resident_fits(mesh, bm.precision, device, block_dim):
+                raise ModelError(f"kernel 'resident': an instance of {mesh.n_nodes} nodes in float{bm.precision} "
+                                 f"needs more shared memory than a block of {bm.device} has")
         layout = (fused_layouts(mesh, bm.B, device) or [(STRIDED_BLOCK_DIM, 1)])[0] if device.is_cuda else (1, 1)
         self.block_dim = int(block_dim or layout[0])
         self.parts = int(parts or (layout[1] if block_dim is None else 1))
@@ -404,8 +414,9 @@ class ExplicitSolver:
             self.sample_kernel = fused.make(bm.dtype, self.block_dim, self.parts, owned,
                                             self.cached)["advance_sample"]
         elif kernel == "resident":
-            self.sample_kernel = resident.make(bm.dtype, self.block_dim, mesh.n_nodes, mesh.n_cables,
-                                               mesh.n_droppers)["advance_sample"]
+            self.layout["blocks_per_sm"] = resident_blocks_per_sm(mesh, bm.precision, device, self.block_dim)
+            self.sample_kernel = resident.make(bm.dtype, self.block_dim, self.layout["blocks_per_sm"], mesh.n_nodes,
+                                               mesh.n_cables, mesh.n_droppers)["advance_sample"]
         self.numerics = bm.numerics(self.newton_iters)
         B, dev = bm.B, bm.device
         sc = bm.api["Scratch"]()

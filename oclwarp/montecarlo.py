@@ -120,10 +120,12 @@ def peak_near(xs, fs, x_m: float, half_width_m: float) -> tuple[float, float]:
     return float(fs[k]), float(xs[k])
 
 
-def local_peak(x, force, rate_hz, defects, catenary) -> float:
-    """Largest 20 Hz force within one dropper interval of any defective dropper (paper Fig. 12)."""
-    t = np.arange(len(x)) / rate_hz
-    _, xs, fs = analysis.filtered_at_stats_rate(t, x, force, rate_hz)
+def local_peak(x, force, rate_hz, defects, catenary, filtered: analysis.Filtered | None = None) -> float:
+    """Largest 20 Hz force within one dropper interval of any defective dropper (paper Fig. 12).
+    filtered: the trace's `analysis.Filtered`, where the caller has it."""
+    if filtered is None:
+        filtered = analysis.Filtered.of(np.arange(len(x)) / rate_hz, x, force, rate_hz)
+    xs, fs = filtered.x_m, filtered.force_N
     peaks = [peak_near(xs, fs, catenary.dropper_x(d.span, d.dropper), catenary.dropper_interval_m)[0] for d in defects]
     peaks = [p for p in peaks if not np.isnan(p)]
     return max(peaks) if peaks else float("nan")
@@ -352,11 +354,21 @@ class StudyContext:
     device: str | None
     precision: int
     reference: tuple | None = None  # (x_m, contact_force_N)
+    _filtered_reference: tuple | None = None  # (rate_hz, its analysis.Filtered)
 
     @property
     def host(self) -> tuple:
         """The host preparation's context (`_init_worker`)."""
         return (self.model, self.healthy, self.x0, self.set_force_N, self.healthy_start)
+
+    def filtered_reference(self, rate_hz: float):
+        """The reference trace's `analysis.Filtered` (made once; None without a reference)."""
+        if self.reference is None:
+            return None
+        if self._filtered_reference is None or self._filtered_reference[0] != rate_hz:
+            x, f = self.reference
+            self._filtered_reference = (rate_hz, analysis.Filtered.of(np.arange(len(x)) / rate_hz, x, f, rate_hz))
+        return self._filtered_reference[1]
 
     def reference_run(self) -> tuple:
         key = start_key((), self.set_force_N, self.model.pantographs)
@@ -392,8 +404,12 @@ def simulate_batch(ctx: StudyContext, defect_sets, idx, solved: dict, record_sam
                    precision=ctx.precision, shapes=shapes, starts=starts, workers=1, record=record)
     timing["gpu_call_s"] = time.perf_counter() - tg
     timing["engine_s"] = res.engine_wall_s
-    for i, run in zip(ok, res.runs):
-        rows[i].update(_sample_row(run, res.rate_hz, defect_sets[i], ctx.reference, ctx.model.catenary))
+    # the leading pantographs' traces filtered in one call, the reference once a study
+    lead = analysis.Filtered.of_batch(res.runs[0].t_s, np.stack([r.x_m for r in res.runs]),
+                                      np.stack([r.contact_force_N for r in res.runs]), res.rate_hz)
+    for i, run, flt in zip(ok, res.runs, lead):
+        rows[i].update(_sample_row(run, res.rate_hz, defect_sets[i], ctx.filtered_reference(res.rate_hz),
+                                   ctx.model.catenary, flt))
     return rows, timing, res, ok
 
 
@@ -523,15 +539,19 @@ def _run_batches(ctx, cluster, defect_sets, out, parts, batch, workers, progress
     return summary
 
 
-def _sample_row(run, rate_hz, defects, reference, c) -> dict:
+def _sample_row(run, rate_hz, defects, reference, c, filtered=None) -> dict:
+    """A sample's row; reference: the healthy trace, raw (x, force) or `analysis.Filtered`;
+    filtered: the run's leading trace's, where the caller has it."""
     if run.diverged_at_s is not None or run.stats is None:
         return {"status": f"diverged at t = {run.diverged_at_s} s"}
     row = dict(run.stats)
     for q, p in enumerate(run.trailing, start=2):  # the leading pantograph's are the plain columns
         row.update({f"pantograph{q}_{k}": v for k, v in (p.stats or {}).items()})
-    row["local_peak_N"] = local_peak(run.x_m, run.contact_force_N, rate_hz, defects, c)
+    if filtered is None:
+        filtered = analysis.Filtered.of(run.t_s, run.x_m, run.contact_force_N, rate_hz)
+    row["local_peak_N"] = local_peak(run.x_m, run.contact_force_N, rate_hz, defects, c, filtered)
     det = locate_defect(run.x_m, run.contact_force_N, rate_hz, span_m=c.span_length_m,
-                        dropper_interval_m=c.dropper_interval_m, reference=reference)
+                        dropper_interval_m=c.dropper_interval_m, reference=reference, filtered=filtered)
     row["detector_flagged"] = det.flagged
     row["detector_location_m"] = det.location_m
     row["detector_score"] = det.score

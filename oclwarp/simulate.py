@@ -107,6 +107,8 @@ def _runs(scenarios, out, diverged, set_force, frame_rest, distances, t, dt_s, n
     B, P = set_force.shape
     per = {k: out.samples[k].reshape(B, P, -1) for k in ("force", "x", "head", "frame")}
     window = passage_window_m(distances, mesh.catenary.span_length_m)
+    # every trace filtered in one call (a diverged one's rows are not read)
+    filtered = analysis.Filtered.of_batch(t, per["x"].reshape(B * P, -1), per["force"].reshape(B * P, -1), rate_hz)
     runs = []
     for b, s in enumerate(scenarios):
         up = out.samples["uplift"][b]
@@ -126,7 +128,8 @@ def _runs(scenarios, out, diverged, set_force, frame_rest, distances, t, dt_s, n
             stats = None
             if pantograph and div is None:
                 try:
-                    stats = analysis.contact_stats(t, x[q], f[q], rate_hz, section, up, mesh.support_x, window)
+                    stats = analysis.contact_stats(t, x[q], f[q], rate_hz, section, up, mesh.support_x, window,
+                                                   filtered=filtered[b * P + q])
                 except ValueError as exc:
                     log.warning("instance %d, pantograph %d: %s", b, q + 1, exc)
             traces.append(PantographTrace(float(distances[q]), float(set_force[b, q]), x[q], f[q], head[q], frame[q],

@@ -1,13 +1,16 @@
-"""A study's analysis of one sample: its statistics and its table row, side by side with the
-filter designed at every call (as before `analysis.stats` kept the design).
+"""A study's analysis of one sample: its statistics and its table row, three ways side by side:
+the filter designed at every call (as before `analysis.stats` kept the design), designed once
+(each use of a trace filters it again: the statistics, the local peak, the detector and the
+reference), and filtered once (`analysis.Filtered`: a batch's traces in one filter call, the
+reference once), as the study does now.
 
     python scripts/bench_analysis.py [--element-m 0.5] [--repeats 50] [--out FILE.json]
 
 One `en50318` run at 320 km/h (span 6, dropper 4 lowered 5 mm) and the healthy reference on
 the CPU engine, float32; then, alternated three times, `contact_stats` and the study's row
-(`montecarlo._sample_row`: local peak and detector against the reference) per sample, with the
-Butterworth design cached and redone at every call. Reports ms per sample and whether the two
-give the same row.
+(`montecarlo._sample_row`: local peak and detector against the reference) per sample for a
+batch of `--repeats` copies of the run. Reports ms per sample and whether the ways give the
+same row.
 """
 import argparse
 import json
@@ -38,26 +41,40 @@ def main():
     res = simulate(m, [Scenario(v), Scenario(v, defects)], device="cpu", precision=32)
     ref, run = (res.runs[0].x_m, res.runs[0].contact_force_N), res.runs[1]
 
-    def per_sample():
-        s = stats.contact_stats(run.t_s, run.x_m, run.contact_force_N, res.rate_hz, (220.0, 330.0))
-        return s, _sample_row(run, res.rate_hz, defects, ref, m.catenary)
+    def each_use(n):
+        out = []
+        for _ in range(n):
+            s = stats.contact_stats(run.t_s, run.x_m, run.contact_force_N, res.rate_hz, (220.0, 330.0))
+            out.append((s, _sample_row(run, res.rate_hz, defects, ref, m.catenary)))
+        return out
 
-    ways = {"designed at every call": lambda cutoff, rate: signal.butter(4, cutoff, fs=rate, output="sos"),
-            "designed once": stats._butter_sos}
+    def once(n):
+        batch = stats.Filtered.of_batch(run.t_s, np.stack([run.x_m] * n), np.stack([run.contact_force_N] * n),
+                                        res.rate_hz)
+        fr = stats.Filtered.of(res.runs[0].t_s, *ref, res.rate_hz)
+        return [(stats.contact_stats(run.t_s, run.x_m, run.contact_force_N, res.rate_hz, (220.0, 330.0),
+                                     filtered=f), _sample_row(run, res.rate_hz, defects, fr, m.catenary, f))
+                for f in batch]
+
+    cached = stats._butter_sos
+    ways = {"designed at every call": (lambda cutoff, rate: signal.butter(4, cutoff, fs=rate, output="sos"), each_use),
+            "designed once": (cached, each_use), "filtered once, a batch in one call": (cached, once)}
     ms, rows = {k: [] for k in ways}, {}
     for _ in range(3):
-        for name, design in ways.items():
+        for name, (design, way) in ways.items():
             stats._butter_sos = design
-            per_sample()
+            way(1)
             t = time.perf_counter()
-            for _ in range(a.repeats):
-                rows[name] = per_sample()
+            rows[name] = way(a.repeats)[-1]
             ms[name].append(1e3 * (time.perf_counter() - t) / a.repeats)
-    stats._butter_sos = ways["designed once"]
-    (s0, r0), (s1, r1) = rows.values()
-    same = s0 == s1 and all(r0[k] == r1[k] or (np.isnan(r0[k]) and np.isnan(r1[k])) for k in r0)
-    rep = dict(element_m=a.element_m, samples_in_trace=len(run.x_m), ms_per_sample=ms, same_results=bool(same),
-               ratio=[x / y for x, y in zip(*ms.values())])
+    stats._butter_sos = cached
+    (s0, r0), *others = rows.values()
+    same = all(s0 == s1 and all(r0[k] == r1[k] or (np.isnan(r0[k]) and np.isnan(r1[k])) for k in r0)
+               for s1, r1 in others)
+    first = list(ms.values())[0]
+    rep = dict(element_m=a.element_m, samples_in_trace=len(run.x_m), batch=a.repeats, ms_per_sample=ms,
+               same_results=bool(same),
+               ratio_to_designed_at_every_call={k: [x / y for x, y in zip(first, v)] for k, v in ms.items()})
     print(json.dumps(rep, indent=1))
     if a.out:
         Path(a.out).write_text(json.dumps(rep, indent=1))

@@ -52,11 +52,12 @@ def traffic_per_step(mesh, kernel, word):
     steps / fused (strided): every per-instance array once: u, v at both element ends, l0, chord,
     the warm start in and out, two end forces written and read, u, v in and out, 1/m;
     fused owned: the neighbours' u, v, the end forces, the own node's u, v out;
-    resident: the reference arrays only (chord, l0, 1/m): the state stays in shared memory."""
+    resident: the reference arrays (chord, l0, 1/m) and each cable's warm start in and out: the
+    displacements, velocities and end forces stay in shared memory."""
     n, mc, md = mesh.n_nodes, mesh.n_cables, mesh.n_droppers
     v3 = 3 * word
     if kernel == "resident":
-        return mc * (v3 + word) + md * (v3 + word) + n * v3
+        return mc * (v3 + word + 2 * v3) + md * (v3 + word) + n * v3
     elements = mc * (4 * v3 + word + v3 + 2 * v3 + 2 * v3) + md * (4 * v3 + word + v3 + 2 * v3)
     ends = 2 * (mc + md) * v3
     nodes = n * (4 * v3 + v3)
@@ -75,6 +76,45 @@ def copy_bandwidth(device, nbytes=1 << 30):
         wp.copy(b, a)
     wp.synchronize_device(device)
     return 2 * nbytes * 10 / (time.perf_counter() - t)  # read + write
+
+
+def cuda_attributes(kernel, device, block_dim):
+    """Registers and local (spill) bytes a thread, static and dynamic shared memory, and the blocks
+    an SM holds (the driver's occupancy calculator) of a loaded Warp kernel: why a layout is as
+    fast as it is. Read through libcuda (Warp has no API for it); an error string where it fails."""
+    import ctypes
+    try:
+        cu = ctypes.CDLL("libcuda.so.1")
+        dev = wp.get_device(device)
+        exe = kernel.module.execs[(dev.context, block_dim)]
+        hooks = exe.get_kernel_hooks(kernel)
+        func = ctypes.c_void_p(hooks.forward)
+        dyn = int(getattr(hooks, "forward_smem_bytes", 0) or 0)
+
+        def attr(k):
+            v = ctypes.c_int()
+            cu.cuFuncGetAttribute(ctypes.byref(v), k, func)
+            return v.value
+        blocks = ctypes.c_int()
+        cu.cuOccupancyMaxActiveBlocksPerMultiprocessor(ctypes.byref(blocks), func, block_dim, ctypes.c_size_t(dyn))
+        # CU_FUNC_ATTRIBUTE_LOCAL_SIZE_BYTES 3, NUM_REGS 4, SHARED_SIZE_BYTES 1
+        return dict(registers=attr(4), local_bytes=attr(3), static_shared=attr(1), dynamic_shared=dyn,
+                    blocks_per_sm=blocks.value)
+    except Exception as exc:  # a diagnostic: never lose the measurement for it
+        return dict(error=repr(exc)[:300])
+
+
+def layout_attributes(mesh, layout, device):
+    """`cuda_attributes` of the sample kernel of a run's layout (its `kernel` dict), or None."""
+    from oclwarp.kernels import fused, resident
+    if layout.get("kernel") == "resident":
+        k = resident.make(wp.float32, layout["block_dim"], layout["blocks_per_sm"], mesh.n_nodes, mesh.n_cables,
+                          mesh.n_droppers)["advance_sample"]
+    elif layout.get("kernel") == "fused":
+        k = fused.make(wp.float32, layout["block_dim"], layout["parts"], layout["owned"], False)["advance_sample"]
+    else:
+        return None
+    return cuda_attributes(k, device, layout["block_dim"])
 
 
 def model_at(element_m):
@@ -195,7 +235,8 @@ def main():
                     except Exception as exc:  # a layout this device refuses: say so, measure the others
                         rep.add(dict(part="throughput", element_m=element_m, B=B, layout=c, error=repr(exc)[:500]))
                         continue
-                    rep.add(row_of(r, mesh, B, element_m, a.peak_tflops, copy_bw, "throughput", compile_s=compile_s))
+                    rep.add(row_of(r, mesh, B, element_m, a.peak_tflops, copy_bw, "throughput", compile_s=compile_s,
+                                   cuda=layout_attributes(mesh, r.kernel, a.device)))
                 if not a.only:  # the engine's own choice (it measures every candidate first)
                     r = simulate(m, [Scenario(320 / 3.6)] * B, device=a.device, precision=32, shapes=shapes,
                                  starts=starts)

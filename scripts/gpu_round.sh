@@ -2,7 +2,7 @@
 # Every GPU measurement of this round in one call (GPU time is scarce; each part has its own
 # time limit and writes under $OUT as it goes, so a part cut short keeps what it did):
 #   sh scripts/gpu_round.sh OUT_DIR [BASE_CHECKOUT] [PART ...]   (parts: tests bench train prep study identify
-#   irregularity evaluate, and side study2, not in the default;
+#   irregularity evaluate, and side fine study2, not in the default;
 #   default all; a call is limited to 600 s, so a round is usually split over two calls)
 # 1. the CUDA tests of the kernels (the layouts against the three-launch step, CPU-free ones);
 # 2. bench_gpu.py: throughput against batch size, every layout, old kernel side by side (BASE);
@@ -15,8 +15,8 @@ PARTS=${*:-tests bench train prep study identify irregularity evaluate}
 mkdir -p "$OUT"
 T() { lim=$1; shift; timeout "$lim" "$@"; echo "rc=$? $*" >> "$OUT/parts.log"; }
 has() { case " $PARTS " in *" $1 "*) return 0;; esac; return 1; }
-has tests && T 150 python -m pytest -q tests/test_engine.py -k "sample_kernels and cuda" -p no:cacheprovider > "$OUT/tests.log" 2>&1
-has bench && T 330 python scripts/bench_gpu.py --device cuda:0 --out "$OUT" ${BASE:+--base "$BASE"} --element-m 0.5 \
+has tests && T 120 python -m pytest -q tests/test_engine.py -k "sample_kernels and cuda" -p no:cacheprovider > "$OUT/tests.log" 2>&1
+has bench && T 420 python scripts/bench_gpu.py --device cuda:0 --out "$OUT" ${BASE:+--base "$BASE"} --element-m 0.5 \
     --batches 1 256 1024 4096 --parts throughput > "$OUT/bench_gpu.log" 2>&1
 has train && T 240 python scripts/bench_train.py --device cuda:0 ${HEAD:+--base "$HEAD"} --pairs 3 \
     --out "$OUT/bench_train_gpu.json" > "$OUT/bench_train.log" 2>&1
@@ -33,6 +33,9 @@ has study && T 120 python -m oclwarp montecarlo --model "$OUT/model05.toml" --sa
 # run each, side by side (a short call where the full bench does not fit)
 has side && T 200 python scripts/bench_gpu.py --device cuda:0 --out "$OUT/side" ${BASE:+--base "$BASE"} --element-m 0.5 \
     --batches 1 256 4096 --parts throughput --only fused:160 resident:512 > "$OUT/bench_side.log" 2>&1
+# fine: the throughput table on the default mesh (0.22 m), today's candidates and the base side by side
+has fine && T 300 python scripts/bench_gpu.py --device cuda:0 --out "$OUT/fine" ${BASE:+--base "$BASE"} --element-m 0.22 \
+    --batches-fine 1 256 1024 --parts throughput > "$OUT/bench_fine.log" 2>&1
 # study2: the study warm (the first run compiles the kernels a fresh machine lacks), in batches of
 # 250 (host preparation of one batch behind the engine's run of the one before) and of 1000
 for run in c250 w250 w1000; do  # c: cold, w: warm; then the batch

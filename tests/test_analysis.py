@@ -132,3 +132,30 @@ def test_a_line_of_60_m_spans_and_7_droppers_is_analysed_with_its_own_wavelength
     near = {p["marks"]: p["wavelength_m"] for p in rep["psd"]["peaks"] if p["marks"]}
     assert near["span"] == pytest.approx(60.0, rel=0.05) and near["dropper interval"] == pytest.approx(8.0, rel=0.05)
     assert rep["span_m"] == 60.0 and rep["dropper_interval_m"] == 8.0
+
+
+def test_a_batch_filtered_in_one_call_equals_each_trace_filtered_alone():
+    """`Filtered.of_batch` (a study's traces in one filter call) gives each trace's filtering bit
+    for bit, a NaN in one trace stays in that trace, and the statistics and the detector read a
+    given `Filtered` (and a filtered reference) exactly as they read the raw trace."""
+    from oclwarp.analysis import Filtered
+
+    t = np.arange(0, 4, 1 / FS)
+    x = V * t
+    rng = np.random.default_rng(3)
+    F = np.stack([_line_force(x, bump_at=150.0 + 20 * k, bump_N=10.0) + rng.normal(0, 2, t.size) for k in range(5)])
+    F[2, 3000:] = np.nan  # a diverged instance
+    batch = Filtered.of_batch(t, np.stack([x] * 5), F, FS)
+    for k in (0, 1, 3, 4):
+        alone = Filtered.of(t, x, F[k], FS)
+        assert np.array_equal(batch[k].force_N, alone.force_N) and np.array_equal(batch[k].x_m, alone.x_m)
+        assert np.isfinite(batch[k].force_N).all()
+        assert contact_stats(t, x, F[k], FS, (50.0, 300.0), filtered=batch[k]) == contact_stats(t, x, F[k], FS,
+                                                                                                 (50.0, 300.0))
+    assert np.isnan(batch[2].force_N).any()
+    ref = (x, _line_force(x))
+    raw = locate_defect(x, F[0], FS, span_m=55.0, dropper_interval_m=5.75, reference=ref)
+    pre = locate_defect(x, F[0], FS, span_m=55.0, dropper_interval_m=5.75, reference=Filtered.of(t, *ref, FS),
+                        filtered=batch[0])
+    assert raw.flagged and raw.location_m == pre.location_m and raw.score == pre.score
+    assert abs(raw.location_m - 150.0) < 5.75

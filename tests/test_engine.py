@@ -167,7 +167,7 @@ def cpu_blocks():
 # its block sizes on CUDA
 LAYOUTS = {"cpu": (("fused", 1, 1), ("fused", 8, 1), ("fused", 800, 1), ("resident", 1, 1), ("resident", 8, 1)),
            "cuda": (("fused", 256, 1), ("fused", 1024, 1), ("fused", 64, 8), ("fused", 128, 8), ("fused", 64, 16),
-                    ("resident", 256, 1), ("resident", 512, 1))}
+                    ("resident", 256, 1), ("resident", 512, 1), ("resident", 1024, 1))}
 
 
 @pytest.mark.parametrize("pantographs", [1, 2])
@@ -201,6 +201,31 @@ def test_sample_kernels_equal_three_launch_steps(cpu_blocks, device, pantographs
             assert np.abs(a.uplift_support_m - b.uplift_support_m).max() <= (1e-12 if cuda else 0.0)
         assert np.abs(steps.final_u_m - one.final_u_m).max() <= (1e-12 if cuda else 0.0)
         assert np.abs(steps.final_y_m - one.final_y_m).max() <= (1e-12 if cuda else 0.0)
+
+
+def test_resident_instance_fits_two_blocks_an_sm_at_half_metre_elements():
+    """The resident kernel's shared memory (one vector and a weight an element, u and v a node):
+    two blocks of en50318 at 0.5 m in float32 share an H100's SM (228 kB; 145 kB a block before,
+    with both end forces and the warm starts in shared memory, left room for one); 1024 threads
+    get one block (64 registers a thread); float64 and the default 0.22 m mesh in float32 fit
+    one block; float64 on the default mesh does not fit."""
+    from oclwarp.kernels import resident
+    from oclwarp.mesh import build_mesh
+
+    sm, block_max = 228 * 1024, 227 * 1024
+    for element_m, word, fits, blocks in ((0.5, 4, True, {256: 2, 512: 2, 1024: 1}),
+                                          (0.5, 8, True, {256: 1, 512: 1, 1024: 1}),
+                                          (None, 4, True, {256: 1, 512: 1, 1024: 1}),
+                                          (None, 8, False, None)):
+        m = load_model("en50318")
+        mesh = build_mesh((m.with_element_length(element_m) if element_m else m).catenary)
+        for bd in (256, 512, 1024):
+            need = resident.shared_bytes(mesh.n_nodes, mesh.n_cables, mesh.n_droppers, word, bd)
+            # u, v: 2 n vec3; one vec3 and one scalar an element; Warp's offset slot a thread
+            assert need >= word * (6 * mesh.n_nodes + 4 * (mesh.n_cables + mesh.n_droppers)) + 4 * bd
+            assert (need <= block_max) == fits, (element_m, word, bd, need)
+            if fits:
+                assert resident.blocks_per_sm(need, bd, sm) == blocks[bd], (element_m, word, bd, need)
 
 
 def test_measured_layout_is_the_fastest_candidate_and_kept(monkeypatch):

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from .stats import filtered_at_stats_rate
+from .stats import Filtered
 
 
 @dataclass(frozen=True)
@@ -46,23 +46,28 @@ def _predict_from_neighbours(x, f, span_m):
     return out
 
 
+def _filtered(trace, rate_hz) -> Filtered:
+    if isinstance(trace, Filtered):
+        return trace
+    x, force = trace
+    return Filtered.of(np.arange(len(x)) / rate_hz, x, force, rate_hz)
+
+
 def locate_defect(x, force, rate_hz, *, span_m: float, dropper_interval_m: float, section=None, reference=None,
-                  threshold=4.0, floor_N=0.5) -> Detection:
+                  threshold=4.0, floor_N=0.5, filtered: Filtered | None = None) -> Detection:
     """x, force: raw trace (>= 200 Hz) of a pantograph at constant speed; span_m and
     dropper_interval_m: the line's (`Catenary.span_length_m`, `dropper_interval_m`; the anomaly's
     window is one dropper interval); reference: (x, force) of a healthy run of the same line, or
-    None. section: (x0, x1) searched (default: the whole trace minus two dropper intervals at
-    each end with a reference, one span without)."""
+    its `Filtered` (a study filters it once), or None. section: (x0, x1) searched (default: the
+    whole trace minus two dropper intervals at each end with a reference, one span without).
+    filtered: this trace's `Filtered`, where the caller has it."""
     window_m = dropper_interval_m
-    t = np.arange(len(x)) / rate_hz
-    _, xs, fs = filtered_at_stats_rate(t, np.asarray(x, float), np.asarray(force, float), rate_hz)
-    order = np.argsort(xs)
-    xs, fs = xs[order], fs[order]
+    flt = _filtered((x, force), rate_hz) if filtered is None else filtered
+    order = np.argsort(flt.x_m)
+    xs, fs = flt.x_m[order], flt.force_N[order]
     if reference is not None:
-        xr, fr = reference
-        tr = np.arange(len(xr)) / rate_hz
-        _, xr_s, fr_s = filtered_at_stats_rate(tr, np.asarray(xr, float), np.asarray(fr, float), rate_hz)
-        pred = np.interp(xs, xr_s, fr_s, left=np.nan, right=np.nan)
+        ref = _filtered(reference, rate_hz)
+        pred = np.interp(xs, ref.x_m, ref.force_N, left=np.nan, right=np.nan)
     else:
         pred = _predict_from_neighbours(xs, fs, span_m)
     r = fs - pred

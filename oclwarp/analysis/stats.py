@@ -7,6 +7,7 @@ are over the samples whose pantograph position lies in the section.
 from __future__ import annotations
 
 import functools
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import signal
@@ -37,24 +38,52 @@ def lowpass(force: np.ndarray, rate_hz: float, cutoff_hz: float = CUTOFF_HZ) -> 
 
 
 def filtered_at_stats_rate(t, x, force, rate_hz, cutoff_hz: float = CUTOFF_HZ):
-    """Low-passed force taken at 200 Hz, with the matching times and positions."""
+    """Low-passed force taken at 200 Hz, with the matching times and positions. force (and x)
+    may hold several traces of one length, (..., samples): one filter call for them all."""
     step = max(1, int(round(rate_hz / STATS_RATE_HZ)))
     f = lowpass(force, rate_hz, cutoff_hz)
-    return t[::step], x[::step], f[::step]
+    return t[..., ::step], x[..., ::step], f[..., ::step]
+
+
+@dataclass(frozen=True)
+class Filtered:
+    """A raw trace's force low-passed and taken at 200 Hz (`filtered_at_stats_rate`), with its
+    times and positions: what the statistics, the local peak and the detector read. Made once
+    per trace (`of`), or for a batch's traces in one filter call (`of_batch`: a filtering's
+    fixed cost, a millisecond, is most of a 3 s trace's)."""
+
+    t_s: np.ndarray
+    x_m: np.ndarray
+    force_N: np.ndarray
+
+    @classmethod
+    def of(cls, t, x, force, rate_hz) -> "Filtered":
+        return cls(*filtered_at_stats_rate(np.asarray(t, float), np.asarray(x, float), np.asarray(force, float),
+                                           rate_hz))
+
+    @classmethod
+    def of_batch(cls, t, x, force, rate_hz) -> list["Filtered"]:
+        """x, force: (traces, samples); t: (samples,). A trace with NaN gives NaN alone."""
+        ts, xs, fs = filtered_at_stats_rate(np.asarray(t, float), np.asarray(x, float), np.asarray(force, float),
+                                            rate_hz)
+        return [cls(ts, xs[k], fs[k]) for k in range(fs.shape[0])]
 
 
 # the keys of `contact_stats`, in this order
 STAT_KEYS = ("mean_N", "std_N", "max_N", "min_N", "stat_max_N", "stat_min_N", "contact_loss_pct", "max_uplift_mm")
 
 
-def contact_stats(t, x, force, rate_hz, section, uplift_support=None, support_x=None, uplift_window_m=None) -> dict:
+def contact_stats(t, x, force, rate_hz, section, uplift_support=None, support_x=None, uplift_window_m=None,
+                  filtered: Filtered | None = None) -> dict:
     """Statistics of one run: mean, std, max, min, mean +- 3 sigma (N), contact loss (% of raw
     samples in the section with no contact), maximum uplift of the registration points inside the
     section over the whole run (mm). uplift_window_m: count a registration point's uplift only
     while this pantograph (at x) is within that distance of it (a train's several pantographs
-    each get the uplift of their own passage)."""
+    each get the uplift of their own passage). filtered: this trace's `Filtered`, where the
+    caller has it."""
     x0, x1 = section
-    ts, xs, fs = filtered_at_stats_rate(t, x, force, rate_hz)
+    filtered = Filtered.of(t, x, force, rate_hz) if filtered is None else filtered
+    xs, fs = filtered.x_m, filtered.force_N
     sel = (xs >= x0) & (xs <= x1)
     if not sel.any():
         raise ValueError(f"no samples inside the analysis section [{x0}, {x1}] m")
