@@ -10,25 +10,28 @@
 # 5. identify: one 110 m section of en50318 on the default mesh; train: bench_train.py (one
 # pantograph against the checkout in $HEAD, the cost of a second one); irregularity: the
 # irregularity study (default mesh); evaluate: identify's reported set on seed18.
+# (BATCHES: the bench's batch sizes; STUDY_RUNS: study2's runs, e.g. "w250 w1000" after the bench
+# has compiled the kernels)
 OUT=${1:?OUT_DIR}; BASE=${2:-}; shift; shift
 PARTS=${*:-tests bench train prep study identify irregularity evaluate}
 mkdir -p "$OUT"
+TMP=$(mktemp -d)  # what need not come back (the studies' tables, the 0.5 m model): at most 8 files do
 T() { lim=$1; shift; timeout "$lim" "$@"; echo "rc=$? $*" >> "$OUT/parts.log"; }
 has() { case " $PARTS " in *" $1 "*) return 0;; esac; return 1; }
 has tests && T 120 python -m pytest -q tests/test_engine.py -k "sample_kernels and cuda" -p no:cacheprovider > "$OUT/tests.log" 2>&1
 has bench && T 420 python scripts/bench_gpu.py --device cuda:0 --out "$OUT" ${BASE:+--base "$BASE"} --element-m 0.5 \
-    --batches 1 256 1024 4096 --parts throughput > "$OUT/bench_gpu.log" 2>&1
+    --batches ${BATCHES:-1 256 1024 4096} --parts throughput > "$OUT/bench_gpu.log" 2>&1
 has train && T 240 python scripts/bench_train.py --device cuda:0 ${HEAD:+--base "$HEAD"} --pairs 3 \
     --out "$OUT/bench_train_gpu.json" > "$OUT/bench_train.log" 2>&1
 has prep && T 60 python scripts/bench_host_prep.py --samples 400 --workers 15 --out "$OUT/host_prep.json" > "$OUT/host_prep.log" 2>&1
-{ has study || has study2; } && python - > "$OUT/model05.toml" <<'PY'
+{ has study || has study2; } && python - > "$TMP/model05.toml" <<'PY'
 import dataclasses
 from oclwarp.model import load_model, model_to_toml
 m = load_model("en50318")
 print(model_to_toml(dataclasses.replace(m, name="en50318_05", catenary=dataclasses.replace(m.catenary, max_element_length_m=0.5))))
 PY
-has study && T 120 python -m oclwarp montecarlo --model "$OUT/model05.toml" --samples 1000 --speed 320 --device cuda:0 \
-    --batch 1000 --workers 15 --json --out "$OUT/mc.parquet" > "$OUT/mc.json" 2> "$OUT/mc.log"
+has study && T 120 python -m oclwarp montecarlo --model "$TMP/model05.toml" --samples 1000 --speed 320 --device cuda:0 \
+    --batch 1000 --workers 15 --json --out "$TMP/mc.parquet" > "$OUT/mc.json" 2> "$OUT/mc.log"
 # side: the older checkout's default kernel and today's fastest layouts only, in one process's
 # run each, side by side (a short call where the full bench does not fit)
 has side && T 200 python scripts/bench_gpu.py --device cuda:0 --out "$OUT/side" ${BASE:+--base "$BASE"} --element-m 0.5 \
@@ -38,9 +41,9 @@ has fine && T 300 python scripts/bench_gpu.py --device cuda:0 --out "$OUT/fine" 
     --batches-fine 1 256 1024 --parts throughput > "$OUT/bench_fine.log" 2>&1
 # study2: the study warm (the first run compiles the kernels a fresh machine lacks), in batches of
 # 250 (host preparation of one batch behind the engine's run of the one before) and of 1000
-for run in c250 w250 w1000; do  # c: cold, w: warm; then the batch
-  has study2 && T 60 python -m oclwarp montecarlo --model "$OUT/model05.toml" --samples 1000 --speed 320 --device cuda:0 \
-      --batch "${run#?}" --workers 15 --json --out "$OUT/mc_$run.parquet" > "$OUT/mc_$run.json" 2> "$OUT/mc_$run.log"
+for run in ${STUDY_RUNS:-c250 w250 w1000}; do  # c: cold, w: warm; then the batch
+  has study2 && T 60 python -m oclwarp montecarlo --model "$TMP/model05.toml" --samples 1000 --speed 320 --device cuda:0 \
+      --batch "${run#?}" --workers 15 --json --out "$TMP/mc_$run.parquet" > "$OUT/mc_$run.json" 2> "$OUT/mc_$run.log"
 done
 has identify && T 120 python scripts/time_identify.py --device cuda:0 --out "$OUT/identify_h100.json" > "$OUT/identify.log" 2>&1
 has irregularity && T 240 python scripts/irregularity_study.py --model en50318 --std-mm 0 2 4 6 8 10 --lines 8 \
