@@ -123,6 +123,11 @@ def make(dtype):
         return f, c, fd
 
     @wp.func
+    def cable_weight(w: dtype, l0: dtype):
+        """A cable's weight w l0 (N), which its node J carries less (`cable_node_forces`)."""
+        return w * l0
+
+    @wp.func
     def cable_node_forces(ft: vec3, weight: dtype):
         """A cable's forces on its nodes I and J from its end force at I with damping, ft, and
         its weight w l0: the element's equilibrium (J carries ft less the weight)."""
@@ -134,7 +139,7 @@ def make(dtype):
         """Cable element: its new end force at I and flexibility (the Newton's next warm start)
         and the forces it puts on its nodes I and J, damping included."""
         f, c, fd = cable_step(f, c, l, dv, le, ea, we, beta, newton_iters, axial_damping)
-        fi, fj = cable_node_forces(f + fd, we * le)
+        fi, fj = cable_node_forces(f + fd, cable_weight(we, le))
         return f, c, fi, fj
 
     @wp.func
@@ -307,7 +312,8 @@ def make(dtype):
             return
         node_update(b, i, P, gathered_force(b, i, w, sc), w, num, dt, s, o, sc)
 
-    return dict(api, flexibility=flexibility, cable_step=cable_step, cable_end_forces=cable_end_forces,
+    return dict(api, flexibility=flexibility, cable_step=cable_step, cable_weight=cable_weight,
+                cable_end_forces=cable_end_forces,
                 dropper_end_forces=dropper_end_forces, dropper_tension=dropper_tension, dropper_weight=dropper_weight,
                 slot_force=slot_force, cable_damping=cable_damping, contact_load=contact_load, train_size=train_size, contact_loads=contact_loads, leapfrog=leapfrog, runaway=runaway, element_force=element_force, store_end_forces=store_end_forces, gathered_force=gathered_force,
                 node_update=node_update,

@@ -38,7 +38,7 @@ def _tile(nbytes: int) -> int:
     return -(-nbytes // TILE_ALIGNMENT) * TILE_ALIGNMENT
 
 
-def shared_bytes(n_nodes: int, n_cables: int, n_droppers: int, real_bytes: int, block_dim: int = 1) -> int:
+def shared_bytes(n_nodes: int, n_cables: int, n_droppers: int, real_bytes: int, block_dim: int) -> int:
     """Shared memory of one block: u, v per node and one vector per element (vec3 each), a
     weight per element, each pantograph's contact (an int and two scalars), and Warp's own
     offset slot per thread."""
@@ -62,7 +62,8 @@ def make(dtype, block_dim: int, blocks: int, n_nodes: int, n_cables: int, n_drop
     p = pantograph.make(dtype)
     vec3, Wire, Numerics, Pantograph = p["vec3"], p["Wire"], p["Numerics"], p["Pantograph"]
     State, Scratch, Samples = p["State"], p["Scratch"], p["Samples"]
-    cable_step, dropper_tension, dropper_weight = p["cable_step"], p["dropper_tension"], p["dropper_weight"]
+    cable_step, cable_weight = p["cable_step"], p["cable_weight"]
+    dropper_tension, dropper_weight = p["dropper_tension"], p["dropper_weight"]
     flexibility, slot_force = p["flexibility"], p["slot_force"]
     contact_load, leapfrog, locate, penalty, runaway = (p["contact_load"], p["leapfrog"], p["locate"], p["penalty"],
                                                         p["runaway"])
@@ -93,7 +94,7 @@ def make(dtype, block_dim: int, blocks: int, n_nodes: int, n_cables: int, n_drop
             shared_set(v, i, s.v[b, i])
         for e in range(lane, N_ELEMENTS, nt):
             if e < N_CABLES:
-                shared_set(weight, e, w.cable_w[e] * w.cable_l0[b, e])  # as cable_end_forces
+                shared_set(weight, e, cable_weight(w.cable_w[e], w.cable_l0[b, e]))
             else:
                 d = e - N_CABLES
                 shared_set(weight, e, dropper_weight(w.dropper_w[d], w.dropper_l0[b, d]))

@@ -279,10 +279,14 @@ def fused_layouts(mesh: Mesh, B: int, device) -> list[tuple[int, int]]:
 CPU_TILE_ARENA_BYTES = 256 * 1024  # Warp's CPU shared-tile arena per block
 
 
-def resident_fits(mesh: Mesh, precision: int, device, block_dim: int = 1) -> bool:
+def _resident_bytes(mesh: Mesh, precision: int, block_dim: int) -> int:
+    return resident.shared_bytes(mesh.n_nodes, mesh.n_cables, mesh.n_droppers, precision // 8, block_dim)
+
+
+def resident_fits(mesh: Mesh, precision: int, device, block_dim: int) -> bool:
     """Whether an instance's state fits one block's shared memory (kernels/resident.py)."""
     device = wp.get_device(device)
-    need = resident.shared_bytes(mesh.n_nodes, mesh.n_cables, mesh.n_droppers, precision // 8, block_dim)
+    need = _resident_bytes(mesh, precision, block_dim)
     return need <= (device.max_shared_memory_per_block if device.is_cuda else CPU_TILE_ARENA_BYTES)
 
 
@@ -292,8 +296,8 @@ def resident_blocks_per_sm(mesh: Mesh, precision: int, device, block_dim: int) -
     device = wp.get_device(device)
     if not device.is_cuda:
         return 1
-    need = resident.shared_bytes(mesh.n_nodes, mesh.n_cables, mesh.n_droppers, precision // 8, block_dim)
-    return resident.blocks_per_sm(need, block_dim, device.max_shared_memory_per_block + 1024)
+    return resident.blocks_per_sm(_resident_bytes(mesh, precision, block_dim), block_dim,
+                                  device.max_shared_memory_per_block + 1024)
 
 
 def candidate_layouts(mesh: Mesh, B: int, precision: int, device) -> list[dict]:

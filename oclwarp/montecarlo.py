@@ -541,14 +541,13 @@ def _run_batches(ctx, cluster, defect_sets, out, parts, batch, workers, progress
 
 def _sample_row(run, rate_hz, defects, reference, c, filtered=None) -> dict:
     """A sample's row; reference: the healthy trace, raw (x, force) or `analysis.Filtered`;
-    filtered: the run's leading trace's, where the caller has it."""
+    filtered: the run's leading trace's `analysis.Filtered`, where the caller has it (else the
+    local peak and the detector each filter it)."""
     if run.diverged_at_s is not None or run.stats is None:
         return {"status": f"diverged at t = {run.diverged_at_s} s"}
     row = dict(run.stats)
     for q, p in enumerate(run.trailing, start=2):  # the leading pantograph's are the plain columns
         row.update({f"pantograph{q}_{k}": v for k, v in (p.stats or {}).items()})
-    if filtered is None:
-        filtered = analysis.Filtered.of(run.t_s, run.x_m, run.contact_force_N, rate_hz)
     row["local_peak_N"] = local_peak(run.x_m, run.contact_force_N, rate_hz, defects, c, filtered)
     det = locate_defect(run.x_m, run.contact_force_N, rate_hz, span_m=c.span_length_m,
                         dropper_interval_m=c.dropper_interval_m, reference=reference, filtered=filtered)

@@ -107,8 +107,9 @@ def _runs(scenarios, out, diverged, set_force, frame_rest, distances, t, dt_s, n
     B, P = set_force.shape
     per = {k: out.samples[k].reshape(B, P, -1) for k in ("force", "x", "head", "frame")}
     window = passage_window_m(distances, mesh.catenary.span_length_m)
-    # every trace filtered in one call (a diverged one's rows are not read)
-    filtered = analysis.Filtered.of_batch(t, per["x"].reshape(B * P, -1), per["force"].reshape(B * P, -1), rate_hz)
+    # every trace filtered in one call (a diverged one's rows are not read); none without contact
+    filtered = analysis.Filtered.of_batch(t, per["x"].reshape(B * P, -1), per["force"].reshape(B * P, -1),
+                                          rate_hz) if pantograph else None
     runs = []
     for b, s in enumerate(scenarios):
         up = out.samples["uplift"][b]
