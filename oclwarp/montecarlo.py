@@ -404,12 +404,10 @@ def simulate_batch(ctx: StudyContext, defect_sets, idx, solved: dict, record_sam
                    precision=ctx.precision, shapes=shapes, starts=starts, workers=1, record=record)
     timing["gpu_call_s"] = time.perf_counter() - tg
     timing["engine_s"] = res.engine_wall_s
-    # the leading pantographs' traces filtered in one call, the reference once a study
-    lead = analysis.Filtered.of_batch(res.runs[0].t_s, np.stack([r.x_m for r in res.runs]),
-                                      np.stack([r.contact_force_N for r in res.runs]), res.rate_hz)
-    for i, run, flt in zip(ok, res.runs, lead):
+    # each run's leading trace was filtered by simulate (in one call for the batch), the reference once a study
+    for i, run in zip(ok, res.runs):
         rows[i].update(_sample_row(run, res.rate_hz, defect_sets[i], ctx.filtered_reference(res.rate_hz),
-                                   ctx.model.catenary, flt))
+                                   ctx.model.catenary, run.filtered))
     return rows, timing, res, ok
 
 

@@ -55,6 +55,8 @@ class PantographTrace:
     head_m: np.ndarray
     frame_m: np.ndarray
     stats: dict | None
+    # its `analysis.Filtered` where the run made one (a study's analysis reads it, not filters again)
+    filtered: analysis.Filtered | None = field(default=None, repr=False, compare=False)
 
 
 @dataclass
@@ -73,19 +75,20 @@ class Run:
     diverged_at_s: float | None
     stats: dict | None
     trailing: tuple = ()  # of PantographTrace
+    filtered: analysis.Filtered | None = field(default=None, repr=False, compare=False)  # the leading trace's
 
     @classmethod
     def from_traces(cls, scenario, t_s, traces, uplift_support_m, diverged_at_s, **extra) -> "Run":
         """A run from every pantograph's trace (leading first)."""
         lead = traces[0]
         return cls(scenario, lead.set_force_N, t_s, lead.x_m, lead.contact_force_N, lead.head_m, lead.frame_m,
-                   uplift_support_m, diverged_at_s, lead.stats, tuple(traces[1:]), **extra)
+                   uplift_support_m, diverged_at_s, lead.stats, tuple(traces[1:]), lead.filtered, **extra)
 
     @property
     def pantographs(self) -> tuple:
         """Every pantograph's trace, leading first."""
         lead = PantographTrace(0.0, self.set_force_N, self.x_m, self.contact_force_N, self.head_m, self.frame_m,
-                               self.stats)
+                               self.stats, self.filtered)
         return (lead,) + tuple(self.trailing)
 
 

@@ -127,14 +127,15 @@ def _runs(scenarios, out, diverged, set_force, frame_rest, distances, t, dt_s, n
         traces = []
         for q in range(P):
             stats = None
-            if pantograph and div is None:
+            flt = filtered[b * P + q] if pantograph and div is None else None
+            if flt is not None:
                 try:
                     stats = analysis.contact_stats(t, x[q], f[q], rate_hz, section, up, mesh.support_x, window,
-                                                   filtered=filtered[b * P + q])
+                                                   filtered=flt)
                 except ValueError as exc:
                     log.warning("instance %d, pantograph %d: %s", b, q + 1, exc)
             traces.append(PantographTrace(float(distances[q]), float(set_force[b, q]), x[q], f[q], head[q], frame[q],
-                                          stats))
+                                          stats, flt))
         runs.append(Run.from_traces(s, t, traces, up, div))
     return runs
 

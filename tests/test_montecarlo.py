@@ -5,6 +5,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from oclwarp.analysis import Filtered
 from oclwarp.mesh import build_mesh
 from oclwarp.model import ModelError, load_model
 from oclwarp.montecarlo import DzDistribution, run_study, sample_defects
@@ -30,10 +31,20 @@ def test_interrupted_study_resumes_to_the_same_table(small, tmp_path):
     dz = DzDistribution.parse("choice:-3,-4,-30")  # -30 mm is infeasible at every dropper
     sets = sample_defects(small, 6, seed=3, dz=dz)
     full = tmp_path / "full.parquet"
-    recorded = {}
+    recorded, runs = {}, {}
+
+    def on_record(res, q, i):
+        recorded[i] = res.positions[q].shape
+        runs[i] = (res.runs[q], res.rate_hz)
+
     run_study(small, sets, full, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False, workers=1,
-              record_samples=(0, 3), on_record=lambda res, q, i: recorded.setdefault(i, res.positions[q].shape))
+              record_samples=(0, 3), on_record=on_record)
     assert sorted(recorded) == [0, 3] and all(s[1:] == (build_mesh(small.catenary).n_nodes, 3) for s in recorded.values())
+    # a run carries its leading trace's filtering (the study reads it instead of filtering again): the trace's own
+    assert runs and all(run.stats is not None for run, _ in runs.values())
+    for run, rate in runs.values():
+        alone = Filtered.of(run.t_s, run.x_m, run.contact_force_N, rate)
+        assert np.array_equal(run.filtered.force_N, alone.force_N) and np.array_equal(run.filtered.x_m, alone.x_m)
     cut = tmp_path / "cut.parquet"
     s1 = run_study(small, sets, cut, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False,
                    workers=1, stop_after_batches=1)
