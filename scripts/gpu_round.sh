@@ -10,7 +10,7 @@
 # 5. identify: one 110 m section of en50318 on the default mesh; train: bench_train.py (one
 # pantograph against the checkout in $HEAD, the cost of a second one); irregularity: the
 # irregularity study (default mesh); evaluate: identify's reported set on seed18.
-# (BATCHES: the bench's batch sizes, BENCH_S its time limit; STUDY_RUNS: study2's runs, e.g. "w250 w1000" after the bench
+# (BATCHES: the bench's batch sizes, BENCH_S its time limit, ONLY its layouts (bench_gpu.py --only); STUDY_RUNS: study2's runs, e.g. "w250 w1000" after the bench
 # has compiled the kernels)
 OUT=${1:?OUT_DIR}; BASE=${2:-}; shift; shift
 PARTS=${*:-tests bench train prep study identify irregularity evaluate}
@@ -20,7 +20,7 @@ T() { lim=$1; shift; timeout "$lim" "$@"; echo "rc=$? $*" >> "$OUT/parts.log"; }
 has() { case " $PARTS " in *" $1 "*) return 0;; esac; return 1; }
 has tests && T 120 python -m pytest -q tests/test_engine.py -k "sample_kernels and cuda" -p no:cacheprovider > "$OUT/tests.log" 2>&1
 has bench && T ${BENCH_S:-420} python scripts/bench_gpu.py --device cuda:0 --out "$OUT" ${BASE:+--base "$BASE"} --element-m 0.5 \
-    --batches ${BATCHES:-1 256 1024 4096} --parts throughput > "$OUT/bench_gpu.log" 2>&1
+    --batches ${BATCHES:-1 256 1024 4096} --parts throughput ${ONLY:+--only $ONLY} > "$OUT/bench_gpu.log" 2>&1
 has train && T 240 python scripts/bench_train.py --device cuda:0 ${HEAD:+--base "$HEAD"} --pairs 3 \
     --out "$OUT/bench_train_gpu.json" > "$OUT/bench_train.log" 2>&1
 has prep && T 60 python scripts/bench_host_prep.py --samples 400 --workers 15 --out "$OUT/host_prep.json" > "$OUT/host_prep.log" 2>&1
