@@ -327,20 +327,33 @@ def default_layout(mesh: Mesh, B: int, precision: int, device) -> dict:
     return cands[0]
 
 
-_MEASURED = {}  # (device, mesh size, B, precision) -> the layout `choose_layout` found fastest
+_MEASURED = {}  # (device, mesh size, batch class, precision) -> the layout `choose_layout` found fastest
+
+
+def batch_class(B: int) -> int:
+    """The batch sizes that share a measured layout: B rounded up to a power of two (a study's
+    batches differ by their infeasible samples, 208 and 213 of 250, and would each measure again)."""
+    return 1 << (int(B) - 1).bit_length()
+
+
+def _same_layout(a: dict, b: dict) -> bool:
+    return all(a[k] == b[k] for k in ("kernel", "block_dim", "parts"))
 
 
 def choose_layout(bm: BatchModel, state: BatchState, dt: float, n_sub: int, newton_iters=None,
                   trial_samples: int = 3, candidates=None) -> dict:
     """Time every candidate layout (default `candidate_layouts`) on this batch for a few samples
-    from a copy of its start, and return the fastest; kept per device, mesh size, batch and
-    precision for the process. One candidate: no measurement."""
+    from a copy of its start, and return the fastest; kept per device, mesh size, `batch_class`
+    and precision for the process (used again where it is among this batch's candidates). One
+    candidate: no measurement."""
     mesh = bm.mesh
     device = wp.get_device(bm.device)
     cands = candidate_layouts(mesh, bm.B, bm.precision, device) if candidates is None else list(candidates)
-    key = (device.name, device.ordinal, mesh.n_nodes, mesh.n_cables + mesh.n_droppers, bm.B, bm.precision)
-    if len(cands) == 1 or key in _MEASURED:
-        return _MEASURED.get(key, cands[0])
+    key = (device.name, device.ordinal, mesh.n_nodes, mesh.n_cables + mesh.n_droppers, batch_class(bm.B), bm.precision)
+    if len(cands) == 1:
+        return cands[0]
+    if key in _MEASURED and any(_same_layout(_MEASURED[key], c) for c in cands):
+        return _MEASURED[key]
     U, y = state.u.numpy(), state.y.numpy()
     times = []
     for c in cands:

@@ -230,8 +230,8 @@ def test_resident_instance_fits_two_blocks_an_sm_at_half_metre_elements():
 
 def test_measured_layout_is_the_fastest_candidate_and_kept(monkeypatch):
     """choose_layout times the candidates on the batch itself and keeps the winner per device,
-    mesh, batch and precision: a candidate made slower on purpose (50 ms added to each of its
-    samples) loses, and a second call measures nothing."""
+    mesh, batch class and precision: a candidate made slower on purpose (50 ms added to each of
+    its samples) loses, and a second call measures nothing."""
     import time
 
     from oclwarp import engine
@@ -260,6 +260,20 @@ def test_measured_layout_is_the_fastest_candidate_and_kept(monkeypatch):
     assert times["0"] > 50 > times["1"]  # the slow one's 50 ms a sample, measured
     assert engine.choose_layout(bm, state, 5e-5, 20, candidates=[slow, fast]) is best  # kept
     assert trials == ["resident", "fused"]
+    # a batch of another size in the same class (a study's next batch, fewer of it feasible) takes it
+    # too; a class of its own, or a kept layout not among the batch's candidates, is measured
+    assert [engine.batch_class(b) for b in (1, 2, 3, 4, 5, 208, 250, 256, 257)] == [1, 2, 4, 4, 8, 256, 256, 256, 512]
+    build = engine.BatchModel.build
+    bm3 = build(shape.mesh, [shape] * 3, pantographs=[m.pantograph] * 3, frame_rest=[0.0] * 3, x_start=[1.0] * 3,
+                speed=[80.0] * 3, set_force=[150.0] * 3)
+    bm4 = build(shape.mesh, [shape] * 4, pantographs=[m.pantograph] * 4, frame_rest=[0.0] * 4, x_start=[1.0] * 4,
+                speed=[80.0] * 4, set_force=[150.0] * 4)
+    best3 = engine.choose_layout(bm3, engine.BatchState.initial(bm3), 5e-5, 20, candidates=[slow, fast])
+    assert trials == ["resident", "fused"] * 2 and best3 is not best
+    assert engine.choose_layout(bm4, engine.BatchState.initial(bm4), 5e-5, 20, candidates=[slow, fast]) is best3
+    other = dict(kernel="steps", block_dim=0, parts=0)
+    again = engine.choose_layout(bm4, engine.BatchState.initial(bm4), 5e-5, 20, candidates=[slow, other])
+    assert trials == ["resident", "fused"] * 2 + ["resident", "steps"] and {k: again[k] for k in other} == other
     engine._MEASURED.clear()
 
 
