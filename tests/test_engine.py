@@ -238,8 +238,12 @@ def test_measured_layout_is_the_fastest_candidate_and_kept(monkeypatch):
 
     m = load_model("en50318", 3)
     shape = shape_of("en50318", 3)
-    bm = engine.BatchModel.build(shape.mesh, [shape], pantographs=[m.pantograph], frame_rest=[0.0], x_start=[1.0],
-                                 speed=[80.0], set_force=[150.0])
+
+    def batch(n):  # n copies of the instance
+        return engine.BatchModel.build(shape.mesh, [shape] * n, pantographs=[m.pantograph] * n, frame_rest=[0.0] * n,
+                                       x_start=[1.0] * n, speed=[80.0] * n, set_force=[150.0] * n)
+
+    bm = batch(1)
     state = engine.BatchState.initial(bm)
     fast, slow = dict(kernel="fused", block_dim=1, parts=1), dict(kernel="resident", block_dim=1, parts=1)
     runner = engine._sample_runner
@@ -263,11 +267,7 @@ def test_measured_layout_is_the_fastest_candidate_and_kept(monkeypatch):
     # a batch of another size in the same class (a study's next batch, fewer of it feasible) takes it
     # too; a class of its own, or a kept layout not among the batch's candidates, is measured
     assert [engine.batch_class(b) for b in (1, 2, 3, 4, 5, 208, 250, 256, 257)] == [1, 2, 4, 4, 8, 256, 256, 256, 512]
-    build = engine.BatchModel.build
-    bm3 = build(shape.mesh, [shape] * 3, pantographs=[m.pantograph] * 3, frame_rest=[0.0] * 3, x_start=[1.0] * 3,
-                speed=[80.0] * 3, set_force=[150.0] * 3)
-    bm4 = build(shape.mesh, [shape] * 4, pantographs=[m.pantograph] * 4, frame_rest=[0.0] * 4, x_start=[1.0] * 4,
-                speed=[80.0] * 4, set_force=[150.0] * 4)
+    bm3, bm4 = batch(3), batch(4)
     best3 = engine.choose_layout(bm3, engine.BatchState.initial(bm3), 5e-5, 20, candidates=[slow, fast])
     assert trials == ["resident", "fused"] * 2 and best3 is not best
     assert engine.choose_layout(bm4, engine.BatchState.initial(bm4), 5e-5, 20, candidates=[slow, fast]) is best3
