@@ -14,8 +14,7 @@ from __future__ import annotations
 
 import logging
 import math
-import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import warp as wp
@@ -25,7 +24,8 @@ from oclwarp.kernels import fused, interface, ocl, pantograph as pk, resident
 from . import elements as el
 from .equilibrium import dead_load, node_masses
 from .mesh import Mesh
-from .model import ModelError, Pantograph
+from .errors import OptionError
+from .model import Pantograph
 
 log = logging.getLogger("oclwarp.engine")
 
@@ -35,7 +35,7 @@ MAX_FORCE_N = 1.0e5  # a contact force above this: diverged
 
 def _dtype(precision: int):
     if precision not in (32, 64):
-        raise ModelError(f"precision {precision} is out of range: allowed 32 or 64")
+        raise OptionError(f"precision {precision} is out of range: allowed 32 or 64", field="precision")
     return wp.float32 if precision == 32 else wp.float64
 
 
@@ -155,6 +155,31 @@ class BatchModel:
         num.max_displacement, num.max_force = d(MAX_DISPLACEMENT_M), d(MAX_FORCE_N)
         return num
 
+    def initial_state(self, U=None, y=None) -> "BatchState":
+        """At rest at displacements U (B, n, 3) with pantograph displacements y ((B, P, 3) or
+        (B P, 3)); zeros where not given."""
+        B, P, n, d, dev, vec3 = self.B, self.P, self.mesh.n_nodes, self.dtype, self.device, self.vec3
+        U = np.zeros((B, n, 3)) if U is None else U
+        y = np.zeros((B * P, 3)) if y is None else np.asarray(y).reshape(B * P, 3)
+        st = self.api["State"]()
+        st.u, st.v = wp.array(U, dtype=vec3, device=dev), wp.zeros((B, n), dtype=vec3, device=dev)
+        st.cable_force = wp.array(self.cable_force0, dtype=vec3, device=dev)
+        st.cable_flex = wp.zeros((B, 0), dtype=self.api["flex_t"], device=dev)
+        st.y, st.yd = wp.array(y, dtype=d, device=dev), wp.zeros((B * P, 3), dtype=d, device=dev)
+        st.step, st.force_sum = wp.zeros(B, dtype=wp.int32, device=dev), wp.zeros(B * P, dtype=d, device=dev)
+        st.active, st.blown = wp.ones(B, dtype=wp.int32, device=dev), wp.zeros(B, dtype=wp.int32, device=dev)
+        st.diverged_at = wp.full(B, -1, dtype=wp.int32, device=dev)
+        return BatchState(st)
+
+    def sample_buffers(self, chunk: int) -> "SampleBuffers":
+        """Zeroed buffers of `chunk` output samples."""
+        s = self.api["Samples"]()
+        s.chunk = chunk
+        s.force, s.x, s.head, s.frame = (wp.zeros((self.B * self.P, chunk), dtype=self.dtype, device=self.device)
+                                         for _ in range(4))
+        s.uplift = wp.zeros((self.B, chunk, self.mesh.support_node.size), dtype=self.dtype, device=self.device)
+        return SampleBuffers(s)
+
     @staticmethod
     def build(mesh: Mesh, shapes, *, pantographs, frame_rest, x_start, speed, set_force, device="cpu", precision=64,
               alpha=None, beta=None, axial_damping=False) -> "BatchModel":
@@ -168,7 +193,7 @@ class BatchModel:
         trains = [(t,) if isinstance(t, Pantograph) else tuple(t) for t in pantographs]
         P = len(trains[0])
         if not 1 <= P <= resident.MAX_PANTOGRAPHS or any(len(t) != P for t in trains):
-            raise ModelError(f"pantographs: every instance needs the same train of 1 .. {resident.MAX_PANTOGRAPHS} "
+            raise OptionError(f"pantographs: every instance needs the same train of 1 .. {resident.MAX_PANTOGRAPHS} "
                              f"pantographs (got {sorted({len(t) for t in trains})})")
         per_panto = lambda a: np.broadcast_to(np.asarray(a, float).reshape(B, -1), (B, P)).copy()  # noqa: E731
         bm = BatchModel(mesh=mesh, device=device, precision=precision, B=B, P=P,
@@ -217,63 +242,50 @@ class BatchModel:
         return bm
 
 
-@dataclass
-class BatchState:
-    u: wp.array  # (B, n) vec3 displacement from the instance's TCUD configuration, m
-    v: wp.array  # (B, n) vec3 velocity (at half steps), m/s
-    cable_force: wp.array  # (B, mc) vec3 end force at node I (warm start of the element Newton)
-    y: wp.array  # (B P, 3) pantograph displacements, m (row b P + q: pantograph q of instance b)
-    yd: wp.array  # (B P, 3)
-    step: wp.array  # (B,) int steps taken
-    force_sum: wp.array  # (B P,) contact force summed over the current sample
-    active: wp.array  # (B,) int, 0 once diverged
-    blown: wp.array  # (B,) int, set by the kernels on NaN / runaway
-    diverged_at: wp.array  # (B,) int step, -1 while healthy
-    cable_flex: wp.array | None = None  # (B, mc) flexibility at cable_force, where the kernel keeps it
-    struct: object = None  # the same arrays as a kernels.interface State
-
-    @staticmethod
-    def initial(bm: BatchModel, U=None, y=None) -> "BatchState":
-        """U: (B, n, 3); y: (B, P, 3) or (B P, 3) pantograph displacements."""
-        B, P, n, d, dev = bm.B, bm.P, bm.mesh.n_nodes, bm.dtype, bm.device
-        U = np.zeros((B, n, 3)) if U is None else U
-        y = np.zeros((B * P, 3)) if y is None else np.asarray(y).reshape(B * P, 3)
-        st = BatchState(
-            u=wp.array(U, dtype=bm.vec3, device=dev), v=wp.zeros((B, n), dtype=bm.vec3, device=dev),
-            cable_force=wp.array(bm.cable_force0, dtype=bm.vec3, device=dev),
-            y=wp.array(y, dtype=d, device=dev), yd=wp.zeros((B * P, 3), dtype=d, device=dev),
-            step=wp.zeros(B, dtype=wp.int32, device=dev), force_sum=wp.zeros(B * P, dtype=d, device=dev),
-            active=wp.ones(B, dtype=wp.int32, device=dev), blown=wp.zeros(B, dtype=wp.int32, device=dev),
-            diverged_at=wp.full(B, -1, dtype=wp.int32, device=dev),
-            cable_flex=wp.zeros((B, 0), dtype=bm.api["flex_t"], device=dev))
-        st.struct = bm.api["State"]()
-        for name in STATE_KEYS:
-            setattr(st.struct, name, getattr(st, name))
-        return st
 
 
-STATE_KEYS = ("u", "v", "cable_force", "y", "yd", "step", "force_sum", "active", "blown", "diverged_at", "cable_flex")
+class _StructView:
+    """A kernels.interface struct seen as this object's attributes (`struct` holds it)."""
+
+    def __init__(self, struct):
+        object.__setattr__(self, "struct", struct)
+
+    def __getattr__(self, name):
+        return getattr(self.struct, name)
+
+    def __setattr__(self, name, value):
+        setattr(self.struct, name, value)
 
 
-STRIDED_BLOCK_DIM = 256  # threads per instance when an instance gets one block (many instances)
-CLUSTER_PARTS = (16, 8, 4, 2)  # blocks per instance the fused kernel's clusters may have
-RESIDENT_BLOCK_DIMS = (256, 512, 1024)  # threads per instance of the resident kernel to measure on CUDA
-KERNELS = ("steps", "fused", "resident")
+class BatchState(_StructView):
+    """What changes in time, B instances (`BatchModel.initial_state`): the kernels' State struct
+    (kernels/interface.py), its arrays read as attributes (u, v, cable_force, y, yd, step,
+    force_sum, active, blown, diverged_at, cable_flex)."""
 
 
-def fused_layouts(mesh: Mesh, B: int, device) -> list[tuple[int, int]]:
-    """(block_dim, parts) of the fused kernel in thread-block clusters (sm_90 and later) with a
-    thread for every element and node, while the batch leaves SMs idle; most parts first."""
-    device = wp.get_device(device)
-    if not device.is_cuda or device.arch < 90:
-        return []
-    n = max(mesh.n_cables + mesh.n_droppers, mesh.n_nodes)
-    out = []
-    for parts in CLUSTER_PARTS:
-        block = 32 * math.ceil(n / (32 * parts))  # whole warps
-        if B * parts <= device.sm_count and block <= 1024:
-            out.append((block, parts))
-    return out
+class SampleBuffers(_StructView):
+    """Device buffers of `chunk` output samples of every instance (and pantograph), the kernels'
+    Samples struct: force, x, head, frame (B P, chunk) and uplift (B, chunk, supports)."""
+
+    def host(self, n: int) -> dict:
+        """The first n samples of each buffer, float64 on the host."""
+        return {k: getattr(self, k).numpy()[:, :n].astype(np.float64) for k in SAMPLE_KEYS}
+
+
+SAMPLE_KEYS = ("force", "x", "head", "frame", "uplift")
+
+
+
+@dataclass(frozen=True)
+class Layout:
+    """How a kernel runs a batch: which kernel (`KERNELS`), its threads per instance's block
+    and blocks per instance (0 where the kernel has no such choice). `oclwarp.layouts` chooses
+    one; the solver takes it as it is."""
+
+    kernel: str
+    block_dim: int = 0
+    parts: int = 0
+    measured_ms_per_sample: dict | None = field(default=None, compare=False)
 
 
 CPU_TILE_ARENA_BYTES = 256 * 1024  # Warp's CPU shared-tile arena per block
@@ -300,149 +312,123 @@ def resident_blocks_per_sm(mesh: Mesh, precision: int, device, block_dim: int) -
                                   device.max_shared_memory_per_block + 1024)
 
 
-def candidate_layouts(mesh: Mesh, B: int, precision: int, device) -> list[dict]:
-    """The kernels and layouts worth measuring for this batch here: on the CPU the fused kernel
-    (one thread a block: measured the fastest there, docs/performance.md); on CUDA the three-launch
-    step, the fused kernel in each cluster size that the batch leaves room for, and the resident
-    kernel where an instance fits shared memory."""
+def max_parts(device) -> int:
+    """Blocks one instance may have: a thread-block cluster's (sm_90 and later), else 1."""
     device = wp.get_device(device)
-    if not device.is_cuda:
-        return [dict(kernel="fused", block_dim=1, parts=1)]
-    out = [dict(kernel="steps", block_dim=0, parts=0)]
-    out += [dict(kernel="fused", block_dim=b, parts=p) for b, p in fused_layouts(mesh, B, device)]
-    out += [dict(kernel="resident", block_dim=b, parts=1) for b in RESIDENT_BLOCK_DIMS
-            if resident_fits(mesh, precision, device, b)]
-    return out
+    return 16 if device.is_cuda and device.arch >= 90 else 1
 
 
-def default_layout(mesh: Mesh, B: int, precision: int, device) -> dict:
-    """The layout without a measurement (`choose_layout` measures): the fused kernel in clusters
-    of 8 while the batch leaves SMs idle (a single run), else the resident kernel where an
-    instance fits shared memory, else the three-launch step; the fused kernel on the CPU."""
-    cands = candidate_layouts(mesh, B, precision, device)
-    for want in (dict(kernel="fused", parts=8), dict(kernel="fused"), dict(kernel="resident"), dict(kernel="steps")):
-        for c in cands:
-            if all(c[k] == v for k, v in want.items()):
-                return c
-    return cands[0]
+class StepKernel:
+    """Three launches a step (elements, nodes, pantograph), then the sampling kernel; on CUDA
+    a sample's steps are captured as one graph."""
+
+    name = "steps"
+
+    def bind(self, solver: "ExplicitSolver") -> dict:
+        return {"block_dim": 0, "parts": 0, "owned": False}
+
+    def sample_runner(self, solver, state, dt, n_sub, buf):
+        def steps():
+            for _ in range(n_sub):
+                solver.step(state, state, dt)
+            solver.sample(state, dt, n_sub, buf)
+
+        if not wp.get_device(solver.bm.device).is_cuda:
+            return steps
+        with wp.ScopedCapture(device=solver.bm.device) as cap:
+            steps()
+        graph = cap.graph
+        return lambda: wp.capture_launch(graph)
 
 
-_MEASURED = {}  # (device, mesh size, batch class, precision) -> the layout `choose_layout` found fastest
+class FusedKernel:
+    """A sample's steps and its closing in one launch (kernels/fused.py), `parts` blocks per
+    instance in a cluster: no per-step launches, which bound a single run."""
+
+    name = "fused"
+
+    def bind(self, solver: "ExplicitSolver") -> dict:
+        bm, mesh, lay = solver.bm, solver.bm.mesh, solver.layout
+        device = wp.get_device(bm.device)
+        owned = (lay.parts * lay.block_dim >= max(mesh.n_cables + mesh.n_droppers, mesh.n_nodes)
+                 and bm.max_incidence <= fused.MAX_INCIDENCE)
+        # on the CPU the strided threads carry each cable's flexibility (one evaluation a step
+        # instead of two); on CUDA the extra traffic would cost more than the arithmetic saved
+        solver.cached = not owned and not device.is_cuda
+        # the fused kernel of one thread per instance adds the end forces to the nodes as it goes
+        solver.node_sums = fused.node_sums(lay.block_dim, lay.parts, owned)
+        self.kernel = fused.make(bm.dtype, lay.block_dim, lay.parts, owned, solver.cached)["advance_sample"]
+        return {"owned": owned}
+
+    def sample_runner(self, solver, state, dt, n_sub, buf):
+        bm, lay, k = solver.bm, solver.layout, self.kernel
+        args = [int(n_sub), bm.dtype(dt), lay.parts, bm.wire, solver.numerics, bm.train, state.struct,
+                solver.scratch, buf.struct]
+        return lambda: wp.launch_tiled(k, dim=[bm.B * lay.parts], block_dim=lay.block_dim, device=bm.device,
+                                       inputs=args)
 
 
-def batch_class(B: int) -> int:
-    """The batch sizes that share a measured layout: B rounded up to a power of two (a study's
-    batches differ by their infeasible samples, 208 and 213 of 250, and would each measure again)."""
-    return 1 << (int(B) - 1).bit_length()
+class ResidentKernel:
+    """A block per instance that keeps its state in shared memory for the sample
+    (kernels/resident.py), which bounds a large batch by arithmetic instead of bandwidth."""
+
+    name = "resident"
+
+    def bind(self, solver: "ExplicitSolver") -> dict:
+        bm, mesh, lay = solver.bm, solver.bm.mesh, solver.layout
+        if lay.parts != 1:
+            raise OptionError(f"kernel 'resident': parts {lay.parts} is out of range: allowed 1", field="parts")
+        if not resident_fits(mesh, bm.precision, bm.device, lay.block_dim):
+            raise OptionError(f"kernel 'resident': an instance of {mesh.n_nodes} nodes in float{bm.precision} "
+                              f"needs more shared memory than a block of {bm.device} has", field="kernel")
+        blocks = resident_blocks_per_sm(mesh, bm.precision, bm.device, lay.block_dim)
+        self.kernel = resident.make(bm.dtype, lay.block_dim, blocks, mesh.n_nodes, mesh.n_cables,
+                                    mesh.n_droppers)["advance_sample"]
+        return {"owned": False, "blocks_per_sm": blocks}
+
+    def sample_runner(self, solver, state, dt, n_sub, buf):
+        bm, lay, k = solver.bm, solver.layout, self.kernel
+        args = [int(n_sub), bm.dtype(dt), bm.wire, solver.numerics, bm.train, state.struct, solver.scratch,
+                buf.struct]
+        return lambda: wp.launch_tiled(k, dim=[bm.B], block_dim=lay.block_dim, device=bm.device, inputs=args)
 
 
-def _same_layout(a: dict, b: dict) -> bool:
-    return all(a[k] == b[k] for k in ("kernel", "block_dim", "parts"))
-
-
-def choose_layout(bm: BatchModel, state: BatchState, dt: float, n_sub: int, newton_iters=None,
-                  trial_samples: int = 3, candidates=None) -> dict:
-    """Time every candidate layout (default `candidate_layouts`) on this batch for a few samples
-    from a copy of its start, and return the fastest; kept per device, mesh size, `batch_class`
-    and precision for the process (used again where it is among this batch's candidates). One
-    candidate: no measurement."""
-    mesh = bm.mesh
-    device = wp.get_device(bm.device)
-    cands = candidate_layouts(mesh, bm.B, bm.precision, device) if candidates is None else list(candidates)
-    key = (device.name, device.ordinal, mesh.n_nodes, mesh.n_cables + mesh.n_droppers, batch_class(bm.B), bm.precision)
-    if len(cands) == 1:
-        return cands[0]
-    if key in _MEASURED and any(_same_layout(_MEASURED[key], c) for c in cands):
-        return _MEASURED[key]
-    U, y = state.u.numpy(), state.y.numpy()
-    times = []
-    for c in cands:
-        solver = ExplicitSolver(bm, newton_iters, c["kernel"], c["block_dim"] or None, c["parts"] or None)
-        trial = BatchState.initial(bm, U, y)
-        buf = SampleBuffers.zeros(bm, trial_samples + 1)
-        run = _sample_runner(solver, trial, dt, n_sub, buf)
-        run()  # compiles, and the first sample is not timed
-        wp.synchronize_device(device)
-        t = time.perf_counter()
-        for _ in range(trial_samples):
-            run()
-        wp.synchronize_device(device)
-        times.append(time.perf_counter() - t)
-        log.info("layout %s: %.3f ms a sample", c, 1e3 * times[-1] / trial_samples)
-    best = cands[int(np.argmin(times))]
-    _MEASURED[key] = dict(best, measured_ms_per_sample={str(i): 1e3 * t / trial_samples for i, t in enumerate(times)})
-    return _MEASURED[key]
+KERNELS = {k.name: k for k in (StepKernel, FusedKernel, ResidentKernel)}  # the registry of layouts' kernels
 
 
 class ExplicitSolver:
-    """Central differences with lumped masses, by one of three kernels (`KERNELS`):
+    """Central differences with lumped masses, by the kernel of `layout` (`KERNELS`), which does
+    the same arithmetic in the same order as every other: `step` is one step in three launches,
+    `sample_runner` a function that advances a batch by one output sample."""
 
-    "steps": `step` launches three small kernels a step (elements, nodes, pantograph);
-    "fused": `advance` runs the steps of one output sample and closes it in a single launch
-    (kernels/fused.py), `parts` thread blocks per instance in a cluster: no per-step launches,
-    which bound a single run; "resident": `advance` with a block per instance that keeps its
-    state in shared memory for the sample (kernels/resident.py), which bounds a large batch by
-    arithmetic instead of memory bandwidth. All three do the same arithmetic in the same order.
-    kernel None: `default_layout` (the fused kernel where only block_dim or parts is given);
-    `choose_layout` measures the candidates instead."""
-
-    def __init__(self, bm: BatchModel, newton_iters: int | None = None, kernel: str | None = None,
-                 block_dim: int | None = None, parts: int | None = None):
-        self.bm = bm
+    def __init__(self, bm: BatchModel, layout: Layout, newton_iters: int | None = None):
+        if layout.kernel not in KERNELS:
+            raise OptionError(f"kernel {layout.kernel!r} is out of range: allowed {', '.join(KERNELS)}",
+                              field="kernel")
+        self.bm, self.layout = bm, layout
         self.ocl_kernels = ocl.make(bm.dtype)
         self.pantograph_kernels = pk.make(bm.dtype)
         self.newton_iters = int(default_newton_iters(bm.precision, bm.mesh) if newton_iters is None else newton_iters)
-        mesh = bm.mesh
-        device = wp.get_device(bm.device)
-        if kernel is None:
-            first = default_layout(mesh, bm.B, bm.precision, device)
-            kernel = first["kernel"] if block_dim is None and parts is None else "fused"
-            if block_dim is None and parts is None:
-                block_dim, parts = first["block_dim"] or None, first["parts"] or None
-        if kernel not in KERNELS:
-            raise ModelError(f"kernel {kernel!r} is out of range: allowed {', '.join(KERNELS)}")
-        self.kernel = kernel
-        if kernel == "resident":
-            parts = 1
-            block_dim = block_dim or (RESIDENT_BLOCK_DIMS[0] if device.is_cuda else 1)
-            if not resident_fits(mesh, bm.precision, device, block_dim):
-                raise ModelError(f"kernel 'resident': an instance of {mesh.n_nodes} nodes in float{bm.precision} "
-                                 f"needs more shared memory than a block of {bm.device} has")
-        layout = (fused_layouts(mesh, bm.B, device) or [(STRIDED_BLOCK_DIM, 1)])[0] if device.is_cuda else (1, 1)
-        self.block_dim = int(block_dim or layout[0])
-        self.parts = int(parts or (layout[1] if block_dim is None else 1))
-        if not 1 <= self.block_dim <= 1024:
-            raise ModelError(f"block_dim {self.block_dim} is out of range: allowed 1 .. 1024")
-        clusters = device.is_cuda and device.arch >= 90  # the parts of an instance form one cluster
-        if not 1 <= self.parts <= (16 if clusters else 1):
-            raise ModelError(f"parts (blocks per instance) {self.parts} is out of range: allowed 1 .. "
-                             f"{16 if clusters else 1} on {bm.device}")
-        owned = (kernel == "fused" and self.parts * self.block_dim >= max(mesh.n_cables + mesh.n_droppers, mesh.n_nodes)
-                 and bm.max_incidence <= fused.MAX_INCIDENCE)
-        self.layout = dict(kernel=kernel, block_dim=self.block_dim, parts=self.parts, owned=owned)
-        if kernel == "steps":
-            self.layout.update(block_dim=0, parts=0)
-        self.sample_kernel = None
+        mesh, device = bm.mesh, wp.get_device(bm.device)
+        if layout.kernel != "steps":
+            if not 1 <= layout.block_dim <= 1024:
+                raise OptionError(f"block_dim {layout.block_dim} is out of range: allowed 1 .. 1024",
+                                  field="block_dim")
+            if not 1 <= layout.parts <= max_parts(device):
+                raise OptionError(f"parts (blocks per instance) {layout.parts} is out of range: allowed 1 .. "
+                                  f"{max_parts(device)} on {bm.device}", field="parts")
         self.cached = False  # the kernel carries State.cable_flex
-        if kernel == "fused":
-            # on the CPU the strided threads carry each cable's flexibility (one evaluation a step
-            # instead of two); on CUDA the extra traffic would cost more than the arithmetic saved
-            self.cached = not owned and not device.is_cuda
-            self.sample_kernel = fused.make(bm.dtype, self.block_dim, self.parts, owned,
-                                            self.cached)["advance_sample"]
-        elif kernel == "resident":
-            self.layout["blocks_per_sm"] = resident_blocks_per_sm(mesh, bm.precision, device, self.block_dim)
-            self.sample_kernel = resident.make(bm.dtype, self.block_dim, self.layout["blocks_per_sm"], mesh.n_nodes,
-                                               mesh.n_cables, mesh.n_droppers)["advance_sample"]
+        self.node_sums = False  # the kernel adds the end forces to Scratch.node_force
+        self.impl = KERNELS[layout.kernel]()
         self.numerics = bm.numerics(self.newton_iters)
+        self.report = {"kernel": layout.kernel, "block_dim": layout.block_dim, "parts": layout.parts,
+                       **self.impl.bind(self)}
         B, dev = bm.B, bm.device
         sc = bm.api["Scratch"]()
         sc.end_force = wp.zeros((B, 2 * (mesh.n_cables + mesh.n_droppers)), dtype=bm.vec3, device=dev)
         sc.contact_element = wp.full(B * bm.P, -1, dtype=wp.int32, device=dev)
         sc.contact_xi = wp.zeros(B * bm.P, dtype=bm.dtype, device=dev)
         sc.contact_force = wp.zeros(B * bm.P, dtype=bm.dtype, device=dev)
-        # the fused kernel of one thread per instance adds the end forces to the nodes as it goes
-        self.node_sums = kernel == "fused" and fused.node_sums(self.block_dim, self.parts, owned)
         sc.node_force = wp.zeros((B, mesh.n_nodes if self.node_sums else 0), dtype=bm.vec3, device=dev)
         self.scratch = sc
 
@@ -458,7 +444,6 @@ class ExplicitSolver:
         if self.cached:
             if state.cable_flex.shape[1] != bm.mesh.n_cables:
                 state.cable_flex = wp.zeros((bm.B, bm.mesh.n_cables), dtype=bm.api["flex_t"], device=bm.device)
-                state.struct.cable_flex = state.cable_flex
             wp.launch(self.ocl_kernels["init_flex"], dim=(bm.B, bm.mesh.n_cables), device=bm.device,
                       inputs=[bm.wire, state.struct])
 
@@ -475,34 +460,28 @@ class ExplicitSolver:
         wp.launch(self.pantograph_kernels["integrate_pantograph"], dim=bm.B, device=bm.device,
                   inputs=[w, bm.train, dt_, s, o, sc])
 
-    def advance(self, state: BatchState, dt: float, n_steps: int, buffers: "SampleBuffers") -> None:
-        """n_steps steps of every active instance and the sample that closes them, in place and
-        in one launch of the fused or resident kernel; equal to n_steps calls of `step` and one
-        of `sample` (call `prepare` once on the start state)."""
-        bm = self.bm
-        if self.kernel == "fused":
-            wp.launch_tiled(self.sample_kernel, dim=[bm.B * self.parts], block_dim=self.block_dim, device=bm.device,
-                            inputs=[int(n_steps), bm.dtype(dt), self.parts, bm.wire, self.numerics, bm.train,
-                                    state.struct, self.scratch, buffers.struct])
-        else:
-            wp.launch_tiled(self.sample_kernel, dim=[bm.B], block_dim=self.block_dim, device=bm.device,
-                            inputs=[int(n_steps), bm.dtype(dt), bm.wire, self.numerics, bm.train, state.struct,
-                                    self.scratch, buffers.struct])
-
-    def sample(self, state: BatchState, dt: float, steps_per_sample: int, buffers: "SampleBuffers") -> None:
+    def sample(self, state: BatchState, dt: float, steps_per_sample: int, buffers: SampleBuffers) -> None:
+        """Close a sample of steps_per_sample steps into buffers (the three-launch step's)."""
         bm = self.bm
         wp.launch(self.pantograph_kernels["sample"], dim=bm.B, device=bm.device,
                   inputs=[bm.wire, self.numerics, bm.train, bm.dtype(dt), int(steps_per_sample), state.struct,
                           buffers.struct])
+
+    def sample_runner(self, state: BatchState, dt: float, n_sub: int, buffers: SampleBuffers):
+        """A function that advances the batch by one output sample of n_sub steps into buffers
+        (`prepare` called here, on the start state)."""
+        self.prepare(state, dt)
+        return self.impl.sample_runner(self, state, dt, n_sub, buffers)
 
 
 @dataclass(frozen=True)
 class EngineOptions:
     """How the engine runs a batch: numerical and layout knobs that leave the model alone, and
     test hooks. newton_iters None: `default_newton_iters`; kernel ("steps", "fused",
-    "resident"), block_dim, parts: the layout (`ExplicitSolver`); all None: measured on CUDA
-    (`choose_layout`, unless measure is False), the fused kernel on the CPU; poison: instances
-    whose start is set to NaN (divergence isolation); start_state: (U, V) (B, n, 3) to start from."""
+    "resident"), block_dim, parts: the layout (`layouts.resolve_layout`); all None: measured on
+    CUDA (`layouts.choose_layout`, unless measure is False), the fused kernel on the CPU; poison:
+    instances whose start is set to NaN (divergence isolation); start_state: (U, V) (B, n, 3)
+    to start from."""
 
     newton_iters: int | None = None
     kernel: str | None = None
@@ -531,37 +510,6 @@ def default_newton_iters(precision: int, mesh: Mesh) -> int:
 
 
 @dataclass
-class SampleBuffers:
-    """Device buffers of `chunk` output samples of every instance (and pantograph)."""
-
-    chunk: int
-    force: wp.array  # (B P, chunk) mean contact force of each sample
-    x: wp.array  # (B P, chunk) pantograph position at the sample's end
-    head: wp.array  # (B P, chunk) head displacement y3
-    frame: wp.array  # (B P, chunk) lower-frame displacement y1
-    uplift: wp.array  # (B, chunk, supports) registration-point uplift
-    struct: object = None  # the same as a kernels.interface Samples
-
-    @staticmethod
-    def zeros(bm: BatchModel, chunk: int) -> "SampleBuffers":
-        dev = bm.device
-        buf = SampleBuffers(chunk, *(wp.zeros((bm.B * bm.P, chunk), dtype=bm.dtype, device=dev) for _ in range(4)),
-                            wp.zeros((bm.B, chunk, bm.mesh.support_node.size), dtype=bm.dtype, device=dev))
-        buf.struct = bm.api["Samples"]()
-        buf.struct.chunk = chunk
-        for k in SAMPLE_KEYS:
-            setattr(buf.struct, k, getattr(buf, k))
-        return buf
-
-    def host(self, n: int) -> dict:
-        """The first n samples of each buffer, float64 on the host."""
-        return {k: getattr(self, k).numpy()[:, :n].astype(np.float64) for k in SAMPLE_KEYS}
-
-
-SAMPLE_KEYS = ("force", "x", "head", "frame", "uplift")
-
-
-@dataclass
 class BatchOutput:
     """What `run_batch` brings home: every sample of every instance, and node snapshots."""
 
@@ -570,35 +518,14 @@ class BatchOutput:
     position_t: list
 
 
-def _sample_runner(solver: ExplicitSolver, state: BatchState, dt: float, n_sub: int, buf: SampleBuffers):
-    """A function that advances the batch by one output sample into buf: one launch of the
-    fused or resident kernel, or the three-launch steps and the sampling kernel (captured as a
-    CUDA graph on the GPU)."""
-    solver.prepare(state, dt)
-    if solver.kernel != "steps":
-        return lambda: solver.advance(state, dt, n_sub, buf)
-
-    def steps():
-        for _ in range(n_sub):
-            solver.step(state, state, dt)
-        solver.sample(state, dt, n_sub, buf)
-
-    if not wp.get_device(solver.bm.device).is_cuda:
-        return steps
-    with wp.ScopedCapture(device=solver.bm.device) as cap:
-        steps()
-    graph = cap.graph
-    return lambda: wp.capture_launch(graph)
-
-
 def run_batch(solver: ExplicitSolver, state: BatchState, dt: float, n_sub: int, n_samples: int, *, record=(),
               position_every: int = 0, on_chunk=None) -> BatchOutput:
-    """Advance sample by sample (n_sub steps each, `_sample_runner`); every chunk of samples,
+    """Advance sample by sample (n_sub steps each, `ExplicitSolver.sample_runner`); every chunk of samples,
     copy the sample buffers (and the recorded instances' displacements every `position_every`
     samples) home, and tell on_chunk(samples in the chunk)."""
     bm = solver.bm
     chunk = position_every if record else min(n_samples, 500)
-    buf = SampleBuffers.zeros(bm, chunk)
+    buf = bm.sample_buffers(chunk)
     host = {k: [] for k in SAMPLE_KEYS}
     positions = {b: [] for b in record}
     position_t = []
@@ -609,7 +536,7 @@ def run_batch(solver: ExplicitSolver, state: BatchState, dt: float, n_sub: int, 
             positions[b].append(u[b].astype(np.float64))
         position_t.append(t)
 
-    one_sample = _sample_runner(solver, state, dt, n_sub, buf)
+    one_sample = solver.sample_runner(state, dt, n_sub, buf)
     if record:  # the start configuration is the first snapshot
         snapshot(0.0)
     done = 0

@@ -27,7 +27,6 @@ sampled on distance carries a rebuilt time axis. Units: SI (m, N, s); dz in m.
 """
 from __future__ import annotations
 
-import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -35,11 +34,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .analysis import central_section, lowpass
-from .mesh import build_mesh
-from .model import Defect, Model, ModelError
-from .pool import map_in_pool
+from .errors import OptionError, check_speed
+from .model import Defect, Model
+from .prepare import Preparation
 from .results import END_MARGIN_M, Scenario, defect_key
-from .tcud import HealthyLine, ShapeError, solve_shape
 
 __all__ = ["IdentifyOptions", "FoundDefect", "Identification", "identify", "identify_many"]
 
@@ -72,8 +70,8 @@ class IdentifyOptions:
             lo, hi = f.metadata["range"]
             v = getattr(self, f.name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and lo <= v <= hi):
-                raise ModelError(f"identify option {f.name} = {v!r} is out of range: allowed {lo:g} .. {hi:g} "
-                                 f"({f.metadata['doc']})")
+                raise OptionError(f"identify option {f.name} = {v!r} is out of range: allowed {lo:g} .. {hi:g} "
+                                 f"({f.metadata['doc']})", field=f.name)
 
 
 @dataclass(frozen=True)
@@ -129,29 +127,20 @@ class Identification:
 
 class _Lines:
     """Contact force of candidate lines (speed, set force, defects), each distinct one simulated
-    once; TCUD shapes as corrections of the healthy line; infeasible lines found before a batch."""
+    once; shapes and starts from one `prepare.Preparation` (the healthy line first, the others
+    as its corrections); infeasible lines found before a batch."""
 
     def __init__(self, model: Model, section, device, precision, workers, engine):
         self.model, self.section, self.device, self.precision = model, section, device, precision
-        self.workers, self.engine = workers, engine
-        self.mesh = build_mesh(model.catenary)
-        self.shapes, self.starts, self.runs = {}, {}, {}
+        self.engine = engine
+        self.prep = Preparation(model, workers=workers)
+        self.runs = {}
         self.simulated = 0
-        self._healthy = None
 
     def shapes_of(self, defect_sets) -> list:
-        """The TCUD shape of each line, None where it cannot be built (a dropper would push);
-        the missing ones solved together in the host pool."""
-        keys = [defect_key(d) for d in defect_sets]
-        if () not in self.shapes:
-            self.shapes[()] = solve_shape(self.model, mesh=self.mesh)
-        todo = [k for k in dict.fromkeys(keys) if k not in self.shapes]
-        if todo:
-            if self._healthy is None:
-                self._healthy = HealthyLine(self.shapes[()])
-            solve = functools.partial(_shape_or_none, self.model, self.mesh, self._healthy)
-            self.shapes.update(zip(todo, map_in_pool(solve, todo, self.workers)))
-        return [self.shapes[k] for k in keys]
+        """The TCUD shape of each line, None where it cannot be built (a dropper would push)."""
+        _ = self.prep.healthy
+        return [p.shape for p in self.prep.lines(defect_sets)]
 
     def simulate(self, keys) -> None:
         from .simulate import simulate  # the engine only when lines are simulated
@@ -160,8 +149,8 @@ class _Lines:
         for lo in range(0, len(todo), 4096):
             part = todo[lo:lo + 4096]
             res = simulate(self.model, [Scenario(v, d, f) for v, f, d in part], device=self.device,
-                           precision=self.precision, section_m=self.section, shapes=self.shapes, starts=self.starts,
-                           workers=self.workers, engine=self.engine)
+                           precision=self.precision, section_m=self.section, preparation=self.prep,
+                           engine=self.engine)
             for k, run in zip(part, res.runs):
                 self.runs[k] = run
             self.simulated += len(part)
@@ -178,13 +167,6 @@ PRESCREEN = 0.25
 
 def _snap(value, quantum):
     return np.round(np.asarray(value, float) / quantum) * quantum
-
-
-def _shape_or_none(model, mesh, healthy, defects):
-    try:
-        return solve_shape(model, defects, mesh=mesh, healthy=healthy)
-    except ShapeError:
-        return None
 
 
 def _key(speed, force, defects=()):
@@ -287,7 +269,7 @@ class _Target:
         x = trace.x_m
         lo, hi = max(x[0], self.window[0] - 3 * interval), min(x[-1], section[1] + END_MARGIN_M - 1.0)
         if not (lo <= self.window[0] - 5.0 and hi >= self.window[1] + 5.0):
-            raise ModelError(f"the trace covers {x[0]:.1f} .. {x[-1]:.1f} m; identifying defects in "
+            raise OptionError(f"the trace covers {x[0]:.1f} .. {x[-1]:.1f} m; identifying defects in "
                              f"{section[0]:g} .. {section[1]:g} m needs {self.window[0] - 5.0:.1f} .. "
                              f"{self.window[1] + 5.0:.1f} m")
         self.band = _Band(lo, hi, self.window, opts.grid_m, opts.cutoff_hz / reported_speed)
@@ -473,7 +455,7 @@ class _Target:
         for (s, d, x), hi in zip(self.candidates, his):
             if hi is None:
                 continue
-            e = lines.mesh.dropper_element(s, d)
+            e = lines.prep.mesh.dropper_element(s, d)
             t0, t1 = healthy.dropper_tension[e], hi.dropper_tension[e]
             slope = (t1 - t0) / o.probe_dz_m
             # just short of where the line says it goes slack; a point past the true limit is
@@ -505,9 +487,9 @@ def identify_many(traces, model: Model, *, section_m=None, speeds_m_s=None, opti
     o.check()
     traces = list(traces)
     if not traces:
-        raise ModelError("no traces: give at least one")
+        raise OptionError("no traces: give at least one")
     if model.trailing_pantographs:
-        raise ModelError(f"the model's train has {len(model.train)} pantographs: identification takes the trace of a "
+        raise OptionError(f"the model's train has {len(model.train)} pantographs: identification takes the trace of a "
                          f"line run by one pantograph (an inspection train's raised one); give a model without "
                          f"trailing_pantographs")
     c = model.catenary
@@ -515,19 +497,19 @@ def identify_many(traces, model: Model, *, section_m=None, speeds_m_s=None, opti
     for tr in traces:
         sec = tuple(section_m) if section_m is not None else (tr.section_m or central_section(c.spans, c.span_length_m))
         if not (0.0 <= sec[0] < sec[1] <= c.length_m):
-            raise ModelError(f"section_m (--section) {sec} is out of range: allowed 0 <= x0 < x1 <= {c.length_m:g} m")
+            raise OptionError(f"section_m {sec} is out of range: allowed 0 <= x0 < x1 <= {c.length_m:g} m",
+                              field="section_m")
         if not tr.rate_hz >= 4 * NOISE_CUTOFF_HZ:
-            raise ModelError(f"the trace's sample rate {tr.rate_hz:g} Hz is out of range: allowed >= "
+            raise OptionError(f"the trace's sample rate {tr.rate_hz:g} Hz is out of range: allowed >= "
                              f"{4 * NOISE_CUTOFF_HZ:g} Hz (its noise is judged above {NOISE_CUTOFF_HZ:g} Hz)")
         if not np.all(np.diff(tr.x_m) > 0):
-            raise ModelError("the trace's x_m must increase from sample to sample (a run at constant speed)")
+            raise OptionError("the trace's x_m must increase from sample to sample (a run at constant speed)")
         sections.append(sec)
     speeds = [tr.speed_m_s for tr in traces] if speeds_m_s is None else list(speeds_m_s)
     for v in speeds:
-        if not 0.0 < v <= 150.0:
-            raise ModelError(f"speed {v * 3.6:g} km/h is out of range: allowed 0 .. 540 km/h")
+        check_speed(v)
     if len(set(sections)) != 1:
-        raise ModelError("traces identified together must share one section (give section_m)")
+        raise OptionError("traces identified together must share one section (give section_m)")
     lines = _Lines(model, sections[0], device, precision, workers, engine)
     targets = [_Target(tr, model, lines, o, sections[0], v) for tr, v in zip(traces, speeds)]
     t0 = time.perf_counter()

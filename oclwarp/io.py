@@ -1,11 +1,14 @@
-"""Atomic file writes: nothing half-written is left on disk."""
+"""Files: atomic writes (nothing half-written is left on disk) and checked reads."""
 from __future__ import annotations
 
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 
 import numpy as np
+
+from .errors import InputFileError
 
 
 def _umask_mode() -> int:
@@ -47,3 +50,15 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 def atomic_savez(path: Path, **arrays) -> None:
     _atomic(path, lambda fh: np.savez_compressed(fh, **arrays))
+
+
+def read_npz(path: str) -> dict:
+    """Every array of an .npz, or an InputFileError that names the file and what is wrong with it."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputFileError(f"{path}: no such file")
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        raise InputFileError(f"{path}: not a readable .npz of numeric arrays ({type(exc).__name__}: {exc})") from None

@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .model import Catenary, Defect, ModelError
+from .errors import InputFileError, ModelError, OptionError
+from .model import Catenary, Defect
 
 __all__ = ["parse", "from_csv", "random_line", "random_lines", "combine", "dropper_points"]
 
@@ -39,7 +40,7 @@ def from_csv(path, c: Catenary) -> tuple:
     """The deviations of a measured line, interpolated at every dropper (see the module)."""
     p = Path(path)
     if not p.is_file():
-        raise ModelError(f"--irregularity {path}: no such file")
+        raise InputFileError(f"irregularity file {path}: no such file")
     rows = []
     try:
         with p.open(newline="", encoding="utf-8") as f:
@@ -51,22 +52,22 @@ def from_csv(path, c: Catenary) -> tuple:
                 except (ValueError, IndexError):
                     if n == 1:  # a header
                         continue
-                    raise ModelError(f"--irregularity {path}: line {n} is not 'x_m,dz_mm' numbers: {row!r}") from None
+                    raise InputFileError(f"irregularity file {path}: line {n} is not 'x_m,dz_mm' numbers: {row!r}") from None
                 if not (math.isfinite(x) and math.isfinite(dz) and abs(dz) <= 100.0):
-                    raise ModelError(f"--irregularity {path}: line {n}: x_m {x:g}, dz_mm {dz:g} out of range: "
+                    raise InputFileError(f"irregularity file {path}: line {n}: x_m {x:g}, dz_mm {dz:g} out of range: "
                                      f"allowed finite x, |dz_mm| <= 100")
                 rows.append((x, dz))
     except UnicodeDecodeError:
-        raise ModelError(f"--irregularity {path}: not a text CSV file") from None
+        raise InputFileError(f"irregularity file {path}: not a text CSV file") from None
     if len(rows) < 2:
-        raise ModelError(f"--irregularity {path}: needs at least two points (x_m,dz_mm)")
+        raise InputFileError(f"irregularity file {path}: needs at least two points (x_m,dz_mm)")
     x, dz = np.array(rows).T
     if not np.all(np.diff(x) > 0):
-        raise ModelError(f"--irregularity {path}: x_m must increase from row to row")
+        raise InputFileError(f"irregularity file {path}: x_m must increase from row to row")
     pts = dropper_points(c)
     outside = [(s, d, xd) for s, d, xd in pts if not x[0] <= xd <= x[-1]]
     if outside:
-        raise ModelError(f"--irregularity {path}: the file covers {x[0]:g} .. {x[-1]:g} m; {len(outside)} dropper(s) "
+        raise InputFileError(f"irregularity file {path}: the file covers {x[0]:g} .. {x[-1]:g} m; {len(outside)} dropper(s) "
                          f"lie outside it (first: span {outside[0][0]} dropper {outside[0][1]} at "
                          f"{outside[0][2]:g} m)")
     return _defects(c, np.interp([xd for _, _, xd in pts], x, dz) / 1e3)
@@ -75,11 +76,13 @@ def from_csv(path, c: Catenary) -> tuple:
 def random_line(c: Catenary, std_m: float, corr_m: float, seed: int) -> tuple:
     """A seeded Gaussian line (see the module)."""
     if not (math.isfinite(std_m) and 0.0 <= std_m <= MAX_STD_MM / 1e3):
-        raise ModelError(f"--irregularity STD_MM {std_m * 1e3:g} is out of range: allowed 0 .. {MAX_STD_MM:g}")
+        raise ModelError(f"irregularity std {std_m * 1e3:g} mm is out of range: allowed 0 .. {MAX_STD_MM:g} mm",
+                         field="irregularity")
     if not (math.isfinite(corr_m) and 0.0 < corr_m <= MAX_CORR_M):
-        raise ModelError(f"--irregularity CORR_M {corr_m:g} is out of range: allowed > 0 .. {MAX_CORR_M:g}")
+        raise ModelError(f"irregularity correlation length {corr_m:g} m is out of range: allowed > 0 .. "
+                         f"{MAX_CORR_M:g} m", field="irregularity")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ModelError(f"--seed {seed!r} is out of range: allowed an integer >= 0")
+        raise OptionError(f"seed {seed!r} is out of range: allowed an integer >= 0", field="seed")
     x = np.array([xd for _, _, xd in dropper_points(c)])
     cov = np.exp(-np.abs(x[:, None] - x[None, :]) / corr_m)
     L = np.linalg.cholesky(cov + 1e-12 * np.eye(len(x)))
@@ -101,7 +104,8 @@ def parse_random(text: str) -> tuple[float, float]:
             raise ValueError
         return float(parts[1]) / 1e3, float(parts[2])
     except ValueError:
-        raise ModelError(f"--irregularity {text!r}: expected random:STD_MM:CORR_M, e.g. random:5:20") from None
+        raise ModelError(f"irregularity {text!r}: expected random:STD_MM:CORR_M, e.g. random:5:20",
+                         field="irregularity") from None
 
 
 def combine(*defect_sets) -> tuple:

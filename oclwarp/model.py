@@ -20,8 +20,7 @@ else:  # pragma: no cover
 GRAVITY = 9.81
 
 
-class ModelError(ValueError):
-    """A model description, defect or option is outside its allowed range."""
+from .errors import InputFileError, ModelError, OptionError  # noqa: F401 - ModelError is the model's error
 
 
 def _f(default, lo, hi, doc=""):
@@ -186,13 +185,14 @@ class Model:
     def with_train(self, pantographs: int, spacing_m: float) -> "Model":
         """`pantographs` alike at `spacing_m` from each other (the leading one's data for all)."""
         if isinstance(pantographs, bool) or not isinstance(pantographs, int) or not 1 <= pantographs <= MAX_PANTOGRAPHS:
-            raise ModelError(f"--pantographs {pantographs!r} is out of range: allowed 1 .. {MAX_PANTOGRAPHS}")
+            raise OptionError(f"pantographs {pantographs!r} is out of range: allowed 1 .. {MAX_PANTOGRAPHS}",
+                              field="pantographs")
         lo, hi = next(f for f in dataclasses.fields(TrailingPantograph) if f.name == "distance_m").metadata["range"]
         if pantographs > 1 and not (isinstance(spacing_m, (int, float)) and lo <= spacing_m * (pantographs - 1) <= hi
                                     and spacing_m >= lo):
-            raise ModelError(f"--spacing {spacing_m!r} m is out of range: allowed {lo:g} .. "
-                             f"{hi / (pantographs - 1):g} m for {pantographs} pantographs (the last at most "
-                             f"{hi:g} m behind the leading one)")
+            raise OptionError(f"spacing_m {spacing_m!r} m is out of range: allowed {lo:g} .. "
+                              f"{hi / (pantographs - 1):g} m for {pantographs} pantographs (the last at most "
+                              f"{hi:g} m behind the leading one)", field="spacing_m")
         trailing = tuple(TrailingPantograph(k * spacing_m, self.pantograph) for k in range(1, pantographs))
         return dataclasses.replace(self, trailing_pantographs=trailing)
 
@@ -364,19 +364,19 @@ def load_model(name_or_path: str, spans: int | None = None) -> Model:
     else:
         path = Path(name_or_path)
         if path.suffix != ".toml" or not path.is_file():
-            raise ModelError(f"--model {name_or_path!r}: not a preset ({', '.join(PRESETS)}) "
-                             f"nor an existing .toml file")
+            raise OptionError(f"model {name_or_path!r}: not a preset ({', '.join(PRESETS)}) "
+                              f"nor an existing .toml file", field="model")
         try:
             data = tomllib.loads(path.read_text(encoding="utf-8"))
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise ModelError(f"--model {path}: not a valid TOML model description ({exc})") from None
+            raise InputFileError(f"model {path}: not a valid TOML model description ({exc})", field="model") from None
         except OSError as exc:
-            raise ModelError(f"--model {path}: cannot be read ({exc.strerror})") from None
+            raise InputFileError(f"model {path}: cannot be read ({exc.strerror})", field="model") from None
         model = model_from_dict(data)
     if spans is not None:
         lo, hi = next(f for f in dataclasses.fields(Catenary) if f.name == "spans").metadata["range"]
         if isinstance(spans, bool) or not isinstance(spans, int) or not lo <= spans <= hi:
-            raise ModelError(f"--spans {spans!r} is out of range: allowed {lo} .. {hi}")
+            raise ModelError(f"spans {spans!r} is out of range: allowed {lo} .. {hi}", field="spans")
         model = model.with_spans(spans)
     return model
 
@@ -437,7 +437,7 @@ class Defect:
             if len(parts) != 3:
                 raise ValueError
         except (ValueError, IndexError):
-            raise ModelError(f"--defect {text!r}: expected SPAN:DROPPER:DZ_MM, e.g. 10:9:-5") from None
+            raise ModelError(f"defect {text!r}: expected SPAN:DROPPER:DZ_MM, e.g. 10:9:-5", field="defect") from None
         return cls(span, dropper, dz_mm / 1000.0)
 
     @staticmethod

@@ -11,7 +11,8 @@ import numpy as np
 
 from . import analysis
 from .io import atomic_savez
-from .model import Defect, Model, ModelError, Pantograph
+from .errors import OptionError, check_speed
+from .model import Defect, Model, Pantograph
 
 END_MARGIN_M = 10.0  # run this far past the section so the zero-phase filter has data
 
@@ -37,11 +38,11 @@ class Scenario:
                          for q, p in enumerate(self.train(model))])
 
     def check(self, model: Model) -> None:
-        if not 0.0 <= self.speed_m_s <= 150.0:
-            raise ModelError(f"speed {self.speed_m_s * 3.6:g} km/h is out of range: allowed 0 .. 540 km/h")
+        check_speed(self.speed_m_s, moving=False)
         Defect.check_all(self.defects, model.catenary)
         if self.set_force_N is not None and not 0.0 <= self.set_force_N <= 1000.0:
-            raise ModelError(f"set force {self.set_force_N:g} N is out of range: allowed 0 .. 1000 N")
+            raise OptionError(f"set_force_N {self.set_force_N:g} N is out of range: allowed 0 .. 1000 N",
+                              field="set_force_N")
 
 
 @dataclass
@@ -159,25 +160,26 @@ def run_plan(c, slowest_m_s, section_m=None, lead_spans=3.0, duration_s=None, tr
     must stay on the line, before the last support."""
     section = tuple(section_m) if section_m is not None else analysis.central_section(c.spans, c.span_length_m)
     if not (0.0 <= section[0] < section[1] <= c.length_m):
-        raise ModelError(f"section_m (--section) {section} is out of range: allowed 0 <= x0 < x1 <= {c.length_m:g} m")
+        raise OptionError(f"section_m {section} is out of range: allowed 0 <= x0 < x1 <= {c.length_m:g} m",
+                          field="section_m")
     x0 = max(section[0] - lead_spans * c.span_length_m, train_length_m)
     if train_length_m > 0.0:
         if x0 >= section[0]:
-            raise ModelError(f"the train ({train_length_m:g} m from first to last pantograph) does not fit before the "
+            raise OptionError(f"the train ({train_length_m:g} m from first to last pantograph) does not fit before the "
                              f"section {section[0]:g}-{section[1]:g} m: its leading pantograph would start at "
                              f"{x0:g} m, inside it; allowed: a section starting past {train_length_m:g} m "
-                             f"(a later --section, more --spans or a shorter --spacing)")
+                              f"(a later section_m, more spans or a shorter spacing_m)", field="section_m")
         if duration_s is None and section[1] + END_MARGIN_M + train_length_m > c.length_m:
-            raise ModelError(f"the train ({train_length_m:g} m) does not fit after the section: its leading pantograph "
+            raise OptionError(f"the train ({train_length_m:g} m) does not fit after the section: its leading pantograph "
                              f"would run to {section[1] + END_MARGIN_M + train_length_m:g} m, past the last support "
                              f"at {c.length_m:g} m; allowed: a section ending before "
-                             f"{c.length_m - END_MARGIN_M - train_length_m:g} m (an earlier --section, more --spans "
-                             f"or a shorter --spacing)")
+                             f"{c.length_m - END_MARGIN_M - train_length_m:g} m (an earlier section_m, more spans "
+                              f"or a shorter spacing_m)", field="section_m")
     if duration_s is None:
         if slowest_m_s <= 0.0:
-            raise ModelError("--speed 0 km/h is out of range for a run along the line: allowed > 0 "
-                             "(a run at standstill needs its duration, simulate(duration_s=...))")
+            raise OptionError("speed 0 km/h is out of range for a run along the line: allowed > 0 "
+                              "(a run at standstill needs its duration, simulate(duration_s=...))", field="speed_m_s")
         duration_s = (section[1] + END_MARGIN_M - (x0 - train_length_m)) / slowest_m_s
     if not 0.0 < duration_s <= 600.0:
-        raise ModelError(f"duration {duration_s:g} s is out of range: allowed 0 .. 600 s")
+        raise OptionError(f"duration_s {duration_s:g} s is out of range: allowed 0 .. 600 s", field="duration_s")
     return section, x0, duration_s

@@ -9,7 +9,6 @@ starts, the time step, the batch on the engine (`engine.run_batch`), the runs.
 """
 from __future__ import annotations
 
-import functools
 import logging
 import math
 import time
@@ -19,13 +18,13 @@ import numpy as np
 import warp as wp
 
 from . import analysis
-from .engine import BatchModel, BatchState, EngineOptions, ExplicitSolver, choose_layout, run_batch, stable_step
-from .mesh import Mesh, build_mesh
-from .model import Model, ModelError
-from .pool import map_in_pool, progress_bar
-from .results import PantographTrace, Run, Scenario, SimulationResult, defect_key, passage_window_m, run_plan
-from .statics import StaticStart, start_key, static_contact
-from .tcud import HealthyLine, solve_shape
+from .engine import BatchModel, EngineOptions, ExplicitSolver, run_batch, stable_step
+from .errors import OptionError
+from .layouts import choose_layout, resolve_layout
+from .model import Model
+from .pool import progress_bar
+from .prepare import Contact, Preparation
+from .results import PantographTrace, Run, Scenario, SimulationResult, passage_window_m, run_plan
 
 __all__ = ["Scenario", "Run", "SimulationResult", "EngineOptions", "simulate", "default_device"]
 
@@ -50,37 +49,13 @@ class _Starts:
     x_start: np.ndarray  # (B, P)
 
 
-def _shapes(model: Model, mesh: Mesh, scenarios, cache: dict, workers) -> list:
-    """The TCUD shape of every instance, solving each distinct defect set once (in `cache`);
-    several lines with defects as corrections of the healthy one (`tcud.HealthyLine`)."""
-    keys = [defect_key(s.defects) for s in scenarios]
-    todo = list(dict.fromkeys(k for k in keys if k not in cache))
-    if () not in cache and (() in todo or len(todo) >= HEALTHY_FIRST):
-        cache[()] = solve_shape(model, mesh=mesh)
-        todo = [k for k in todo if k != ()]
-    healthy = HealthyLine(cache[()]) if () in cache and todo else None
-    cache.update(zip(todo, map_in_pool(functools.partial(solve_shape, model, mesh=mesh, healthy=healthy), todo,
-                                       workers)))
-    return [cache[k] for k in keys]
-
-
-HEALTHY_FIRST = 3  # lines with defects from which the healthy line is solved first, to correct it
-
-
-def _static_contact_job(job) -> StaticStart:
-    return static_contact(*job)
-
-
-def _starts(mesh: Mesh, scenarios, shapes: dict, trains, set_force, x_start, cache: dict, workers) -> _Starts:
-    """Static contact at x_start (P,) of every instance, each distinct (defects, forces, train) once."""
+def _starts(prep: Preparation, scenarios, trains, set_force, x_start) -> _Starts:
+    """Static contact at x_start (P,) of every instance (`Preparation.starts_of`)."""
     B, P = set_force.shape
-    out = _Starts(np.zeros((B, mesh.n_nodes, 3)), np.zeros((B, P, 3)), np.zeros((B, P)), np.tile(x_start, (B, 1)))
-    keys = [start_key(s.defects, set_force[b], trains[b]) for b, s in enumerate(scenarios)]
-    todo = [k for k in dict.fromkeys(keys) if k not in cache]
-    jobs = [(shapes[k[0]], x_start, k[1], k[2]) for k in todo]
-    cache.update(zip(todo, map_in_pool(_static_contact_job, jobs, workers)))
-    for b, k in enumerate(keys):
-        out.U[b], out.y[b], out.frame_rest_m[b] = cache[k].U, cache[k].y, cache[k].frame_rest_m
+    out = _Starts(np.zeros((B, prep.mesh.n_nodes, 3)), np.zeros((B, P, 3)), np.zeros((B, P)), np.tile(x_start, (B, 1)))
+    contacts = [Contact.of(x_start, set_force[b], trains[b]) for b in range(B)]
+    for b, st in enumerate(prep.starts_of([s.defects for s in scenarios], contacts)):
+        out.U[b], out.y[b], out.frame_rest_m[b] = st.U, st.y, st.frame_rest_m
     return out
 
 
@@ -93,8 +68,8 @@ def _time_step(mesh, shape, pantos, beta, axial_damping, rate_hz, dt_s):
         n_sub = max(1, math.ceil(1.0 / (rate_hz * limit)))
         return 1.0 / (rate_hz * n_sub), n_sub, rate_hz, limit
     if dt_s > limit:
-        raise ModelError(f"dt {dt_s:.3e} s is above the stability limit {limit:.3e} s "
-                         f"({SAFETY:g} x critical step, omega_max {omega:.0f} rad/s)")
+        raise OptionError(f"dt_s {dt_s:.3e} s is above the stability limit {limit:.3e} s "
+                         f"({SAFETY:g} x critical step, omega_max {omega:.0f} rad/s)", field="dt_s")
     n_sub = max(1, round(1.0 / (rate_hz * dt_s)))
     return dt_s, n_sub, 1.0 / (n_sub * dt_s), limit
 
@@ -143,34 +118,40 @@ def _runs(scenarios, out, diverged, set_force, frame_rest, distances, t, dt_s, n
 def simulate(model: Model, scenarios, *, device: str | None = None, precision: int = 64, dt_s: float | None = None,
              section_m: tuple | None = None, lead_spans: float = 3.0, duration_s: float | None = None,
              rate_hz: float = 1000.0, pantograph: bool = True, damping: bool = True, axial_damping: bool = False,
-             record: dict | None = None, position_rate_hz: float = 50.0, shapes: dict | None = None,
-             starts: dict | None = None, workers: int | None = None,
-             engine: EngineOptions | None = None, progress: bool = False) -> SimulationResult:
+             record: dict | None = None, position_rate_hz: float = 50.0, preparation: Preparation | None = None,
+             workers: int | None = None, engine: EngineOptions | None = None,
+             progress: bool = False) -> SimulationResult:
     """Run a batch of scenarios (one instance each) on one model.
 
     axial_damping: stiffness damping on the cables' whole tangent, as the implicit reference has
     it (a smaller stable step); by default on its transverse part only (docs/model.md).
     record: {instance: True} to keep node positions of those instances at `position_rate_hz`.
-    shapes: cache {defects tuple: Shape} reused across calls; starts: cache {start_key: StaticStart}.
-    workers: processes for the host preparation (default: all cores; 1 keeps it in-process).
+    preparation: the shapes and starts already solved, kept and added to across calls
+    (`prepare.Preparation`, of this model); workers: its processes where none is given
+    (default: all cores; 1 keeps the host preparation in this process).
     engine: the engine's knobs and test hooks (EngineOptions). progress: a bar on stderr of the
     simulated seconds, their rate and the time left (where stderr is a terminal)."""
     t_wall = time.perf_counter()
     opt = EngineOptions() if engine is None else engine
     scenarios = list(scenarios)
     if not scenarios:
-        raise ModelError("no scenarios: give at least one")
+        raise OptionError("no scenarios: give at least one")
     for s in scenarios:
         s.check(model)
     if dt_s is not None and not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and dt_s > 0.0):
-        raise ModelError(f"dt_s (--dt) {dt_s!r} is out of range: allowed > 0 s, up to the stability limit")
+        raise OptionError(f"dt_s {dt_s!r} is out of range: allowed > 0 s, up to the stability limit", field="dt_s")
     if not 500.0 <= rate_hz <= 20000.0:
-        raise ModelError(f"rate_hz (--rate) {rate_hz:g} is out of range: allowed 500 .. 20000 (>= 1 kHz recommended)")
+        raise OptionError(f"rate_hz {rate_hz:g} is out of range: allowed 500 .. 20000 (>= 1 kHz recommended)",
+                          field="rate_hz")
     device = default_device() if device is None else device
     c = model.catenary
-    mesh = build_mesh(c)
-    shapes = {} if shapes is None else shapes
-    inst_shape = _shapes(model, mesh, scenarios, shapes, workers)
+    if preparation is None:
+        preparation = Preparation(model, workers=workers)
+    elif preparation.model != model:
+        raise OptionError("preparation: it holds the lines of another model; give one of this model",
+                          field="preparation")
+    mesh = preparation.mesh
+    inst_shape = preparation.shapes_of([s.defects for s in scenarios])
     distances = np.array(model.distances_m)
     trains = [s.train(model) for s in scenarios]
     set_force = np.array([s.set_forces_N(model) for s in scenarios])
@@ -183,8 +164,7 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
 
     B, P = set_force.shape
     if pantograph:
-        start = _starts(mesh, scenarios, shapes, trains, set_force, x0 - distances, {} if starts is None else starts,
-                        workers)
+        start = _starts(preparation, scenarios, trains, set_force, x0 - distances)
     else:  # the bare TCUD shape, the pantographs far outside the wire: never in contact
         start = _Starts(np.zeros((B, mesh.n_nodes, 3)), np.zeros((B, P, 3)), np.zeros((B, P)), np.full((B, P), -1e6))
         set_force, speed = np.zeros((B, P)), np.zeros(B)
@@ -197,14 +177,14 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
         U0[b] = np.nan
     if opt.start_state is not None:
         U0 = opt.start_state[0]
-    state = BatchState.initial(bm, U0, start.y)
+    state = bm.initial_state(U0, start.y)
     if opt.start_state is not None:
         state.v.assign(wp.array(opt.start_state[1], dtype=bm.vec3, device=device))
-    kernel, block_dim, parts = opt.kernel, opt.block_dim, opt.parts
-    if kernel is None and block_dim is None and parts is None and opt.measure and wp.get_device(device).is_cuda:
-        best = choose_layout(bm, state, dt_s, n_sub, opt.newton_iters)
-        kernel, block_dim, parts = best["kernel"], best["block_dim"] or None, best["parts"] or None
-    solver = ExplicitSolver(bm, opt.newton_iters, kernel, block_dim, parts)
+    if opt.kernel is None and opt.block_dim is None and opt.parts is None and opt.measure and wp.get_device(device).is_cuda:
+        layout = choose_layout(bm, state, dt_s, n_sub, opt.newton_iters)
+    else:
+        layout = resolve_layout(mesh, B, precision, device, opt.kernel, opt.block_dim, opt.parts)
+    solver = ExplicitSolver(bm, layout, opt.newton_iters)
 
     record = record or {}
     t_engine = time.perf_counter()
@@ -229,4 +209,4 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
                             final_v_m_s=state.v.numpy().astype(np.float64), shapes=inst_shape,
                             final_y_m=state.y.numpy().astype(np.float64),
                             final_yd_m_s=state.yd.numpy().astype(np.float64),
-                            kernel=dict(solver.layout))
+                            kernel=dict(solver.report))

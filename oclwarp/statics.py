@@ -14,7 +14,8 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 from .equilibrium import assemble
-from .model import ModelError, Pantograph
+from .errors import ModelError, OptionError
+from .model import Pantograph
 from .results import defect_key
 from .tcud import Shape, ShapeError
 
@@ -98,9 +99,9 @@ def elasticity(shape: Shape, span: int, force_N: float = 100.0) -> list[Elastici
     mesh = shape.mesh
     c = mesh.catenary
     if not 1 <= span <= c.spans:
-        raise ModelError(f"--span {span} is out of range: allowed 1 .. {c.spans}")
+        raise OptionError(f"span {span} is out of range: allowed 1 .. {c.spans}", field="span")
     if not 0 < abs(force_N) <= 1000:
-        raise ModelError(f"--force {force_N} is out of range: allowed 0 < |F| <= 1000 N")
+        raise OptionError(f"force_N {force_N} is out of range: allowed 0 < |F| <= 1000 N", field="force_N")
     # supports numbered from 1 like spans and droppers: span k lies between supports k and k + 1
     points = [("support", span, mesh.support_node[span - 1])]
     for i in range(1, len(c.dropper_positions_m) + 1):

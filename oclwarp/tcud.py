@@ -17,15 +17,14 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .equilibrium import assemble
-from .io import atomic_savez
+from .io import atomic_savez, read_npz
 from .mesh import FREE, HINGE, PRESCRIBED, Mesh, build_mesh, registration_load
+from .errors import InputFileError, ShapeError  # noqa: F401 - ShapeError is TCUD's error
 from .model import Defect, Model
 
 log = logging.getLogger("oclwarp.tcud")
 
 
-class ShapeError(RuntimeError):
-    """The design cannot be met: names the element and the reason."""
 
 
 @dataclass
@@ -66,18 +65,15 @@ class Shape:
 
 def load_shape(path, mesh: Mesh) -> Shape:
     """A shape that `Shape.save` wrote, on `mesh` (the same line's): an error names what differs."""
-    from .analysis.trace import _read_npz
-    from .model import ModelError
-
-    z = _read_npz(str(path))
+    z = read_npz(str(path))
     need = ("X", "cable_l0", "dropper_l0", "cable_force", "dropper_tension", "cable_nodes", "dropper_nodes", "defects")
     missing = [k for k in need if k not in z]
     if missing:
-        raise ModelError(f"--shape {path}: not a saved shape (no {', '.join(missing)})")
+        raise InputFileError(f"shape {path}: not a saved shape (no {', '.join(missing)})", field="shape")
     if (z["X"].shape != (mesh.n_nodes, 3) or not np.array_equal(z["cable_nodes"], mesh.cable_nodes)
             or not np.array_equal(z["dropper_nodes"], mesh.dropper_nodes)):
-        raise ModelError(f"--shape {path}: its mesh ({z['X'].shape[0]} nodes) is not the model's "
-                         f"({mesh.n_nodes} nodes): save the shape of this model")
+        raise InputFileError(f"shape {path}: its mesh ({z['X'].shape[0]} nodes) is not the model's "
+                             f"({mesh.n_nodes} nodes): save the shape of this model", field="shape")
     defects = tuple(Defect(int(sp_), int(d), float(dz)) for sp_, d, dz in np.asarray(z["defects"]).reshape(-1, 3))
     return Shape(mesh=mesh, X=z["X"], cable_l0=z["cable_l0"], dropper_l0=z["dropper_l0"], cable_force=z["cable_force"],
                  dropper_tension=z["dropper_tension"], defects=defects)

@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from oclwarp.analysis import stats  # noqa: E402
 from oclwarp.model import Defect, load_model  # noqa: E402
-from oclwarp.montecarlo import _sample_row  # noqa: E402
+from oclwarp.study.metrics import sample_row as _sample_row  # noqa: E402
 from oclwarp.simulate import Scenario, simulate  # noqa: E402
 
 

@@ -17,6 +17,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from oclwarp.cli.common import add_speed_option  # noqa: E402
+
 HERE = Path(__file__).resolve().parents[1]
 RUN = """
 import json
@@ -43,7 +47,7 @@ def main():
     ap.add_argument("--before", required=True, help="checkout of the older commit")
     ap.add_argument("--pairs", type=int, default=6)
     ap.add_argument("--core", type=int, default=None, help="pin every run to this core")
-    ap.add_argument("--speed", type=float, default=320.0, help="km/h")
+    add_speed_option(ap, 320.0)
     ap.add_argument("--kernel", default="", choices=("", "steps", "fused"), help="a layout (default: the engine's)")
     ap.add_argument("--out", default="cpu_single_run_side_by_side.json")
     a = ap.parse_args()

@@ -18,7 +18,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from oclwarp.cli.common import add_device_option  # noqa: E402
 from oclwarp.model import Defect, load_model  # noqa: E402
+from oclwarp.prepare import Preparation  # noqa: E402
 from oclwarp.simulate import Scenario, simulate  # noqa: E402
 
 
@@ -34,7 +36,7 @@ def batch_scenarios(n):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--device", default="cuda:0")
+    add_device_option(ap, "cuda:0")
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--batch-precision", type=int, default=32)
     ap.add_argument("--models", nargs="+", default=["en50318", "seed18"])
@@ -49,10 +51,10 @@ def main():
     raw = {}
     for name in a.models:
         m = load_model(name)
-        shapes = {}
+        prep = Preparation(m)
         for v in a.speeds:
             for prec in (64, 32):
-                r = simulate(m, [Scenario(v / 3.6)], device=a.device, precision=prec, shapes=shapes)
+                r = simulate(m, [Scenario(v / 3.6)], device=a.device, precision=prec, preparation=prep)
                 q = r.runs[0]
                 rep["single"].append({"model": name, "speed_kmh": v, "precision": prec, "dt_s": r.dt_s,
                                       "steps": r.steps, "wall_s": r.wall_s, "engine_wall_s": r.engine_wall_s,

@@ -4,9 +4,9 @@
 
 One script for every GPU measurement of the engine (GPU time is scarce: run it once):
 - throughput: `en50318` at 320 km/h, float32, for each element length (--element-m) and batch
-  size, every candidate layout (`engine.candidate_layouts`: the three-launch step, the fused
+  size, every candidate layout (`layouts.candidate_layouts`: the three-launch step, the fused
   kernel in each cluster size the batch leaves room for, the resident kernel where an instance
-  fits shared memory) and the one `engine.choose_layout` measures fastest; with --base, the
+  fits shared memory) and the one `layouts.choose_layout` measures fastest; with --base, the
   same batches on an older checkout's default kernel, in a subprocess, side by side;
   the B = 1 rows give one run's real-time factor for every layout;
 - newton: one and two Newton corrections a step in float32 against float64 (statistics).
@@ -18,7 +18,6 @@ float32 rate (--peak-tflops, the data sheet's; not measured). Every row is appen
 DIR/bench_gpu.json as it is measured, so a run cut short keeps what it did.
 """
 import argparse
-import dataclasses
 import json
 import os
 import subprocess
@@ -30,9 +29,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import warp as wp  # noqa: E402
 
-from oclwarp.engine import candidate_layouts  # noqa: E402
+from oclwarp.cli.common import add_device_option  # noqa: E402
+from oclwarp.layouts import candidate_layouts  # noqa: E402
 from oclwarp.mesh import build_mesh  # noqa: E402
 from oclwarp.model import load_model  # noqa: E402
+from oclwarp.prepare import Preparation  # noqa: E402
 from oclwarp.simulate import EngineOptions, Scenario, simulate  # noqa: E402
 
 # flops of one step, counted from kernels/ocl.py and kernels/pantograph.py (+ - * / sqrt log
@@ -179,7 +180,7 @@ for B in map(int, sys.argv[2].split(",")):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--device", default="cuda:0")
+    add_device_option(ap, "cuda:0")
     ap.add_argument("--element-m", type=float, nargs="+", default=[0.5, 0.22])
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 64, 256, 1024, 4096])
     ap.add_argument("--batches-fine", type=int, nargs="+", default=[1, 256, 1024],
@@ -206,7 +207,7 @@ def main():
     for element_m in a.element_m:
         m = model_at(element_m)
         mesh = build_mesh(m.catenary)
-        shapes, starts = {}, {}
+        prep = Preparation(m)
         batches = a.batches if element_m >= 0.3 else a.batches_fine
         if "throughput" in a.parts:
             if a.base:
@@ -222,30 +223,29 @@ def main():
                     rep.add(dict(part="base", element_m=element_m, error=proc.stderr[-2000:]))
             for B in batches:
                 for c in candidate_layouts(mesh, B, 32, a.device):
-                    if a.only and c["kernel"] not in a.only and f"{c['kernel']}:{c['block_dim']}" not in a.only:
+                    if a.only and c.kernel not in a.only and f"{c.kernel}:{c.block_dim}" not in a.only:
                         continue
-                    opt = EngineOptions(kernel=c["kernel"], block_dim=c["block_dim"] or None, parts=c["parts"] or None)
+                    opt = EngineOptions(kernel=c.kernel, block_dim=c.block_dim or None, parts=c.parts or None)
                     try:
                         t = time.perf_counter()
                         simulate(m, [Scenario(80.0)] * B, device=a.device, duration_s=0.005, precision=32,
-                                 shapes=shapes, starts=starts, engine=opt)  # compile outside the timing
+                                 preparation=prep, engine=opt)  # compile outside the timing
                         compile_s = time.perf_counter() - t
-                        r = simulate(m, [Scenario(320 / 3.6)] * B, device=a.device, precision=32, shapes=shapes,
-                                     starts=starts, engine=opt)
+                        r = simulate(m, [Scenario(320 / 3.6)] * B, device=a.device, precision=32, preparation=prep,
+                                     engine=opt)
                     except Exception as exc:  # a layout this device refuses: say so, measure the others
-                        rep.add(dict(part="throughput", element_m=element_m, B=B, layout=c, error=repr(exc)[:500]))
+                        rep.add(dict(part="throughput", element_m=element_m, B=B, layout=c.__dict__, error=repr(exc)[:500]))
                         continue
                     rep.add(row_of(r, mesh, B, element_m, a.peak_tflops, copy_bw, "throughput", compile_s=compile_s,
                                    cuda=layout_attributes(mesh, r.kernel, a.device)))
                 if not a.only:  # the engine's own choice (it measures every candidate first)
-                    r = simulate(m, [Scenario(320 / 3.6)] * B, device=a.device, precision=32, shapes=shapes,
-                                 starts=starts)
+                    r = simulate(m, [Scenario(320 / 3.6)] * B, device=a.device, precision=32, preparation=prep)
                     rep.add(row_of(r, mesh, B, element_m, a.peak_tflops, copy_bw, "measured_default"))
         if "newton" in a.parts:
-            ref = simulate(m, [Scenario(320 / 3.6)], device=a.device, precision=64, shapes=shapes, starts=starts)
+            ref = simulate(m, [Scenario(320 / 3.6)], device=a.device, precision=64, preparation=prep)
             rep.add(row_of(ref, mesh, 1, element_m, a.peak_tflops, copy_bw, "newton", newton_iters=1))
             for iters in (1, 2):
-                r = simulate(m, [Scenario(320 / 3.6)], device=a.device, precision=32, shapes=shapes, starts=starts,
+                r = simulate(m, [Scenario(320 / 3.6)], device=a.device, precision=32, preparation=prep,
                              engine=EngineOptions(newton_iters=iters))
                 st = r.runs[0].stats
                 dev_pct = ({k: 100 * (st[k] - ref.runs[0].stats[k]) / ref.runs[0].stats[k]

@@ -2,10 +2,11 @@
 
     python scripts/bench_host_prep.py --samples 200 --workers 2 --out host_prep.json
 
-Side by side in one run, on the same distinct defects (`montecarlo.sample_defects`, the
-study's default dz distribution): the full Newton from the design geometry with a full static
-solve (the path before `tcud.HealthyLine`), and the study's `HostPrep` (shapes as corrections
-of the healthy line, starts as corrections of the healthy start). Reports shapes a second for
+Side by side in one run, on the same distinct defects (`study.sample_defects`, the study's
+default dz distribution): the full Newton from the design geometry with a full static solve
+(a `prepare.LineSolver` that knows no healthy line), and the study's preparation
+(`prepare.Preparation.submit`: shapes as corrections of the healthy line, starts as corrections
+of the healthy start). Reports shapes a second for
 `--workers` processes, each path's time per sample, and the agreement of the two paths' shapes
 and starts (max |dX|, mm) over every sample.
 """
@@ -19,34 +20,32 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from oclwarp.cli.common import add_model_options, add_speed_option, add_workers_option  # noqa: E402
 from oclwarp.model import load_model  # noqa: E402
-from oclwarp.montecarlo import DzDistribution, HostPrep, sample_defects  # noqa: E402
 from oclwarp.pool import map_in_pool  # noqa: E402
+from oclwarp.prepare import Contact, LineSolver, Preparation  # noqa: E402
 from oclwarp.results import run_plan  # noqa: E402
-from oclwarp.statics import static_contact  # noqa: E402
-from oclwarp.tcud import ShapeError, solve_shape  # noqa: E402
+from oclwarp.study import DzDistribution, sample_defects  # noqa: E402
 
 CONTEXT = {}
 
 
 def full_path(key):
-    """The former preparation: TCUD from the design, static start warm from the healthy one."""
-    model, mesh, x0, F0, guess = CONTEXT["args"]
+    """Every line solved from its design: TCUD by full Newton, the static start from the shape."""
+    solver, contact = CONTEXT["args"]
     t0 = time.perf_counter()
-    try:
-        shape = solve_shape(model, key, mesh=mesh)
-        start = static_contact(shape, x0, F0, model.pantograph, guess)
-    except ShapeError as exc:
-        return None, None, str(exc), time.perf_counter() - t0
-    return shape.X, start.U, None, time.perf_counter() - t0
+    p = solver.line(key, contact)
+    if not p.ok:
+        return None, None, p.error, time.perf_counter() - t0
+    return p.shape.X, p.start.U, None, time.perf_counter() - t0
 
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--model", default="en50318")
-    ap.add_argument("--speed", type=float, default=320.0, help="km/h")
+    add_model_options(ap, defects=False, default="en50318")
+    add_speed_option(ap, 320.0)
     ap.add_argument("--samples", type=int, default=200)
-    ap.add_argument("--workers", type=int, default=2)
+    add_workers_option(ap, 2)
     ap.add_argument("--dz-mm", default="uniform:-10:5")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=None)
@@ -55,22 +54,22 @@ def main():
     v = a.speed / 3.6
     keys = list(dict.fromkeys(sample_defects(model, a.samples, a.seed, DzDistribution.parse(a.dz_mm))))
     t = time.perf_counter()
-    healthy = solve_shape(model)
-    F0 = model.pantograph.set_force_N(v)
     _, x0, _ = run_plan(model.catenary, v)
-    guess = static_contact(healthy, x0, F0, model.pantograph)
+    contact = Contact.of(x0, model.pantograph.set_force_N(v), model.pantographs)
+    prep = Preparation(model, workers=a.workers)
+    prep.basis_start(contact)
+    healthy = prep.healthy
     setup_s = time.perf_counter() - t
     rep = {"model": a.model, "speed_kmh": a.speed, "samples": len(keys), "workers": a.workers,
            "nodes": healthy.mesh.n_nodes, "element_m": model.catenary.max_element_length_m, "setup_s": setup_s}
 
-    CONTEXT["args"] = (model, healthy.mesh, x0, F0, guess)  # the fork pool inherits it
+    CONTEXT["args"] = (LineSolver(model, prep.mesh), contact)  # the fork pool inherits it
     t = time.perf_counter()
     full = map_in_pool(full_path, keys, a.workers)
     wall_full = time.perf_counter() - t
 
     t = time.perf_counter()
-    prep = HostPrep(model, healthy, x0, F0, guess, a.workers)
-    prep.submit(0, keys)
+    prep.submit(0, keys, contact)
     near = prep.take(0)
     prep.close()
     wall_near = time.perf_counter() - t

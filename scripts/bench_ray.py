@@ -20,21 +20,22 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import pyarrow.parquet as pq  # noqa: E402
 
+from oclwarp.cli.common import add_device_option, add_model_options, add_precision_option, add_speed_option, add_workers_option  # noqa: E402
 from oclwarp.model import load_model  # noqa: E402
-from oclwarp.montecarlo import DzDistribution, run_study, sample_defects  # noqa: E402
+from oclwarp.study import DzDistribution, StudySettings, run_study, sample_defects  # noqa: E402
 
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--model", default="en50318")
+    add_model_options(ap, defects=False, default="en50318")
     ap.add_argument("--element-m", type=float, default=0.5)
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--precision", type=int, default=None, help="default: 64 on the CPU, 32 on CUDA")
+    add_device_option(ap, "cpu")
+    add_precision_option(ap, None, help="default: 64 on the CPU, 32 on CUDA")
     ap.add_argument("--samples", type=int, default=16)
     ap.add_argument("--batch", type=int, default=4)
-    ap.add_argument("--workers", type=int, default=None, help="host processes of the in-process study")
+    add_workers_option(ap, None, help="host processes of the in-process study")
     ap.add_argument("--ray-workers", type=int, default=None, help="Ray's CPU slots (default: all cores)")
-    ap.add_argument("--speed", type=float, default=320.0, help="km/h")
+    add_speed_option(ap, 320.0)
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     m = load_model(a.model)
@@ -46,10 +47,11 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         common = dict(speed_m_s=a.speed / 3.6, batch=a.batch, device=a.device, precision=prec, progress=False)
         t = time.perf_counter()
-        one = run_study(m, sets, Path(tmp) / "one.parquet", workers=a.workers, **common)
+        one = run_study(m, sets, Path(tmp) / "one.parquet", StudySettings(workers=a.workers, **common))
         rep["in_process_s"] = time.perf_counter() - t
         t = time.perf_counter()
-        ray_ = run_study(m, sets, Path(tmp) / "ray.parquet", workers=a.ray_workers, ray_address="local", **common)
+        ray_ = run_study(m, sets, Path(tmp) / "ray.parquet",
+                         StudySettings(workers=a.ray_workers, ray_address="local", **common))
         rep["ray_s"] = time.perf_counter() - t  # Ray's start-up included
         rep["ray_over_in_process"] = rep["ray_s"] / rep["in_process_s"]
         rep["in_process_engine_s"], rep["ray_engines"] = one["engine_s"], ray_["ray_engines"]

@@ -19,7 +19,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 import warp as wp  # noqa: E402
 
+from oclwarp.cli.common import add_device_option  # noqa: E402
 from oclwarp.model import load_model  # noqa: E402
+from oclwarp.prepare import Preparation  # noqa: E402
 from oclwarp.simulate import EngineOptions, Scenario, simulate  # noqa: E402
 
 LAYOUTS = [  # (block_dim, parts); None: the three-launch step; (): the engine's default
@@ -29,14 +31,14 @@ LAYOUTS = [  # (block_dim, parts); None: the three-launch step; (): the engine's
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--device", default="cuda:0")
+    add_device_option(ap, "cuda:0")
     ap.add_argument("--batches", type=int, nargs="+", default=[1])
     ap.add_argument("--precisions", type=int, nargs="+", default=[32, 64])
     ap.add_argument("--out", default="single_run.json")
     a = ap.parse_args()
     m = load_model("en50318")
     rep = {"device": a.device, "name": wp.get_device(a.device).name, "rows": []}
-    shapes, starts = {}, {}
+    prep = Preparation(m)
 
     def kw(layout):
         if layout is None:
@@ -48,7 +50,7 @@ def main():
     for prec in a.precisions:  # compile every variant before timing
         for layout in LAYOUTS:
             try:
-                simulate(m, [Scenario(80.0)], device=a.device, duration_s=0.01, shapes=shapes, precision=prec,
+                simulate(m, [Scenario(80.0)], device=a.device, duration_s=0.01, preparation=prep, precision=prec,
                          **kw(layout))
             except Exception as exc:
                 print(json.dumps({"compile": layout, "precision": prec, "error": str(exc)[:300]}), flush=True)
@@ -58,7 +60,7 @@ def main():
             base = None
             for layout in LAYOUTS:
                 try:
-                    r = simulate(m, sc, device=a.device, precision=prec, shapes=shapes, starts=starts, **kw(layout))
+                    r = simulate(m, sc, device=a.device, precision=prec, preparation=prep, **kw(layout))
                 except Exception as exc:  # a layout this device cannot launch: say so, go on
                     print(json.dumps({"B": B, "precision": prec, "layout": layout, "error": str(exc)}), flush=True)
                     continue

@@ -18,6 +18,10 @@ import sys
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from oclwarp.cli.common import add_device_option  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 
 RUN = """
@@ -49,7 +53,7 @@ def one(tree: Path, device: str, model: str, pantographs: int = 1, spacing: floa
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--device", default="cpu")
+    add_device_option(ap, "cpu")
     ap.add_argument("--base", default=None, help="an older checkout: one pantograph on its engine, side by side")
     ap.add_argument("--pairs", type=int, default=3)
     ap.add_argument("--out", default="bench_train.json")

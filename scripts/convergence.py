@@ -16,6 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from oclwarp.cli.common import add_device_option, add_model_options  # noqa: E402
 from oclwarp.analysis import STAT_KEYS  # noqa: E402
 from oclwarp.model import load_model  # noqa: E402
 from oclwarp.simulate import EngineOptions, Scenario, simulate  # noqa: E402
@@ -25,9 +26,9 @@ STATS = tuple(k for k in STAT_KEYS if k != "contact_loss_pct")  # a share that i
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--model", default="en50318")
+    add_model_options(ap, defects=False, default="en50318")
     ap.add_argument("--speeds", type=float, nargs="+", default=[250.0, 320.0])
-    ap.add_argument("--device", default=None)
+    add_device_option(ap, None)
     ap.add_argument("--levels", type=int, default=3, help="the default and this many - 1 halvings")
     ap.add_argument("--newton-iters", type=int, default=None)
     ap.add_argument("--cost-only", action="store_true", help="only the cost against the former default")

@@ -16,36 +16,31 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from oclwarp.cli.common import add_device_option, add_model_options, add_precision_option, add_speed_option  # noqa: E402
 from oclwarp.model import Defect, load_model  # noqa: E402
+from oclwarp.prepare import Preparation  # noqa: E402
 from oclwarp.simulate import Scenario, simulate  # noqa: E402
-from oclwarp.tcud import ShapeError, solve_shape  # noqa: E402
 
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--model", default="en50318")
-    ap.add_argument("--spans", type=int, default=None)
-    ap.add_argument("--speed", type=float, default=320.0, help="km/h")
+    add_model_options(ap, defects=False, default="en50318")
+    add_speed_option(ap, 320.0)
     ap.add_argument("--span", type=int, default=5)
     ap.add_argument("--dz-mm", type=float, nargs="+", default=[-5.0, -10.0])
-    ap.add_argument("--device", default=None)
-    ap.add_argument("--precision", type=int, default=64)
+    add_device_option(ap, None)
+    add_precision_option(ap, 64)
     ap.add_argument("--out", default="sweep.npz")
     a = ap.parse_args()
     m = load_model(a.model, a.spans)
-    shapes = {(): solve_shape(m)}
-    rows, infeasible = [(0, 0.0)], []
-    for dz in a.dz_mm:
-        for d in range(1, 10):
-            key = (Defect(a.span, d, dz * 1e-3),)
-            try:
-                shapes[key] = solve_shape(m, key)
-                rows.append((d, dz))
-            except ShapeError as exc:
-                infeasible.append({"dropper": d, "dz_mm": dz, "why": str(exc)})
+    prep = Preparation(m)
+    cases = [(d, dz) for dz in a.dz_mm for d in range(1, 10)]
+    lines = prep.lines([()] + [(Defect(a.span, d, dz * 1e-3),) for d, dz in cases])
+    rows = [(0, 0.0)] + [case for case, p in zip(cases, lines[1:]) if p.ok]
+    infeasible = [{"dropper": d, "dz_mm": dz, "why": p.error} for (d, dz), p in zip(cases, lines[1:]) if not p.ok]
     sc = [Scenario(a.speed / 3.6, () if d == 0 else (Defect(a.span, d, dz * 1e-3),)) for d, dz in rows]
     t = time.perf_counter()
-    r = simulate(m, sc, device=a.device, precision=a.precision, shapes=shapes)
+    r = simulate(m, sc, device=a.device, precision=a.precision, preparation=prep)
     wall = time.perf_counter() - t
     c = m.catenary
     np.savez(a.out, t_s=r.runs[0].t_s, x_m=np.stack([q.x_m for q in r.runs]),

@@ -16,6 +16,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from oclwarp.cli.common import add_model_options  # noqa: E402
 from oclwarp.analysis.detector import locate_defect  # noqa: E402
 from oclwarp.model import load_model  # noqa: E402
 
@@ -23,7 +24,7 @@ from oclwarp.model import load_model  # noqa: E402
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("sweep")
-    ap.add_argument("--model", default="en50318", help="the swept line's model (its span and dropper interval)")
+    add_model_options(ap, defects=False, default="en50318")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     c = load_model(a.model).catenary

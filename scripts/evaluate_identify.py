@@ -29,13 +29,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from oclwarp.cli.common import add_device_option, add_element_option, add_model_options, add_workers_option, model_of  # noqa: E402
 from oclwarp.analysis import central_section  # noqa: E402
 from oclwarp.analysis.trace import Trace  # noqa: E402
 from oclwarp.identify import identify_many  # noqa: E402
 from oclwarp.mesh import build_mesh  # noqa: E402
-from oclwarp.model import Defect, load_model  # noqa: E402
+from oclwarp.model import Defect  # noqa: E402
+from oclwarp.prepare import Preparation  # noqa: E402
 from oclwarp.simulate import Scenario, simulate  # noqa: E402
-from oclwarp.tcud import ShapeError, solve_shape  # noqa: E402
 
 NOISE_N = 5.0
 SPEED_ERROR = 0.01
@@ -62,34 +63,26 @@ def cases(model, which, droppers, dz_mm, healthy, per_dropper=None):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--model", default="en50318")
+    add_model_options(ap, defects=False, default="en50318")
     ap.add_argument("--set", choices=("tuning", "reported"), default="reported")
-    ap.add_argument("--device", default=None)
-    ap.add_argument("--element-m", type=float, default=None, help="element length (default: the model's)")
+    add_device_option(ap, None)
+    add_element_option(ap)
     ap.add_argument("--dz-mm", type=float, nargs="+", default=[-10, -7, -5, -3, 3, 5, 7, 10])
     ap.add_argument("--droppers", type=int, nargs="*", default=list(range(1, 10)),
                     help="droppers of the span with a defect (none: healthy traces only)")
     ap.add_argument("--healthy", type=int, default=10)
     ap.add_argument("--dz-per-dropper", type=int, default=None,
                     help="K dz values per dropper, taken in turn from --dz-mm (default: every dz at every dropper)")
-    ap.add_argument("--workers", type=int, default=None)
+    add_workers_option(ap, None)
     ap.add_argument("--out", default=".")
     a = ap.parse_args()
-    model = load_model(a.model)
-    if a.element_m:
-        model = model.with_element_length(a.element_m)
+    model = model_of(a)
     c = model.catenary
     sec, todo = cases(model, a.set, a.droppers, a.dz_mm, a.healthy, a.dz_per_dropper)
     mesh = build_mesh(c)
-    healthy = solve_shape(model, mesh=mesh)
-    feasible, infeasible = [], []
-    for case in todo:  # lines that cannot be built are not traces
-        try:
-            if case["defects"]:
-                solve_shape(model, [Defect(*d) for d in case["defects"]], mesh=mesh, guess=healthy)
-            feasible.append(case)
-        except ShapeError as exc:
-            infeasible.append(dict(case, reason=str(exc)[:200]))
+    built = Preparation(model, mesh=mesh).lines([[Defect(*d) for d in case["defects"]] for case in todo])
+    feasible = [case for case, p in zip(todo, built) if p.ok]  # lines that cannot be built are not traces
+    infeasible = [dict(case, reason=p.error[:200]) for case, p in zip(todo, built) if not p.ok]
     v = SPEED_KMH / 3.6
     t0 = time.perf_counter()
     scen = []

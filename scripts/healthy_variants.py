@@ -15,6 +15,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from oclwarp.cli.common import add_device_option  # noqa: E402
 from oclwarp.analysis.detector import locate_defect  # noqa: E402
 from oclwarp.model import load_model  # noqa: E402
 from oclwarp.simulate import Scenario, simulate  # noqa: E402
@@ -23,7 +24,7 @@ from oclwarp.simulate import Scenario, simulate  # noqa: E402
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--reference", default="docs/measurements/sweep_en50318_320.npz")
-    ap.add_argument("--device", default=None)
+    add_device_option(ap, None)
     ap.add_argument("--out", default="healthy_variants.npz")
     a = ap.parse_args()
     m = load_model("en50318")

@@ -27,23 +27,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from oclwarp.cli.common import add_device_option, add_element_option, add_model_options, add_workers_option, model_of  # noqa: E402
 from oclwarp.irregularity import random_lines  # noqa: E402
 from oclwarp.mesh import build_mesh  # noqa: E402
-from oclwarp.model import load_model  # noqa: E402
-from oclwarp.pool import map_in_pool  # noqa: E402
 from oclwarp.results import defect_key  # noqa: E402
+from oclwarp.prepare import Preparation  # noqa: E402
 from oclwarp.simulate import Scenario, simulate  # noqa: E402
-from oclwarp.tcud import ShapeError, solve_shape  # noqa: E402
 
 STATS = ("std_N", "max_N", "min_N")
-
-
-def _solve(job):
-    model, mesh, key = job
-    try:
-        return solve_shape(model, key, mesh=mesh)
-    except ShapeError as exc:
-        return str(exc)[:200]
 
 
 def summarise(runs, std_mm):
@@ -112,7 +103,7 @@ def feasibility(a, model, mesh):
     for corr in a.feasibility:
         for std in (x for x in a.std_mm if x > 0):
             keys = [defect_key(d) for d in random_lines(model.catenary, std / 1e3, corr, a.seed, a.lines)]
-            built = sum(not isinstance(r, str) for r in map_in_pool(_solve, [(model, mesh, k) for k in keys], a.workers))
+            built = sum(p.ok for p in Preparation(model, mesh=mesh, workers=a.workers).lines(keys))
             rows.append(dict(corr_m=corr, std_mm=std, lines=len(keys), buildable=built))
             print(json.dumps(rows[-1]), flush=True)
     out = Path(a.out)
@@ -123,7 +114,7 @@ def feasibility(a, model, mesh):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--model", default="en50318")
+    add_model_options(ap, defects=False, default="en50318")
     ap.add_argument("--speeds", type=float, nargs="+", default=[250.0, 320.0], help="km/h")
     ap.add_argument("--std-mm", type=float, nargs="+", default=[0, 2, 4, 6, 8, 10])
     ap.add_argument("--corr-m", type=float, default=10.0, help="correlation length of the random lines, m")
@@ -131,16 +122,14 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--pantographs", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--spacing", type=float, default=100.0, help="m between the two pantographs")
-    ap.add_argument("--element-m", type=float, default=None, help="element length (default: the model's)")
-    ap.add_argument("--device", default=None)
-    ap.add_argument("--workers", type=int, default=None)
+    add_element_option(ap)
+    add_device_option(ap, None)
+    add_workers_option(ap, None)
     ap.add_argument("--feasibility", type=float, nargs="+", default=None, metavar="CORR_M",
                     help="only count the buildable lines for these correlation lengths, m")
     ap.add_argument("--out", default=".")
     a = ap.parse_args()
-    model = load_model(a.model)
-    if a.element_m:
-        model = model.with_element_length(a.element_m)
+    model = model_of(a)
     c = model.catenary
     mesh = build_mesh(c)
     if a.feasibility:
@@ -151,9 +140,10 @@ def main():
         if std > 0:
             lines[std] = [defect_key(d) for d in random_lines(c, std / 1e3, a.corr_m, a.seed, a.lines)]
     keys = list(dict.fromkeys(k for ks in lines.values() for k in ks))
-    solved = dict(zip(keys, map_in_pool(_solve, [(model, mesh, k) for k in keys], a.workers)))
-    shapes = {k: v for k, v in solved.items() if not isinstance(v, str)}
-    infeasible = {std: sum(isinstance(solved[k], str) for k in ks) for std, ks in lines.items()}
+    prep = Preparation(model, mesh=mesh, workers=a.workers)
+    solved = dict(zip(keys, prep.lines(keys)))
+    shapes = {k: p.shape for k, p in solved.items() if p.ok}
+    infeasible = {std: sum(not solved[k].ok for k in ks) for std, ks in lines.items()}
     t_shapes = time.perf_counter() - t0
     runs, timing = [], []
     for n in a.pantographs:
@@ -161,8 +151,8 @@ def main():
         for v in a.speeds:
             cases = [(std, i, k) for std, ks in lines.items() for i, k in enumerate(ks) if k in shapes]
             t = time.perf_counter()
-            res = simulate(m, [Scenario(v / 3.6, k) for _, _, k in cases], device=a.device, shapes=dict(shapes),
-                           workers=a.workers)
+            res = simulate(m, [Scenario(v / 3.6, k) for _, _, k in cases], device=a.device,
+                           preparation=Preparation(m, mesh=mesh, workers=a.workers, shapes=dict(shapes)))
             timing.append(dict(pantographs=n, speed_kmh=v, instances=len(cases), wall_s=round(time.perf_counter() - t, 1),
                                engine_s=round(res.engine_wall_s, 1)))
             print(json.dumps(timing[-1]), flush=True)

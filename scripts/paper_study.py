@@ -25,9 +25,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from oclwarp.cli.common import add_device_option, add_model_options, add_precision_option, add_workers_option  # noqa: E402
 from oclwarp.analysis import filtered_at_stats_rate  # noqa: E402
 from oclwarp.model import Defect, load_model  # noqa: E402
-from oclwarp.montecarlo import peak_near  # noqa: E402
+from oclwarp.study.metrics import peak_near  # noqa: E402
 
 SPAN = 10  # the paper's defective span of seed18
 DZ_MM = (-10.0, -5.0, 5.0, 10.0)
@@ -48,19 +49,8 @@ def sensitivities(base, element_m):
     }
 
 
-def _shape_or_error(model, key):
-    from oclwarp.tcud import ShapeError, solve_shape
-
-    try:
-        return solve_shape(model, key)
-    except ShapeError as exc:
-        return str(exc)
-
-
 def cmd_run(a):
-    import functools
-
-    from oclwarp.pool import map_in_pool
+    from oclwarp.prepare import Preparation
     from oclwarp.simulate import Scenario, simulate
 
     base = load_model(a.model, a.spans)
@@ -68,14 +58,14 @@ def cmd_run(a):
     out, meta = {}, {"device": None, "model": a.model, "spans": a.spans, "span": a.span, "sensitivities": {}}
     for k, (name, (model, kmh)) in enumerate(sensitivities(base, a.element_m).items()):
         t0 = time.perf_counter()
-        solved = map_in_pool(functools.partial(_shape_or_error, model), cases, a.workers)
-        shapes = {key: s for key, s in zip(cases, solved) if not isinstance(s, str)}
-        infeasible = [{"dropper": key[0].dropper, "dz_mm": key[0].dz_m * 1e3, "why": s}
-                      for key, s in zip(cases, solved) if isinstance(s, str)]
-        keys = [key for key in cases if key in shapes]
+        prep = Preparation(model, workers=a.workers)
+        solved = prep.lines(cases)
+        infeasible = [{"dropper": p.key[0].dropper, "dz_mm": p.key[0].dz_m * 1e3, "why": p.error}
+                      for p in solved if not p.ok]
+        keys = [p.key for p in solved if p.ok]
         t1 = time.perf_counter()
         r = simulate(model, [Scenario(kmh / 3.6, key) for key in keys], device=a.device, precision=a.precision,
-                     shapes=shapes, workers=a.workers, duration_s=a.duration_s)
+                     preparation=prep, duration_s=a.duration_s)
         meta["device"] = r.device
         tag = f"s{k}"
         out[f"{tag}_x_m"] = np.stack([q.x_m for q in r.runs]).astype(np.float32)
@@ -280,14 +270,13 @@ def main():
     ap = argparse.ArgumentParser()
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run")
-    r.add_argument("--device", default=None)
-    r.add_argument("--model", default="seed18")
-    r.add_argument("--spans", type=int, default=None)
+    add_device_option(r, None)
+    add_model_options(r, defects=False, default="seed18")
     r.add_argument("--span", type=int, default=SPAN, help="the span whose droppers are defective")
     r.add_argument("--duration-s", type=float, default=None, help="shorter runs, for a smoke test")
-    r.add_argument("--precision", type=int, default=64)
+    add_precision_option(r, 64)
     r.add_argument("--element-m", type=float, default=0.5, help="the element-length sensitivity's elements")
-    r.add_argument("--workers", type=int, default=None)
+    add_workers_option(r, None)
     r.add_argument("--out", default="paper_study.npz")
     q = sub.add_parser("report")
     q.add_argument("study")

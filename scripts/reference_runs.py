@@ -20,37 +20,35 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from oclwarp.cli.common import add_device_option, add_element_option, add_model_options, model_of  # noqa: E402
 from oclwarp.analysis import lowpass  # noqa: E402
-from oclwarp.model import load_model  # noqa: E402
 from oclwarp.reference import simulate_reference  # noqa: E402
+from oclwarp.prepare import Preparation  # noqa: E402
 from oclwarp.simulate import Scenario, simulate  # noqa: E402
-from oclwarp.tcud import solve_shape  # noqa: E402
 
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--model", default="en50318")
-    ap.add_argument("--spans", type=int, default=None)
+    add_model_options(ap, defects=False, default="en50318")
     ap.add_argument("--speeds", type=float, nargs="+", default=[250.0, 320.0])
     ap.add_argument("--dt-ref", type=float, default=2.5e-4)
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--element-m", type=float, default=None, help="element length (default: the model's)")
+    add_device_option(ap, "cpu")
+    add_element_option(ap)
     ap.add_argument("--pantographs", type=int, default=1)
     ap.add_argument("--spacing", type=float, default=200.0, help="m between neighbouring pantographs")
     ap.add_argument("--section", type=float, nargs=2, default=None, metavar=("X0_M", "X1_M"))
     ap.add_argument("--out", default="reference.json")
     a = ap.parse_args()
-    m = load_model(a.model, a.spans).with_train(a.pantographs, a.spacing)
-    if a.element_m:
-        m = m.with_element_length(a.element_m)
+    m = model_of(a).with_train(a.pantographs, a.spacing)
     section = None if a.section is None else tuple(a.section)
-    shape = solve_shape(m)
-    simulate(m, [Scenario(80.0)], device=a.device, shapes={(): shape}, duration_s=0.01)  # compile
+    prep = Preparation(m)
+    shape = prep.healthy
+    simulate(m, [Scenario(80.0)], device=a.device, preparation=prep, duration_s=0.01)  # compile
     rows = []
     for v in a.speeds:
         sc = Scenario(v / 3.6)
         t = time.perf_counter()
-        e = simulate(m, [sc], device=a.device, shapes={(): shape}, section_m=section)
+        e = simulate(m, [sc], device=a.device, preparation=prep, section_m=section)
         te = time.perf_counter() - t
         t = time.perf_counter()
         r = simulate_reference(m, sc, dt_s=a.dt_ref, shape=shape, section_m=section)

@@ -16,11 +16,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from oclwarp.cli.common import add_device_option  # noqa: E402
 from oclwarp.analysis import filtered_at_stats_rate  # noqa: E402
 from oclwarp.analysis.psd import welch_psd  # noqa: E402
 from oclwarp.analysis.spwvd import spwvd  # noqa: E402
 from oclwarp.model import Defect, load_model  # noqa: E402
-from oclwarp.montecarlo import peak_near  # noqa: E402
+from oclwarp.study.metrics import peak_near  # noqa: E402
 from oclwarp.tcud import solve_shape  # noqa: E402
 
 SPAN = 10
@@ -170,7 +171,7 @@ def figures(z, m, out_dir):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--sweep", default=None)
-    ap.add_argument("--device", default=None)
+    add_device_option(ap, None)
     ap.add_argument("--out", default="docs/figures/paper")
     a = ap.parse_args()
     sweep = a.sweep

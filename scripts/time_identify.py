@@ -18,6 +18,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from oclwarp.cli.common import add_device_option, add_element_option, add_workers_option  # noqa: E402
 from oclwarp.analysis.trace import Trace  # noqa: E402
 from oclwarp.identify import identify  # noqa: E402
 from oclwarp.model import Defect, load_model  # noqa: E402
@@ -26,16 +27,14 @@ from oclwarp.simulate import Scenario, simulate  # noqa: E402
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--device", default=None)
-    ap.add_argument("--element-m", type=float, default=None)
+    add_device_option(ap, None)
+    add_element_option(ap)
     ap.add_argument("--out", default=None)
     ap.add_argument("--png", default=None, help="draw the worked example (identify.png) into this folder")
-    ap.add_argument("--workers", type=int, default=None)
+    add_workers_option(ap, None)
     a = ap.parse_args()
-    import dataclasses
-
     m = load_model("en50318")
-    if a.element_m:
+    if a.element_m is not None:
         m = m.with_element_length(a.element_m)
     v = 320 / 3.6
     true = Defect(6, 4, -0.005)

@@ -11,8 +11,9 @@ import time
 import pyarrow.parquet as pq
 import pytest
 
-from oclwarp.model import ModelError, load_model
-from oclwarp.montecarlo import DzDistribution, run_study, sample_defects
+from oclwarp.errors import ClusterError, OptionError
+from oclwarp.model import load_model
+from oclwarp.study import DzDistribution, StudySettings, run_study, sample_defects
 
 ray = pytest.importorskip("ray")
 
@@ -32,7 +33,9 @@ def small():
 
 
 def study(small, sets, out, **kw):
-    return run_study(small, sets, out, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False, **kw)
+    hook = kw.pop("on_record", None)
+    return run_study(small, sets, out, StudySettings(speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False,
+                                                     **kw), on_record=hook)
 
 
 def test_ray_study_writes_the_in_process_table(small, tmp_path, cluster):
@@ -86,16 +89,16 @@ def test_a_killed_worker_is_survived_with_the_same_table(small, tmp_path, cluste
 
 def test_bad_addresses_and_missing_ray_are_clear_errors(small, tmp_path):
     sets = sample_defects(small, 2, seed=1, dz=DzDistribution.parse("choice:-3"))
-    with pytest.raises(ModelError, match="--ray 'nowhere' is out of range"):
+    with pytest.raises(ClusterError, match="ray_address 'nowhere' is out of range"):
         study(small, sets, tmp_path / "x.parquet", ray_address="nowhere")
-    with pytest.raises(ModelError, match="--rerun-samples with --ray"):
+    with pytest.raises(OptionError, match="record_samples with ray_address"):
         study(small, sets, tmp_path / "x.parquet", ray_address="local", record_samples=(0,))
     assert not any(tmp_path.iterdir())
     # the engine and the plain command line import and run where Ray is missing
     code = ("import sys; sys.modules['ray'] = None\n"
-            "from oclwarp import simulate, montecarlo, identify\n"
+            "from oclwarp import simulate, study, identify\n"
             "from oclwarp.cli import main\n"
             "assert main(['montecarlo', '--ray', '--samples', '1', '--out', sys.argv[1]]) == 2\n")
     r = subprocess.run([sys.executable, "-c", code, str(tmp_path / "y.parquet")], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
-    assert "--ray needs Ray, which is not installed here: pip install 'oclwarp[cluster]'" in r.stderr
+    assert "needs Ray, which is not installed here: pip install 'oclwarp[cluster]' (--ray)" in r.stderr

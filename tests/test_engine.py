@@ -7,7 +7,9 @@ import pytest
 
 from oclwarp.energy import kinetic_energy, potential_energy
 from oclwarp.equilibrium import assemble, node_masses
-from oclwarp.model import Defect, ModelError, load_model
+from oclwarp.errors import OptionError
+from oclwarp.model import Defect, load_model
+from oclwarp.prepare import Preparation
 from oclwarp.simulate import EngineOptions, Scenario, simulate
 from oclwarp.statics import contact_wire_point_load, static_equilibrium
 from oclwarp.tcud import solve_shape
@@ -54,7 +56,7 @@ def test_energy_is_conserved_without_damping():
 @pytest.fixture(scope="module")
 def run250():
     m = load_model("en50318", 3)
-    return simulate(m, [Scenario(250 / 3.6)], device=CPU, shapes={})
+    return simulate(m, [Scenario(250 / 3.6)], device=CPU)
 
 
 def test_momentum_balance_of_the_pantograph(run250):
@@ -98,7 +100,7 @@ def test_slow_pantograph_lifts_wire_by_static_elasticity():
     m = m.with_element_length(1.0)
     shape = solve_shape(m)  # 1 m elements: the quasi-static check needs no finer mesh
     r = simulate(m, [Scenario(10 / 3.6)], device=CPU, section_m=(0.0, 40.0), lead_spans=0.0,
-                 duration_s=27.5 / (10 / 3.6), shapes={(): shape})
+                 duration_s=27.5 / (10 / 3.6), preparation=Preparation(m, mesh=shape.mesh, shapes={(): shape}))
     run = r.runs[0]
     pk = m.pantograph.contact_stiffness_N_per_m
     k = int(np.argmin(np.abs(run.x_m - 27.5)))
@@ -117,9 +119,9 @@ def test_slow_pantograph_lifts_wire_by_static_elasticity():
 def test_float32_matches_float64(pantographs):
     """Every pantograph's statistics within 0.5 % (a train of two 20 m apart on the 55-110 m section)."""
     m = load_model("en50318", 3).with_train(pantographs, 20.0)
-    shapes, section = {}, ((55.0, 110.0) if pantographs > 1 else None)
-    r64 = simulate(m, [Scenario(320 / 3.6)], device=CPU, precision=64, shapes=shapes, section_m=section).runs[0]
-    r32 = simulate(m, [Scenario(320 / 3.6)], device=CPU, precision=32, shapes=shapes, section_m=section).runs[0]
+    prep, section = Preparation(m), ((55.0, 110.0) if pantographs > 1 else None)
+    r64 = simulate(m, [Scenario(320 / 3.6)], device=CPU, precision=64, preparation=prep, section_m=section).runs[0]
+    r32 = simulate(m, [Scenario(320 / 3.6)], device=CPU, precision=32, preparation=prep, section_m=section).runs[0]
     for p64, p32 in zip(r64.pantographs, r32.pantographs):
         for key in ("mean_N", "std_N", "max_N", "min_N", "stat_max_N", "max_uplift_mm"):
             assert abs(p32.stats[key] - p64.stats[key]) < 0.005 * abs(p64.stats[key]), key
@@ -139,11 +141,11 @@ def test_identical_instances_identical_results(device):
 
 def test_mixed_batch_equals_single_runs():
     m = load_model("en50318", 3)
-    shapes = {}
+    prep = Preparation(m)
     sc = [Scenario(250 / 3.6), Scenario(320 / 3.6, (Defect(2, 3, -0.005),)), Scenario(280 / 3.6, (), 150.0)]
-    batch = _short(m, sc, shapes=shapes)
+    batch = _short(m, sc, preparation=prep)
     for b, s in enumerate(sc):
-        single = _short(m, [s], shapes=shapes)
+        single = _short(m, [s], preparation=prep)
         assert np.array_equal(single.runs[0].contact_force_N, batch.runs[b].contact_force_N)
         assert np.array_equal(single.final_u_m[0], batch.final_u_m[b])
     assert not np.array_equal(batch.runs[0].contact_force_N, batch.runs[1].contact_force_N)
@@ -180,16 +182,16 @@ def test_sample_kernels_equal_three_launch_steps(cpu_blocks, device, pantographs
     m = load_model("en50318", 3).with_train(pantographs, 15.0)
     # 0.5 m elements: 800 threads own every element and node
     m = m.with_element_length(0.5)
-    shapes = {}
+    prep = Preparation(m)
     sc = [Scenario(320 / 3.6, (Defect(2, 3, -0.005),)), Scenario(250 / 3.6)]
-    steps = _short(m, sc, device, shapes=shapes, engine=EngineOptions(kernel="steps"))
+    steps = _short(m, sc, device, preparation=prep, engine=EngineOptions(kernel="steps"))
     assert steps.kernel["kernel"] == "steps"
     cuda = wp.get_device(device).is_cuda
     n_owned = max(steps.shapes[0].mesh.n_cables + steps.shapes[0].mesh.n_droppers, steps.shapes[0].mesh.n_nodes)
     for kernel, block_dim, parts in LAYOUTS["cuda" if cuda else "cpu"]:
         if parts > 1 and wp.get_device(device).arch < 90:
             continue  # thread-block clusters need sm_90
-        one = _short(m, sc, device, shapes=shapes,
+        one = _short(m, sc, device, preparation=prep,
                      engine=EngineOptions(kernel=kernel, block_dim=block_dim, parts=parts))
         assert one.kernel["kernel"] == kernel
         assert one.kernel["owned"] == (kernel == "fused" and block_dim * parts >= n_owned)
@@ -234,7 +236,7 @@ def test_measured_layout_is_the_fastest_candidate_and_kept(monkeypatch):
     its samples) loses, and a second call measures nothing."""
     import time
 
-    from oclwarp import engine
+    from oclwarp import engine, layouts
 
     m = load_model("en50318", 3)
     shape = shape_of("en50318", 3)
@@ -244,37 +246,37 @@ def test_measured_layout_is_the_fastest_candidate_and_kept(monkeypatch):
                                        x_start=[1.0] * n, speed=[80.0] * n, set_force=[150.0] * n)
 
     bm = batch(1)
-    state = engine.BatchState.initial(bm)
-    fast, slow = dict(kernel="fused", block_dim=1, parts=1), dict(kernel="resident", block_dim=1, parts=1)
-    runner = engine._sample_runner
+    state = bm.initial_state()
+    fast, slow = engine.Layout("fused", 1, 1), engine.Layout("resident", 1, 1)
+    runner = engine.ExplicitSolver.sample_runner
     trials = []
 
     def timed(solver, *args):
         run = runner(solver, *args)
-        trials.append(solver.kernel)
-        if solver.kernel == "resident":
+        trials.append(solver.layout.kernel)
+        if solver.layout.kernel == "resident":
             return lambda: (run(), time.sleep(0.05))
         return run
 
-    monkeypatch.setattr(engine, "_sample_runner", timed)
-    engine._MEASURED.clear()
-    best = engine.choose_layout(bm, state, 5e-5, 20, candidates=[slow, fast])
-    assert {k: best[k] for k in fast} == fast
-    times = best["measured_ms_per_sample"]
+    monkeypatch.setattr(engine.ExplicitSolver, "sample_runner", timed)
+    layouts._MEASURED.clear()
+    best = layouts.choose_layout(bm, state, 5e-5, 20, candidates=[slow, fast])
+    assert best == fast
+    times = best.measured_ms_per_sample
     assert times["0"] > 50 > times["1"]  # the slow one's 50 ms a sample, measured
-    assert engine.choose_layout(bm, state, 5e-5, 20, candidates=[slow, fast]) is best  # kept
+    assert layouts.choose_layout(bm, state, 5e-5, 20, candidates=[slow, fast]) is best  # kept
     assert trials == ["resident", "fused"]
     # a batch of another size in the same class (a study's next batch, fewer of it feasible) takes it
     # too; a class of its own, or a kept layout not among the batch's candidates, is measured
-    assert [engine.batch_class(b) for b in (1, 2, 3, 4, 5, 208, 250, 256, 257)] == [1, 2, 4, 4, 8, 256, 256, 256, 512]
+    assert [layouts.batch_class(b) for b in (1, 2, 3, 4, 5, 208, 250, 256, 257)] == [1, 2, 4, 4, 8, 256, 256, 256, 512]
     bm3, bm4 = batch(3), batch(4)
-    best3 = engine.choose_layout(bm3, engine.BatchState.initial(bm3), 5e-5, 20, candidates=[slow, fast])
+    best3 = layouts.choose_layout(bm3, bm3.initial_state(), 5e-5, 20, candidates=[slow, fast])
     assert trials == ["resident", "fused"] * 2 and best3 is not best
-    assert engine.choose_layout(bm4, engine.BatchState.initial(bm4), 5e-5, 20, candidates=[slow, fast]) is best3
-    other = dict(kernel="steps", block_dim=0, parts=0)
-    again = engine.choose_layout(bm4, engine.BatchState.initial(bm4), 5e-5, 20, candidates=[slow, other])
-    assert trials == ["resident", "fused"] * 2 + ["resident", "steps"] and {k: again[k] for k in other} == other
-    engine._MEASURED.clear()
+    assert layouts.choose_layout(bm4, bm4.initial_state(), 5e-5, 20, candidates=[slow, fast]) is best3
+    other = engine.Layout("steps")
+    again = layouts.choose_layout(bm4, bm4.initial_state(), 5e-5, 20, candidates=[slow, other])
+    assert trials == ["resident", "fused"] * 2 + ["resident", "steps"] and again == other
+    layouts._MEASURED.clear()
 
 
 def test_devices_agree():
@@ -283,10 +285,10 @@ def test_devices_agree():
     if len(devices()) < 2:
         pytest.skip("needs a CUDA device beside the CPU")
     m = load_model("en50318", 3)
-    shapes = {}
+    prep = Preparation(m)
     sc = [Scenario(320 / 3.6), Scenario(250 / 3.6, (Defect(2, 5, -0.005),))]
-    cpu = simulate(m, sc, device="cpu", shapes=shapes)
-    gpu = simulate(m, sc, device=devices()[1], shapes=shapes)
+    cpu = simulate(m, sc, device="cpu", preparation=prep)
+    gpu = simulate(m, sc, device=devices()[1], preparation=prep)
     for a, b in zip(cpu.runs, gpu.runs):
         for k, v in a.stats.items():
             assert abs(b.stats[k] - v) <= 0.005 * abs(v) + 1e-9, k
@@ -303,10 +305,10 @@ def test_float32_batch_of_identical_instances(device):
 @pytest.mark.parametrize("pantographs", [1, 2])
 def test_nan_instance_is_flagged_and_isolated(device, pantographs):
     m = load_model("en50318", 3).with_train(pantographs, 15.0)
-    shapes = {}
+    prep = Preparation(m)
     sc = [Scenario(300 / 3.6)] * 3
-    clean = _short(m, sc, device, shapes=shapes)
-    poisoned = _short(m, sc, device, shapes=shapes, engine=EngineOptions(poison=(1,)))
+    clean = _short(m, sc, device, preparation=prep)
+    poisoned = _short(m, sc, device, preparation=prep, engine=EngineOptions(poison=(1,)))
     assert poisoned.runs[1].diverged_at_s is not None
     assert np.isnan(poisoned.runs[1].contact_force_N[-1])
     assert all(np.isnan(p.contact_force_N[-1]) for p in poisoned.runs[1].pantographs)
@@ -329,15 +331,15 @@ def test_a_coarse_mesh_runs_clean_at_its_default_step():
 
 def test_step_above_stability_limit_is_refused():
     m = load_model("en50318", 2)
-    with pytest.raises(ModelError, match=r"stability limit \d\.\d+e-0\d s"):
+    with pytest.raises(OptionError, match=r"stability limit \d\.\d+e-0\d s"):
         simulate(m, [Scenario(80.0)], device=CPU, dt_s=1e-3, duration_s=0.01)
 
 
 def test_bad_scenario_values():
     m = load_model("en50318", 2)
-    with pytest.raises(ModelError, match="speed"):
+    with pytest.raises(OptionError, match="speed"):
         simulate(m, [Scenario(-1.0)], device=CPU)
-    with pytest.raises(ModelError, match="precision"):
+    with pytest.raises(OptionError, match="precision"):
         simulate(m, [Scenario(50.0)], device=CPU, precision=16, duration_s=0.01)
 
 

@@ -25,14 +25,14 @@ class Accepted(BaseException):
 
 @pytest.fixture
 def no_time_stepping(monkeypatch):
-    import oclwarp.montecarlo as mc
+    import oclwarp.study.run as study_run
     import oclwarp.simulate as sim
 
     def stop(*a, **k):
         raise Accepted
 
     monkeypatch.setattr(sim, "run_batch", stop)
-    monkeypatch.setattr(mc, "_run_locked", stop)
+    monkeypatch.setattr(study_run, "_run", stop)
 
 
 def _check(argv, capsys, folder: Path):

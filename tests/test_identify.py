@@ -9,7 +9,8 @@ import pytest
 from oclwarp import identify as ident
 from oclwarp.analysis.trace import Trace
 from oclwarp.cli import main
-from oclwarp.model import Defect, ModelError, load_model, model_to_toml
+from oclwarp.errors import OptionError
+from oclwarp.model import Defect, load_model, model_to_toml
 from oclwarp.simulate import Scenario, simulate
 
 
@@ -63,9 +64,9 @@ def test_the_band_keeps_what_a_defect_changes_and_weighs_its_samples():
 
 
 def test_options_out_of_range_are_refused_by_name():
-    with pytest.raises(ModelError, match="threshold"):
+    with pytest.raises(OptionError, match="threshold"):
         ident.IdentifyOptions(threshold=-1.0).check()
-    with pytest.raises(ModelError, match="max_defects"):
+    with pytest.raises(OptionError, match="max_defects"):
         ident.IdentifyOptions(max_defects=99).check()
 
 
@@ -78,17 +79,17 @@ def short_line():
     return m.with_element_length(SHORT["element_m"])
 
 
-def synthetic(model, defect_sets, speed_error, seed=0):
+def synthetic(model, defect_sets, speed_error, seed=0, section=SHORT["section"]):
     """Traces the identifier is not told about: 5 N white noise, a reported speed off by
     `speed_error`, positions exact and a time axis rebuilt from the reported speed."""
     v = 320 / 3.6
-    res = simulate(model, [Scenario(v, d) for d in defect_sets], device="cpu", section_m=SHORT["section"], workers=2)
+    res = simulate(model, [Scenario(v, d) for d in defect_sets], device="cpu", section_m=section, workers=2)
     rng = np.random.default_rng(seed)
     out = []
     for run, e in zip(res.runs, speed_error):
         vr = v * (1 + e)
         f = run.contact_force_N + rng.normal(0, 5.0, run.contact_force_N.shape)
-        out.append(Trace((run.x_m - run.x_m[0]) / vr, run.x_m.copy(), f, res.rate_hz, vr, SHORT["section"]))
+        out.append(Trace((run.x_m - run.x_m[0]) / vr, run.x_m.copy(), f, res.rate_hz, vr, section))
     return res, out
 
 
@@ -97,16 +98,23 @@ def save_trace(trace, path):
              section_m=np.array(trace.section_m))
 
 
-def test_identifies_a_lowered_dropper_and_clears_a_healthy_line(tmp_path, capsys):
+# the lines of the end-to-end test: 4 spans in the default run (the 3rd searched), the 6 of
+# SHORT as a long validation run
+LINES = [pytest.param(dict(spans=4, element_m=0.5, section=(110.0, 165.0)), 3, id="4-spans"),
+         pytest.param(SHORT, 4, id="6-spans", marks=pytest.mark.slow)]
+
+
+@pytest.mark.parametrize("line,span", LINES)
+def test_identifies_a_lowered_dropper_and_clears_a_healthy_line(tmp_path, capsys, line, span):
     """A dropper lowered 5 mm (its trace with 5 N noise and a speed reported 1 % high) is found
     exactly, dz within 1 mm and inside three of its sigmas, the speed within 0.3 %; the healthy
     line's trace (speed reported 1 % low), through `oclwarp identify --json`, gives an empty
     defects list and the speed within 0.3 %."""
-    model = short_line()
-    true = Defect(4, 6, -0.005)
-    _, (faulty, healthy) = synthetic(model, [(true,), ()], [0.01, -0.01])
+    model = load_model("en50318", line["spans"]).with_element_length(line["element_m"])
+    true = Defect(span, 6, -0.005)
+    _, (faulty, healthy) = synthetic(model, [(true,), ()], [0.01, -0.01], section=line["section"])
     got = ident.identify(faulty, model, device="cpu", workers=2, options=FAST)
-    assert [(d.span, d.dropper) for d in got.defects] == [(4, 6)]
+    assert [(d.span, d.dropper) for d in got.defects] == [(span, 6)]
     d = got.defects[0]
     assert abs(d.dz_m - true.dz_m) <= 1e-3 and abs(d.dz_m - true.dz_m) <= 3 * d.dz_sigma_m
     assert got.speed_m_s == pytest.approx(320 / 3.6, rel=3e-3)

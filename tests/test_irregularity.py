@@ -8,7 +8,8 @@ import pytest
 from oclwarp.cli import main
 from oclwarp.irregularity import combine, from_csv, random_line, random_lines
 from oclwarp.mesh import build_mesh
-from oclwarp.model import Defect, ModelError, load_model
+from oclwarp.errors import InputFileError, ModelError
+from oclwarp.model import Defect, load_model
 from oclwarp.tcud import ShapeError, solve_shape
 
 
@@ -29,7 +30,7 @@ def test_random_line_has_its_std_and_correlation_and_is_seeded():
     rho = np.mean(lines[:, i] * lines[:, j]) / np.sqrt(np.mean(lines[:, i] ** 2) * np.mean(lines[:, j] ** 2))
     assert rho == pytest.approx(np.exp(-(x[j] - x[i]) / 20.0), abs=0.06)
     assert random_line(c, 0.005, 20.0, 7) == random_line(c, 0.005, 20.0, 7) != random_line(c, 0.005, 20.0, 8)
-    with pytest.raises(ModelError, match="STD_MM 60 is out of range"):
+    with pytest.raises(ModelError, match="irregularity std 60 mm is out of range"):
         random_line(c, 0.06, 20.0, 0)
 
 
@@ -41,7 +42,7 @@ def test_measured_file_is_taken_at_every_dropper(tmp_path):
     x = np.array([c.dropper_x(s, k) for s in range(1, 5) for k in range(1, 10)])
     assert got == pytest.approx(np.interp(x, [0, 100, 220], [0, -4e-3, 2e-3]), abs=1e-12)
     path.write_text("x_m,dz_mm\n0,0\n100,-4\n")
-    with pytest.raises(ModelError, match=r"covers 0 \.\. 100 m; \d+ dropper\(s\) lie outside"):
+    with pytest.raises(InputFileError, match=r"covers 0 \.\. 100 m; \d+ dropper\(s\) lie outside"):
         from_csv(path, c)
 
 

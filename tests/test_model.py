@@ -3,6 +3,7 @@ import dataclasses
 
 import pytest
 
+from oclwarp.errors import OptionError
 from oclwarp.model import Defect, ModelError, load_model, model_to_toml, save_model
 
 
@@ -80,7 +81,7 @@ def test_unknown_field_and_preset(tmp_path):
     p.write_text("[catenary]\nspan_lenght_m = 50.0\n")
     with pytest.raises(ModelError, match="span_lenght_m"):
         load_model(str(p))
-    with pytest.raises(ModelError, match="en50318"):
+    with pytest.raises(OptionError, match="en50318"):
         load_model("no-such-model")
 
 

@@ -7,8 +7,9 @@ import pytest
 
 from oclwarp.analysis import Filtered
 from oclwarp.mesh import build_mesh
-from oclwarp.model import ModelError, load_model
-from oclwarp.montecarlo import DzDistribution, run_study, sample_defects
+from oclwarp.errors import StudyError
+from oclwarp.model import load_model
+from oclwarp.study import DzDistribution, StudySettings, run_study, sample_defects
 
 
 @pytest.fixture(scope="module")
@@ -37,8 +38,8 @@ def test_interrupted_study_resumes_to_the_same_table(small, tmp_path):
         recorded[i] = res.positions[q].shape
         runs[i] = (res.runs[q], res.rate_hz)
 
-    run_study(small, sets, full, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False, workers=1,
-              record_samples=(0, 3), on_record=on_record)
+    run_study(small, sets, full, StudySettings(speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False,
+                                               workers=1, record_samples=(0, 3)), on_record=on_record)
     assert sorted(recorded) == [0, 3] and all(s[1:] == (build_mesh(small.catenary).n_nodes, 3) for s in recorded.values())
     # a run carries its leading trace's filtering (the study reads it instead of filtering again): the trace's own
     assert runs and all(run.stats is not None for run, _ in runs.values())
@@ -46,11 +47,12 @@ def test_interrupted_study_resumes_to_the_same_table(small, tmp_path):
         alone = Filtered.of(run.t_s, run.x_m, run.contact_force_N, rate)
         assert np.array_equal(run.filtered.force_N, alone.force_N) and np.array_equal(run.filtered.x_m, alone.x_m)
     cut = tmp_path / "cut.parquet"
-    s1 = run_study(small, sets, cut, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False,
-                   workers=1, stop_after_batches=1)
+    s1 = run_study(small, sets, cut, StudySettings(speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False,
+                   workers=1, stop_after_batches=1))
     assert not s1["complete"] and not cut.exists()
     # the rest through the worker pool that runs the host preparation ahead of the engine
-    s2 = run_study(small, sets, cut, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False, workers=2)
+    s2 = run_study(small, sets, cut, StudySettings(speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False,
+                                                   workers=2))
     assert s2["complete"] and s2["batches_run_now"] == 2 and s2["host_processes"] == 2
     a, b = pq.read_table(full).to_pydict(), pq.read_table(cut).to_pydict()
     assert a == b and a["sample"] == list(range(6))
@@ -66,23 +68,24 @@ def test_interrupted_study_resumes_to_the_same_table(small, tmp_path):
 
     pics = report_pngs(full, tmp_path / "png")
     assert all(p.stat().st_size > 5000 for p in pics)
-    with pytest.raises(ModelError, match="a finished study with other inputs.*speed_m_s: 80.0 there, 70.0 now"):
-        run_study(small, sets, full, speed_m_s=70.0, batch=2, device="cpu", progress=False, workers=1)
+    with pytest.raises(StudyError, match="a finished study with other inputs.*speed_m_s: 80.0 there, 70.0 now"):
+        run_study(small, sets, full, StudySettings(speed_m_s=70.0, batch=2, device="cpu", progress=False, workers=1))
 
 
 def test_a_resume_with_an_edited_model_is_refused_and_names_it(tmp_path):
     m = load_model("en50318", 4)
     sets = sample_defects(m, 4, seed=1, dz=DzDistribution.parse("choice:-3"))
     out = tmp_path / "s.parquet"
-    run_study(m, sets, out, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False, workers=1,
-              stop_after_batches=0)
+    run_study(m, sets, out, StudySettings(speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False, workers=1,
+              stop_after_batches=0))
     edited = dataclasses.replace(m, catenary=dataclasses.replace(
         m.catenary, contact_wire=dataclasses.replace(m.catenary.contact_wire, tension_N=15000.0)))
-    with pytest.raises(ModelError, match="an unfinished study with other inputs.*model_sha256"):
-        run_study(edited, sets, out, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False, workers=1)
+    with pytest.raises(StudyError, match="an unfinished study with other inputs.*model_sha256"):
+        run_study(edited, sets, out, StudySettings(speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False,
+                                                   workers=1))
     renamed = dataclasses.replace(m, name="another name")  # the content decides, not the name
-    s = run_study(renamed, sets, out, speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False, workers=1,
-                  stop_after_batches=1)
+    s = run_study(renamed, sets, out, StudySettings(speed_m_s=80.0, batch=2, device="cpu", precision=64,
+                                                    progress=False, workers=1, stop_after_batches=1))
     assert s["batches_run_now"] == 1
 
 
@@ -94,15 +97,15 @@ def test_one_process_per_study_and_the_lock_dies_with_its_holder(tmp_path):
     import sys
     import time
 
-    from oclwarp.montecarlo import StudyLock
+    from oclwarp.study import StudyLock
 
     out = tmp_path / "s.parquet"
-    code = ("import sys, time; from pathlib import Path; from oclwarp.montecarlo import StudyLock\n"
+    code = ("import sys, time; from pathlib import Path; from oclwarp.study import StudyLock\n"
             "with StudyLock(Path(sys.argv[1])):\n    print('held', flush=True); time.sleep(60)\n")
     holder = subprocess.Popen([sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE, text=True,
                               env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
     assert holder.stdout.readline().strip() == "held"
-    with pytest.raises(ModelError, match=f"process {holder.pid} on .* is running this study"):
+    with pytest.raises(StudyError, match=f"process {holder.pid} on .* is running this study"):
         with StudyLock(out):
             pass
     holder.send_signal(signal.SIGKILL)

@@ -5,6 +5,7 @@ import pytest
 
 from oclwarp.analysis import lowpass
 from oclwarp.model import load_model
+from oclwarp.prepare import Preparation
 from oclwarp.reference import simulate_reference
 from oclwarp.simulate import Scenario, simulate
 from oclwarp.tcud import solve_shape
@@ -13,7 +14,7 @@ from oclwarp.tcud import solve_shape
 def _agreement(m, speed_kmh, dt_ref):
     shape = solve_shape(m)
     sc = Scenario(speed_kmh / 3.6)
-    e = simulate(m, [sc], device="cpu", shapes={(): shape}).runs[0]
+    e = simulate(m, [sc], device="cpu", preparation=Preparation(m, mesh=shape.mesh, shapes={(): shape})).runs[0]
     r = simulate_reference(m, sc, dt_s=dt_ref, shape=shape)
     # mean - 3 sigma is a small difference of two large numbers: judged against the std instead
     worst = max(abs(r.stats[k] - v) / abs(e.stats["std_N"] if k == "stat_min_N" else v)

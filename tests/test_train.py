@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from oclwarp.analysis import lowpass
+from oclwarp.errors import InputFileError, OptionError
 from oclwarp.model import Defect, ModelError, load_model, model_from_dict, model_to_toml
 from oclwarp.results import run_plan
 from oclwarp.simulate import Scenario, simulate
@@ -43,16 +44,18 @@ def test_a_trailing_pantograph_out_of_wave_reach_leaves_the_leading_one_alone():
     assert trail.stats is not None and trail.stats["mean_N"] > 0
 
 
-def test_two_pantographs_agree_with_the_implicit_reference():
+@pytest.mark.parametrize("dt_ref", [5e-4, pytest.param(2.5e-4, marks=pytest.mark.slow)])
+def test_two_pantographs_agree_with_the_implicit_reference(dt_ref):
     """Two pantographs 20 m apart on 3 spans of 0.5 m elements at 300 km/h, the trailing one in
     the leading one's waves: each pantograph's statistics within 2 % of the implicit Newmark
-    reference's and its 20 Hz trace correlated above 0.99 (measured: 0.7 % and 0.9992)."""
+    reference's and its 20 Hz trace correlated above 0.99 (measured: 0.7 % and 0.9992 with the
+    reference's step of 0.25 ms, a long validation run; 1.5 % and 0.9990 with 0.5 ms, by default)."""
     from oclwarp.reference import simulate_reference
 
     m = _coarse("en50318", 3, 0.5).with_train(2, 20.0)
     sc, section = Scenario(300 / 3.6), (55.0, 110.0)
     e = simulate(m, [sc], device="cpu", section_m=section).runs[0]
-    r = simulate_reference(m, sc, dt_s=2.5e-4, section_m=section)
+    r = simulate_reference(m, sc, dt_s=dt_ref, section_m=section)
     assert len(e.pantographs) == len(r.pantographs) == 2
     for pe, pr in zip(e.pantographs, r.pantographs):
         assert pe.distance_m == pr.distance_m
@@ -84,7 +87,7 @@ def test_train_traces_through_run_file_analyse_and_recording(tmp_path, capsys):
     for q, p in enumerate(run.pantographs):
         tr = load_trace(str(path), pantograph=q)
         assert np.array_equal(tr.force_N, p.contact_force_N) and np.array_equal(tr.x_m, p.x_m)
-    with pytest.raises(ModelError, match="pantograph 3 is out of range"):
+    with pytest.raises(InputFileError, match="pantograph 3 is out of range"):
         load_trace(str(path), pantograph=2)
 
     capsys.readouterr()
@@ -116,12 +119,13 @@ def test_montecarlo_table_has_every_pantographs_statistics(tmp_path):
     trailing one's as pantograph2_*, each equal to a direct simulate of the same line."""
     import pyarrow.parquet as pq
 
-    from oclwarp.montecarlo import run_study
+    from oclwarp.study import StudySettings, run_study
 
     m = dataclasses.replace(_coarse("en50318", 4), name="train").with_train(2, 30.0)
     sets = [(Defect(3, 5, -0.006),), (Defect(3, 2, 0.004),)]
     out = tmp_path / "mc.parquet"
-    run_study(m, sets, out, speed_m_s=300 / 3.6, batch=2, device="cpu", precision=64, workers=1, progress=False)
+    run_study(m, sets, out, StudySettings(speed_m_s=300 / 3.6, batch=2, device="cpu", precision=64, workers=1,
+                                          progress=False))
     t = pq.read_table(out).to_pydict()
     assert t["status"] == ["ok", "ok"]
     direct = simulate(m, [Scenario(300 / 3.6, s) for s in sets], device="cpu").runs
@@ -149,9 +153,9 @@ def test_train_in_the_model_file_round_trips_and_bad_trains_are_named():
                         ("trailing_pantographs = 3\n", "must be a list of tables")):
         with pytest.raises(ModelError, match=match):
             model_from_dict(tomllib.loads(text))
-    with pytest.raises(ModelError, match=r"--pantographs 5 is out of range: allowed 1 .. 4"):
+    with pytest.raises(OptionError, match=r"pantographs 5 is out of range: allowed 1 .. 4"):
         m.with_train(5, 100.0)
-    with pytest.raises(ModelError, match=r"--spacing 600.0 m is out of range: allowed 5 .. 500 m for 3"):
+    with pytest.raises(OptionError, match=r"spacing_m 600.0 m is out of range: allowed 5 .. 500 m for 3"):
         m.with_train(3, 600.0)
 
 
@@ -159,9 +163,9 @@ def test_a_train_that_does_not_fit_the_line_is_refused():
     c = load_model("en50318").catenary  # 550 m, section 220-330 m
     section, x0, duration = run_plan(c, 80.0, train_length_m=200.0)
     assert x0 == 200.0 and duration == pytest.approx((340.0 - 0.0) / 80.0)
-    with pytest.raises(ModelError, match=r"does not fit before the section 220-330 m.*start at 250 m"):
+    with pytest.raises(OptionError, match=r"does not fit before the section 220-330 m.*start at 250 m"):
         run_plan(c, 80.0, train_length_m=250.0)
-    with pytest.raises(ModelError, match=r"does not fit after the section.*run to 560 m, past the last support"):
+    with pytest.raises(OptionError, match=r"does not fit after the section.*run to 560 m, past the last support"):
         run_plan(c, 80.0, section_m=(275.0, 330.0), train_length_m=220.0)
 
 

@@ -11,7 +11,7 @@ from .png import pyplot, save_png
 def report_pngs(path, out_dir) -> list[Path]:
     """Local peak against dropper position and dz (paper Fig. 12 over the whole sample),
     distributions of the statistics, detector hit rate by dropper."""
-    from oclwarp.montecarlo import read_table
+    from oclwarp.study import read_table
 
     plt = pyplot()
 

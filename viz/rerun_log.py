@@ -188,17 +188,17 @@ def view(path, serve=False, bind="127.0.0.1") -> None:
     import tempfile
 
     from oclwarp.analysis.trace import load_trace
-    from oclwarp.model import ModelError
+    from oclwarp.errors import InputFileError
 
     p = Path(path)
     if not p.is_file():
-        raise ModelError(f"{path}: no such file")
+        raise InputFileError(f"{path}: no such file")
     if p.suffix not in (".rrd", ".npz"):
-        raise ModelError(f"{path}: allowed a rerun recording (.rrd) or a run (.npz)")
+        raise InputFileError(f"{path}: allowed a rerun recording (.rrd) or a run (.npz)")
     if p.suffix == ".rrd":
         with open(p, "rb") as fh:
             if fh.read(4) not in RRD_MAGIC:
-                raise ModelError(f"{path}: not a rerun recording (it does not start with a rerun header)")
+                raise InputFileError(f"{path}: not a rerun recording (it does not start with a rerun header)")
     if bind not in ("127.0.0.1", "localhost", "::1"):
         print(f"warning: the viewer's servers listen on {bind}: other machines on that network can open "
               f"the recording", file=sys.stderr)

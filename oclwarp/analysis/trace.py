@@ -5,13 +5,13 @@ dropper interval); a measured trace does not, and takes it from the line's model
 """
 from __future__ import annotations
 
-import zipfile
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from ..model import Catenary, ModelError
+from ..errors import InputFileError, OptionError, check_speed
+from ..io import read_npz
+from ..model import Catenary
 from ..results import passage_window_m
 from .detector import Detection, locate_defect
 from .psd import Peak, Spectrum, find_peaks, welch_psd
@@ -47,26 +47,14 @@ class Trace:
     uplift_window_m: float | None = None  # a train's pantograph: its own passages' uplift only
 
 
-def _read_npz(path: str) -> dict:
-    """Every array of an .npz, or a ModelError that names the file and what is wrong with it."""
-    p = Path(path)
-    if not p.is_file():
-        raise ModelError(f"{path}: no such file")
-    try:
-        with np.load(p, allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
-        raise ModelError(f"{path}: not a readable .npz of numeric arrays ({type(exc).__name__}: {exc})") from None
-
-
 def _numeric(path, name, a, ndim=None) -> np.ndarray:
     if not (np.issubdtype(a.dtype, np.number) and not np.issubdtype(a.dtype, np.complexfloating)):
-        raise ModelError(f"{path}: {name} holds {a.dtype} values; allowed: real numbers")
+        raise InputFileError(f"{path}: {name} holds {a.dtype} values; allowed: real numbers")
     a = a.astype(float)
     if ndim is not None and a.ndim != ndim:
-        raise ModelError(f"{path}: {name} has shape {a.shape}; allowed: a {ndim}-D array")
+        raise InputFileError(f"{path}: {name} has shape {a.shape}; allowed: a {ndim}-D array")
     if not np.all(np.isfinite(a)):
-        raise ModelError(f"{path}: {name} holds {int(np.sum(~np.isfinite(a)))} NaN or infinite value(s); "
+        raise InputFileError(f"{path}: {name} holds {int(np.sum(~np.isfinite(a)))} NaN or infinite value(s); "
                          f"allowed: finite numbers")
     return a
 
@@ -75,13 +63,13 @@ def _first(path, name, a) -> np.ndarray:
     """A numeric array that holds at least one value (its values, flat)."""
     v = np.ravel(_numeric(path, name, a))
     if v.size == 0:
-        raise ModelError(f"{path}: {name} is empty; allowed: a number")
+        raise InputFileError(f"{path}: {name} is empty; allowed: a number")
     return v
 
 
 def pantograph_count(path: str) -> int:
     """Pantographs whose traces a file holds (a run file of a train; 1 for any other trace)."""
-    z = _read_npz(path)
+    z = read_npz(path)
     return int(np.size(z["pantograph_distance_m"])) if "pantograph_distance_m" in z else 1
 
 
@@ -90,13 +78,13 @@ def load_trace(path: str, row: int = 0, pantograph: int = 0) -> Trace:
     registration uplift) of an .npz; a batch file gives its row `row`, a train's file its
     pantograph `pantograph` (0: the leading one). Missing, non-numeric, misshapen or non-finite
     arrays are errors that name them."""
-    z = _read_npz(path)
+    z = read_npz(path)
     missing = [k for k in ("t_s", "x_m", "contact_force_N") if k not in z]
     if missing:
-        raise ModelError(f"{path}: missing array(s) {', '.join(missing)} (needs t_s, x_m, contact_force_N)")
+        raise InputFileError(f"{path}: missing array(s) {', '.join(missing)} (needs t_s, x_m, contact_force_N)")
     P = int(np.size(z["pantograph_distance_m"])) if "pantograph_distance_m" in z else 1
     if not 0 <= pantograph < P:
-        raise ModelError(f"{path}: pantograph {pantograph + 1} is out of range: the file holds 1 .. {P}")
+        raise InputFileError(f"{path}: pantograph {pantograph + 1} is out of range: the file holds 1 .. {P}")
     batch_ndim = 3 if P > 1 else 2  # a batch file's per-pantograph arrays: (B[, P], samples)
 
     def pick(a):
@@ -105,9 +93,9 @@ def load_trace(path: str, row: int = 0, pantograph: int = 0) -> Trace:
     t = _numeric(path, "t_s", z["t_s"], 1)
     x, f = (_numeric(path, k, pick(z[k]), 1) for k in ("x_m", "contact_force_N"))
     if not (t.shape == x.shape == f.shape) or t.size < 50:
-        raise ModelError(f"{path}: t_s, x_m and contact_force_N must be equal-length 1-D traces of >= 50 samples")
+        raise InputFileError(f"{path}: t_s, x_m and contact_force_N must be equal-length 1-D traces of >= 50 samples")
     if not np.all(np.diff(t) > 0):
-        raise ModelError(f"{path}: t_s must increase from sample to sample")
+        raise InputFileError(f"{path}: t_s must increase from sample to sample")
     if "speed_kmh" in z:
         speed = float(_first(path, "speed_kmh", z["speed_kmh"])[0]) / 3.6
     elif "speed_m_s" in z:
@@ -115,18 +103,20 @@ def load_trace(path: str, row: int = 0, pantograph: int = 0) -> Trace:
         speed = float(v[row if v.size > 1 else 0])
     else:
         speed = float((x[-1] - x[0]) / (t[-1] - t[0]))
-    if not 0.0 < speed <= 150.0:
-        raise ModelError(f"{path}: the speed {speed * 3.6:g} km/h is out of range: allowed 0 .. 540 km/h")
+    try:
+        check_speed(speed)
+    except OptionError as exc:
+        raise InputFileError(f"{path}: the trace's {exc}") from None
     section = None
     if "section_m" in z:
         section = tuple(float(v) for v in np.ravel(_numeric(path, "section_m", z["section_m"])))
         if len(section) != 2 or not section[0] < section[1]:
-            raise ModelError(f"{path}: section_m {section} must be two positions x0 < x1, m")
+            raise InputFileError(f"{path}: section_m {section} must be two positions x0 < x1, m")
     trace = Trace(t, x, f, 1.0 / float(np.median(np.diff(t))), speed, section)
     if "span_length_m" in z and "dropper_interval_m" in z:
         span, interval = (float(_first(path, k, z[k])[0]) for k in ("span_length_m", "dropper_interval_m"))
         if not 0.0 < interval < span:
-            raise ModelError(f"{path}: span_length_m {span:g} and dropper_interval_m {interval:g} must satisfy "
+            raise InputFileError(f"{path}: span_length_m {span:g} and dropper_interval_m {interval:g} must satisfy "
                              f"0 < interval < span")
         trace.geometry = LineGeometry(span, interval)
     if "uplift_support_m" in z and "support_x_m" in z:
@@ -166,13 +156,14 @@ def analyse_trace(trace: Trace, reference: Trace | None = None, geometry: Catena
     where the trace does not carry its geometry."""
     geo = trace.geometry or (LineGeometry.of(geometry) if geometry is not None else None)
     if geo is None:
-        raise ModelError("the trace carries no line geometry (span_length_m, dropper_interval_m): give the model")
+        raise OptionError("the trace carries no line geometry (span_length_m, dropper_interval_m): give the model",
+                          field="model")
     x, f, rate = trace.x_m, trace.force_N, trace.rate_hz
     section = trace.section_m or (x[0] + 0.25 * (x[-1] - x[0]), x[0] + 0.75 * (x[-1] - x[0]))
     inside = (x >= section[0]) & (x <= section[1])
     if inside.sum() < 50:
-        raise ModelError(f"the analysis section {section[0]:g} .. {section[1]:g} m holds {int(inside.sum())} samples "
-                         f"of the trace ({x.min():g} .. {x.max():g} m); allowed: a section with >= 50")
+        raise OptionError(f"the analysis section {section[0]:g} .. {section[1]:g} m holds {int(inside.sum())} samples "
+                          f"of the trace ({x.min():g} .. {x.max():g} m); allowed: a section with >= 50")
     stats = contact_stats(trace.t_s, x, f, rate, section, trace.uplift_support_m, trace.support_x_m,
                           trace.uplift_window_m)
     spec = welch_psd(f[inside], rate, trace.speed_m_s)

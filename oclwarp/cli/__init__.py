@@ -11,9 +11,8 @@ import contextlib
 import logging
 import sys
 
-from ..model import ModelError
-from ..tcud import ShapeError
-from . import analyse, elasticity, identify, montecarlo, report, shape, simulate, view
+from ..errors import OclwarpError
+from . import analyse, common, elasticity, identify, montecarlo, report, shape, simulate, view
 
 COMMANDS = (shape, elasticity, simulate, analyse, identify, montecarlo, report, view)
 
@@ -53,8 +52,8 @@ def main(argv=None) -> int:
         # libraries (Warp's start-up banner) print to stdout: keep it for our report alone
         with contextlib.redirect_stdout(sys.stderr):
             args.func(args)
-    except (ModelError, ShapeError) as exc:
-        print(f"oclwarp: error: {exc}", file=sys.stderr)
+    except OclwarpError as exc:
+        print(f"oclwarp: error: {common.flagged(exc)}", file=sys.stderr)
         return 2
     except OSError as exc:
         where = f"{exc.filename}: " if exc.filename else ""

@@ -7,11 +7,41 @@ import sys
 import tempfile
 from pathlib import Path
 
-from ..model import Defect, ModelError, load_model
+from ..errors import OptionError, check_speed
+from ..model import Defect, load_model
 
 
-def add_model_options(p: argparse.ArgumentParser, defects: bool = True) -> None:
-    p.add_argument("--model", default="en50318", help="preset (en50318, seed18) or a .toml description")
+# the core's field names and the options that set them: an error about a field gets its flag
+FLAGS = {"model": "--model", "spans": "--spans", "defect": "--defect", "irregularity": "--irregularity",
+         "seed": "--seed", "pantographs": "--pantographs", "spacing_m": "--spacing", "speed_m_s": "--speed",
+         "set_force_N": "--set-force", "dt_s": "--dt", "rate_hz": "--rate", "section_m": "--section",
+         "shape": "--shape", "span": "--span", "force_N": "--force", "precision": "--precision",
+         "dz_distribution": "--dz-mm", "defects_per_line": "--defects-per-line", "grid": "--grid",
+         "batch": "--batch", "workers": "--workers", "ray_address": "--ray", "record_samples": "--rerun-samples",
+         "out": "--out", "device": "--device", "max_defects": "--max-defects"}
+
+
+def flagged(exc) -> str:
+    """An error's line in the command line's words: the option that sets its field in place of
+    the field's name where the line starts with it, else after the line."""
+    field, text = getattr(exc, "field", None), str(exc)
+    flag = FLAGS.get(field)
+    if not flag or flag in text:
+        return text
+    for name in (field, flag.lstrip("-").replace("-", "_")):  # speed_m_s, or speed for --speed
+        if text.startswith(name + " "):
+            return flag + text[len(name):]
+    return f"{text} ({flag})"
+
+
+def speed_kmh(value: float) -> float:
+    """--speed (km/h) as m/s, in the core's range (`errors.check_speed`)."""
+    return check_speed(value / 3.6)
+
+
+def add_model_options(p: argparse.ArgumentParser, defects: bool = True, default: str = "en50318") -> None:
+    """--model and --spans (and, with defects, --defect, --irregularity and --seed)."""
+    p.add_argument("--model", default=default, help="preset (en50318, seed18) or a .toml description")
     p.add_argument("--spans", type=int, default=None, help="override the number of spans")
     if defects:
         p.add_argument("--defect", action="append", default=[], metavar="SPAN:DROPPER:DZ_MM",
@@ -21,6 +51,37 @@ def add_model_options(p: argparse.ArgumentParser, defects: bool = True) -> None:
                             "interpolated at the droppers) or a seeded random line (standard deviation, mm; "
                             "exponential correlation length, m); a --defect adds to it at its dropper")
         p.add_argument("--seed", type=int, default=0, help="seed of a random --irregularity")
+
+
+def add_element_option(p: argparse.ArgumentParser, default: float | None = None) -> None:
+    """--element-m: the model on another mesh (`Model.with_element_length`); scripts' option."""
+    p.add_argument("--element-m", type=float, default=default,
+                   help="element length, m (default: the model's)" if default is None else "element length, m")
+
+
+def model_of(args):
+    """The model of --model and --spans, on the mesh of --element-m where given."""
+    model = load_model(args.model, getattr(args, "spans", None))
+    element_m = getattr(args, "element_m", None)
+    return model if element_m is None else model.with_element_length(element_m)
+
+
+def add_device_option(p: argparse.ArgumentParser, default: str | None = None) -> None:
+    p.add_argument("--device", default=default, help="cpu | cuda | cuda:N (default: CUDA where present)"
+                   if default is None else "cpu | cuda | cuda:N")
+
+
+def add_precision_option(p: argparse.ArgumentParser, default: int | None = 64, help: str | None = None) -> None:
+    p.add_argument("--precision", type=int, default=default, choices=(32, 64), help=help or "float width of the engine")
+
+
+def add_workers_option(p: argparse.ArgumentParser, default: int | None = None, help: str | None = None) -> None:
+    p.add_argument("--workers", type=int, default=default,
+                   help=help or "processes for the TCUD shapes and static starts (default: all cores)")
+
+
+def add_speed_option(p: argparse.ArgumentParser, default: float | None = 320.0, required: bool = False) -> None:
+    p.add_argument("--speed", type=float, default=default, required=required, help="train speed, km/h")
 
 
 def add_train_options(p: argparse.ArgumentParser) -> None:
@@ -52,7 +113,7 @@ def model_and_defects(args):
         from ..irregularity import combine, parse
 
         if not 0 <= args.seed < 2 ** 63:
-            raise ModelError(f"--seed {args.seed} is out of range: allowed 0 .. 2^63 - 1")
+            raise OptionError(f"--seed {args.seed} is out of range: allowed 0 .. 2^63 - 1")
         defects = list(combine(parse(args.irregularity, model.catenary, args.seed), defects))
         Defect.check_all(defects, model.catenary)
     return model, defects
@@ -66,7 +127,7 @@ def emit(args, payload: dict, text: str) -> None:
         try:
             doc = json.dumps(payload, indent=2, allow_nan=False)
         except ValueError as exc:
-            raise ModelError(f"the result holds a value JSON cannot carry ({exc}); see the text output") from None
+            raise OptionError(f"the result holds a value JSON cannot carry ({exc}); see the text output") from None
         out.write(doc + "\n")
     else:
         print(text, file=out)
@@ -81,17 +142,17 @@ def writable(path: str | None, option: str, folder: bool = False) -> Path | None
     p = Path(path)
     parent = p if folder and p.is_dir() else p.parent
     if p.exists() and p.is_dir() != folder:
-        raise ModelError(f"{option} {path}: is {'a file' if folder else 'a folder'}; give {'a folder' if folder else 'a file name'}")
+        raise OptionError(f"{option} {path}: is {'a file' if folder else 'a folder'}; give {'a folder' if folder else 'a file name'}")
     probe = parent
     while not probe.exists():  # a folder that the command would create: its first existing ancestor
         probe = probe.parent
     if not probe.is_dir():
-        raise ModelError(f"{option} {path}: {probe} is not a folder")
+        raise OptionError(f"{option} {path}: {probe} is not a folder")
     try:
         with tempfile.NamedTemporaryFile(dir=probe, prefix=".oclwarp-probe-"):
             pass
     except OSError as exc:
-        raise ModelError(f"{option} {path}: cannot write there ({exc.strerror})") from None
+        raise OptionError(f"{option} {path}: cannot write there ({exc.strerror})") from None
     return p
 
 
@@ -131,10 +192,10 @@ def engine_device(name: str | None) -> str | None:
         return name
     ordinal = name[5:] if name.startswith("cuda:") else ("0" if name == "cuda" else None)
     if ordinal is None or not ordinal.isdigit():
-        raise ModelError(f"--device {name!r} is out of range: allowed cpu, cuda, cuda:N")
+        raise OptionError(f"--device {name!r} is out of range: allowed cpu, cuda, cuda:N")
     wp.init()
     count = wp.get_cuda_device_count()
     if int(ordinal) >= count:
-        raise ModelError(f"--device {name}: " + (f"allowed cuda:0 .. cuda:{count - 1} here" if count
+        raise OptionError(f"--device {name}: " + (f"allowed cuda:0 .. cuda:{count - 1} here" if count
                                                  else "no CUDA device is present here; use --device cpu"))
     return f"cuda:{int(ordinal)}"

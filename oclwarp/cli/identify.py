@@ -1,8 +1,7 @@
 """`oclwarp identify trace.npz --model MODEL`: the dropper defects that best explain a trace."""
 from __future__ import annotations
 
-from ..model import ModelError
-from .common import add_output_options, emit, engine_device, writable
+from .common import add_device_option, add_output_options, add_precision_option, emit, engine_device, speed_kmh, writable
 
 
 def run(args):
@@ -13,11 +12,10 @@ def run(args):
     writable(args.png, "--png", folder=True)
     model = load_model(args.model, args.spans)
     trace = load_trace(args.trace)
-    if args.speed is not None and not 0.0 < args.speed <= 540.0:
-        raise ModelError(f"--speed {args.speed:g} km/h is out of range: allowed 0 .. 540 km/h")
+    speed = None if args.speed is None else speed_kmh(args.speed)
     opts = IdentifyOptions(max_defects=args.max_defects)
     res = identify(trace, model, section_m=None if args.section is None else tuple(args.section),
-                   speeds_m_s=None if args.speed is None else [args.speed / 3.6], options=opts,
+                   speeds_m_s=None if speed is None else [speed], options=opts,
                    device=engine_device(args.device), precision=args.precision)
     if args.png:
         from ..viz.plots import identification_png  # matplotlib only when pictures are asked for
@@ -47,8 +45,8 @@ def register(sub) -> None:
                    help="the section whose droppers are searched, m (default: the trace's section_m, else the "
                         "model's central two spans)")
     p.add_argument("--max-defects", type=int, default=3, help="the most defects looked for in the section (0 .. 20)")
-    p.add_argument("--device", default=None, help="cpu | cuda | cuda:N (default: CUDA where present)")
-    p.add_argument("--precision", type=int, default=64, choices=(32, 64), help="float width of the engine")
+    add_device_option(p)
+    add_precision_option(p, 64)
     p.add_argument("--png", metavar="DIR", help="write identify.png (trace, fits, ranked candidates) to DIR")
     add_output_options(p)
     p.set_defaults(func=run)

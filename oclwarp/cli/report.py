@@ -5,7 +5,7 @@ from .common import add_output_options, emit, writable
 
 
 def run(args):
-    from ..montecarlo import report_summary
+    from ..study import report_summary
 
     writable(args.png, "--png", folder=True)
     rep = report_summary(args.table)

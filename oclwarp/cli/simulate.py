@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import logging
 
-from ..model import ModelError
-from .common import (add_model_options, add_output_options, add_train_options, emit, engine_device, model_and_defects,
-                     pantograph_label, writable)
+from ..errors import OptionError
+from .common import (add_device_option, add_model_options, add_output_options, add_precision_option, add_speed_option,
+                     add_train_options, emit, engine_device, model_and_defects, pantograph_label, writable)
 
 log = logging.getLogger("oclwarp")
 
@@ -17,20 +17,21 @@ def run(args):
     model, defects = model_and_defects(args)
     writable(args.out, "--out")
     writable(args.rerun, "--rerun")
-    shapes = {}
+    from ..prepare import Preparation
+
+    prep = Preparation(model)
     if args.shape:
-        from ..mesh import build_mesh
         from ..results import defect_key
         from ..tcud import load_shape
 
-        shape = load_shape(args.shape, build_mesh(model.catenary))
+        shape = load_shape(args.shape, prep.mesh)
         if defects and defect_key(defects) != defect_key(shape.defects):
-            raise ModelError(f"--shape {args.shape} holds the defects {list(shape.defects)}; --defect asks for "
+            raise OptionError(f"--shape {args.shape} holds the defects {list(shape.defects)}; --defect asks for "
                              f"others: give one or the other")
         defects = list(shape.defects)
-        shapes[defect_key(defects)] = shape
+        prep.shapes[defect_key(defects)] = shape
     record = {0: True} if args.rerun else None
-    res = simulate(model, [Scenario(args.speed / 3.6, tuple(defects), args.set_force)], shapes=shapes,
+    res = simulate(model, [Scenario(args.speed / 3.6, tuple(defects), args.set_force)], preparation=prep,
                    device=engine_device(args.device), precision=args.precision, dt_s=args.dt,
                    section_m=None if args.section is None else tuple(args.section), rate_hz=args.rate, record=record,
                    progress=not args.json)
@@ -62,7 +63,7 @@ def run(args):
                 f"{stats_text(p)}" for q, p in enumerate(run_.pantographs))
     emit(args, run_report(res, run_), text)
     if run_.diverged_at_s is not None:
-        raise ModelError(f"the run diverged at t = {run_.diverged_at_s:.4f} s; try a smaller --dt")
+        raise OptionError(f"the run diverged at t = {run_.diverged_at_s:.4f} s; try a smaller --dt")
 
 
 def register(sub) -> None:
@@ -70,12 +71,12 @@ def register(sub) -> None:
     add_model_options(p)
     add_train_options(p)
     add_output_options(p)
-    p.add_argument("--speed", type=float, required=True, help="train speed, km/h")
+    add_speed_option(p, None, required=True)
     p.add_argument("--set-force", type=float, default=None, metavar="N",
                    help="the (leading) pantograph's set force, the constant force on its lower frame, N (default: "
                         "0.00097 v^2 + 70 with v in km/h, EN 50367's target mean)")
-    p.add_argument("--device", default=None, help="cpu | cuda | cuda:N (default: CUDA where present)")
-    p.add_argument("--precision", type=int, default=64, choices=(32, 64), help="float width of the engine")
+    add_device_option(p)
+    add_precision_option(p, 64)
     p.add_argument("--dt", type=float, default=None, help="time step, s (default: from the stability limit)")
     p.add_argument("--rate", type=float, default=1000.0, help="contact-force sample rate, Hz")
     p.add_argument("--section", type=float, nargs=2, default=None, metavar=("X0_M", "X1_M"),

@@ -23,7 +23,8 @@ import scipy.sparse.linalg as spla
 
 from .. import analysis
 from ..equilibrium import assemble, node_masses
-from ..model import Model, ModelError
+from ..errors import ShapeError
+from ..model import Model
 from ..results import PantographTrace, Run, Scenario, passage_window_m, run_plan
 from ..statics import static_contact
 from ..tcud import solve_shape
@@ -174,7 +175,7 @@ def simulate_reference(model: Model, scenario: Scenario, *, dt_s: float = 2.5e-4
         else:
             kbad = int(np.argmax(np.abs(R)))
             log.warning("stalled at dof %s (node %s) of %d, residual %s", kbad, dofs[kbad] // 3 if kbad < nd else "panto", nd, R[kbad])
-            raise ModelError(f"reference solver: Newton did not converge at t = {t1:.4f} s "
+            raise ShapeError(f"reference solver: Newton did not converge at t = {t1:.4f} s "
                              f"(residual {np.abs(R).max():.2e} N); use a smaller dt_s")
         a, v, ap, vp = kin
         if (step + 1) % per_sample == 0:

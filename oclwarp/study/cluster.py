@@ -1,37 +1,46 @@
-"""A Monte Carlo study's batches on a Ray cluster (`run_study(..., ray_address=...)`).
+"""A study's batches on a Ray cluster (`StudySettings.ray_address`), behind the interface of
+`local.LocalRunner`.
 
 Ray schedules, retries and moves the data; this module only says what runs where:
 - one engine actor per GPU of the cluster (`num_gpus=1`: Ray gives each its own card, which it
   sees as cuda:0), or, for a study on the CPU, one per CPU slot asked for (`workers`); each
   keeps its Warp kernels compiled across batches;
-- on a GPU study, host-preparation actors (TCUD shape and static start of each sample, the
-  healthy factorisations made once per actor) on the CPU slots left, running
-  LOOKAHEAD_BATCHES batches ahead of the engines; on a CPU study each engine prepares its own;
+- on a GPU study, host-preparation actors (each holding a `prepare.LineSolver`: the healthy
+  factorisations made once per actor) on the CPU slots left, running LOOKAHEAD_BATCHES batches
+  ahead of the engines; on a CPU study each engine prepares its own;
 - the driver (this process) alone writes the study's parts, atomically, as batches come back,
   so a resume, the table and the progress bar are those of a study in one process.
 Faults: every actor restarts when its process or node dies, and the batch it held is retried
 (`max_restarts`, `max_task_retries`); a batch is written once, when its result first arrives.
-The cluster's nodes need oclwarp installed (the same version).
+The cluster's nodes need oclwarp installed (the same version). Imported only for a study on Ray.
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 
 import ray
 
-from .model import ModelError
-from .montecarlo import LOOKAHEAD_BATCHES, StudyContext, _init_worker, _prepare_job, attach_mesh, simulate_batch
-from .results import defect_key
+from ..errors import ClusterError
+from ..results import defect_key
+from .batch import StudyContext, simulate_batch
+from .local import LOOKAHEAD_BATCHES
 
-log = logging.getLogger("oclwarp.cluster")
+log = logging.getLogger("oclwarp.study.cluster")
 
 RETRIES = -1  # restart a dead actor, and retry what it held, as often as it takes
 
 
-def check_address(address: str) -> None:
-    if not (address in ("local", "auto") or address.startswith("ray://") or ":" in address):
-        raise ModelError(f"--ray {address!r} is out of range: allowed local (this machine), auto (the running "
-                         f"cluster), ray://HOST:PORT or HOST:PORT")
+def _attach(solved: dict, mesh) -> dict:
+    """Shapes back from another process carry no mesh (they share this one's)."""
+    for p in solved.values():
+        if p.shape is not None:
+            p.shape = dataclasses.replace(p.shape, mesh=mesh)
+    return solved
+
+
+def _prepare(solver, keys, contact) -> list:
+    return [solver.run(("line", key, contact)) for key in keys]
 
 
 @ray.remote(max_restarts=RETRIES, max_task_retries=RETRIES)
@@ -40,17 +49,17 @@ class Engine:
 
     def __init__(self, ctx: StudyContext, prepares: bool):
         self.ctx = ctx
-        if prepares:
-            _init_worker(ctx.host)
+        self.solver = ctx.solver() if prepares else None
 
     def run(self, k, defect_sets, idx, keys=None, *prepared):
         """Batch k: (k, rows, timing). keys, prepared: the host actors' results (lists, one per
         actor) for these defect keys in this order, or nothing (prepared here)."""
         if keys is None:
-            solved = {key: _prepare_job(key) for key in dict.fromkeys(defect_key(defect_sets[i]) for i in idx)}
+            keys = list(dict.fromkeys(defect_key(defect_sets[i]) for i in idx))
+            solved = dict(zip(keys, _prepare(self.solver, keys, self.ctx.contact)))
         else:
             solved = dict(zip(keys, [r for part in prepared for r in part]))
-        attach_mesh(solved, self.ctx.healthy.mesh)
+        _attach(solved, self.ctx.healthy.mesh)
         rows, timing, _, _ = simulate_batch(self.ctx, defect_sets, idx, solved)
         return k, rows, timing
 
@@ -64,11 +73,11 @@ class Engine:
 class HostPrepActor:
     """TCUD shapes and static starts of samples (a CPU slot)."""
 
-    def __init__(self, host_context):
-        _init_worker(host_context)
+    def __init__(self, ctx: StudyContext):
+        self.solver, self.contact = ctx.solver(), ctx.contact
 
     def prepare(self, keys):
-        return [_prepare_job(key) for key in keys]
+        return _prepare(self.solver, keys, self.contact)
 
 
 @ray.remote(max_retries=RETRIES)
@@ -76,12 +85,19 @@ def _reference_task(ctx: StudyContext):
     return ctx.reference_run()
 
 
-class RayStudy:
+def check_address(address: str) -> None:
+    if not (address in ("local", "auto") or address.startswith("ray://") or ":" in address):
+        raise ClusterError(f"ray_address {address!r} is out of range: allowed local (this machine), auto (the "
+                           f"running cluster), ray://HOST:PORT or HOST:PORT", field="ray_address")
+
+
+class RayRunner:
     """The study's engines and host actors on the cluster at `address`: connected first (before
     the study writes anything), the actors made when the batches start, so that they carry the
-    study's context (`ctx`) with its healthy reference."""
+    study's context (`ctx`, a copy for the cluster's devices) with its healthy reference."""
 
     def __init__(self, address: str, device: str | None, workers: int | None):
+        check_address(address)
         self.engines, self.hosts = [], []
         self.started_here = not ray.is_initialized()
         if self.started_here:
@@ -92,30 +108,31 @@ class RayStudy:
                 else:
                     ray.init(address=address, **kwargs)
             except (ConnectionError, RuntimeError, ValueError) as exc:
-                raise ModelError(f"--ray {address}: no Ray cluster to join there ({exc}); start one with "
-                                 f"`ray start --head`, or use --ray alone for one on this machine") from None
+                raise ClusterError(f"ray_address {address}: no Ray cluster to join there ({exc}); start one with "
+                                   f"`ray start --head`, or use local for one on this machine",
+                                   field="ray_address") from None
         res = ray.cluster_resources()
         self.cpus, self.gpus = int(res.get("CPU", 0)), int(res.get("GPU", 0))
         self.on_gpu = device is None and self.gpus > 0 or (device or "").startswith("cuda")
         if self.on_gpu and self.gpus == 0:
             self.close()
-            raise ModelError("--ray: the cluster has no GPU; run the study with --device cpu")
-        self.ctx = None  # the study's StudyContext, given before the batches start
+            raise ClusterError("the Ray cluster has no GPU; run the study on the CPU (device cpu)", field="device")
+        self.ctx = None
         self.workers = workers
+        self.defect_sets = self.todo = self.batch_idx = None
 
-    def _engine_context(self) -> StudyContext:
+    def begin(self, ctx: StudyContext, defect_sets, todo, batch_idx) -> None:
         # each GPU engine sees its own card as cuda:0
-        return StudyContext(**{**self.ctx.__dict__, "device": "cuda:0" if self.on_gpu else "cpu"})
+        self.ctx = dataclasses.replace(ctx, device="cuda:0" if self.on_gpu else "cpu")
+        self.defect_sets, self.todo, self.batch_idx = defect_sets, todo, batch_idx
 
     def _start(self) -> None:
         # the constructors' arguments held here, so that a restarted actor finds them
-        engine_ctx = self._engine_context()
-        self._ctx_ref = ctx = ray.put(engine_ctx)
+        self._ctx_ref = ctx = ray.put(self.ctx)
         if self.on_gpu:
-            self._host_ref = ray.put(engine_ctx.host)
             self.engines = [Engine.options(num_gpus=1, num_cpus=1).remote(ctx, False) for _ in range(self.gpus)]
             n_host = max(1, self.cpus - self.gpus if self.workers is None else self.workers)
-            self.hosts = [HostPrepActor.options(num_cpus=1).remote(self._host_ref) for _ in range(n_host)]
+            self.hosts = [HostPrepActor.options(num_cpus=1).remote(ctx) for _ in range(n_host)]
         else:
             n = max(1, self.cpus if self.workers is None else min(self.workers, self.cpus))
             self.engines = [Engine.options(num_cpus=1).remote(ctx, True) for _ in range(n)]
@@ -128,24 +145,24 @@ class RayStudy:
 
     def reference_run(self):
         opts = dict(num_gpus=1) if self.on_gpu else dict(num_cpus=1)
-        return ray.get(_reference_task.options(**opts).remote(self._engine_context()))
+        return ray.get(_reference_task.options(**opts).remote(self.ctx))
 
-    def _prepare(self, defect_sets, idx):
+    def _prepare(self, idx):
         """The batch's distinct samples split over the host actors: a list of result refs."""
-        keys = list(dict.fromkeys(defect_key(defect_sets[i]) for i in idx))
+        keys = list(dict.fromkeys(defect_key(self.defect_sets[i]) for i in idx))
         n = len(self.hosts)
         chunks = [keys[j::n] for j in range(n)]
         # interleaved chunks; the engine rebuilds the keys' order from them
         refs = [h.prepare.remote(c) for h, c in zip(self.hosts, chunks) if c]
         return refs, [c for c in chunks if c]
 
-    def run(self, defect_sets, todo, batch_idx, finish) -> None:
+    def run(self, finish) -> None:
         """Every batch of `todo` on the engines, two in flight per engine, each finished (written)
         by `finish(k, rows, timing)` in the order they come back."""
         if not self.engines:
             self._start()
-        sets = ray.put(defect_sets)
-        queue = list(todo)
+        sets = ray.put(self.defect_sets)
+        queue = list(self.todo)
         prepared = {}  # batch -> (refs, chunks) of its host preparation, submitted ahead
         inflight = {}  # result ref -> (batch, engine)
 
@@ -154,15 +171,15 @@ class RayStudy:
                 return
             for k in queue[:LOOKAHEAD_BATCHES * len(self.engines) + len(self.engines)]:
                 if k not in prepared:
-                    prepared[k] = self._prepare(defect_sets, batch_idx[k])
+                    prepared[k] = self._prepare(self.batch_idx[k])
 
         def submit(e):
             k = queue.pop(0)
             if self.hosts:
                 refs, chunks = prepared.pop(k)
-                ref = self.engines[e].run.remote(k, sets, batch_idx[k], [key for c in chunks for key in c], *refs)
+                ref = self.engines[e].run.remote(k, sets, self.batch_idx[k], [key for c in chunks for key in c], *refs)
             else:
-                ref = self.engines[e].run.remote(k, sets, batch_idx[k])
+                ref = self.engines[e].run.remote(k, sets, self.batch_idx[k])
             inflight[ref] = (k, e)
 
         prepare_ahead()
@@ -192,4 +209,3 @@ class RayStudy:
             ray.kill(a, no_restart=True)
         if self.started_here:
             ray.shutdown()
-

@@ -1,0 +1,85 @@
+"""One batch of a study on the engine, and what every batch shares (`StudyContext`)."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import analysis
+from ..model import Model
+from ..prepare import Contact, LineSolver, Preparation
+from ..results import Scenario, defect_key
+from ..simulate import simulate
+from ..statics import StaticStart
+from ..tcud import Shape
+from .metrics import sample_row
+
+TIMING_KEYS = ("tcud_s", "static_s", "shapes", "engine_s", "gpu_call_s")
+
+
+@dataclass
+class StudyContext:
+    """What every batch of a study shares: the line, its speed, the train's contact at the start
+    (every pantograph's start position and set force), the healthy shape and static start (from
+    which each sample's are corrections), the engine's settings and the healthy reference trace
+    (the leading pantograph's) the detector compares against."""
+
+    model: Model
+    speed_m_s: float
+    contact: Contact
+    healthy: Shape
+    healthy_start: StaticStart
+    device: str | None
+    precision: int
+    reference: tuple | None = None  # (x_m, contact_force_N)
+    _filtered_reference: tuple | None = None  # (rate_hz, its analysis.Filtered)
+
+    def solver(self) -> LineSolver:
+        """The host preparation's solver: shapes and starts as corrections of the healthy ones."""
+        return LineSolver(self.model, self.healthy.mesh, self.healthy, (self.contact, self.healthy_start))
+
+    def preparation(self, shapes=None, starts=None) -> Preparation:
+        """A Preparation that holds these lines (a batch's), solving nothing more in processes."""
+        return Preparation(self.model, mesh=self.healthy.mesh, workers=1, shapes=shapes, starts=starts)
+
+    def filtered_reference(self, rate_hz: float):
+        """The reference trace's `analysis.Filtered` (made once; None without a reference)."""
+        if self.reference is None:
+            return None
+        if self._filtered_reference is None or self._filtered_reference[0] != rate_hz:
+            x, f = self.reference
+            self._filtered_reference = (rate_hz, analysis.Filtered.of(np.arange(len(x)) / rate_hz, x, f, rate_hz))
+        return self._filtered_reference[1]
+
+    def reference_run(self) -> tuple:
+        prep = Preparation(self.model, mesh=self.healthy.mesh, shapes={(): self.healthy},
+                           starts={self.contact.key(()): self.healthy_start})
+        r = simulate(self.model, [Scenario(self.speed_m_s)], device=self.device, precision=self.precision,
+                     preparation=prep)
+        return r.runs[0].x_m, r.runs[0].contact_force_N
+
+
+def simulate_batch(ctx: StudyContext, defect_sets, idx, solved: dict, record_samples=()):
+    """One batch: the samples `idx` whose shapes and starts are `solved` ({defects key:
+    prepare.Prepared}) on the engine. Returns (rows {sample: row}, timing, the SimulationResult
+    or None, the samples in its instance order)."""
+    timing = {"tcud_s": sum(r.tcud_s for r in solved.values()), "static_s": sum(r.static_s for r in solved.values()),
+              "shapes": len(solved), "engine_s": 0.0, "gpu_call_s": 0.0}
+    rows = {i: {"status": solved[defect_key(defect_sets[i])].error or "ok"} for i in idx}
+    ok = [i for i in idx if rows[i]["status"] == "ok"]
+    if not ok:
+        return rows, timing, None, ok
+    prep = ctx.preparation({key: v.shape for key, v in solved.items() if v.ok},
+                           {ctx.contact.key(key): v.start for key, v in solved.items() if v.ok})
+    record = {q: True for q, i in enumerate(ok) if i in set(record_samples)}
+    tg = time.perf_counter()
+    res = simulate(ctx.model, [Scenario(ctx.speed_m_s, defect_sets[i]) for i in ok], device=ctx.device,
+                   precision=ctx.precision, preparation=prep, record=record)
+    timing["gpu_call_s"] = time.perf_counter() - tg
+    timing["engine_s"] = res.engine_wall_s
+    # each run's leading trace was filtered by simulate (in one call for the batch), the reference once a study
+    for i, run in zip(ok, res.runs):
+        rows[i].update(sample_row(run, res.rate_hz, defect_sets[i], ctx.filtered_reference(res.rate_hz),
+                                  ctx.model.catenary, run.filtered))
+    return rows, timing, res, ok

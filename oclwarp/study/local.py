@@ -1,0 +1,64 @@
+"""A study's batches in this process: one after another on this process's engine, their host
+preparation in a pool of processes LOOKAHEAD_BATCHES ahead (`prepare.Preparation.submit`)."""
+from __future__ import annotations
+
+import time
+
+from ..prepare import Preparation
+from .batch import StudyContext, simulate_batch
+
+LOOKAHEAD_BATCHES = 2  # batches whose host preparation runs ahead of the engine
+
+
+class LocalRunner:
+    """The study's runner in one process (the same interface as `cluster.RayRunner`)."""
+
+    def __init__(self, workers: int, record_samples=(), on_record=None):
+        self.ctx, self.workers = None, workers
+        self.record_samples, self.on_record = set(record_samples), on_record
+        self.wait_s = 0.0  # the engine waiting for the host
+        self.prep = None
+        self.defect_sets = self.todo = self.batch_idx = None
+
+    @property
+    def host_processes(self) -> int:
+        return self.workers
+
+    def begin(self, ctx: StudyContext, defect_sets, todo, batch_idx) -> None:
+        """Start the host's work on the first batches (while the engine runs the reference)."""
+        self.ctx, self.defect_sets, self.todo, self.batch_idx = ctx, defect_sets, todo, batch_idx
+        if todo:
+            self.prep = Preparation(ctx.model, mesh=ctx.healthy.mesh, workers=self.workers,
+                                    shapes={(): ctx.healthy})
+            self.prep.basis = (ctx.contact, ctx.healthy_start)
+            self._submit_ahead(0)
+
+    def _submit_ahead(self, j: int) -> None:
+        for ahead in self.todo[j:j + LOOKAHEAD_BATCHES + 1]:
+            if not self.prep.submitted(ahead):  # the slice starts at the batch not yet taken
+                self.prep.submit(ahead, [self.defect_sets[i] for i in self.batch_idx[ahead]], self.ctx.contact)
+
+    def reference_run(self) -> tuple:
+        return self.ctx.reference_run()
+
+    def run(self, finish) -> None:
+        """Every batch of `todo`, each finished (written) by finish(k, rows, timing) in order."""
+        for j, k in enumerate(self.todo):
+            self._submit_ahead(j)
+            tw = time.perf_counter()
+            solved = self.prep.take(k)
+            self.wait_s += time.perf_counter() - tw
+            rows, t, res, ok = simulate_batch(self.ctx, self.defect_sets, self.batch_idx[k], solved,
+                                              self.record_samples)
+            if self.on_record is not None and res is not None:
+                for q, i in enumerate(ok):
+                    if i in self.record_samples:
+                        self.on_record(res, q, i)
+            finish(k, rows, t)
+
+    def summary(self) -> dict:
+        return {}
+
+    def close(self) -> None:
+        if self.prep is not None:
+            self.prep.close()

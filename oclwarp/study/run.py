@@ -1,0 +1,168 @@
+"""A study from its settings to its table: `run_study(model, defect_sets, out, settings)`."""
+from __future__ import annotations
+
+import logging
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ClusterError, OptionError, check_range, check_speed
+from ..model import Defect, Model
+from ..pool import progress_bar
+from ..prepare import Contact, Preparation
+from ..results import Scenario, run_plan
+from .batch import TIMING_KEYS, StudyContext
+from .local import LocalRunner
+from .metrics import batch_table
+from .reports import report_summary
+from .storage import StudyFiles, StudyLock, study_manifest
+
+log = logging.getLogger("oclwarp.study")
+
+MAX_BATCH = 65536
+
+
+@dataclass(frozen=True)
+class StudySettings:
+    """How a study runs. speed_m_s: the train's; batch: instances per engine launch; device None:
+    CUDA where present; workers: host-preparation processes (default: all cores but one, which
+    drives the engine); ray_address: run the batches on Ray ("local" for a Ray instance on this
+    machine, "auto" or "ray://host:port" for a running cluster; the same table either way);
+    record_samples: samples whose node positions are kept (for recordings); draw: how the defect
+    sets were drawn (seed, distribution, ...), kept in the manifest; progress: a bar on stderr;
+    stop_after_batches: stop early (a test hook that stands for an interrupted run)."""
+
+    speed_m_s: float
+    batch: int = 256
+    device: str | None = None
+    precision: int = 32
+    workers: int | None = None
+    ray_address: str | None = None
+    record_samples: tuple = ()
+    draw: dict = field(default_factory=dict)
+    progress: bool = True
+    stop_after_batches: int | None = None
+
+    def check(self, model: Model) -> None:
+        check_speed(self.speed_m_s)
+        check_range("batch", self.batch, 1, MAX_BATCH, integer=True)
+        if self.precision not in (32, 64):
+            raise OptionError(f"precision {self.precision!r} is out of range: allowed 32 or 64", field="precision")
+        if self.workers is not None:
+            check_range("workers", self.workers, 1, 1024, integer=True)
+        if self.ray_address is not None and self.record_samples:
+            raise OptionError("record_samples with ray_address: record those samples in one process (without Ray)",
+                              field="record_samples")
+        Scenario(self.speed_m_s).check(model)
+
+    def host_workers(self) -> int:
+        return max(1, (os.cpu_count() or 2) - 1) if self.workers is None else self.workers
+
+
+def _ray_runner(settings: StudySettings):
+    try:
+        from .cluster import RayRunner
+    except ModuleNotFoundError as exc:
+        if exc.name != "ray":
+            raise
+        raise ClusterError("a study on Ray needs Ray, which is not installed here: pip install 'oclwarp[cluster]'",
+                           field="ray_address") from None
+    return RayRunner(settings.ray_address, settings.device, settings.workers)
+
+
+def run_study(model: Model, defect_sets: list, out, settings: StudySettings, on_record=None) -> dict:
+    """Run (or resume) a study; returns a summary. on_record(result, instance, sample) is called
+    with each of settings.record_samples (the command line writes rerun recordings there). One
+    process at a time per `out` (`storage.StudyLock`); a resume must be the same study
+    (`storage.study_manifest`), else an error names what differs."""
+    settings.check(model)  # every input checked before anything is written
+    for ds in defect_sets:
+        Defect.check_all(ds, model.catenary)
+    files = StudyFiles(out)
+    manifest = study_manifest(model, defect_sets, speed_m_s=settings.speed_m_s, batch=settings.batch,
+                              precision=settings.precision, study=settings.draw)
+    # a cluster is joined before anything is written
+    runner = (_ray_runner(settings) if settings.ray_address is not None
+              else LocalRunner(settings.host_workers(), settings.record_samples, on_record))
+    try:
+        with StudyLock(files.out):
+            files.check_manifest(manifest)
+            files.begin(manifest)
+            return _run(model, defect_sets, files, settings, runner)
+    finally:
+        runner.close()
+
+
+def _context(model: Model, settings: StudySettings) -> StudyContext:
+    """The healthy line, its start at the train's contact and the engine's settings."""
+    prep = Preparation(model, workers=1)
+    _, x0, _ = run_plan(model.catenary, settings.speed_m_s, train_length_m=model.train_length_m)
+    contact = Contact.of(x0 - np.array(model.distances_m), Scenario(settings.speed_m_s).set_forces_N(model),
+                         model.pantographs)
+    healthy_start = prep.basis_start(contact)
+    return StudyContext(model, settings.speed_m_s, contact, prep.healthy, healthy_start, settings.device,
+                        settings.precision)
+
+
+def _run(model, defect_sets, files: StudyFiles, settings: StudySettings, runner) -> dict:
+    t0 = time.perf_counter()
+    ctx = _context(model, settings)
+    batch = settings.batch
+    n_batches = (len(defect_sets) + batch - 1) // batch
+    done = files.done(n_batches)
+    todo = [k for k in range(n_batches) if k not in done]
+    if settings.stop_after_batches is not None:
+        todo = todo[:settings.stop_after_batches]
+    batch_idx = {k: list(range(k * batch, min(len(defect_sets), (k + 1) * batch))) for k in todo}
+    timing = dict.fromkeys(TIMING_KEYS, 0.0)
+    ran, failed, bar = [], 0, None
+
+    def finish(k, rows, t):
+        """A batch's rows: its part written atomically (the driver alone writes), the bar moved."""
+        nonlocal failed
+        idx = batch_idx[k]
+        files.write_part(k, batch_table(idx, defect_sets, rows, len(model.train)))
+        done.add(k)
+        ran.append(k)
+        for key in t:
+            timing[key] += t[key]
+        failed += sum(rows[i]["status"] != "ok" for i in idx)
+        if bar:
+            bar.set_postfix(failed=failed, refresh=False)
+            bar.update(len(idx))
+
+    try:
+        runner.begin(ctx, defect_sets, todo, batch_idx)
+        reference = files.read_reference()
+        if reference is None:
+            log.info("the healthy line's reference run")
+            reference = runner.reference_run()
+            files.write_reference(reference)
+        runner.ctx.reference = reference
+        if settings.progress:
+            bar = progress_bar(total=len(defect_sets), unit="sample", desc="montecarlo",
+                               initial=sum(min(batch, len(defect_sets) - k * batch) for k in done))
+        if todo:
+            runner.run(finish)
+    finally:
+        if bar:
+            bar.close()
+    complete = len(done) == n_batches
+    if complete:
+        files.write_table(n_batches)
+    n = timing["shapes"]
+    wall = time.perf_counter() - t0
+    run_now = sum(len(batch_idx[k]) for k in ran)
+    summary = {"out": str(files.out), "complete": complete, "samples": len(defect_sets), "batches": n_batches,
+               "batches_run_now": len(ran), "wall_s": wall, "samples_run_now": run_now,
+               "samples_per_hour": 3600.0 * run_now / wall, "host_processes": runner.host_processes,
+               # one process's rate; the host's is about host_processes times it
+               "shapes_per_s_per_process": n / timing["tcud_s"] if timing["tcud_s"] > 0 else None,
+               "static_starts_per_s_per_process": n / timing["static_s"] if timing["static_s"] > 0 else None,
+               "gpu_wait_for_host_s": getattr(runner, "wait_s", 0.0), "engine_s": timing["engine_s"],
+               "simulate_calls_s": timing["gpu_call_s"], **runner.summary()}
+    if complete:
+        summary.update(report_summary(files.out))
+    return summary
