@@ -1,5 +1,5 @@
 #!/bin/sh
-# Every GPU measurement of this round in one call (GPU time is scarce; each part has its own
+# Every GPU measurement in one call (GPU time is scarce; each part has its own
 # time limit and writes under $OUT as it goes, so a part cut short keeps what it did):
 #   sh scripts/gpu_round.sh OUT_DIR [BASE_CHECKOUT] [PART ...]   (parts: tests bench train prep study identify
 #   irregularity evaluate, and side fine study2, not in the default;
@@ -18,7 +18,8 @@ mkdir -p "$OUT"
 TMP=$(mktemp -d)  # what need not come back (the studies' tables, the 0.5 m model): at most 8 files do
 T() { lim=$1; shift; timeout "$lim" "$@"; echo "rc=$? $*" >> "$OUT/parts.log"; }
 has() { case " $PARTS " in *" $1 "*) return 0;; esac; return 1; }
-has tests && T 120 python -m pytest -q tests/test_engine.py -k "sample_kernels and cuda" -p no:cacheprovider > "$OUT/tests.log" 2>&1
+# -o addopts=: the GPU machine has no pytest-xdist (the suite's -n) and runs the CUDA tests alone
+has tests && T 150 python -m pytest -q -o addopts= -m "not slow" tests/test_engine.py -k "cuda" -p no:cacheprovider > "$OUT/tests.log" 2>&1
 has bench && T ${BENCH_S:-420} python scripts/bench_gpu.py --device cuda:0 --out "$OUT" ${BASE:+--base "$BASE"} --element-m 0.5 \
     --batches ${BATCHES:-1 256 1024 4096} --parts throughput ${ONLY:+--only $ONLY} > "$OUT/bench_gpu.log" 2>&1
 has train && T 240 python scripts/bench_train.py --device cuda:0 ${HEAD:+--base "$HEAD"} --pairs 3 \
