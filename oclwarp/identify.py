@@ -169,6 +169,32 @@ def _snap(value, quantum):
     return np.round(np.asarray(value, float) / quantum) * quantum
 
 
+SPEED_AGREEMENT = 0.05  # a reported speed and the trace's x over t may differ by this fraction
+
+
+def _check_line(trace, model: Model) -> None:
+    """The trace must be of the model's line: on it, and of its spans, droppers and supports
+    where the trace carries them."""
+    c = model.catenary
+    x0, x1 = float(trace.x_m[0]), float(trace.x_m[-1])
+    if x0 < -c.anchor_offset_m or x1 > c.length_m + c.anchor_offset_m:
+        raise OptionError(f"the trace runs {x0:.1f} .. {x1:.1f} m, off the model's line (0 .. {c.length_m:g} m, "
+                          f"{c.spans} spans): give the model of the trace's line", field="model")
+    geo = trace.geometry
+    if geo is not None and not (math.isclose(geo.span_m, c.span_length_m, rel_tol=1e-6)
+                                and math.isclose(geo.dropper_interval_m, c.dropper_interval_m, rel_tol=1e-6)):
+        raise OptionError(f"the trace's line has spans of {geo.span_m:g} m and droppers {geo.dropper_interval_m:g} m "
+                          f"apart, the model's {c.span_length_m:g} m and {c.dropper_interval_m:g} m: give the model "
+                          f"of the trace's line", field="model")
+    supports = trace.support_x_m
+    if supports is not None:
+        mine = np.array([c.support_x(s) for s in range(c.spans + 1)])
+        if len(supports) != len(mine) or not np.allclose(supports, mine, atol=1e-6):
+            raise OptionError(f"the trace's line has {len(supports)} supports ({supports[0]:g} .. {supports[-1]:g} m), "
+                              f"the model's {len(mine)} (0 .. {mine[-1]:g} m): give the model of the trace's line",
+                              field="model")
+
+
 def _key(speed, force, defects=()):
     """A line's cache key: speed and set force to 1e-9, dz to 1e-3 mm (so that equal requests of
     different traces share one simulation)."""
@@ -504,10 +530,15 @@ def identify_many(traces, model: Model, *, section_m=None, speeds_m_s=None, opti
                              f"{4 * NOISE_CUTOFF_HZ:g} Hz (its noise is judged above {NOISE_CUTOFF_HZ:g} Hz)")
         if not np.all(np.diff(tr.x_m) > 0):
             raise OptionError("the trace's x_m must increase from sample to sample (a run at constant speed)")
+        _check_line(tr, model)
         sections.append(sec)
     speeds = [tr.speed_m_s for tr in traces] if speeds_m_s is None else list(speeds_m_s)
-    for v in speeds:
+    for tr, v in zip(traces, speeds):
         check_speed(v)
+        own = float((tr.x_m[-1] - tr.x_m[0]) / (tr.t_s[-1] - tr.t_s[0]))
+        if abs(own - v) > SPEED_AGREEMENT * v:
+            raise OptionError(f"speed {3.6 * v:g} km/h is far from the trace's own x over t ({3.6 * own:.4g} km/h): "
+                              f"allowed within {100 * SPEED_AGREEMENT:g} %", field="speed_m_s")
     if len(set(sections)) != 1:
         raise OptionError("traces identified together must share one section (give section_m)")
     lines = _Lines(model, sections[0], device, precision, workers, engine)

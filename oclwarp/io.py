@@ -58,7 +58,10 @@ def read_npz(path: str) -> dict:
     if not p.is_file():
         raise InputFileError(f"{path}: no such file")
     try:
-        with np.load(p, allow_pickle=False) as z:
+        z = np.load(p, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise InputFileError(f"{path}: a single array (.npy), not an .npz of named arrays")
+        with z:
             return {k: z[k] for k in z.files}
     except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
         raise InputFileError(f"{path}: not a readable .npz of numeric arrays ({type(exc).__name__}: {exc})") from None

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
+import unicodedata
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -313,12 +314,16 @@ def _from_dict(cls, data: dict, path: str):
             if not all(isinstance(v, (int, float, str)) and not isinstance(v, bool) for v in value):
                 raise ModelError(f"{path}{key} = {value!r}: each entry must be a number or a name")
             kwargs[key] = tuple(value)
+        elif fld.type in ("int", int) and isinstance(value, float) and value.is_integer():
+            kwargs[key] = int(value)  # spans = 4.0 is 4
         else:
             kwargs[key] = value
     if cls is Model:
         name = kwargs.get("name", "model")
-        if not isinstance(name, str) or not name.strip() or len(name) > 200:
-            raise ModelError(f"name = {name!r} must be a non-empty string (up to 200 characters)")
+        if (not isinstance(name, str) or not name.strip() or len(name) > 200
+                or any(unicodedata.category(ch)[0] == "C" for ch in name)):
+            raise ModelError(f"name = {name!r} must be a non-empty string of up to 200 printable characters",
+                             field="model")
         return Model(**kwargs)
     obj = cls(**kwargs)
     validate(obj, path)
@@ -367,11 +372,16 @@ def load_model(name_or_path: str, spans: int | None = None) -> Model:
             raise OptionError(f"model {name_or_path!r}: not a preset ({', '.join(PRESETS)}) "
                               f"nor an existing .toml file", field="model")
         try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
+            text = path.read_text(encoding="utf-8-sig")  # a byte-order mark is no error
+            data = tomllib.loads(text)
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise InputFileError(f"model {path}: not a valid TOML model description ({exc})", field="model") from None
         except OSError as exc:
             raise InputFileError(f"model {path}: cannot be read ({exc.strerror})", field="model") from None
+        if not data:
+            raise InputFileError(f"model {path}: the file describes nothing (no table, no field); give the "
+                                 f"fields that differ from the defaults, or a preset's name ({', '.join(PRESETS)})",
+                                 field="model")
         model = model_from_dict(data)
     if spans is not None:
         lo, hi = next(f for f in dataclasses.fields(Catenary) if f.name == "spans").metadata["range"]

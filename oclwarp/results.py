@@ -14,6 +14,7 @@ from .io import atomic_savez
 from .errors import OptionError, check_speed
 from .model import Defect, Model, Pantograph
 
+MAX_DURATION_S = 600.0  # simulated seconds of one run
 END_MARGIN_M = 10.0  # run this far past the section so the zero-phase filter has data
 
 
@@ -40,9 +41,9 @@ class Scenario:
     def check(self, model: Model) -> None:
         check_speed(self.speed_m_s, moving=False)
         Defect.check_all(self.defects, model.catenary)
-        if self.set_force_N is not None and not 0.0 <= self.set_force_N <= 1000.0:
-            raise OptionError(f"set_force_N {self.set_force_N:g} N is out of range: allowed 0 .. 1000 N",
-                              field="set_force_N")
+        if self.set_force_N is not None and not 0.0 < self.set_force_N <= 1000.0:
+            raise OptionError(f"set_force_N {self.set_force_N:g} N is out of range: allowed 0 < F <= 1000 N "
+                              f"(a pantograph presses on the wire)", field="set_force_N")
 
 
 @dataclass
@@ -179,7 +180,12 @@ def run_plan(c, slowest_m_s, section_m=None, lead_spans=3.0, duration_s=None, tr
         if slowest_m_s <= 0.0:
             raise OptionError("speed 0 km/h is out of range for a run along the line: allowed > 0 "
                               "(a run at standstill needs its duration, simulate(duration_s=...))", field="speed_m_s")
-        duration_s = (section[1] + END_MARGIN_M - (x0 - train_length_m)) / slowest_m_s
-    if not 0.0 < duration_s <= 600.0:
+        path_m = section[1] + END_MARGIN_M - (x0 - train_length_m)
+        if path_m > MAX_DURATION_S * slowest_m_s:
+            raise OptionError(f"speed {3.6 * slowest_m_s:g} km/h is too slow for this run: {path_m:g} m would take "
+                              f"{path_m / slowest_m_s:.4g} s; allowed up to {MAX_DURATION_S:g} s, a speed of at least "
+                              f"{3.6 * path_m / MAX_DURATION_S:.3g} km/h here", field="speed_m_s")
+        duration_s = path_m / slowest_m_s
+    if not 0.0 < duration_s <= MAX_DURATION_S:
         raise OptionError(f"duration_s {duration_s:g} s is out of range: allowed 0 .. 600 s", field="duration_s")
     return section, x0, duration_s

@@ -115,6 +115,26 @@ def _runs(scenarios, out, diverged, set_force, frame_rest, distances, t, dt_s, n
     return runs
 
 
+MAX_STEPS = 100_000_000  # steps of one run: about a day of CPU on the default mesh
+MIN_SECTION_SAMPLES = 50  # samples of the analysis section, the fewest its statistics take
+
+
+def _check_work(section, speed, rate_hz, dt_s, steps, pantograph) -> None:
+    """Refuse a run that cannot give an answer (a section too short for its statistics) or
+    whose work is out of bounds, before it starts."""
+    fastest = float(np.max(speed))
+    if pantograph and fastest > 0.0:
+        samples = (section[1] - section[0]) / fastest * rate_hz
+        if samples < MIN_SECTION_SAMPLES:
+            raise OptionError(f"section_m {section[0]:g} .. {section[1]:g} m holds {samples:.0f} samples at "
+                              f"{3.6 * fastest:g} km/h and {rate_hz:g} Hz; allowed a section of at least "
+                              f"{MIN_SECTION_SAMPLES * fastest / rate_hz:.3g} m ({MIN_SECTION_SAMPLES} samples)",
+                              field="section_m")
+    if steps > MAX_STEPS:
+        raise OptionError(f"dt_s {dt_s:.3g} s: the run would take {steps:.3g} steps; allowed up to {MAX_STEPS:.0e} "
+                          f"(a larger dt_s or a higher speed)", field="dt_s")
+
+
 def simulate(model: Model, scenarios, *, device: str | None = None, precision: int = 64, dt_s: float | None = None,
              section_m: tuple | None = None, lead_spans: float = 3.0, duration_s: float | None = None,
              rate_hz: float = 1000.0, pantograph: bool = True, damping: bool = True, axial_damping: bool = False,
@@ -161,6 +181,7 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
     dt_s, n_sub, rate_hz, limit = _time_step(mesh, inst_shape[0], [p for t in trains for p in t], beta, axial_damping,
                                              rate_hz, dt_s)
     n_samples = max(1, math.ceil(duration_s * rate_hz))
+    _check_work(section, speed, rate_hz, dt_s, n_samples * n_sub, pantograph)
 
     B, P = set_force.shape
     if pantograph:

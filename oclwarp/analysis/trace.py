@@ -5,6 +5,7 @@ dropper interval); a measured trace does not, and takes it from the line's model
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -45,6 +46,33 @@ class Trace:
     support_x_m: np.ndarray | None = None
     distance_m: float = 0.0  # behind the train's leading pantograph
     uplift_window_m: float | None = None  # a train's pantograph: its own passages' uplift only
+
+
+MIN_RATE_HZ = 100.0  # a contact-force trace's lowest sample rate (the analysis low-passes at 20 Hz)
+RATE_JITTER = 0.01  # largest departure of a time step from the median step, relative
+SPEED_AGREEMENT = 0.05  # a stored speed and the trace's x over t may differ by this fraction
+MIN_FORCE_N = -10.0  # below this a contact force is no measuring noise: the file is wrong
+
+
+def check_samples(path, t, x, f) -> None:
+    """A trace's samples as a contact-force trace has them: time increasing at one rate of at
+    least MIN_RATE_HZ (in seconds), the pantograph moving along the line, no pushing force."""
+    dt = np.diff(t)
+    if not np.all(dt > 0):
+        raise InputFileError(f"{path}: t_s must increase from sample to sample")
+    step = float(np.median(dt))
+    if 1.0 / step < MIN_RATE_HZ:
+        raise InputFileError(f"{path}: t_s is sampled at {1.0 / step:g} Hz; allowed >= {MIN_RATE_HZ:g} Hz "
+                             f"(is t_s in seconds?)")
+    if np.abs(dt - step).max() > RATE_JITTER * step:
+        raise InputFileError(f"{path}: t_s is not sampled at one rate: its steps range {dt.min():.6g} .. "
+                             f"{dt.max():.6g} s around {step:.6g} s; allowed within {100 * RATE_JITTER:g} %")
+    if not np.all(np.diff(x) > 0):
+        raise InputFileError(f"{path}: x_m must increase from sample to sample (the pantograph moving along the "
+                             f"line); it holds {int(np.sum(np.diff(x) <= 0))} step(s) that do not")
+    if f.min() < MIN_FORCE_N:
+        raise InputFileError(f"{path}: contact_force_N reaches {f.min():.1f} N: a contact force only presses "
+                             f"(allowed >= {MIN_FORCE_N:g} N, measuring noise about 0)")
 
 
 def _numeric(path, name, a, ndim=None) -> np.ndarray:
@@ -94,8 +122,7 @@ def load_trace(path: str, row: int = 0, pantograph: int = 0) -> Trace:
     x, f = (_numeric(path, k, pick(z[k]), 1) for k in ("x_m", "contact_force_N"))
     if not (t.shape == x.shape == f.shape) or t.size < 50:
         raise InputFileError(f"{path}: t_s, x_m and contact_force_N must be equal-length 1-D traces of >= 50 samples")
-    if not np.all(np.diff(t) > 0):
-        raise InputFileError(f"{path}: t_s must increase from sample to sample")
+    check_samples(path, t, x, f)
     if "speed_kmh" in z:
         speed = float(_first(path, "speed_kmh", z["speed_kmh"])[0]) / 3.6
     elif "speed_m_s" in z:
@@ -107,6 +134,11 @@ def load_trace(path: str, row: int = 0, pantograph: int = 0) -> Trace:
         check_speed(speed)
     except OptionError as exc:
         raise InputFileError(f"{path}: the trace's {exc}") from None
+    own = float((x[-1] - x[0]) / (t[-1] - t[0]))
+    if abs(own - speed) > SPEED_AGREEMENT * speed:
+        raise InputFileError(f"{path}: the stored speed {3.6 * speed:g} km/h and the trace's own x over t "
+                             f"({3.6 * own:.4g} km/h) disagree by more than {100 * SPEED_AGREEMENT:g} %: one of them "
+                             f"is wrong (is t_s in seconds, x_m in metres?)")
     section = None
     if "section_m" in z:
         section = tuple(float(v) for v in np.ravel(_numeric(path, "section_m", z["section_m"])))
@@ -149,6 +181,21 @@ class TraceAnalysis:
                 "detector": {"flagged": d.flagged, "location_m": d.location_m, "score": d.score}}
 
 
+def _check_reference(trace: Trace, reference: Trace, geo: LineGeometry) -> None:
+    """A healthy reference must be of the trace's line: the same span and dropper interval, the
+    same section, and cover the trace's section."""
+    ref_geo = reference.geometry or geo
+    for name, a, b in (("span length", geo.span_m, ref_geo.span_m),
+                       ("dropper interval", geo.dropper_interval_m, ref_geo.dropper_interval_m)):
+        if not math.isclose(a, b, rel_tol=1e-6):
+            raise OptionError(f"reference: its line's {name} is {b:g} m, the trace's {a:g} m: give a healthy trace of "
+                              f"the same line", field="reference")
+    if trace.section_m and reference.section_m and not np.allclose(trace.section_m, reference.section_m, atol=1e-6):
+        raise OptionError(f"reference: its section is {reference.section_m[0]:g} .. {reference.section_m[1]:g} m, the "
+                          f"trace's {trace.section_m[0]:g} .. {trace.section_m[1]:g} m: give a healthy trace of the same "
+                          f"section", field="reference")
+
+
 def analyse_trace(trace: Trace, reference: Trace | None = None, geometry: Catenary | None = None) -> TraceAnalysis:
     """Statistics over the trace's section (default: its middle half), the PSD's peaks with the
     line's span and dropper-interval wavelengths marked, and the defect detector (against a
@@ -158,6 +205,8 @@ def analyse_trace(trace: Trace, reference: Trace | None = None, geometry: Catena
     if geo is None:
         raise OptionError("the trace carries no line geometry (span_length_m, dropper_interval_m): give the model",
                           field="model")
+    if reference is not None:
+        _check_reference(trace, reference, geo)
     x, f, rate = trace.x_m, trace.force_N, trace.rate_hz
     section = trace.section_m or (x[0] + 0.25 * (x[-1] - x[0]), x[0] + 0.75 * (x[-1] - x[0]))
     inside = (x >= section[0]) & (x <= section[1])

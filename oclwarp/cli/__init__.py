@@ -17,20 +17,38 @@ from . import analyse, common, elasticity, identify, montecarlo, report, shape, 
 COMMANDS = (shape, elasticity, simulate, analyse, identify, montecarlo, report, view)
 
 
+class _Defaults(argparse.ArgumentDefaultsHelpFormatter):
+    """Every default in the help, once: not where the help text already says its default, nor
+    for an option without one (None) or a flag."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if "default" in text or action.default in (None, False, [], ""):
+            return text
+        return super()._get_help_string(action)
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse with every default in the help and its errors on one line (exit 2), like the
-    program's own."""
+    """argparse with every default in the help, no abbreviated options (an abbreviation that
+    argparse would widen to another option is an error) and its errors on one line (exit 2),
+    like the program's own."""
 
     def __init__(self, *args, **kwargs):
-        kwargs.setdefault("formatter_class", argparse.ArgumentDefaultsHelpFormatter)
+        kwargs.setdefault("formatter_class", _Defaults)
+        kwargs.setdefault("allow_abbrev", False)
         super().__init__(*args, **kwargs)
 
     def error(self, message):
-        self.exit(2, f"oclwarp: error: {self.prog}: {message} (see {self.prog} --help)\n")
+        command = self.prog.partition(" ")[2]  # the subcommand, "" for the program itself
+        where = f"{command}: " if command else ""
+        self.exit(2, f"oclwarp: error: {where}{message} (see {self.prog} --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .. import __version__
+
     ap = _Parser(prog="oclwarp", description=__doc__.splitlines()[0])
+    ap.add_argument("--version", action="version", version=f"oclwarp {__version__}")
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for command in COMMANDS:
         command.register(sub)
@@ -59,14 +77,31 @@ def main(argv=None) -> int:
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"oclwarp: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader closed the pipe (`oclwarp shape | head -1`): not an error
+        _quiet_stdout()
+        return 0
     except KeyboardInterrupt:
-        print("oclwarp: error: interrupted", file=sys.stderr)
+        print("oclwarp: error: interrupted" + getattr(args, "interrupt_hint", ""), file=sys.stderr)
         return 2
     except Exception as exc:  # noqa: BLE001 - the promise is one line, never a traceback
         logging.getLogger("oclwarp").info("traceback", exc_info=True)
         print(f"oclwarp: error: {type(exc).__name__}: {exc} (run with -v for the traceback)", file=sys.stderr)
         return 2
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        _quiet_stdout()
     return 0
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's last flush of a closed pipe says nothing."""
+    import os
+
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """`oclwarp analyse run.npz`: statistics, PSD peaks and the defect detector of a recorded trace."""
 from __future__ import annotations
 
-from .common import add_output_options, emit, pantograph_label, writable
+from .common import add_output_options, emit, pantograph_label, warn, writable
 
 
 def run(args):
@@ -18,8 +18,10 @@ def run(args):
     for q in range(n):
         trace = load_trace(args.run, pantograph=q)
         reference = load_trace(args.reference, pantograph=min(q, n_ref - 1)) if args.reference else None
-        results.append(analyse_trace(trace, reference,
-                                     geometry=None if trace.geometry else load_model(args.model).catenary))
+        if trace.geometry and args.model and q == 0:
+            warn(f"--model {args.model} is not used: {args.run} carries its line's span and dropper interval")
+        results.append(analyse_trace(trace, reference, geometry=None if trace.geometry
+                                     else load_model(args.model or "en50318").catenary))
     if args.png:
         from ..viz.plots import analysis_pngs  # matplotlib only when pictures are asked for
 
@@ -42,9 +44,9 @@ def register(sub) -> None:
     p.add_argument("run", help=".npz with t_s, x_m, contact_force_N (optional speed_kmh, section_m and the line's "
                                "span_length_m, dropper_interval_m)")
     p.add_argument("--reference", help="a healthy run of the same line (.npz)")
-    p.add_argument("--model", default="en50318",
+    p.add_argument("--model", default=None,
                    help="the line's model, for its span and dropper interval where the trace file does not carry "
-                        "them (a measured trace); a run file of oclwarp carries them")
+                        "them (a measured trace; default en50318); a run file of oclwarp carries them")
     p.add_argument("--png", metavar="DIR", help="write force, PSD and SPWVD pictures to DIR")
     add_output_options(p)
     p.set_defaults(func=run)

@@ -18,7 +18,7 @@ FLAGS = {"model": "--model", "spans": "--spans", "defect": "--defect", "irregula
          "shape": "--shape", "span": "--span", "force_N": "--force", "precision": "--precision",
          "dz_distribution": "--dz-mm", "defects_per_line": "--defects-per-line", "grid": "--grid",
          "batch": "--batch", "workers": "--workers", "ray_address": "--ray", "record_samples": "--rerun-samples",
-         "out": "--out", "device": "--device", "max_defects": "--max-defects"}
+         "out": "--out", "device": "--device", "max_defects": "--max-defects", "reference": "--reference"}
 
 
 def flagged(exc) -> str:
@@ -50,7 +50,7 @@ def add_model_options(p: argparse.ArgumentParser, defects: bool = True, default:
                        help="the contact wire off its design height at every dropper: measured (CSV of x_m,dz_mm, "
                             "interpolated at the droppers) or a seeded random line (standard deviation, mm; "
                             "exponential correlation length, m); a --defect adds to it at its dropper")
-        p.add_argument("--seed", type=int, default=0, help="seed of a random --irregularity")
+        p.add_argument("--seed", type=int, default=None, help="seed of a random --irregularity (default 0)")
 
 
 def add_element_option(p: argparse.ArgumentParser, default: float | None = None) -> None:
@@ -88,7 +88,7 @@ def add_train_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pantographs", type=int, default=None, metavar="N",
                    help="pantographs on the train, 1 .. 4, alike (default: the model's, 1 unless its file lists "
                         "[[trailing_pantographs]])")
-    p.add_argument("--spacing", type=float, default=200.0, metavar="M",
+    p.add_argument("--spacing", type=float, default=None, metavar="M",
                    help="distance between neighbouring pantographs, m (with --pantographs; default 200)")
 
 
@@ -106,17 +106,30 @@ def model_and_defects(args):
     """The model and the line's defects: the --defect ones, added to an --irregularity's."""
     model = load_model(args.model, args.spans)
     if getattr(args, "pantographs", None) is not None:
-        model = model.with_train(args.pantographs, args.spacing)
+        model = model.with_train(args.pantographs, 200.0 if args.spacing is None else args.spacing)
+    elif getattr(args, "spacing", None) is not None:
+        warn("--spacing is not used without --pantographs (the model's train runs)")
     defects = [Defect.parse(d) for d in getattr(args, "defect", [])]
     Defect.check_all(defects, model.catenary)
+    for d in defects:
+        if d.dz_m == 0.0:
+            warn(f"--defect {d.span}:{d.dropper}:0 is no defect (dz 0 mm): that dropper keeps its design height")
+    if getattr(args, "seed", None) is not None and not getattr(args, "irregularity", None) and hasattr(args, "defect"):
+        warn("--seed is not used without a random --irregularity")
     if getattr(args, "irregularity", None) and hasattr(args, "defect"):
         from ..irregularity import combine, parse
 
-        if not 0 <= args.seed < 2 ** 63:
-            raise OptionError(f"--seed {args.seed} is out of range: allowed 0 .. 2^63 - 1")
-        defects = list(combine(parse(args.irregularity, model.catenary, args.seed), defects))
+        seed = 0 if args.seed is None else args.seed
+        if not 0 <= seed < 2 ** 63:
+            raise OptionError(f"--seed {seed} is out of range: allowed 0 .. 2^63 - 1")
+        defects = list(combine(parse(args.irregularity, model.catenary, seed), defects))
         Defect.check_all(defects, model.catenary)
     return model, defects
+
+
+def warn(text: str) -> None:
+    """A harmless inconsistency of the options: one line on stderr, and the command goes on."""
+    print(f"oclwarp: warning: {text}", file=sys.stderr)
 
 
 def emit(args, payload: dict, text: str) -> None:

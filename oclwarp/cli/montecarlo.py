@@ -24,6 +24,11 @@ def _grid(model, text):
         dzs = [float(z) for z in dzs.split(",")]
     except ValueError:
         raise OptionError(f"--grid {text!r}: expected SPANS:DROPPERS:DZ_MM, e.g. 5:1,2,3:-5,-10") from None
+    for what, values in (("span", spans), ("dropper", drops), ("dz", dzs)):
+        twice = sorted({v for v in values if values.count(v) > 1})
+        if twice:
+            raise OptionError(f"--grid {text!r}: {what} {', '.join(f'{v:g}' for v in twice)} given twice: each "
+                              f"line of the sweep once")
     from ..study import grid_defects
 
     return grid_defects(model, spans, drops, dzs)
@@ -33,6 +38,8 @@ def run(args):
     from ..study import DzDistribution, StudySettings, run_study, sample_defects
 
     model, _ = model_and_defects(args)
+    if not args.out.endswith(".parquet"):
+        raise OptionError(f"--out {args.out}: a study's table is Parquet: give a name ending in .parquet")
     writable(args.out, "--out")
     if args.seed < 0 or args.seed >= 2 ** 63:
         raise OptionError(f"--seed {args.seed} is out of range: allowed 0 .. 2^63 - 1")

@@ -13,7 +13,20 @@ def run(args):
         from ..viz.montecarlo import report_pngs  # matplotlib only when pictures are asked for
 
         rep["pictures"] = [str(p) for p in report_pngs(args.table, args.png)]
-    emit(args, rep, "\n".join(f"{k}: {v}" for k, v in rep.items()))
+    emit(args, rep, report_text(rep))
+
+
+def report_text(rep: dict) -> str:
+    """The summary as lines a person reads."""
+    fails = ", ".join(f"{n} {why}" for why, n in sorted(rep["failures"].items()))
+    lines = [f"{rep['ok'] + rep['failed']} samples: {rep['ok']} ok, {rep['failed']} failed" + (f" ({fails})" if fails else "")]
+    if rep["detector_hit_rate"] is not None:
+        lines.append(f"detector hit rate: {100 * rep['detector_hit_rate']:.1f} % of the samples ok")
+    if rep["local_peak_N_range"]:
+        lo, hi = rep["local_peak_N_range"]
+        lines.append(f"local peak at the defects: {lo:.1f} .. {hi:.1f} N")
+    lines += [f"picture: {p}" for p in rep.get("pictures", [])]
+    return "\n".join(lines)
 
 
 def register(sub) -> None:

@@ -49,7 +49,8 @@ def run(args):
         def stats_text(p):
             s = p.stats
             return (f"mean {s['mean_N']:.1f} N ({100 * (s['mean_N'] / p.set_force_N - 1):+.1f} % of set), "
-                    f"std {s['std_N']:.1f} N, max {s['max_N']:.1f} N, min {s['min_N']:.1f} N, contact loss "
+                    f"std {s['std_N']:.1f} N, max {s['max_N']:.1f} N, min {s['min_N']:.1f} N, mean +- 3 std "
+                    f"{s['stat_min_N']:.1f} .. {s['stat_max_N']:.1f} N, contact loss "
                     f"{s['contact_loss_pct']:.2f} %, max uplift {s['max_uplift_mm']:.1f} mm")
 
         cost = f"{res.steps} steps of {res.dt_s:.3e} s on {res.device}, {res.wall_s:.1f} s"
