@@ -27,16 +27,23 @@ def atomic_path(path: Path):
 
 
 def _atomic(path: Path, write) -> None:
-    fd, tmp = atomic_path(path)
+    """write(file) into a temporary sibling, then moved over path; on any failure the sibling
+    goes, and an OSError (a full disk, no permission) names path, not the sibling."""
+    try:
+        fd, tmp = atomic_path(path)
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
     try:
         with os.fdopen(fd, "wb") as fh:
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and exc.errno is not None:
+            raise OSError(exc.errno, exc.strerror, str(path)) from None
         raise
 
 

@@ -50,8 +50,11 @@ class Shape:
     def max_residual_N(self) -> float:
         return self.residual_history[-1]
 
-    def save(self, path) -> None:
+    def save(self, path, model: Model | None = None) -> None:
+        """The shape as an .npz (`load_shape`); with model, its line's description too, so that a
+        run on another line is refused."""
         m = self.mesh
+        extra = {} if model is None else {"catenary_toml": np.array(catenary_toml(model.catenary))}
         atomic_savez(
             path, X=self.X, cable_l0=self.cable_l0, dropper_l0=self.dropper_l0, cable_force=self.cable_force,
             dropper_tension=self.dropper_tension, cable_nodes=m.cable_nodes, cable_group=m.cable_group,
@@ -59,12 +62,31 @@ class Shape:
             contact_wire_nodes=m.contact_wire_nodes, messenger_nodes=m.messenger_nodes,
             support_node=m.support_node, dropper_span=m.dropper_span, dropper_index=m.dropper_index,
             status=m.status, defects=np.array([(d.span, d.dropper, d.dz_m) for d in self.defects]).reshape(-1, 3),
-            residual_history=np.asarray(self.residual_history),
+            residual_history=np.asarray(self.residual_history), **extra,
         )
 
 
-def load_shape(path, mesh: Mesh) -> Shape:
-    """A shape that `Shape.save` wrote, on `mesh` (the same line's): an error names what differs."""
+def catenary_toml(c) -> str:
+    """A line's description as the TOML of its catenary table (what a shape depends on)."""
+    from .model import model_to_toml
+
+    return model_to_toml(Model(name="line", catenary=c))
+
+
+def _differences(a: dict, b: dict, path: str = "") -> list:
+    out = []
+    for k in sorted(set(a) | set(b)):
+        va, vb = a.get(k), b.get(k)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += _differences(va, vb, f"{path}{k}.")
+        elif va != vb:
+            out.append(f"{path}{k} {va!r} there, {vb!r} now")
+    return out
+
+
+def load_shape(path, mesh: Mesh, model: Model | None = None) -> Shape:
+    """A shape that `Shape.save` wrote, on `mesh` (the same line's): an error names what differs.
+    With model, the line the shape was solved for must be the model's (where the file says)."""
     z = read_npz(str(path))
     need = ("X", "cable_l0", "dropper_l0", "cable_force", "dropper_tension", "cable_nodes", "dropper_nodes", "defects")
     missing = [k for k in need if k not in z]
@@ -74,6 +96,18 @@ def load_shape(path, mesh: Mesh) -> Shape:
             or not np.array_equal(z["dropper_nodes"], mesh.dropper_nodes)):
         raise InputFileError(f"shape {path}: its mesh ({z['X'].shape[0]} nodes) is not the model's "
                              f"({mesh.n_nodes} nodes): save the shape of this model", field="shape")
+    if model is not None and "catenary_toml" in z:
+        from .model import tomllib  # tomli before Python 3.11
+
+        there, now = (tomllib.loads(str(t)).get("catenary", {}) for t in (z["catenary_toml"], catenary_toml(model.catenary)))
+        differ = _differences(there, now, "catenary.")
+        if differ:
+            raise InputFileError(f"shape {path} was solved for another line ({'; '.join(differ[:4])}"
+                                 f"{'; ...' if len(differ) > 4 else ''}): solve the shape of this model",
+                                 field="shape")
+    elif model is not None:
+        log.warning("shape %s does not say which line it was solved for (saved by an older oclwarp): its mesh "
+                    "matches the model's, its data are not checked", path)
     defects = tuple(Defect(int(sp_), int(d), float(dz)) for sp_, d, dz in np.asarray(z["defects"]).reshape(-1, 3))
     return Shape(mesh=mesh, X=z["X"], cable_l0=z["cable_l0"], dropper_l0=z["dropper_l0"], cable_force=z["cable_force"],
                  dropper_tension=z["dropper_tension"], defects=defects)

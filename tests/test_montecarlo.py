@@ -113,3 +113,58 @@ def test_one_process_per_study_and_the_lock_dies_with_its_holder(tmp_path):
     time.sleep(0.1)
     with StudyLock(out):  # the OS released the dead holder's lock
         pass
+
+
+def test_a_damaged_study_heals_when_it_resumes(small, tmp_path):
+    """A truncated part, a part holding other samples and a corrupt healthy reference are found
+    when the study opens, set aside as *.bad (never deleted) and run again: the table equals an
+    undamaged study's."""
+    import shutil
+
+    sets = sample_defects(small, 6, seed=3, dz=DzDistribution.parse("choice:-3,-4"))
+    settings = StudySettings(speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False, workers=1)
+    full = tmp_path / "full.parquet"
+    run_study(small, sets, full, settings)
+    out = tmp_path / "cut.parquet"
+    run_study(small, sets, out, dataclasses.replace(settings, stop_after_batches=2))
+    parts = out.with_name(out.name + ".parts")
+    p0, p1 = parts / "batch_00000.parquet", parts / "batch_00001.parquet"
+    p0.write_bytes(p0.read_bytes()[:60])  # cut off mid-write by something other than the study
+    shutil.copy(full.with_name(full.name + ".parts") / "batch_00002.parquet", p1)  # another batch's rows
+    (parts / "reference.npz").write_bytes(b"PK\x03\x04 not a zip")
+    s = run_study(small, sets, out, settings)
+    assert s["complete"] and s["batches_run_now"] == 3
+    assert sorted(p.name for p in parts.glob("*.bad")) == ["batch_00000.parquet.bad", "batch_00001.parquet.bad",
+                                                            "reference.npz.bad"]
+    assert pq.read_table(out).to_pydict() == pq.read_table(full).to_pydict()
+
+
+def test_parts_without_a_manifest_are_refused_before_anything_is_written(small, tmp_path):
+    sets = sample_defects(small, 2, seed=3, dz=DzDistribution.parse("choice:-3"))
+    out = tmp_path / "s.parquet"
+    parts = out.with_name(out.name + ".parts")
+    parts.mkdir()
+    (parts / "batch_00000.parquet").write_bytes(b"rows of some study")
+    with pytest.raises(StudyError, match="holds parts but no manifest"):
+        run_study(small, sets, out, StudySettings(speed_m_s=80.0, batch=2, device="cpu", progress=False, workers=1))
+    # the study's lock file (an OS lock, kept beside --out) aside, nothing new
+    assert sorted(p.name for p in tmp_path.rglob("*") if p.suffix != ".lock") == ["batch_00000.parquet",
+                                                                                 "s.parquet.parts"]
+
+
+def test_a_full_disk_names_the_file_and_leaves_nothing_half_written(tmp_path, capsys, monkeypatch):
+    """The write of --out fails as on a full disk: exit 2, one line naming --out's file and the
+    fault, no temporary file beside it."""
+    import errno
+
+    import oclwarp.io
+    from oclwarp.cli import main
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(oclwarp.io.os, "fsync", full)
+    out = tmp_path / "shape.npz"
+    assert main(["shape", "--spans", "2", "--out", str(out)]) == 2
+    assert f"oclwarp: error: {out}: No space left on device" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []

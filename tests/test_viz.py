@@ -98,8 +98,6 @@ def test_any_run_npz_becomes_a_recording(tmp_path):
 def test_view_of_a_run_writes_nothing_beside_it_and_listens_on_this_machine(tmp_path, monkeypatch, capsys):
     """`oclwarp view run.npz` records to a temporary file (a run.rrd beside the run stays as it
     was) and starts the viewer bound to 127.0.0.1 unless --bind says otherwise (then it warns)."""
-    import subprocess
-
     from oclwarp.cli import main
 
     t = np.arange(400) / 1000.0
@@ -108,7 +106,13 @@ def test_view_of_a_run_writes_nothing_beside_it_and_listens_on_this_machine(tmp_
     beside = tmp_path / "run.rrd"
     beside.write_bytes(b"RRF2 an earlier recording")
     calls = []
-    monkeypatch.setattr(subprocess, "run", lambda cmd, check: calls.append((cmd, os.path.getsize(cmd[-3]))))
+    import oclwarp.viz.rerun_log as rl
+
+    def viewer(cmd):
+        calls.append((cmd, os.path.getsize(cmd[-3])))
+        return 0, False
+
+    monkeypatch.setattr(rl, "_run_viewer", viewer)
     assert main(["view", str(run)]) == 0
     cmd, size = calls[-1]
     assert cmd[cmd.index("--bind") + 1] == "127.0.0.1" and size > 1000
@@ -118,3 +122,65 @@ def test_view_of_a_run_writes_nothing_beside_it_and_listens_on_this_machine(tmp_
     assert main(["view", str(run), "--bind", "0.0.0.0"]) == 0
     assert calls[-1][0][calls[-1][0].index("--bind") + 1] == "0.0.0.0"
     assert "warning: the viewer's servers listen on 0.0.0.0" in capsys.readouterr().err
+
+
+def _listening(port: int) -> bool:
+    import socket
+
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def _processes_with(text: str) -> list:
+    import os
+
+    out = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            cmd = open(f"/proc/{pid}/cmdline", "rb").read().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if text in cmd:
+            out.append((pid, cmd))
+    return out
+
+
+def test_view_stops_its_servers_on_a_signal_and_a_server_that_cannot_start_is_an_error(tmp_path):
+    """`oclwarp view run.npz` serves the run's traces from a temporary recording; a second view
+    cannot take the ports (exit 2, its reason on stderr); SIGTERM to the first stops every server
+    it started and removes the recording (exit 0: a stopped viewer has done its job)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    pytest.importorskip("rerun")
+    t = np.arange(400) / 1000.0
+    npz = tmp_path / "run.npz"
+    np.savez(npz, t_s=t, x_m=10 + 80 * t, contact_force_N=150 + 10 * np.sin(40 * t))
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env.update(TMPDIR=str(tmp), PYTHONPATH=os.pathsep.join(sys.path))
+    if _listening(9090) or _listening(9876):
+        pytest.skip("the viewer's ports are taken on this machine")
+    cmd = [sys.executable, "-m", "oclwarp", "view", str(npz)]
+    first = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        t0 = time.time()
+        while not (_listening(9090) and _listening(9876)) and time.time() - t0 < 60:
+            assert first.poll() is None, first.stderr.read()
+            time.sleep(0.2)
+        assert _listening(9090) and _listening(9876)
+        assert len(list(tmp.iterdir())) == 1  # the temporary recording's folder
+        second = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=60)
+        assert second.returncode == 2 and "oclwarp: error: the rerun viewer stopped with status" in second.stderr
+        first.send_signal(signal.SIGTERM)
+        assert first.wait(timeout=30) == 0
+    finally:
+        if first.poll() is None:
+            first.kill()
+    time.sleep(0.5)
+    assert not _listening(9090) and not _listening(9876)
+    assert list(tmp.iterdir()) == [] and _processes_with(str(tmp)) == []

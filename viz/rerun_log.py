@@ -183,12 +183,11 @@ def view(path, serve=False, bind="127.0.0.1") -> None:
     that is removed afterwards: nothing beside the run is written), in the rerun viewer; where
     no display exists, serve it to a browser. bind: the address its servers listen on, this
     machine alone unless another is given on purpose."""
-    import subprocess
     import sys
     import tempfile
 
     from oclwarp.analysis.trace import load_trace
-    from oclwarp.errors import InputFileError
+    from oclwarp.errors import InputFileError, OclwarpError
 
     p = Path(path)
     if not p.is_file():
@@ -213,4 +212,38 @@ def view(path, serve=False, bind="127.0.0.1") -> None:
         if serve or headless:
             cmd.insert(3, "--serve-web")
             print(f"serving {path} to a browser on {bind} (rerun --serve-web); Ctrl-C stops", file=sys.stderr)
-        subprocess.run(cmd, check=False)
+        rc, stopped = _run_viewer(cmd)
+    if rc != 0 and not stopped:
+        raise OclwarpError(f"the rerun viewer stopped with status {rc} (a port in use, or {bind} not an address of "
+                           f"this machine?): see its lines above")
+
+
+def _run_viewer(cmd) -> tuple[int, bool]:
+    """Run the viewer in its own process group until it ends or this process is told to stop
+    (SIGINT, SIGTERM): then the whole group, its servers too, is stopped, and the caller removes
+    its temporary recording. Returns the viewer's status and whether a signal stopped it."""
+    import signal
+    import subprocess
+
+    proc = subprocess.Popen(cmd, start_new_session=True)
+    stopped = []
+
+    def stop(signum, frame):
+        stopped.append(signum)
+        try:
+            os.killpg(proc.pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+
+    old = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        try:
+            rc = proc.wait(timeout=None)
+        finally:
+            if proc.poll() is None:  # a stop that did not take
+                os.killpg(proc.pid, signal.SIGKILL)
+                rc = proc.wait()
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+    return rc, bool(stopped)

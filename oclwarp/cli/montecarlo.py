@@ -37,6 +37,8 @@ def _grid(model, text):
 def run(args):
     from ..study import DzDistribution, StudySettings, run_study, sample_defects
 
+    args.interrupt_hint = (f"; the study keeps the batches it finished: run the same command again to resume "
+                           f"{args.out}")
     model, _ = model_and_defects(args)
     if not args.out.endswith(".parquet"):
         raise OptionError(f"--out {args.out}: a study's table is Parquet: give a name ending in .parquet")

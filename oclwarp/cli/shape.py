@@ -18,7 +18,7 @@ def run(args):
     writable(args.png, "--png", folder=True)
     shape = solve_shape(model, defects)
     if args.out:
-        shape.save(args.out)
+        shape.save(args.out, model)
         log.info("shape saved to %s", args.out)
     if args.png:
         from ..viz.static import render_shape  # pyvista only when a picture is asked for

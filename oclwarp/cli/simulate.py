@@ -24,7 +24,7 @@ def run(args):
         from ..results import defect_key
         from ..tcud import load_shape
 
-        shape = load_shape(args.shape, prep.mesh)
+        shape = load_shape(args.shape, prep.mesh, model)
         if defects and defect_key(defects) != defect_key(shape.defects):
             raise OptionError(f"--shape {args.shape} holds the defects {list(shape.defects)}; --defect asks for "
                              f"others: give one or the other")

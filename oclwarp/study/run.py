@@ -111,11 +111,11 @@ def _run(model, defect_sets, files: StudyFiles, settings: StudySettings, runner)
     ctx = _context(model, settings)
     batch = settings.batch
     n_batches = (len(defect_sets) + batch - 1) // batch
-    done = files.done(n_batches)
+    batch_idx = {k: list(range(k * batch, min(len(defect_sets), (k + 1) * batch))) for k in range(n_batches)}
+    done = files.done(batch_idx)
     todo = [k for k in range(n_batches) if k not in done]
     if settings.stop_after_batches is not None:
         todo = todo[:settings.stop_after_batches]
-    batch_idx = {k: list(range(k * batch, min(len(defect_sets), (k + 1) * batch))) for k in todo}
     timing = dict.fromkeys(TIMING_KEYS, 0.0)
     ran, failed, bar = [], 0, None
 

@@ -11,9 +11,11 @@ import dataclasses
 import hashlib
 import io
 import json
+import logging
 import os
 import socket
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +24,8 @@ from ..errors import InputFileError, StudyError
 from ..io import atomic_savez, atomic_write_bytes, atomic_write_text
 from ..model import Model, model_to_toml
 from ..results import defect_key
+
+log = logging.getLogger("oclwarp.study")
 
 
 def study_manifest(model: Model, defect_sets, **options) -> dict:
@@ -57,6 +61,9 @@ class StudyFiles:
             if self.out.exists():
                 raise StudyError(f"out {self.out}: a file is there that no study of this kind left; remove it or "
                                  f"use another out", field="out")
+            if self.parts.is_dir() and any(self.parts.glob("batch_*.parquet")):
+                raise StudyError(f"out {self.out}: {self.parts} holds parts but no manifest, so which study they "
+                                 f"belong to is unknown; remove {self.parts} or use another out", field="out")
             return
         try:
             old = json.loads(self.manifest.read_text())
@@ -77,15 +84,36 @@ class StudyFiles:
         if not self.manifest.exists():
             atomic_write_text(self.manifest, json.dumps(manifest, indent=1))
 
-    def done(self, n_batches: int) -> set:
-        return {k for k in range(n_batches) if self.part(k).exists()}
+    def done(self, batch_idx) -> set:
+        """The batches whose part is there and sound; a part that is not (truncated, corrupt, of
+        other samples) is set aside as *.bad, never deleted, and its batch runs again."""
+        done = set()
+        for k, idx in batch_idx.items():
+            path = self.part(k)
+            if not path.exists():
+                continue
+            why = _part_fault(path, idx)
+            if why is None:
+                done.add(k)
+            else:
+                log.warning("%s: %s; set aside as %s, its batch runs again", path, why, set_aside(path).name)
+        return done
 
     def read_reference(self):
-        """The healthy reference trace (x_m, contact_force_N), or None where none is stored."""
+        """The healthy reference trace (x_m, contact_force_N), or None where none is stored; one
+        that cannot be read is set aside as *.bad and None returned (it is run again)."""
         if not self.reference.exists():
             return None
-        z = np.load(self.reference)
-        return z["x_m"], z["contact_force_N"]
+        try:
+            with np.load(self.reference, allow_pickle=False) as z:
+                x, f = z["x_m"], z["contact_force_N"]
+            if x.ndim != 1 or x.shape != f.shape or x.size < 2 or not (np.all(np.isfinite(x)) and np.all(np.isfinite(f))):
+                raise ValueError("not a trace of finite x_m and contact_force_N")
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+            log.warning("%s: unreadable healthy reference (%s); set aside as %s, run again", self.reference, exc,
+                        set_aside(self.reference).name)
+            return None
+        return x, f
 
     def write_reference(self, reference) -> None:
         atomic_savez(self.reference, x_m=reference[0], contact_force_N=reference[1])
@@ -98,6 +126,32 @@ class StudyFiles:
         import pyarrow.parquet as pq
 
         write_parquet(pa.concat_tables([pq.read_table(self.part(k)) for k in range(n_batches)]), self.out)
+
+
+def _part_fault(path: Path, idx) -> str | None:
+    """Why a batch's part is not its rows (None where it is)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        t = pq.read_table(path)
+    except (pa.ArrowException, OSError) as exc:
+        return f"not a readable Parquet part ({exc})"
+    if "sample" not in t.column_names or "status" not in t.column_names:
+        return "not a part of an oclwarp study (no sample or status column)"
+    if t.column("sample").to_pylist() != list(idx):
+        return f"holds other samples than its batch's ({len(idx)} from {idx[0]})"
+    return None
+
+
+def set_aside(path: Path) -> Path:
+    """Rename path to path.bad (path.bad1, ... where taken) and return the new name."""
+    bad, n = path.with_name(path.name + ".bad"), 0
+    while bad.exists():
+        n += 1
+        bad = path.with_name(f"{path.name}.bad{n}")
+    path.rename(bad)
+    return bad
 
 
 def write_parquet(table, path: Path) -> None:
