@@ -122,3 +122,142 @@ def test_bad_input_exits_2_with_one_line(case, inputs, capsys):
     assert out == "", (case, out)
     after = {p: p.stat().st_mtime_ns for p in inputs.rglob("*")}
     assert after == before, (case, set(after) ^ set(before))  # nothing written, nothing touched
+
+
+# inputs that are each valid but do not fit together, and inputs that reached an internal
+# error: exit 2 and one line that says what disagrees (the needle)
+MISFITS = {
+    "shape of another line": (lambda d: ["simulate", "--speed", "250", "--model", str(d / "t27.toml"), "--shape",
+                                         str(d / "s22.npz")],
+                              "was solved for another line (catenary.contact_wire.tension_N 22000.0 there, 27000.0 now)"),
+    "reference of another line": (lambda d: ["analyse", _trace(d / "a.npz"), "--reference",
+                                             _trace(d / "b.npz", span_length_m=np.array(60.0))],
+                                  "reference: its line's span length is 60 m, the trace's 55 m"),
+    "reference of another section": (lambda d: ["analyse", _trace(d / "a.npz", section_m=np.array([12.0, 30.0])),
+                                                "--reference", _trace(d / "b.npz", section_m=np.array([14.0, 30.0]))],
+                                     "reference: its section is 14 .. 30 m, the trace's 12 .. 30 m"),
+    "speed against x over t": (lambda d: ["analyse", _trace(d / "v.npz", speed_kmh=np.array(100.0))],
+                               "the stored speed 100 km/h and the trace's own x over t (288 km/h) disagree"),
+    "time in integer seconds": (lambda d: ["analyse", _trace(d / "ts.npz", t_s=np.arange(400),
+                                                             x_m=10.0 + 80.0 * np.arange(400), speed_kmh=np.array(288.0))],
+                                "t_s is sampled at 1 Hz; allowed >= 100 Hz (is t_s in seconds?)"),
+    "time in ms": (lambda d: ["analyse", _trace(d / "tms.npz", t_s=np.arange(400) * 1.0,
+                                                speed_kmh=np.array(0.288))],
+                   "t_s is sampled at 1 Hz; allowed >= 100 Hz (is t_s in seconds?)"),
+    "time at two rates": (lambda d: ["analyse", _trace(d / "tj.npz", t_s=np.r_[np.arange(200) / 1000.0,
+                                                                            0.2 + np.arange(200) / 500.0])],
+                          "t_s is not sampled at one rate"),
+    "negative force": (lambda d: ["analyse", _trace(d / "fneg.npz", contact_force_N=np.full(400, -60.0))],
+                       "contact_force_N reaches -60.0 N: a contact force only presses"),
+    "constant x": (lambda d: ["analyse", _trace(d / "x0.npz", x_m=np.full(400, 50.0), speed_kmh=np.array(0.0))],
+                   "x_m must increase from sample to sample (the pantograph moving along the line)"),
+    "x going back": (lambda d: ["analyse", _trace(d / "xb.npz", x_m=10.0 + 80.0 * np.abs(np.arange(400) / 1000.0 - 0.1))],
+                     "x_m must increase from sample to sample"),
+    "npy named npz": (lambda d: ["analyse", str(d / "array.npz")], "a single array (.npy), not an .npz"),
+    "identify a trace of another line": (lambda d: ["identify", _trace(d / "i60.npz", span_length_m=np.array(60.0))],
+                                         "the trace's line has spans of 60 m and droppers 5 m apart, the model's 55 m"),
+    "identify a trace longer than the line": (lambda d: ["identify", _trace(d / "ilong.npz", x_m=600.0 + 80.0 * np.arange(400) / 1000.0)],
+                                              "off the model's line (0 .. 550 m, 10 spans)"),
+    "identify a speed far from the trace's": (lambda d: ["identify", _trace(d / "iv.npz", dropper_interval_m=np.array(5.75)),
+                                                         "--speed", "200"],
+                                              "--speed 200 km/h is far from the trace's own x over t (288 km/h)"),
+    "section narrower than a sample": (lambda d: ["simulate", "--speed", "300", "--spans", "3", "--section", "60", "60.1"],
+                                       "--section 60 .. 60.1 m holds 1 samples at 300 km/h and 1000 Hz"),
+    "set force zero": (lambda d: ["simulate", "--speed", "300", "--spans", "3", "--set-force", "0"],
+                       "--set-force 0 N is out of range: allowed 0 < F <= 1000 N"),
+    "too many steps": (lambda d: ["simulate", "--speed", "300", "--spans", "3", "--dt", "1e-9"],
+                       "--dt 1e-09 s: the run would take"),
+    "speed too slow": (lambda d: ["simulate", "--speed", "0.5", "--spans", "3"],
+                       "--speed 0.5 km/h is too slow for this run"),
+    "empty model file": (lambda d: ["shape", "--model", str(d / "empty.toml")], "the file describes nothing"),
+    "model name with a bell": (lambda d: ["shape", "--model", str(d / "bell.toml")], "printable characters"),
+    "grid entry twice": (lambda d: ["montecarlo", "--out", str(d / "mc.parquet"), "--grid", "5:1,1:-5"],
+                         "dropper 1 given twice"),
+    "study out not parquet": (lambda d: ["montecarlo", "--out", str(d / "mc.csv")], "give a name ending in .parquet"),
+    "abbreviated option": (lambda d: ["simulate", "--spe", "300"], "the following arguments are required: --speed"),
+}
+
+
+@pytest.fixture
+def misfit_inputs(inputs):
+    main(["shape", "--spans", "3", "--out", str(inputs / "s22.npz")])
+    (inputs / "t27.toml").write_text('[catenary]\nspans = 3\n[catenary.contact_wire]\ntension_N = 27000.0\n')
+    (inputs / "empty.toml").write_text("# nothing but a comment\n")
+    (inputs / "bell.toml").write_text('name = "a\\u0007b"\n')
+    with open(inputs / "array.npz", "wb") as fh:
+        np.save(fh, np.arange(10.0))
+    return inputs
+
+
+@pytest.mark.parametrize("case", sorted(MISFITS))
+def test_inputs_that_do_not_fit_together_say_what_disagrees(case, misfit_inputs, capsys):
+    argv, needle = MISFITS[case]
+    capsys.readouterr()
+    before = {p: p.stat().st_mtime_ns for p in misfit_inputs.rglob("*")}
+    rc = main(argv(misfit_inputs))
+    out, err = capsys.readouterr()
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert rc == 2 and len(lines) == 1 and lines[0].startswith("oclwarp: error: "), (case, err)
+    assert needle in lines[0], (case, lines[0])
+    assert out == ""
+    after = {p: p.stat().st_mtime_ns for p in misfit_inputs.rglob("*") if p.name not in ("a.npz", "b.npz")}
+    assert all(after[p] == before.get(p) for p in after if p in before)
+
+
+class Accepted(BaseException):
+    """Raised in place of the engine's time stepping: the input passed every check."""
+
+
+@pytest.mark.parametrize("argv,warning", [
+    (["simulate", "--speed", "300", "--spans", "3", "--spacing", "100"], "--spacing is not used without --pantographs"),
+    (["simulate", "--speed", "300", "--spans", "3", "--seed", "4"], "--seed is not used without a random --irregularity"),
+    (["simulate", "--speed", "300", "--spans", "3", "--defect", "2:4:0"], "--defect 2:4:0 is no defect (dz 0 mm)"),
+])
+def test_harmless_misfits_warn_and_run(argv, warning, capsys, monkeypatch):
+    import oclwarp.simulate as sim
+
+    def stop(*a, **k):
+        raise Accepted
+
+    monkeypatch.setattr(sim, "run_batch", stop)
+    with pytest.raises(Accepted):
+        main(argv + ["--device", "cpu"])
+    assert f"oclwarp: warning: {warning}" in capsys.readouterr().err
+
+
+def test_odd_but_valid_model_files_run(tmp_path, capsys):
+    """An integral float for an integer field and a byte-order mark are the same description."""
+    import json
+
+    (tmp_path / "f.toml").write_text('[catenary]\nspans = 4.0\n')
+    (tmp_path / "bom.toml").write_bytes(b"\xef\xbb\xbf[catenary]\nspans = 4\n")
+    for name in ("f.toml", "bom.toml"):
+        assert main(["shape", "--model", str(tmp_path / name), "--json"]) == 0
+        assert len(json.loads(capsys.readouterr().out)["supports"]) == 5
+
+
+def test_the_command_line_says_its_version_and_a_closed_pipe_is_no_error():
+    import subprocess
+    import sys
+
+    from oclwarp import __version__
+
+    r = subprocess.run([sys.executable, "-m", "oclwarp", "--version"], capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.strip() == f"oclwarp {__version__}"
+    r = subprocess.run(f"{sys.executable} -m oclwarp shape --spans 3 | head -1", shell=True, capture_output=True,
+                       text=True)
+    assert r.returncode == 0 and r.stdout.startswith("TCUD") and "Error" not in r.stderr and "Traceback" not in r.stderr
+    r = subprocess.run(["bash", "-c", f"set -o pipefail; {sys.executable} -m oclwarp shape --spans 3 | head -1"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+
+
+def test_help_says_each_default_once():
+    from oclwarp.cli import build_parser
+
+    sub = build_parser()._subparsers._group_actions[0].choices
+    for name, parser in sub.items():
+        text = parser.format_help()
+        assert "(default: None)" not in text, name
+        for block in text.split("\n  -"):
+            assert block.count("default") <= 1, (name, block)

@@ -38,13 +38,18 @@ def study(small, sets, out, **kw):
                                                      **kw), on_record=hook)
 
 
-def test_ray_study_writes_the_in_process_table(small, tmp_path, cluster):
+def test_ray_study_writes_the_in_process_table(small, tmp_path, cluster, capfd):
     """Same seed, same samples: the rows equal exactly (float64 on the CPU), failed samples
-    included; the study ran on two engines; a resume on Ray after an interruption completes it
+    included; the study ran on two engines and Ray logged no error line (its core's
+    `[... E pid pid] file.cc:line:` lines); a resume on Ray after an interruption completes it
     with no row lost or doubled."""
+    import re
+
     sets = sample_defects(small, 8, seed=3, dz=DzDistribution.parse("choice:-3,-4,-30"))
     study(small, sets, tmp_path / "one.parquet", workers=1)
+    capfd.readouterr()
     s = study(small, sets, tmp_path / "ray.parquet", workers=2, ray_address="local")
+    assert not re.search(r" E \d+ \d+\] \S+\.cc:\d+", capfd.readouterr().err)
     assert s["complete"] and s["ray_engines"] == 2 and s["ray_engine_kind"] == "CPU"
     one, on_ray = pq.read_table(tmp_path / "one.parquet").to_pydict(), pq.read_table(tmp_path / "ray.parquet").to_pydict()
     assert one == on_ray and on_ray["sample"] == list(range(8)) and "ok" in on_ray["status"]

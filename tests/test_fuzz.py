@@ -129,6 +129,11 @@ ARRAY = st.one_of(
     st.just(np.array(["x"] * 60)),
     st.just(np.zeros((10, 10))),
     st.just(np.array(3.0)),
+    st.integers(50, 300).map(np.arange),  # integer seconds (or samples)
+    st.integers(50, 300).map(lambda n: np.arange(n) * 1.0),  # milliseconds taken for seconds
+    st.integers(50, 300).map(lambda n: np.sort(np.random.default_rng(n).uniform(0, 1, n))),  # no one rate
+    st.integers(50, 300).map(lambda n: np.linspace(1, 0, n)),  # backwards
+    st.integers(50, 300).map(lambda n: -np.linspace(0, 10, n)),  # pushing forces once scaled
 )
 
 
@@ -136,15 +141,32 @@ ARRAY = st.one_of(
 @given(t=ARRAY, x=ARRAY, f=ARRAY, cut=st.one_of(st.none(), st.integers(0, 400)),
        extra=st.dictionaries(st.sampled_from(["speed_kmh", "section_m", "span_length_m", "dropper_interval_m"]),
                              st.one_of(st.floats(allow_nan=True), st.lists(st.floats(-100, 1000), max_size=3)),
-                             max_size=3))
-def test_analyse_traces(tmp_path, capsys, t, x, f, cut, extra):
+                             max_size=3),
+       as_npy=st.booleans())
+def test_analyse_traces(tmp_path, capsys, t, x, f, cut, extra, as_npy):
     path = tmp_path / "trace.npz"
     def scaled(a, k, c):  # numbers into the range of a real trace; other dtypes as they are
         return a * k + c if np.issubdtype(a.dtype, np.number) else a
 
     arrays = {"t_s": t, "x_m": scaled(x, 80, 5), "contact_force_N": scaled(f, 30, 150)}
     arrays.update({k: np.asarray(v, dtype=float) for k, v in extra.items()})
-    np.savez(path, **arrays)
+    if as_npy:  # one array saved as .npy under an .npz name
+        with open(path, "wb") as fh:
+            np.save(fh, arrays["contact_force_N"])
+    else:
+        np.savez(path, **arrays)
     if cut is not None:
         path.write_bytes(path.read_bytes()[:cut])
     _check(["analyse", str(path), "--json"], capsys, tmp_path)
+
+
+@FUZZ
+@given(head=st.sampled_from([b"", b"\xef\xbb\xbf", b"# a comment\n", b"\n\n"]),
+       spans=st.one_of(st.none(), st.sampled_from(["4.0", "4.5", "4", "-4.0", "1e3", "inf", '"4"'])),
+       name=st.one_of(st.none(), st.text(max_size=6)))
+def test_model_file_framing(tmp_path, capsys, head, spans, name):
+    body = (b"" if name is None else f"name = {_toml(name)}\n".encode()) + \
+        (b"" if spans is None else f"[catenary]\nspans = {spans}\n".encode())
+    path = tmp_path / "m.toml"
+    path.write_bytes(head + body)
+    _check(["shape", "--model", str(path), "--json"], capsys, tmp_path)

@@ -184,3 +184,41 @@ def test_view_stops_its_servers_on_a_signal_and_a_server_that_cannot_start_is_an
     time.sleep(0.5)
     assert not _listening(9090) and not _listening(9876)
     assert list(tmp.iterdir()) == [] and _processes_with(str(tmp)) == []
+
+
+def test_pictures_state_their_numbers_as_measured():
+    """dz +- sigma to the sigma's first significant digit; the PSD in the units of a spatial
+    PSD, marked at the line's own span and dropper interval (not at the nearest peaks)."""
+    pytest.importorskip("matplotlib", reason="the pictures need matplotlib")
+    from oclwarp.analysis.trace import Trace, analyse_trace
+    from oclwarp.model import load_model
+    from oclwarp.viz import plots
+
+    assert plots._plus_minus(-0.004904, 0.00013) == "-4.90 ± 0.13"
+    assert plots._plus_minus(-0.0056, 0.0012) == "-5.6 ± 1.2"
+    assert plots._plus_minus(0.0102, 0.004) == "+10 ± 4"
+    x = np.arange(0, 440, 320 / 3.6 / 1000)
+    t = np.arange(x.size) / 1000.0
+    f = 150 + 30 * np.cos(2 * np.pi * x / 58) + 8 * np.cos(2 * np.pi * x / 6.1)  # peaks off the marks
+    tr = Trace(t, x, f, 1000.0, 320 / 3.6)
+    drawn = {}
+    import matplotlib.axes
+
+    real_axvline = matplotlib.axes.Axes.axvline
+
+    def axvline(ax, x=0, **kw):
+        drawn.setdefault(ax, []).append(x)
+        return real_axvline(ax, x, **kw)
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(matplotlib.axes.Axes, "axvline", axvline)
+    try:
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as tmp:
+            plots.analysis_pngs(tmp, analyse_trace(tr, tr, geometry=load_model("en50318").catenary))
+    finally:
+        mp.undo()
+    psd = [ax for ax in drawn if "PSD" in ax.get_ylabel()]
+    assert len(psd) == 1 and psd[0].get_ylabel() == "PSD of the contact force (N² m)"
+    assert sorted(drawn[psd[0]]) == pytest.approx(sorted([1 / 55.0, 1 / 5.75]))

@@ -46,6 +46,8 @@ def report_pngs(path, out_dir) -> list[Path]:
         ax.set_ylabel("samples", fontsize=10)
         ax.tick_params(labelsize=9)
         ax.xaxis.set_major_locator(plt.MaxNLocator(5))
+        ax.yaxis.set_major_locator(plt.MaxNLocator(integer=True))  # counts
+        ax.ticklabel_format(axis="x", useOffset=False, style="plain")  # no offset text over the label
     fig.suptitle(f"{len(ok)} samples", fontsize=11)
     fig.tight_layout()
     save(fig, "statistics.png")

@@ -29,6 +29,10 @@ def analysis_pngs(out_dir, result, dpi=110) -> list[Path]:
     fig, ax = plt.subplots(figsize=(11, 4))
     ax.plot(x, f, lw=0.5, color="0.6", label="raw")
     ax.plot(xs, fs, lw=1.2, color="C0", label="0-20 Hz")
+    if result.reference is not None:
+        ref = result.reference
+        _, rx, rf = filtered_at_stats_rate(ref.t_s, ref.x_m, ref.force_N, ref.rate_hz)
+        ax.plot(rx, rf, lw=1.0, color="C1", ls="--", label="healthy reference, 0-20 Hz")
     ax.axvspan(*section, color="C2", alpha=0.08, label="analysis section")
     if det.flagged:
         ax.axvline(det.location_m, color="C3", ls="--", label=f"detected defect {det.location_m:.1f} m")
@@ -40,18 +44,24 @@ def analysis_pngs(out_dir, result, dpi=110) -> list[Path]:
 
     fig, ax = plt.subplots(figsize=(7, 4))
     sel = spec.frequency_hz > 0
-    ax.semilogy(spec.spatial_frequency_per_m[sel], spec.power[sel], lw=1)
+    # per spatial frequency: S(k) = v S(f), N² m, so that the area under it is the variance
+    spatial = spec.power[sel] * speed
+    ax.semilogy(spec.spatial_frequency_per_m[sel], spatial, lw=1)
+    top = ax.get_ylim()[1]
+    for w, name in ((geo.span_m, "span"), (geo.dropper_interval_m, "dropper interval")):
+        ax.axvline(1 / w, color="C3", ls=":")  # the line's own wavelengths, where its peaks belong
+        ax.annotate(f"{name}\n{w:g} m", (1 / w, top), fontsize=8, color="C3", va="top", ha="left",
+                    xytext=(3, 0), textcoords="offset points")
     for p in peaks:
         if p.near:
-            ax.axvline(1 / p.wavelength_m, color="C3", ls=":")
-            ax.annotate(f"{p.near}\n{p.wavelength_m:.2f} m", (1 / p.wavelength_m, p.power), fontsize=8)
+            ax.plot(1 / p.wavelength_m, p.power * speed, "o", color="C3", ms=4)
     ax.set_xlim(0, 0.5)
     # the y range from the spectrum's peaks down three decades, not from its deepest dip
-    shown = spec.power[sel][spec.spatial_frequency_per_m[sel] <= 0.5]
+    shown = spatial[spec.spatial_frequency_per_m[sel] <= 0.5]
     if shown.size and np.max(shown) > 0:
         ax.set_ylim(np.max(shown) * 1e-3, np.max(shown) * 3)
     ax.set_xlabel("spatial frequency (1/m)")
-    ax.set_ylabel("PSD (N²/Hz)")
+    ax.set_ylabel("PSD of the contact force (N² m)")
     fig.tight_layout()
     save(fig, "psd.png")
 
@@ -62,7 +72,7 @@ def analysis_pngs(out_dir, result, dpi=110) -> list[Path]:
     power = np.maximum(tf.power[:, keep].T, 0)
     db = 10 * np.log10(np.maximum(power, power.max() * 1e-4) / power.max())  # dB below the peak, 40 dB shown
     mesh = ax.pcolormesh(xs[inside], tf.frequency_hz[keep], db, shading="auto", cmap="viridis", vmin=-40, vmax=0)
-    fig.colorbar(mesh, ax=ax, label="SPWVD, dB below its peak")
+    fig.colorbar(mesh, ax=ax, label="SPWVD, dB relative to the peak")
     ax.axhline(speed / geo.dropper_interval_m, color="w", ls="--", lw=0.8, label="dropper interval")
     if det.flagged:
         ax.axvline(det.location_m, color="C3", ls="--", label="detected defect")
@@ -72,6 +82,16 @@ def analysis_pngs(out_dir, result, dpi=110) -> list[Path]:
     fig.tight_layout()
     save(fig, "spwvd.png")
     return written
+
+
+def _plus_minus(dz_m: float, sigma_m: float) -> str:
+    """dz ± sigma in mm, to the sigma's first significant digit (two where it starts with 1)."""
+    dz, sigma = 1e3 * dz_m, 1e3 * sigma_m
+    if not (np.isfinite(sigma) and sigma > 0):
+        return f"{dz:+.1f}"
+    lead = int(np.floor(np.log10(sigma)))
+    digits = max(0, -lead + (1 if f"{sigma:e}"[0] == "1" else 0))
+    return f"{dz:+.{digits}f} ± {sigma:.{digits}f}"
 
 
 def identification_png(out_dir, result, catenary, dpi=110, truth=()) -> Path:
@@ -89,14 +109,14 @@ def identification_png(out_dir, result, catenary, dpi=110, truth=()) -> Path:
         ax.plot(r.x_m, r.fitted_N, color="C3", lw=1, ls="--", label="identified line")
     for d in r.defects:
         ax.axvline(d.x_m, color="C3", ls=":", lw=1)
-        ax.annotate(f"{d.span}:{d.dropper}\n{1e3 * d.dz_m:+.1f}±{1e3 * d.dz_sigma_m:.1f} mm", (d.x_m, ax.get_ylim()[1]),
+        ax.annotate(f"{d.span}:{d.dropper}\n{_plus_minus(d.dz_m, d.dz_sigma_m)} mm", (d.x_m, ax.get_ylim()[1]),
                     fontsize=8, color="C3", va="top", ha="left")
     ax.set_xlabel("pantograph position (m)")
     ax.set_ylabel("contact force (N)")
     ax.set_title("no defect found" if not r.defects else
-                 "found: " + ", ".join(f"span {d.span} dropper {d.dropper} {1e3 * d.dz_m:+.1f} mm" for d in r.defects),
-                 fontsize=10)
-    ax.legend(loc="lower right", fontsize=8)
+                 "found: " + ", ".join(f"span {d.span} dropper {d.dropper} {_plus_minus(d.dz_m, d.dz_sigma_m)} mm"
+                                       for d in r.defects), fontsize=10)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)  # off the trace
     cands = sorted(r.candidates, key=lambda c: c["x_m"])
     xs = np.array([c["x_m"] for c in cands])
     drop = np.array([r.chi2_healthy - c["chi2"] for c in cands])

@@ -62,6 +62,15 @@ def _add_line(pl, pv, shape, P, keep=None, color_override=None, width=2.0, defec
         pl.add_mesh(_segments(pv, P, arms), color=color_override or ARM_COLOR, line_width=width)
 
 
+def _scales(pl, z, length, length_label, height, height_label, x0=0.0) -> None:
+    """A scale along the track (length, from x0) and one of height (drawn at its exaggeration)
+    beside its start, each with its label alone (no tick numbers to collide with the other's)."""
+    common = dict(number_labels=2, show_labels=False, font_size_factor=0.8, tick_length=0)
+    pl.add_ruler([x0, 0.0, z], [x0 + length, 0.0, z], title=length_label, **common)
+    gap = 0.25 * length
+    pl.add_ruler([x0 - gap, 0.0, z], [x0 - gap, 0.0, z + height], title=height_label, **common)
+
+
 def render_shape(shape, path, window_size=(1600, 900), z_exaggeration=40.0, healthy=None) -> None:
     """Write a PNG (atomically): top, the whole section with heights and stagger exaggerated by
     `z_exaggeration`; bottom (defects only), +-1.5 dropper intervals around the first defect."""
@@ -86,10 +95,7 @@ def render_shape(shape, path, window_size=(1600, 900), z_exaggeration=40.0, heal
     # scales: one span along the track, 0.5 m of height (drawn x z_exaggeration) at the start
     c = shape.mesh.catenary
     below = (X[:, 2].min() - H) * z_exaggeration - 0.15 * c.span_length_m
-    pl.add_ruler([0.0, 0.0, below], [c.span_length_m, 0.0, below], title=f"{c.span_length_m:g} m", number_labels=2,
-                 font_size_factor=0.8, label_size_factor=0.6, tick_length=0)
-    pl.add_ruler([-0.05 * c.span_length_m, 0.0, below], [-0.05 * c.span_length_m, 0.0, below + 0.5 * z_exaggeration],
-                 title="0.5 m height", number_labels=2, show_labels=False, font_size_factor=0.8, tick_length=0)
+    _scales(pl, below, c.span_length_m, f"{c.span_length_m:g} m", 0.5 * z_exaggeration, "0.5 m")
     pl.view_xz()
     pl.camera.zoom(2.0)
     if defects:
@@ -114,6 +120,11 @@ def render_shape(shape, path, window_size=(1600, 900), z_exaggeration=40.0, heal
                         bad = (s_, i) in defects
                         pl.add_mesh(pv.Line(a, a + np.array([0, 0, 1.5])), color=DEFECT_COLOR if bad else DROPPER_COLOR,
                                     line_width=5 if bad else 2)
+        lowest = min(((sh.X[mesh.contact_wire_nodes[near[mesh.contact_wire_nodes]], 2] - H).min()
+                      for sh in (healthy, shape) if sh is not None)) * CLOSE_UP_EXAGGERATION
+        interval = mesh.catenary.dropper_interval_m
+        _scales(pl, lowest - 0.5, interval, f"{interval:g} m", 0.01 * CLOSE_UP_EXAGGERATION, "10 mm",
+                x0=-1.5 * interval)
         pl.view_xz()
         pl.reset_camera()
     img = pl.screenshot(return_img=True)

@@ -170,6 +170,7 @@ class TraceAnalysis:
     spectrum: Spectrum
     peaks: list = field(default_factory=list)  # of Peak
     detection: Detection | None = None
+    reference: Trace | None = None  # the healthy trace the detector compared against
 
     def report(self) -> dict:
         """The `oclwarp analyse --json` payload."""
@@ -220,4 +221,4 @@ def analyse_trace(trace: Trace, reference: Trace | None = None, geometry: Catena
     ref = None if reference is None else (reference.x_m, reference.force_N)
     det = locate_defect(x, f, rate, span_m=geo.span_m, dropper_interval_m=geo.dropper_interval_m, reference=ref,
                         section=section)
-    return TraceAnalysis(trace, geo, section, stats, spec, peaks, det)
+    return TraceAnalysis(trace, geo, section, stats, spec, peaks, det, reference)

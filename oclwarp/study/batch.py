@@ -9,7 +9,7 @@ import numpy as np
 from .. import analysis
 from ..model import Model
 from ..prepare import Contact, LineSolver, Preparation
-from ..results import Scenario, defect_key
+from ..results import Scenario, defect_key, run_plan
 from ..simulate import simulate
 from ..statics import StaticStart
 from ..tcud import Shape
@@ -34,6 +34,18 @@ class StudyContext:
     precision: int
     reference: tuple | None = None  # (x_m, contact_force_N)
     _filtered_reference: tuple | None = None  # (rate_hz, its analysis.Filtered)
+
+    @staticmethod
+    def build(model: Model, speed_m_s: float, device, precision: int) -> "StudyContext":
+        """The healthy line, its start at the train's contact (the leading pantograph `run_plan`'s
+        lead ahead of the section, the others behind it) and the engine's settings: the same in
+        every process that builds it (a Ray actor builds its own)."""
+        prep = Preparation(model, workers=1)
+        _, x0, _ = run_plan(model.catenary, speed_m_s, train_length_m=model.train_length_m)
+        contact = Contact.of(x0 - np.array(model.distances_m), Scenario(speed_m_s).set_forces_N(model),
+                             model.pantographs)
+        healthy_start = prep.basis_start(contact)
+        return StudyContext(model, speed_m_s, contact, prep.healthy, healthy_start, device, precision)
 
     def solver(self) -> LineSolver:
         """The host preparation's solver: shapes and starts as corrections of the healthy ones."""

@@ -47,13 +47,15 @@ def _prepare(solver, keys, contact) -> list:
 class Engine:
     """One GPU's (or one CPU slot's) batches: the study's engine with its kernels kept compiled."""
 
-    def __init__(self, ctx: StudyContext, prepares: bool):
-        self.ctx = ctx
-        self.solver = ctx.solver() if prepares else None
+    def __init__(self, spec: tuple, prepares: bool):
+        self.ctx = StudyContext.build(*spec)
+        self.solver = self.ctx.solver() if prepares else None
 
-    def run(self, k, defect_sets, idx, keys=None, *prepared):
-        """Batch k: (k, rows, timing). keys, prepared: the host actors' results (lists, one per
-        actor) for these defect keys in this order, or nothing (prepared here)."""
+    def run(self, k, defect_sets, idx, reference, keys=None, *prepared):
+        """Batch k: (k, rows, timing). reference: the healthy trace; keys, prepared: the host
+        actors' results (lists, one per actor) for these defect keys in this order, or nothing
+        (prepared here)."""
+        self.ctx.reference = reference
         if keys is None:
             keys = list(dict.fromkeys(defect_key(defect_sets[i]) for i in idx))
             solved = dict(zip(keys, _prepare(self.solver, keys, self.ctx.contact)))
@@ -73,7 +75,8 @@ class Engine:
 class HostPrepActor:
     """TCUD shapes and static starts of samples (a CPU slot)."""
 
-    def __init__(self, ctx: StudyContext):
+    def __init__(self, spec: tuple):
+        ctx = StudyContext.build(*spec)
         self.solver, self.contact = ctx.solver(), ctx.contact
 
     def prepare(self, keys):
@@ -81,8 +84,8 @@ class HostPrepActor:
 
 
 @ray.remote(max_retries=RETRIES)
-def _reference_task(ctx: StudyContext):
-    return ctx.reference_run()
+def _reference_task(spec: tuple):
+    return StudyContext.build(*spec).reference_run()
 
 
 def check_address(address: str) -> None:
@@ -124,11 +127,15 @@ class RayRunner:
     def begin(self, ctx: StudyContext, defect_sets, todo, batch_idx) -> None:
         # each GPU engine sees its own card as cuda:0
         self.ctx = dataclasses.replace(ctx, device="cuda:0" if self.on_gpu else "cpu")
+        self.spec = (ctx.model, ctx.speed_m_s, self.ctx.device, ctx.precision)  # what an actor builds it from
         self.defect_sets, self.todo, self.batch_idx = defect_sets, todo, batch_idx
 
     def _start(self) -> None:
-        # the constructors' arguments held here, so that a restarted actor finds them
-        self._ctx_ref = ctx = ray.put(self.ctx)
+        # each actor builds the study's context from its small spec (the healthy line, solved
+        # the same way everywhere): constructor arguments inline, none in the object store that
+        # a restart could lose
+        ctx = self.spec
+        self._reference_ref = ray.put(self.ctx.reference)
         if self.on_gpu:
             self.engines = [Engine.options(num_gpus=1, num_cpus=1).remote(ctx, False) for _ in range(self.gpus)]
             n_host = max(1, self.cpus - self.gpus if self.workers is None else self.workers)
@@ -145,7 +152,7 @@ class RayRunner:
 
     def reference_run(self):
         opts = dict(num_gpus=1) if self.on_gpu else dict(num_cpus=1)
-        return ray.get(_reference_task.options(**opts).remote(self.ctx))
+        return ray.get(_reference_task.options(**opts).remote(self.spec))
 
     def _prepare(self, idx):
         """The batch's distinct samples split over the host actors: a list of result refs."""
@@ -177,9 +184,10 @@ class RayRunner:
             k = queue.pop(0)
             if self.hosts:
                 refs, chunks = prepared.pop(k)
-                ref = self.engines[e].run.remote(k, sets, self.batch_idx[k], [key for c in chunks for key in c], *refs)
+                ref = self.engines[e].run.remote(k, sets, self.batch_idx[k], self._reference_ref,
+                                                 [key for c in chunks for key in c], *refs)
             else:
-                ref = self.engines[e].run.remote(k, sets, self.batch_idx[k])
+                ref = self.engines[e].run.remote(k, sets, self.batch_idx[k], self._reference_ref)
             inflight[ref] = (k, e)
 
         prepare_ahead()

@@ -6,13 +6,11 @@ import os
 import time
 from dataclasses import dataclass, field
 
-import numpy as np
 
 from ..errors import ClusterError, OptionError, check_range, check_speed
 from ..model import Defect, Model
 from ..pool import progress_bar
-from ..prepare import Contact, Preparation
-from ..results import Scenario, run_plan
+from ..results import Scenario
 from .batch import TIMING_KEYS, StudyContext
 from .local import LocalRunner
 from .metrics import batch_table
@@ -95,20 +93,9 @@ def run_study(model: Model, defect_sets: list, out, settings: StudySettings, on_
         runner.close()
 
 
-def _context(model: Model, settings: StudySettings) -> StudyContext:
-    """The healthy line, its start at the train's contact and the engine's settings."""
-    prep = Preparation(model, workers=1)
-    _, x0, _ = run_plan(model.catenary, settings.speed_m_s, train_length_m=model.train_length_m)
-    contact = Contact.of(x0 - np.array(model.distances_m), Scenario(settings.speed_m_s).set_forces_N(model),
-                         model.pantographs)
-    healthy_start = prep.basis_start(contact)
-    return StudyContext(model, settings.speed_m_s, contact, prep.healthy, healthy_start, settings.device,
-                        settings.precision)
-
-
 def _run(model, defect_sets, files: StudyFiles, settings: StudySettings, runner) -> dict:
     t0 = time.perf_counter()
-    ctx = _context(model, settings)
+    ctx = StudyContext.build(model, settings.speed_m_s, settings.device, settings.precision)
     batch = settings.batch
     n_batches = (len(defect_sets) + batch - 1) // batch
     batch_idx = {k: list(range(k * batch, min(len(defect_sets), (k + 1) * batch))) for k in range(n_batches)}
