@@ -66,9 +66,9 @@ def read_npz(path: str) -> dict:
         raise InputFileError(f"{path}: no such file")
     try:
         z = np.load(p, allow_pickle=False)
-        if not isinstance(z, np.lib.npyio.NpzFile):
-            raise InputFileError(f"{path}: a single array (.npy), not an .npz of named arrays")
-        with z:
-            return {k: z[k] for k in z.files}
+        if isinstance(z, np.lib.npyio.NpzFile):
+            with z:
+                return {k: z[k] for k in z.files}
     except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
         raise InputFileError(f"{path}: not a readable .npz of numeric arrays ({type(exc).__name__}: {exc})") from None
+    raise InputFileError(f"{path}: a single array (.npy), not an .npz of named arrays")

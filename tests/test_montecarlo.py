@@ -168,3 +168,49 @@ def test_a_full_disk_names_the_file_and_leaves_nothing_half_written(tmp_path, ca
     assert main(["shape", "--spans", "2", "--out", str(out)]) == 2
     assert f"oclwarp: error: {out}: No space left on device" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_an_interrupted_study_says_how_to_resume_and_resumes(tmp_path):
+    """Ctrl-C (SIGINT) in the middle of a study: exit 2 with one line that says the study can be
+    resumed and how; the finished batches stay, and the same command finishes the study."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    (tmp_path / "m.toml").write_text('[catenary]\nspans = 3\nmax_element_length_m = 1.0\n')
+    out = tmp_path / "s.parquet"
+    cmd = [sys.executable, "-m", "oclwarp", "montecarlo", "--model", str(tmp_path / "m.toml"), "--samples", "12",
+           "--batch", "1", "--speed", "288", "--device", "cpu", "--precision", "64", "--workers", "1",
+           "--dz-mm", "choice:-3", "--out", str(out)]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    parts = out.with_name(out.name + ".parts")
+    t0 = time.time()
+    while not list(parts.glob("batch_*.parquet")) and time.time() - t0 < 120:
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    lines = [ln for ln in err.splitlines() if ln.startswith("oclwarp: error: ")]
+    assert proc.returncode == 2 and lines, err
+    assert "interrupted; the study keeps the batches it finished: run the same command again to resume" in lines[-1]
+    kept = len(list(parts.glob("batch_*.parquet")))
+    assert 1 <= kept < 12 and not out.exists()
+    r = subprocess.run(cmd + ["--json"], env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    import json
+
+    s = json.loads(r.stdout)
+    assert s["complete"] and s["batches_run_now"] == 12 - kept
+
+
+def test_report_reads_as_text():
+    from oclwarp.cli.report import report_text
+
+    text = report_text({"ok": 5, "failed": 2, "failures": {"infeasible design": 2}, "detector_hit_rate": 0.6,
+                        "local_peak_N_range": [180.04, 240.5]})
+    assert text.splitlines() == ["7 samples: 5 ok, 2 failed (2 infeasible design)",
+                                 "detector hit rate: 60.0 % of the samples ok",
+                                 "local peak at the defects: 180.0 .. 240.5 N"]
+    assert "{" not in text and "[" not in text

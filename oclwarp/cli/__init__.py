@@ -73,13 +73,13 @@ def main(argv=None) -> int:
     except OclwarpError as exc:
         print(f"oclwarp: error: {common.flagged(exc)}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader closed the pipe (`oclwarp shape | head -1`): not an error
+        _quiet_stdout()
+        return 0
     except OSError as exc:
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"oclwarp: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
-    except BrokenPipeError:  # the reader closed the pipe (`oclwarp shape | head -1`): not an error
-        _quiet_stdout()
-        return 0
     except KeyboardInterrupt:
         print("oclwarp: error: interrupted" + getattr(args, "interrupt_hint", ""), file=sys.stderr)
         return 2
