@@ -152,21 +152,26 @@ def test_parts_without_a_manifest_are_refused_before_anything_is_written(small, 
                                                                                  "s.parquet.parts"]
 
 
-def test_a_full_disk_names_the_file_and_leaves_nothing_half_written(tmp_path, capsys, monkeypatch):
-    """The write of --out fails as on a full disk: exit 2, one line naming --out's file and the
-    fault, no temporary file beside it."""
+@pytest.mark.parametrize("where,error", [("fsync", "ENOSPC"), ("replace", "EACCES")])
+def test_a_full_disk_or_no_permission_names_the_file_and_leaves_nothing_half_written(tmp_path, capsys, monkeypatch,
+                                                                                   where, error):
+    """The write of --out fails as on a full disk (its data) or without permission (its rename
+    into place): exit 2, one line naming --out's file and the fault, no temporary file beside it."""
     import errno
+    import os
 
     import oclwarp.io
     from oclwarp.cli import main
 
-    def full(fd):
-        raise OSError(errno.ENOSPC, "No space left on device")
+    code = getattr(errno, error)
 
-    monkeypatch.setattr(oclwarp.io.os, "fsync", full)
+    def fail(*a):
+        raise OSError(code, os.strerror(code))
+
+    monkeypatch.setattr(oclwarp.io.os, where, fail)
     out = tmp_path / "shape.npz"
     assert main(["shape", "--spans", "2", "--out", str(out)]) == 2
-    assert f"oclwarp: error: {out}: No space left on device" in capsys.readouterr().err
+    assert f"oclwarp: error: {out}: {os.strerror(code)}" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
 
 

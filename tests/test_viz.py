@@ -188,7 +188,8 @@ def test_view_stops_its_servers_on_a_signal_and_a_server_that_cannot_start_is_an
 
 def test_pictures_state_their_numbers_as_measured():
     """dz +- sigma to the sigma's first significant digit; the PSD in the units of a spatial
-    PSD, marked at the line's own span and dropper interval (not at the nearest peaks)."""
+    PSD, marked at the line's own span and dropper interval (not at the nearest peaks); the
+    reference trace drawn in force.png where one is given."""
     pytest.importorskip("matplotlib", reason="the pictures need matplotlib")
     from oclwarp.analysis.trace import Trace, analyse_trace
     from oclwarp.model import load_model
@@ -210,8 +211,16 @@ def test_pictures_state_their_numbers_as_measured():
         drawn.setdefault(ax, []).append(x)
         return real_axvline(ax, x, **kw)
 
+    plotted = {}
+    real_plot = matplotlib.axes.Axes.plot
+
+    def plot(ax, *args, **kw):
+        plotted.setdefault(ax, []).append(kw.get("label"))
+        return real_plot(ax, *args, **kw)
+
     mp = pytest.MonkeyPatch()
     mp.setattr(matplotlib.axes.Axes, "axvline", axvline)
+    mp.setattr(matplotlib.axes.Axes, "plot", plot)
     try:
         import tempfile
 
@@ -219,6 +228,8 @@ def test_pictures_state_their_numbers_as_measured():
             plots.analysis_pngs(tmp, analyse_trace(tr, tr, geometry=load_model("en50318").catenary))
     finally:
         mp.undo()
+    force = [ax for ax in plotted if ax.get_ylabel() == "contact force (N)"]
+    assert force and "healthy reference, 0-20 Hz" in plotted[force[0]]  # force.png draws the reference
     psd = [ax for ax in drawn if "PSD" in ax.get_ylabel()]
     assert len(psd) == 1 and psd[0].get_ylabel() == "PSD of the contact force (N² m)"
     assert sorted(drawn[psd[0]]) == pytest.approx(sorted([1 / 55.0, 1 / 5.75]))
