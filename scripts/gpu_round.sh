@@ -13,6 +13,11 @@
 # (BATCHES: the bench's batch sizes, BENCH_S its time limit, ONLY its layouts (bench_gpu.py --only); STUDY_RUNS: study2's runs, e.g. "w250 w1000" after the bench
 # has compiled the kernels)
 OUT=${1:?OUT_DIR}; BASE=${2:-}; shift; shift
+# the studies need filelock, which the GPU image lacks: carried as a wheel in .device/wheels
+if [ -d .device/wheels ] && ls .device/wheels/*.whl > /dev/null 2>&1; then
+  python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .device/wheels/*.whl \
+    && export PYTHONPATH="/tmp/site${PYTHONPATH:+:$PYTHONPATH}"
+fi
 PARTS=${*:-tests bench train prep study identify irregularity evaluate}
 mkdir -p "$OUT"
 TMP=$(mktemp -d)  # what need not come back (the studies' tables, the 0.5 m model): at most 8 files do
