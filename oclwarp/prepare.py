@@ -195,9 +195,13 @@ class Preparation:
         is a correction of it (a study's samples, whose defects lie spans away from the start)."""
         start = static_contact(self.healthy, np.array(contact.x_start_m), np.array(contact.set_force_N),
                                contact.train)
+        self.use_basis(contact, start)
+        return start
+
+    def use_basis(self, contact: Contact, start: StaticStart) -> None:
+        """Make a healthy start already solved (at contact) the basis of later starts there."""
         self.basis = (contact, start)
         self.starts[contact.key(())] = start
-        return start
 
     def solver(self) -> LineSolver:
         """A LineSolver with what is known here (the healthy line, the basis)."""

@@ -30,7 +30,7 @@ class LocalRunner:
         if todo:
             self.prep = Preparation(ctx.model, mesh=ctx.healthy.mesh, workers=self.workers,
                                     shapes={(): ctx.healthy})
-            self.prep.basis = (ctx.contact, ctx.healthy_start)
+            self.prep.use_basis(ctx.contact, ctx.healthy_start)
             self._submit_ahead(0)
 
     def _submit_ahead(self, j: int) -> None:

@@ -6,7 +6,6 @@ import os
 import time
 from dataclasses import dataclass, field
 
-
 from ..errors import ClusterError, OptionError, check_range, check_speed
 from ..model import Defect, Model
 from ..pool import progress_bar
