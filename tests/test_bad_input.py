@@ -261,3 +261,11 @@ def test_help_says_each_default_once():
         assert "(default: None)" not in text, name
         for block in text.split("\n  -"):
             assert block.count("default") <= 1, (name, block)
+
+
+def test_analyse_says_when_its_model_is_not_used(tmp_path, capsys):
+    assert main(["analyse", _trace(tmp_path / "run.npz"), "--model", "en50318", "--json"]) == 0
+    err = capsys.readouterr().err
+    assert "oclwarp: warning: --model en50318 is not used: " in err and "carries its line's span" in err
+    assert main(["analyse", _trace(tmp_path / "run.npz"), "--json"]) == 0
+    assert "warning" not in capsys.readouterr().err

@@ -98,9 +98,9 @@ def save_trace(trace, path):
              section_m=np.array(trace.section_m))
 
 
-# the lines of the end-to-end test: 4 spans in the default run (the 3rd searched), the 6 of
-# SHORT as a long validation run
-LINES = [pytest.param(dict(spans=4, element_m=0.5, section=(110.0, 165.0)), 3, id="4-spans"),
+# the lines of the end-to-end test: 3 spans in the default run (the middle one searched, the run
+# starting at the first support a span before it), the 6 of SHORT as a long validation run
+LINES = [pytest.param(dict(spans=3, element_m=0.5, section=(55.0, 110.0)), 2, id="3-spans"),
          pytest.param(SHORT, 4, id="6-spans", marks=pytest.mark.slow)]
 
 
