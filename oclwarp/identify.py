@@ -1,65 +1,91 @@
-"""Which line explains this trace: dropper defects identified from a contact-force trace.
+"""Which line explains this trace: dropper defects told apart from the line's own irregularity and
+from the model's error.
 
-The design line is simulated by the batch engine, and so is every candidate line; the search is
-a sequence of batches, each shared by every trace being identified (`identify_many`):
+The design line is simulated by the batch engine, and so is every line the search needs; the
+search is a sequence of batches, each shared by every trace being identified (`identify_many`):
 
 A. speed: the healthy line at a grid of speeds around the reported one (and one set force
    higher); the speed whose force fits the trace best, to a parabola's minimum.
-B. probes: at that speed, the healthy line, its speed and set-force sensitivities, and every
-   candidate dropper (those in the searched section) lowered and raised by `probe_dz_mm`. Each
-   dropper's effect is interpolated as a quadratic in dz through its three lines (slack droppers
-   make it far from linear), and the dz that best explains the trace is found on a fine grid,
-   with speed and set force as linear nuisance parameters.
-C. refine, round by round: the best `candidates_refined` droppers simulated at their dz and
-   `refine_step_mm` either side, with the defects already accepted in the line; the best of them
-   (a parabola through its three misfits) is accepted where it lowers chi-square by more than
-   `threshold`, and the next round looks for one more on what remains. A round whose best
-   candidate the quadratic model does not give PRESCREEN of the threshold simulates nothing.
+B. probes, at that speed: the healthy line; its sensitivities to speed, set force and each of the
+   pantograph's uncertain parameters (masses, stiffnesses, frame damping); and every dropper of
+   the comparison window and one interval either side lowered and raised by `probe_dz_m`. Each
+   dropper's effect on the force is a quadratic in its dz through its three lines (slack droppers
+   make it far from linear).
+C. the joint fit, without the engine: every probed dropper's dz at once, with the line's normal
+   irregularity as their prior (a Gaussian line of `irregularity_std_m` and correlation
+   `irregularity_corr_m`, plus `dropper_tolerance_m` at each dropper alone), the speed and set
+   force as free nuisances and the pantograph's parameters as nuisances with a prior of
+   `pantograph_prior` (fraction). A defect is a dropper whose dz departs from that prior: a free
+   dz of its own on top of the irregularity. Defects are added one at a time (the one that lowers
+   the objective most) while the drop exceeds `threshold`, each decision an F-test: the noise is
+   judged from the residual of the fuller fit.
+D. refinement: the identified line (every dropper at its fitted dz) simulated as it is, and the
+   fit of C repeated about it (the quadratic models anchored at that line), `refine_lines` times.
+
+The noise of the comparison is the residual's own, in the band: its variance per grid sample and
+its correlation length (the integrated autocorrelation, at least the band's own), so a model error
+that is larger or more coloured than the white noise counts for what it is, with `model_error_N`
+as its floor; the white noise estimated above 50 Hz only weighs the first fit. A reported defect's dz
+is its departure from the irregularity the fit finds at its neighbours; dz_sigma comes from the
+fit's curvature, with the prior's uncertainty of that irregularity in it.
 
 The comparison: both forces on one 0.1 m grid of position, low-passed at 20 Hz of the reported
 speed (so both filters are the same in space), over the searched section and one dropper
-interval before it. chi-square weighs each grid sample by the independent samples it stands for
-(2 * cutoff / speed per metre) and divides by the noise of the band: the trace's own
-high-frequency excess over the healthy line's, carried into the band as white noise is, plus a
-model-error floor `model_error_N`. Positions are taken as exact (an inspection train registers
-them at the masts); the speed is not taken from t_s where the trace reports one, since a trace
-sampled on distance carries a rebuilt time axis. Units: SI (m, N, s); dz in m.
+interval before it. Positions are taken as exact (an inspection train registers them at the
+masts); the speed is not taken from t_s where the trace reports one, since a trace sampled on
+distance carries a rebuilt time axis. Units: SI (m, N, s); dz in m.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.stats import chi2 as chi2_dist
 
 from .analysis import central_section, lowpass
 from .errors import OptionError, check_speed
-from .model import Defect, Model
+from .model import Defect, Model, Pantograph
 from .prepare import Preparation
 from .results import END_MARGIN_M, Scenario, defect_key
 
-__all__ = ["IdentifyOptions", "FoundDefect", "Identification", "identify", "identify_many"]
+__all__ = ["IdentifyOptions", "FoundDefect", "Identification", "identify", "identify_many",
+           "PANTOGRAPH_NUISANCES"]
 
 
 def _field(default, lo, hi, doc):
     return field(default=default, metadata={"range": (lo, hi), "doc": doc})
 
 
+# the pantograph's parameters estimated as nuisances (those that are not zero in its data); the
+# contact stiffness is a penalty of the model, the static force is the set force's column
+PANTOGRAPH_NUISANCES = ("lower_frame_mass_kg", "upper_frame_mass_kg", "head_mass_kg",
+                        "lower_frame_stiffness_N_per_m", "upper_frame_stiffness_N_per_m", "head_stiffness_N_per_m",
+                        "lower_frame_damping_N_s_per_m", "upper_frame_damping_N_s_per_m", "head_damping_N_s_per_m")
+
+
 @dataclass(frozen=True)
 class IdentifyOptions:
-    """The search's knobs (SI). threshold and model_error_N were set on the tuning set of
-    scripts/evaluate_identify.py, which is kept apart from the reported set."""
+    """The search's knobs (SI). The irregularity prior is an assumption about the line (a well-kept
+    line's dropper heights, 1-2 mm rms); threshold is a chi-square quantile, not a fit to the
+    evaluation sets of scripts/evaluate_identify.py."""
 
     speed_span: float = _field(0.03, 0.0, 0.2, "reported speed's uncertainty searched, +- fraction")
     speed_step: float = _field(0.01, 0.001, 0.05, "speed grid step, fraction of the reported speed")
     probe_dz_m: float = _field(0.004, 0.0005, 0.02, "dz of the probe lines, m")
     dz_max_m: float = _field(0.012, 0.001, 0.1, "largest |dz| searched, m")
-    candidates_refined: int = _field(3, 1, 50, "droppers refined by simulation each round")
-    refine_step_m: float = _field(0.001, 0.0001, 0.005, "dz either side of a refined estimate, m")
     max_defects: int = _field(3, 0, 20, "defects looked for in one section")
-    threshold: float = _field(25.0, 0.0, 1e6, "chi-square drop that accepts a defect")
-    model_error_N: float = _field(0.5, 0.0, 100.0, "model-error floor of the band, N rms")
+    # the largest of 9 healthy droppers' drops is the largest of 9 chi-square(1): 12 is about its 99 % point
+    threshold: float = _field(12.0, 0.0, 1e6, "objective drop (chi-square units) that accepts a defect")
+    irregularity_std_m: float = _field(0.0015, 0.0, 0.05, "the line's normal height irregularity at the droppers, m rms")
+    irregularity_corr_m: float = _field(20.0, 0.1, 1e4, "its correlation length along the line, m")
+    dropper_tolerance_m: float = _field(0.0005, 1e-5, 0.05, "each dropper's own height error beside it, m rms")
+    pantograph_prior: float = _field(0.1, 0.0, 0.5, "uncertainty of the pantograph's data, fraction rms (0: exact)")
+    pantograph_probe: float = _field(0.1, 0.01, 0.5, "step of the pantograph's sensitivity lines, fraction")
+    refine_lines: int = _field(2, 0, 5, "identified lines simulated, the fit repeated about each")
+    model_error_N: float = _field(0.5, 0.0, 100.0, "floor of the band's noise beside the white noise, N rms")
     grid_m: float = _field(0.1, 0.01, 1.0, "position grid of the comparison, m")
     cutoff_hz: float = _field(20.0, 1.0, 200.0, "low-pass of the comparison, Hz at the reported speed")
     speed_probe: float = _field(0.005, 0.0005, 0.05, "speed step of the speed sensitivity, fraction")
@@ -79,14 +105,17 @@ class FoundDefect:
     span: int
     dropper: int
     x_m: float
-    dz_m: float
+    dz_m: float  # departure from the irregularity the fit finds about it
     dz_sigma_m: float
     chi2_drop: float  # how much better the line with it explains the trace
+    confidence: float = 1.0  # 1 - the chance that noise and irregularity alone gave this drop (over the candidates)
+    height_m: float = 0.0  # the dropper's whole fitted dz (irregularity and defect)
 
     def report(self) -> dict:
-        return {"span": self.span, "dropper": self.dropper, "x_m": round(self.x_m, 3),
-                "dz_mm": round(1e3 * self.dz_m, 3), "dz_sigma_mm": round(1e3 * self.dz_sigma_m, 3),
-                "chi2_drop": round(self.chi2_drop, 2)}
+        return {"span": self.span, "dropper": self.dropper, "supports": [self.span - 1, self.span],
+                "x_m": round(self.x_m, 3), "dz_mm": round(1e3 * self.dz_m, 3),
+                "dz_sigma_mm": round(1e3 * self.dz_sigma_m, 3), "height_dz_mm": round(1e3 * self.height_m, 3),
+                "chi2_drop": round(self.chi2_drop, 2), "confidence": round(self.confidence, 6)}
 
 
 @dataclass
@@ -97,12 +126,15 @@ class Identification:
     speed_m_s: float  # estimated
     reported_speed_m_s: float
     set_force_N: float  # estimated
-    noise_N: float  # raw-rate noise rms estimated from the trace
-    band_sigma_N: float  # the band's noise rms used in chi-square (noise + model-error floor)
-    chi2_healthy: float
+    noise_N: float  # raw-rate white-noise rms estimated from the trace above 50 Hz
+    band_sigma_N: float  # the band's noise rms judged from the final residual
+    correlation_m: float  # the residual's correlation length (one independent sample per this)
+    chi2_healthy: float  # the design line, speed, force and pantograph fitted
     chi2_final: float
     samples: float  # independent samples in the comparison window
-    candidates: list  # round 1: dicts span, dropper, x_m, dz_m, chi2 (the quadratic model's), ranked
+    candidates: list  # round 1: dicts span, dropper, x_m, dz_m, chi2_drop (what it as a defect lowers the objective by), ranked
+    droppers: list  # every fitted dropper: dicts span, dropper, x_m, dz_m (the whole fitted height dz)
+    pantograph: dict  # the pantograph's fitted parameters, fractions off its data
     section_m: tuple
     x_m: np.ndarray  # comparison grid
     measured_N: np.ndarray  # the trace's band
@@ -116,19 +148,22 @@ class Identification:
         return {"defects": [d.report() for d in self.defects],
                 "speed_kmh": round(3.6 * self.speed_m_s, 3), "reported_speed_kmh": round(3.6 * self.reported_speed_m_s, 3),
                 "set_force_N": round(self.set_force_N, 3), "noise_N": round(self.noise_N, 3),
-                "band_sigma_N": round(self.band_sigma_N, 3), "chi2_healthy": round(self.chi2_healthy, 2),
-                "chi2_final": round(self.chi2_final, 2), "independent_samples": round(self.samples, 1),
-                "section_m": list(self.section_m),
+                "band_sigma_N": round(self.band_sigma_N, 3), "correlation_m": round(self.correlation_m, 3),
+                "chi2_healthy": round(self.chi2_healthy, 2), "chi2_final": round(self.chi2_final, 2),
+                "independent_samples": round(self.samples, 1), "section_m": list(self.section_m),
                 "candidates": [{"span": c["span"], "dropper": c["dropper"], "x_m": round(c["x_m"], 3),
-                                "dz_mm": round(1e3 * c["dz_m"], 3), "chi2": round(c["chi2"], 2)}
+                                "dz_mm": round(1e3 * c["dz_m"], 3), "chi2_drop": round(c["chi2_drop"], 2)}
                                for c in self.candidates],
+                "droppers": [{"span": c["span"], "dropper": c["dropper"], "x_m": round(c["x_m"], 3),
+                              "height_dz_mm": round(1e3 * c["dz_m"], 3)} for c in self.droppers],
+                "pantograph_off": {k: round(v, 4) for k, v in self.pantograph.items()},
                 "lines_simulated": self.lines_simulated, "wall_s": round(self.wall_s, 3)}
 
 
 class _Lines:
-    """Contact force of candidate lines (speed, set force, defects), each distinct one simulated
-    once; shapes and starts from one `prepare.Preparation` (the healthy line first, the others
-    as its corrections); infeasible lines found before a batch."""
+    """Contact force of candidate lines (speed, set force, defects, pantograph), each distinct one
+    simulated once; shapes and starts from one `prepare.Preparation` (the healthy line first, the
+    others as its corrections); infeasible lines found before a batch."""
 
     def __init__(self, model: Model, section, device, precision, workers, engine):
         self.model, self.section, self.device, self.precision = model, section, device, precision
@@ -148,7 +183,7 @@ class _Lines:
         todo = [k for k in dict.fromkeys(keys) if k not in self.runs]
         for lo in range(0, len(todo), 4096):
             part = todo[lo:lo + 4096]
-            res = simulate(self.model, [Scenario(v, d, f) for v, f, d in part], device=self.device,
+            res = simulate(self.model, [Scenario(v, d, f, p) for v, f, d, p in part], device=self.device,
                            precision=self.precision, section_m=self.section, preparation=self.prep,
                            engine=self.engine)
             for k, run in zip(part, res.runs):
@@ -160,9 +195,6 @@ class _Lines:
 # speed share their lines (the answer of a trace does not depend on which others are identified
 # with it); the speed column takes up the rest
 SPEED_QUANTUM_M_S = 0.25 / 3.6
-# a round simulates its candidates only where the quadratic model's best lowers chi-square by
-# at least this share of the threshold (a cheap screen: a real defect's drop is far above it)
-PRESCREEN = 0.25
 
 
 def _snap(value, quantum):
@@ -195,11 +227,11 @@ def _check_line(trace, model: Model) -> None:
                               field="model")
 
 
-def _key(speed, force, defects=()):
-    """A line's cache key: speed and set force to 1e-9, dz to 1e-3 mm (so that equal requests of
-    different traces share one simulation)."""
+def _key(speed, force, defects=(), pantograph: Pantograph | None = None):
+    """A line's cache key: speed and set force to 1e-9, dz to 1e-3 mm, the pantograph where it is
+    not the model's (so that equal requests of different traces share one simulation)."""
     return (round(float(speed), 9), round(float(force), 9),
-            defect_key(Defect(d.span, d.dropper, round(d.dz_m, 6)) for d in defects))
+            defect_key(Defect(d.span, d.dropper, round(d.dz_m, 6)) for d in defects), pantograph)
 
 
 class _Band:
@@ -222,7 +254,7 @@ class _Band:
         return float(np.var(self(x, noise)))
 
 
-NOISE_CUTOFF_HZ = 50.0  # the noise is judged above this, where the line's own force is weak
+NOISE_CUTOFF_HZ = 50.0  # the white noise is judged above this, where the line's own force is weak
 
 
 def _noise_rms(trace, healthy_run, window) -> float:
@@ -235,6 +267,22 @@ def _noise_rms(trace, healthy_run, window) -> float:
     r = hp(trace.force_N - np.interp(x, healthy_run.x_m, healthy_run.contact_force_N))
     gain = np.var(hp(np.random.default_rng(0).standard_normal(len(x))))
     return float(1.4826 * np.median(np.abs(r - np.median(r))) / math.sqrt(gain))
+
+
+def correlation_samples(e, floor: float) -> float:
+    """Grid samples per independent sample of the residual e: its integrated autocorrelation
+    1 + 2 sum rho_k over the lags before rho first falls below zero, at least `floor` (the band's
+    own, for white noise)."""
+    e = np.asarray(e, float) - np.mean(e)
+    n = len(e)
+    spec = np.fft.rfft(e, 2 * n)
+    acf = np.fft.irfft(spec * np.conj(spec))[:n]
+    if acf[0] <= 0:
+        return float(floor)
+    rho = acf / acf[0]
+    neg = np.nonzero(rho[1:] < 0)[0]
+    k = int(neg[0]) + 1 if len(neg) else n
+    return float(max(floor, 1.0 + 2.0 * np.sum(rho[1:k])))
 
 
 def _parabola_min(z, m):
@@ -251,28 +299,9 @@ def _parabola_min(z, m):
     return float(z[i]), float(m[i]), float("nan")
 
 
-def _bracketed_min(pts):
-    """(z*, chi*, curvature, the three points used) of (dz, chi2, key) points sorted by dz: the
-    parabola through the best and its neighbours where it brackets the minimum."""
-    i = int(np.argmin([c for _, c, _ in pts]))
-    near = pts[max(0, i - 1):i + 2]
-    z, c, a = _parabola_min([q[0] for q in near], [q[1] for q in near])
-    return z, c, a, near
-
-
-def _extend(pts, lo, hi, step):
-    """The next dz to simulate where the best point lies at an end of the points (not bracketed),
-    None where it is bracketed or the end is the feasible range's."""
-    i = int(np.argmin([c for _, c, _ in pts]))
-    if 0 < i < len(pts) - 1:
-        return None
-    z = pts[i][0] + (step if i == len(pts) - 1 else -step)
-    return z if lo <= z <= hi and all(abs(z - q[0]) > 1e-6 for q in pts) else None
-
-
 @dataclass
 class _Probe:
-    """A candidate dropper's quadratic model in dz, from its lines at z_lo < 0 < z_hi."""
+    """A probed dropper's quadratic model in dz, from its lines at z_lo < 0 < z_hi."""
 
     span: int
     dropper: int
@@ -280,6 +309,88 @@ class _Probe:
     z_lo: float
     z_hi: float
     dz_min: float  # feasible below this no longer (the dropper would push)
+
+
+@dataclass
+class _Fit:
+    """One hypothesis fitted: the objective (data chi-square plus the priors' terms)."""
+
+    objective: float
+    chi2: float  # the data's part
+    y: np.ndarray  # each probed dropper's whole dz
+    delta: np.ndarray  # the defects' own dz, in the order of the hypothesis
+    delta_sigma: np.ndarray
+    theta: np.ndarray  # nuisances: speed (m/s), set force (N), pantograph (fractions)
+    residual: np.ndarray
+    hat: float  # parameters the data determine (trace of the hat matrix)
+
+
+class _JointModel:
+    """The band as a function of every probed dropper's dz y and the nuisances theta:
+    b(y, theta) = base + sum_i [g_i(y_i) - g_i(y0_i)] + N theta, g_i(y) = a_i y + c_i y^2, and
+    the priors: y minus the defects ~ N(0, K), theta_p ~ N(0, P)."""
+
+    def __init__(self, A, C, N, x, lo, hi, theta_precision, opts: IdentifyOptions):
+        self.A, self.C, self.N = A, C, N  # (m, k), (m, k), (q, k)
+        self.lo, self.hi = lo, hi
+        dx = np.abs(x[:, None] - x[None, :])
+        K = opts.irregularity_std_m ** 2 * np.exp(-dx / opts.irregularity_corr_m) + opts.dropper_tolerance_m ** 2 * np.eye(len(x))
+        self.K_inv = np.linalg.inv(K)
+        self.theta_precision = theta_precision
+
+    def g(self, y):
+        return y @ self.A + (y * y) @ self.C
+
+    def fit(self, r, y0, defects, weight, iterations=12) -> _Fit:
+        """Minimise weight ||r - [g(y) - g(y0)] - N theta||^2 + z K^-1 z + theta P theta, with
+        y = z + E delta (delta: a free dz at each dropper index in `defects`), by Gauss-Newton."""
+        m, q = len(y0), len(self.N)
+        nd = len(defects)
+        E = np.zeros((m, nd))
+        E[list(defects), range(nd)] = 1.0
+        z, delta, theta = y0.copy(), np.zeros(nd), np.zeros(q)
+        if nd:  # the defects start as the whole of their dropper's dz
+            delta = y0[list(defects)].copy()
+            z[list(defects)] = 0.0
+        g0 = self.g(y0)
+        prior = np.zeros((m + nd + q, m + nd + q))
+        prior[:m, :m] = self.K_inv
+        prior[m + nd:, m + nd:] = np.diag(self.theta_precision)
+
+        def state(z, delta, theta):
+            y = np.clip(z + E @ delta, self.lo, self.hi)
+            e = r - (self.g(y) - g0) - theta @ self.N
+            chi = weight * float(e @ e)
+            return y, e, chi, chi + float(z @ self.K_inv @ z) + float(theta @ (self.theta_precision * theta))
+
+        y, e, chi, obj = state(z, delta, theta)
+        for _ in range(iterations):
+            Jy = self.A + 2.0 * y[:, None] * self.C  # (m, k): d band / d y_i
+            J = np.concatenate([Jy, E.T @ Jy, self.N])  # (m + nd + q, k)
+            H = weight * (J @ J.T) + prior
+            u = np.concatenate([z, delta, theta])
+            grad = -weight * (J @ e) + prior @ u
+            step = np.linalg.solve(H + 1e-12 * np.trace(H) / len(H) * np.eye(len(H)), -grad)
+            for _ in range(6):  # halve a step that does not lower the objective
+                un = u + step
+                zn, dn, tn = un[:m], un[m:m + nd], un[m + nd:]
+                yn, en, chin, objn = state(zn, dn, tn)
+                if objn <= obj:
+                    break
+                step = 0.5 * step
+            else:
+                break
+            converged = obj - objn < 1e-9 * max(1.0, obj)
+            z, delta, theta, y, e, chi, obj = zn, dn, tn, yn, en, chin, objn
+            if converged:
+                break
+        Jy = self.A + 2.0 * y[:, None] * self.C
+        J = np.concatenate([Jy, E.T @ Jy, self.N])
+        H = weight * (J @ J.T) + prior
+        cov = np.linalg.inv(H)
+        hat = float(np.trace(cov @ (weight * (J @ J.T))))
+        sig = np.sqrt(np.diag(cov)[m:m + nd]) if nd else np.zeros(0)
+        return _Fit(obj, chi, y, delta, sig, theta, e, hat)
 
 
 class _Target:
@@ -300,25 +411,21 @@ class _Target:
                              f"{self.window[1] + 5.0:.1f} m")
         self.band = _Band(lo, hi, self.window, opts.grid_m, opts.cutoff_hz / reported_speed)
         self.measured = self.band(x, trace.force_N)
-        self.weight = opts.grid_m * 2.0 * opts.cutoff_hz / reported_speed  # independent samples per grid sample
+        # grid samples per independent sample of band-limited white noise
+        self.white_samples = 1.0 / (opts.grid_m * 2.0 * opts.cutoff_hz / reported_speed)
         self.gain = self.band.white_gain(x)
-        self.candidates = [(s, d, c.dropper_x(s, d)) for s in range(1, c.spans + 1)
-                           for d in range(1, len(c.dropper_positions_m) + 1)
-                           if section[0] <= c.dropper_x(s, d) <= section[1]]
+        # the droppers fitted: those whose effect reaches the window; defects are looked for in the section
+        reach = (self.window[0] - interval, self.window[1] + interval)
+        self.fitted = [(s, d, c.dropper_x(s, d)) for s in range(1, c.spans + 1)
+                       for d in range(1, len(c.dropper_positions_m) + 1) if reach[0] <= c.dropper_x(s, d) <= reach[1]]
+        p = model.pantograph
+        self.nuisances = [n for n in PANTOGRAPH_NUISANCES if getattr(p, n) != 0.0] if opts.pantograph_prior > 0 else []
 
     def law(self, v):
         return self.model.pantograph.set_force_N(v)
 
     def bands(self, keys):
         return [self.band(self.lines.runs[k].x_m, self.lines.runs[k].contact_force_N) for k in keys]
-
-    def misfit(self, r, N):
-        """||P r||^2 with P projecting out the nuisance columns N (k, n)."""
-        if r is None:
-            return math.inf
-        coef, *_ = np.linalg.lstsq(N.T, r, rcond=None)
-        e = r - N.T @ coef
-        return float(e @ e)
 
     def steps(self):
         o = self.o
@@ -350,17 +457,23 @@ class _Target:
         k0 = _key(v, f_set)
         kv = [_key(v * (1 + s * o.speed_probe), f_set) for s in (-1, 1)]
         kf = _key(v, f_set * (1 + o.force_probe))
+        p0 = self.model.pantograph
+        kq = [_key(v, f_set, (), dataclasses.replace(p0, **{n: getattr(p0, n) * (1 + o.pantograph_probe)}))
+              for n in self.nuisances]
         kp = [(_key(v, f_set, (Defect(p.span, p.dropper, p.z_lo),)), _key(v, f_set, (Defect(p.span, p.dropper, p.z_hi),)))
               for p in probes]
-        yield [k0, *kv, kf, *[k for pair in kp for k in pair]]
+        yield [k0, *kv, kf, *kq, *[k for pair in kp for k in pair]]
         b0 = self.bands([k0])[0]
         bv = self.bands(kv)
-        N = np.stack([(bv[1] - bv[0]) / (2 * v * o.speed_probe),
-                      (self.bands([kf])[0] - b0) / (f_set * o.force_probe)])
-        self.N = N
+        cols = [(bv[1] - bv[0]) / (2 * v * o.speed_probe), (self.bands([kf])[0] - b0) / (f_set * o.force_probe)]
+        cols += [(b - b0) / o.pantograph_probe for b in self.bands(kq)]
+        N = np.stack(cols)
+        precision = np.array([0.0, 0.0] + [1.0 / o.pantograph_prior ** 2] * len(kq))
         self.noise = _noise_rms(self.trace, self.lines.runs[k0], self.window)
-        self.sigma2 = self.noise ** 2 * self.gain + o.model_error_N ** 2
-        models = []
+        # the band's noise is judged from the fit's residual; the white noise above 50 Hz says
+        # nothing of it where the model errs (a finer mesh's truth has 18 N there, not 5)
+        self.floor2 = o.model_error_N ** 2
+        A, C, kept = [], [], []
         for p, (klo, khi) in zip(probes, kp):
             blo, bhi = self.bands([klo, khi])
             if blo is None or bhi is None:
@@ -368,117 +481,117 @@ class _Target:
             # Lagrange quadratic through (z_lo, blo), (0, b0), (z_hi, bhi): g(z) - b0 = a z + c z^2
             dlo, dhi = blo - b0, bhi - b0
             cq = (dhi / p.z_hi - dlo / p.z_lo) / (p.z_hi - p.z_lo)
-            aq = dhi / p.z_hi - cq * p.z_hi
-            models.append((p, aq, cq))
-        self.models = models
-        chi2_h = self.chi2(self.misfit(self.measured - b0, N))
-        ranked = self._rank(self.measured - b0, models, exclude=())
-        self.ranked0 = ranked
+            A.append(dhi / p.z_hi - cq * p.z_hi)
+            C.append(cq)
+            kept.append(p)
+        self.probes = kept
+        xs = np.array([p.x_m for p in kept])
+        joint = _JointModel(np.array(A).reshape(len(kept), -1), np.array(C).reshape(len(kept), -1), N, xs,
+                            np.array([p.dz_min for p in kept]), np.full(len(kept), o.dz_max_m), precision, o)
+        self.searched = [i for i, p in enumerate(kept) if self.section[0] <= p.x_m <= self.section[1]]
 
-        # C: rounds of refinement, each one batch (and a few more while the best is not bracketed)
-        accepted = []  # (probe, z*, sigma, chi2 drop)
-        base_key, base_chi2, base_band = k0, chi2_h, b0
-        ranked = self.ranked0
-        while len(accepted) < o.max_defects and ranked:
-            if base_chi2 - ranked[0][2] < PRESCREEN * o.threshold:
-                break  # not even the quadratic model's best comes near the threshold: nothing to simulate
-            prior = tuple(Defect(q.span, q.dropper, qz) for q, qz, *_ in accepted)
-            trials = [(p, self._points(p, [z - o.refine_step_m, z, z + o.refine_step_m], prior, v, f_set))
-                      for p, z, _ in ranked[:o.candidates_refined]]
-            trials = [(p, pts) for p, pts in trials if pts]
+        # C: the joint fit about the design line; D: about the identified line, simulated
+        y0, base_key, base = np.zeros(len(kept)), k0, b0
+        healthy = self._healthy(joint, self.measured - b0, y0)
+        chosen, ranked, fit, w = self._select(joint, self.measured - b0, y0)
+        self.ranked0 = ranked
+        for _ in range(o.refine_lines):
+            key = _key(v, f_set, self._defects(fit.y))
+            if key == base_key or self.lines.shapes_of([self._defects(fit.y)])[0] is None:
+                break
+            yield [key]
+            b = self.bands([key])[0]
+            if b is None:
+                break
+            y0, base_key, base = fit.y.copy(), key, b
+            chosen, _, fit, w = self._select(joint, self.measured - base, y0)
+        fitted = self.measured - fit.residual
+        s2 = 1.0 / (w * self._samples(fit.residual))  # per grid sample
+        found = []
+        for j, i in enumerate(chosen):
+            p = kept[i]
+            drop = self._drop(joint, self.measured - base, y0, chosen, i, w)
+            confidence = 1.0 - min(1.0, len(self.searched) * float(chi2_dist.sf(max(drop, 0.0), 1)))
+            found.append(FoundDefect(p.span, p.dropper, p.x_m, round(float(fit.delta[j]), 6), float(fit.delta_sigma[j]),
+                                     drop, confidence, round(float(fit.y[i]), 6)))
+        tau = self._samples(fit.residual)
+        cands = [{"span": kept[i].span, "dropper": kept[i].dropper, "x_m": kept[i].x_m, "dz_m": dz, "chi2_drop": drop}
+                 for i, dz, drop in ranked]
+        return Identification(
+            defects=found, speed_m_s=float(v + fit.theta[0]), reported_speed_m_s=self.v_rep,
+            set_force_N=float(f_set + fit.theta[1]), noise_N=self.noise, band_sigma_N=math.sqrt(s2),
+            correlation_m=tau * o.grid_m, chi2_healthy=healthy * w,
+            chi2_final=fit.chi2, samples=len(self.measured) / tau, candidates=cands,
+            droppers=[{"span": p.span, "dropper": p.dropper, "x_m": p.x_m, "dz_m": float(y)} for p, y in zip(kept, fit.y)],
+            pantograph={n: float(t) for n, t in zip(self.nuisances, fit.theta[2:])},
+            section_m=tuple(self.section), x_m=self.band.x[self.band.inside], measured_N=self.measured,
+            healthy_N=b0, fitted_N=fitted, wall_s=time.perf_counter() - t0)
+
+    # -- the fit's pieces ------------------------------------------------------------------------
+
+    def _samples(self, residual) -> float:
+        return correlation_samples(residual, self.white_samples)
+
+    def _weight(self, residual, hat) -> float:
+        """1 / (noise variance x grid samples per independent sample), from a fit's residual: its
+        variance over the independent samples left after the fit's parameters, at least the floor."""
+        tau = self._samples(residual)
+        n_ind = len(residual) / tau
+        s2 = float(residual @ residual) / len(residual) * n_ind / max(n_ind - hat, 1.0)
+        return 1.0 / (max(s2, self.floor2) * tau)
+
+    def _healthy(self, joint, r, y0) -> float:
+        """||r - N theta||^2 of the design line with only the nuisances fitted (no irregularity);
+        the caller weighs it with the final fit's noise."""
+        coef, *_ = np.linalg.lstsq(joint.N.T, r, rcond=None)
+        e = r - joint.N.T @ coef
+        return float(e @ e)
+
+    def _select(self, joint, r, y0):
+        """Defects added one at a time while the objective drops by more than the threshold (each
+        drop judged on the noise of the fit with the new defect); the round-1 ranking."""
+        o = self.o
+        white2 = max(self.noise ** 2 * self.gain, self.floor2)  # a first weight, before any residual
+        f0 = joint.fit(r, y0, [], 1.0 / (white2 * self.white_samples))
+        w = self._weight(f0.residual, f0.hat)
+        base = joint.fit(r, y0, [], w)
+        w = self._weight(base.residual, base.hat)
+        base = joint.fit(r, y0, [], w)
+        chosen, ranked = [], None
+        while len(chosen) < o.max_defects:
+            trials = [(i, joint.fit(r, y0, chosen + [i], w)) for i in self.searched if i not in chosen]
             if not trials:
                 break
-            yield [base_key] + [k for _, pts in trials for _, k in pts]
-            if accepted:  # the line with the accepted defects, simulated as it is
-                base_chi2 = self._scored([(0.0, base_key)])[0][1]
-            scored = [(p, self._scored(pts)) for p, pts in trials]
-            p, pts = min(scored, key=lambda t: min(c for _, c, _ in t[1]))
-            for _ in range(4):  # bracket the best one's minimum
-                more = _extend(pts, p.dz_min, o.dz_max_m, o.refine_step_m)
-                if more is None:
-                    break
-                new = self._points(p, [more], prior, v, f_set)
-                if not new:
-                    break
-                yield [k for _, k in new]
-                pts = sorted(pts + self._scored(new))
-            z_star, chi_star, a, near = _bracketed_min(pts)
-            drop = base_chi2 - chi_star
-            if not drop > o.threshold:
+            trials.sort(key=lambda t: t[1].objective)
+            if ranked is None:
+                ranked = [(i, float(f.delta[-1]), base.objective - f.objective) for i, f in trials]
+            i, best = trials[0]
+            w1 = self._weight(best.residual, best.hat)  # the F-test: the noise of the fuller fit
+            b1 = joint.fit(r, y0, chosen, w1)
+            best = joint.fit(r, y0, chosen + [i], w1)
+            if not b1.objective - best.objective > o.threshold:
                 break
-            dof = max(1.0, self.samples - 2 - 2 * (len(accepted) + 1))
-            inflate = math.sqrt(max(1.0, chi_star / dof))
-            sigma = (1.0 / math.sqrt(a) if a > 0 else o.refine_step_m) * inflate
-            accepted.append((p, round(z_star, 6), sigma, drop))
-            # the next round ranks on the trace minus this line, interpolated from the refined
-            # lines (its own simulation comes with the next batch)
-            base_band = _interp_bands([z for z, _, _ in near], self.bands([k for _, _, k in near]), z_star)
-            base_key = _key(v, f_set, prior + (Defect(p.span, p.dropper, round(z_star, 6)),))
-            base_chi2 = chi_star
-            ranked = self._rank(self.measured - base_band, self.models, exclude={(q.span, q.dropper) for q, *_ in accepted})
-        if accepted:  # the identified line simulated as it is, for the final chi-square and picture
-            yield [base_key]
-            base_band = self.bands([base_key])[0]
-            base_chi2 = self.chi2(self.misfit(self.measured - base_band, N) if base_band is not None else math.inf)
-        coef, *_ = np.linalg.lstsq(N.T, self.measured - base_band, rcond=None)
-        found = [FoundDefect(p.span, p.dropper, p.x_m, z, s, d) for p, z, s, d in accepted]
-        cands = [{"span": p.span, "dropper": p.dropper, "x_m": p.x_m, "dz_m": z, "chi2": chi} for p, z, chi in self.ranked0]
-        return Identification(
-            defects=found, speed_m_s=float(v + coef[0]), reported_speed_m_s=self.v_rep,
-            set_force_N=float(f_set + coef[1]), noise_N=self.noise, band_sigma_N=math.sqrt(self.sigma2),
-            chi2_healthy=chi2_h, chi2_final=base_chi2, samples=self.samples, candidates=cands,
-            section_m=tuple(self.section), x_m=self.band.x[self.band.inside], measured_N=self.measured,
-            healthy_N=b0, fitted_N=base_band, wall_s=time.perf_counter() - t0)
+            chosen.append(i)
+            base, w = best, w1
+        return chosen, ranked or [], base, w
 
-    def _points(self, p, zs, prior, v, f_set):
-        """(dz, key) of the feasible lines with dropper p at each dz (clipped to its range)."""
-        qs = sorted(set(round(float(np.clip(z, p.dz_min, self.o.dz_max_m)), 6) for z in zs))
-        qs = [q for q in qs if abs(q) >= 1e-5]
-        sets = [prior + (Defect(p.span, p.dropper, q),) for q in qs]
-        return [(q, _key(v, f_set, ds)) for q, ds, sh in zip(qs, sets, self.lines.shapes_of(sets)) if sh is not None]
+    def _drop(self, joint, r, y0, chosen, i, w) -> float:
+        """The objective's drop that defect i gives on top of the other chosen ones."""
+        rest = [j for j in chosen if j != i]
+        return joint.fit(r, y0, rest, w).objective - joint.fit(r, y0, chosen, w).objective
 
-    def _scored(self, pts):
-        """(dz, chi2, key) of simulated lines."""
-        bands = self.bands([k for _, k in pts])
-        return [(z, self.chi2(self.misfit(None if b is None else self.measured - b, self.N)), k)
-                for (z, k), b in zip(pts, bands)]
-
-    @property
-    def samples(self) -> float:
-        return self.weight * len(self.measured)
-
-    def chi2(self, misfit):
-        return misfit * self.weight / self.sigma2
-
-    def _rank(self, r, models, exclude):
-        """(probe, dz, chi2) of every candidate, the quadratic model's best dz on a 0.1 mm grid,
-        speed and force projected out; best first."""
-        o = self.o
-        N = self.N
-        Q, _ = np.linalg.qr(N.T)
-        proj = lambda u: u - Q @ (Q.T @ u)  # noqa: E731
-        rp = proj(r)
-        out = []
-        for p, aq, cq in models:
-            if (p.span, p.dropper) in exclude:
-                continue
-            ap, cp = proj(aq), proj(cq)
-            z = np.arange(p.dz_min, o.dz_max_m + 1e-12, 1e-4)
-            rr, ra, rc, aa, ac, cc = rp @ rp, rp @ ap, rp @ cp, ap @ ap, ap @ cp, cp @ cp
-            m = rr - 2 * z * ra - 2 * z ** 2 * rc + z ** 2 * aa + 2 * z ** 3 * ac + z ** 4 * cc
-            j = int(np.argmin(m))
-            out.append((p, round(float(z[j]), 6), self.chi2(float(m[j]))))
-        out.sort(key=lambda t: t[2])
-        return out
+    def _defects(self, y) -> tuple:
+        """Every fitted dropper at its dz, as the line's defects (TCUD builds them as it builds one)."""
+        return tuple(Defect(p.span, p.dropper, round(float(z), 6)) for p, z in zip(self.probes, y) if abs(z) >= 1e-5)
 
     def _probes(self) -> list:
-        """Every candidate's probe lines; the lower probe kept feasible (a lowered dropper loses
-        tension about linearly with dz, and past zero it would have to push)."""
+        """Every fitted dropper's probe lines; the lower probe kept feasible (a lowered dropper
+        loses tension about linearly with dz, and past zero it would have to push)."""
         o, lines = self.o, self.lines
         healthy = lines.shapes_of([()])[0]
-        his = lines.shapes_of([(Defect(s, d, o.probe_dz_m),) for s, d, _ in self.candidates])
+        his = lines.shapes_of([(Defect(s, d, o.probe_dz_m),) for s, d, _ in self.fitted])
         out = []
-        for (s, d, x), hi in zip(self.candidates, his):
+        for (s, d, x), hi in zip(self.fitted, his):
             if hi is None:
                 continue
             e = lines.prep.mesh.dropper_element(s, d)
@@ -490,16 +603,6 @@ class _Target:
             out.append(_Probe(s, d, x, round(max(-o.probe_dz_m, 0.8 * dz_min), 6), o.probe_dz_m, dz_min))
         los = lines.shapes_of([(Defect(p.span, p.dropper, p.z_lo),) for p in out])
         return [p for p, lo in zip(out, los) if lo is not None]
-
-
-def _interp_bands(zs, bands, z):
-    """The band at z, interpolated (quadratically where three lines are there) between lines."""
-    if any(b is None for b in bands):
-        return bands[int(np.argmin(np.abs(np.asarray(zs) - z)))]
-    if len(zs) == 1:
-        return bands[0]
-    w = np.polyfit(zs, np.stack(bands), min(2, len(zs) - 1))  # (degree + 1, grid)
-    return sum(c * z ** (len(w) - 1 - i) for i, c in enumerate(w))
 
 
 def identify_many(traces, model: Model, *, section_m=None, speeds_m_s=None, options: IdentifyOptions | None = None,

@@ -2,7 +2,19 @@
 
     python scripts/evaluate_identify.py --model en50318 --set reported --device cuda:0 --out DIR
         [--element-m 0.5] [--dz-mm -10 -7 -5 -3 3 5 7 10] [--healthy 20] [--droppers 1 .. 9]
-        [--dz-per-dropper 2]
+        [--dz-per-dropper 2] [--condition exact|irregularity|pantograph|tension|fine|coloured|combined]
+
+--condition: how the true line differs from the identifier's design (the evaluation under
+mismatch; `exact`, the default, is the same line and mesh):
+- irregularity: every dropper's height off by a seeded Gaussian line of IRREGULARITY_MM rms and
+  IRREGULARITY_CORR_M correlation (the trace's own), the defect on top of it;
+- pantograph: each non-zero mass, stiffness and damping of the pantograph off by up to
+  +-PANTOGRAPH_ERROR (uniform, the trace's own);
+- tension: contact wire and messenger tensions off by +-TENSION_ERROR (half the traces each sign,
+  the two wires opposite);
+- fine: the truth on half the identifier's element length (closer to the continuum);
+- coloured: besides the white noise, COLOURED_N rms of noise low-passed at 20 Hz (in the band);
+- combined: all of them at once.
 
 Two sets, kept apart: `tuning` (the first span of the model's central section, and healthy
 traces of seeds 1000+) is what the identifier's threshold and model-error floor were set on;
@@ -15,10 +27,11 @@ inspection train registers them at the masts). Lines that cannot be built (the d
 have to push) are listed and left out. Found exactly: the set of defects found is exactly the
 true one (span and dropper); dz error: found minus true.
 
-Writes DIR/identify_<model>_<set>.json (every case, then a summary by |dz| band and dropper) as
+Writes DIR/identify_<model>_<set>_<condition>.json (every case, then a summary by |dz| band and dropper) as
 it goes, and prints the summary.
 """
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -32,7 +45,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from oclwarp.cli.common import add_device_option, add_element_option, add_model_options, add_workers_option, model_of  # noqa: E402
 from oclwarp.analysis import central_section  # noqa: E402
 from oclwarp.analysis.trace import Trace  # noqa: E402
-from oclwarp.identify import identify_many  # noqa: E402
+from oclwarp.analysis import lowpass  # noqa: E402
+from oclwarp.identify import PANTOGRAPH_NUISANCES, identify_many  # noqa: E402
+from oclwarp.irregularity import combine, random_line  # noqa: E402
 from oclwarp.mesh import build_mesh  # noqa: E402
 from oclwarp.model import Defect  # noqa: E402
 from oclwarp.prepare import Preparation  # noqa: E402
@@ -43,6 +58,11 @@ SPEED_ERROR = 0.01
 FORCE_ERROR = 0.03
 SPEED_KMH = 320.0
 BANDS_MM = ((0, 3), (3, 5), (5, 7.5), (7.5, 100))
+IRREGULARITY_MM, IRREGULARITY_CORR_M = 1.5, 20.0
+PANTOGRAPH_ERROR = 0.10
+TENSION_ERROR = 0.03
+COLOURED_N = 3.0
+CONDITIONS = ("exact", "irregularity", "pantograph", "tension", "fine", "coloured", "combined")
 
 
 def cases(model, which, droppers, dz_mm, healthy, per_dropper=None):
@@ -73,6 +93,8 @@ def main():
     ap.add_argument("--healthy", type=int, default=10)
     ap.add_argument("--dz-per-dropper", type=int, default=None,
                     help="K dz values per dropper, taken in turn from --dz-mm (default: every dz at every dropper)")
+    ap.add_argument("--condition", choices=CONDITIONS, default="exact",
+                    help="how the true line differs from the identifier's (see the module)")
     add_workers_option(ap, None)
     ap.add_argument("--out", default=".")
     a = ap.parse_args()
@@ -85,20 +107,55 @@ def main():
     infeasible = [dict(case, reason=p.error[:200]) for case, p in zip(todo, built) if not p.ok]
     v = SPEED_KMH / 3.6
     t0 = time.perf_counter()
-    scen = []
-    for case in feasible:
+    on = lambda name: a.condition in (name, "combined")  # noqa: E731
+    groups = {}  # truth model -> (cases, scenarios)
+    for k, case in enumerate(feasible):
         rng = np.random.default_rng(case["seed"])
         case["force_error"] = float(rng.uniform(-FORCE_ERROR, FORCE_ERROR))
         case["speed_error"] = float(SPEED_ERROR * rng.choice((-1.0, 1.0)))
-        scen.append(Scenario(v, tuple(Defect(*d) for d in case["defects"]),
-                             model.pantograph.set_force_N(v) * (1 + case["force_error"])))
-    truth = simulate(model, scen, device=a.device, section_m=sec, workers=a.workers)
+        defects = tuple(Defect(*d) for d in case["defects"])
+        if on("irregularity"):
+            defects = combine(defects, random_line(c, IRREGULARITY_MM / 1e3, IRREGULARITY_CORR_M, case["seed"] + 7))
+        panto = None
+        if on("pantograph"):
+            p = model.pantograph
+            off = {n: getattr(p, n) * (1 + rng.uniform(-PANTOGRAPH_ERROR, PANTOGRAPH_ERROR))
+                   for n in PANTOGRAPH_NUISANCES if getattr(p, n) != 0.0}
+            panto = dataclasses.replace(p, **off)
+        truth_model = model
+        if on("tension"):
+            sign = 1.0 if k % 2 == 0 else -1.0
+            cw, ms = c.contact_wire, c.messenger
+            truth_model = dataclasses.replace(truth_model, catenary=dataclasses.replace(
+                truth_model.catenary,
+                contact_wire=dataclasses.replace(cw, tension_N=cw.tension_N * (1 + sign * TENSION_ERROR)),
+                messenger=dataclasses.replace(ms, tension_N=ms.tension_N * (1 - sign * TENSION_ERROR))))
+            case["tension_sign"] = sign
+        if on("fine"):
+            truth_model = truth_model.with_element_length(0.5 * c.max_element_length_m)
+        cs, sc = groups.setdefault(truth_model, ([], []))
+        cs.append(case)
+        sc.append(Scenario(v, defects, model.pantograph.set_force_N(v) * (1 + case["force_error"]), panto))
+    truth_runs = []
+    for tm, (cs, sc) in groups.items():
+        # the true line as it is (its irregularity, its tensions) may not be buildable where the
+        # defect alone was: left out and listed, as above
+        prep = Preparation(tm, workers=a.workers)
+        built = prep.lines([q.defects for q in sc])
+        infeasible += [dict(case, reason=p.error[:200]) for case, p in zip(cs, built) if not p.ok]
+        cs, sc = [q for q, p in zip(cs, built) if p.ok], [q for q, p in zip(sc, built) if p.ok]
+        truth = simulate(tm, sc, device=a.device, section_m=sec, workers=a.workers, preparation=prep)
+        truth_runs += list(zip(cs, truth.runs))
+    feasible = [case for case, _ in truth_runs]
     t_truth = time.perf_counter() - t0
     traces = []
-    for case, run in zip(feasible, truth.runs):
+    for case, run in truth_runs:
         rng = np.random.default_rng(case["seed"] + 10 ** 6)
         vr = v * (1 + case["speed_error"])
         f = run.contact_force_N + rng.normal(0.0, NOISE_N, run.contact_force_N.shape)
+        if on("coloured"):
+            col = lowpass(rng.standard_normal(len(f)), truth.rate_hz, 20.0)
+            f = f + COLOURED_N * col / np.std(col)
         traces.append(Trace((run.x_m - run.x_m[0]) / vr, run.x_m.copy(), f, truth.rate_hz, vr, sec))
     t1 = time.perf_counter()
     found = identify_many(traces, model, device=a.device, workers=a.workers)
@@ -111,23 +168,27 @@ def main():
                    found=[f.report() for f in res.defects], seed=case["seed"],
                    speed_error_pct=100 * case["speed_error"], force_error_pct=round(100 * case["force_error"], 3),
                    speed_kmh_estimated=round(3.6 * res.speed_m_s, 3), noise_N=round(res.noise_N, 3),
+                   band_sigma_N=round(res.band_sigma_N, 3), correlation_m=round(res.correlation_m, 2),
+                   top_drop=round(res.candidates[0]["chi2_drop"], 2) if res.candidates else None,
+                   pantograph_off=res.report()["pantograph_off"],
                    chi2_healthy=round(res.chi2_healthy, 2), chi2_final=round(res.chi2_final, 2),
                    exact=set(got) == set(true),
                    dz_error_mm=[round(1e3 * (got[k].dz_m - z), 3) for k, z in true.items() if k in got],
+                   dz_error_sigmas=[round((got[k].dz_m - z) / got[k].dz_sigma_m, 3) for k, z in true.items() if k in got],
                    top_candidate=[res.candidates[0]["span"], res.candidates[0]["dropper"]] if res.candidates else None)
         rows.append(row)
     summary = summarise(rows)
-    rep = dict(model=a.model, set=a.set, element_m=c.max_element_length_m, section_m=list(sec), speed_kmh=SPEED_KMH,
+    rep = dict(model=a.model, set=a.set, condition=a.condition, element_m=c.max_element_length_m, section_m=list(sec), speed_kmh=SPEED_KMH,
                noise_N=NOISE_N, speed_error=SPEED_ERROR, force_error=FORCE_ERROR, device=truth.device,
                traces=len(rows), infeasible=infeasible, truth_s=round(t_truth, 1), identify_s=round(t_id, 1),
                lines_simulated=found[0].lines_simulated if found else 0, summary=summary, cases=rows)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / f"identify_{a.model}_{a.set}.json"
+    path = out / f"identify_{a.model}_{a.set}_{a.condition}.json"
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(rep, indent=1))
     os.replace(tmp, path)
-    print(json.dumps(dict(summary=summary, traces=len(rows), identify_s=rep["identify_s"],
+    print(json.dumps(dict(condition=a.condition, summary=summary, traces=len(rows), identify_s=rep["identify_s"],
                           lines_simulated=rep["lines_simulated"], device=truth.device), indent=1))
 
 
@@ -154,6 +215,21 @@ def summarise(rows):
         b[0] += 1
         b[1] += r["exact"]
     out["|dz| >= 3 mm by dropper (traces, found exactly)"] = {str(k): v for k, v in sorted(by_dropper.items())}
+    by_dz = {}
+    for r in single:
+        by_dz.setdefault(abs(r["defects_true"][0][2]), []).append(r["exact"])
+    limit = [z for z in sorted(by_dz) if all(np.mean(by_dz[w]) >= 0.9 for w in by_dz if w >= z)]
+    out["found_pct by |dz| mm"] = {f"{z:g}": round(100 * np.mean(v), 1) for z, v in sorted(by_dz.items())}
+    out["detection_limit_mm"] = limit[0] if limit else None  # the smallest |dz| from which on 90 % are found
+    sig = [e for r in single if r["exact"] for e in r["dz_error_sigmas"]]
+    if sig:
+        out["sigma_coverage"] = {"found": len(sig), "within_1_sigma_pct": round(100 * np.mean(np.abs(sig) <= 1), 1),
+                                 "within_3_sigma_pct": round(100 * np.mean(np.abs(sig) <= 3), 1)}
+    five = [r for r in single if abs(r["defects_true"][0][2]) >= 5]
+    if five:
+        err = [e for r in five if r["exact"] for e in r["dz_error_mm"]]
+        out["|dz| >= 5 mm"] = {"traces": len(five), "found_pct": round(100 * np.mean([r["exact"] for r in five]), 1),
+                               "dz_error_mm_max_abs": round(float(np.max(np.abs(err))), 3) if err else None}
     if big:
         err = [e for r in big if r["exact"] for e in r["dz_error_mm"]]
         out["|dz| >= 3 mm"] = {"traces": len(big), "found_pct": round(100 * np.mean([r["exact"] for r in big]), 1),

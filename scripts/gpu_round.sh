@@ -2,14 +2,16 @@
 # Every GPU measurement in one call (GPU time is scarce; each part has its own
 # time limit and writes under $OUT as it goes, so a part cut short keeps what it did):
 #   sh scripts/gpu_round.sh OUT_DIR [BASE_CHECKOUT] [PART ...]   (parts: tests bench train prep study identify
-#   irregularity evaluate, and side fine study2, not in the default;
+#   irregularity evaluate, and side fine study2 mismatch, not in the default;
 #   default all; a call is limited to 600 s, so a round is usually split over two calls)
 # 1. the CUDA tests of the kernels (the layouts against the three-launch step, CPU-free ones);
 # 2. bench_gpu.py: throughput against batch size, every layout, old kernel side by side (BASE);
 # 3. bench_host_prep.py on all cores; 4. a 1000-sample study end to end (0.5 m elements);
 # 5. identify: one 110 m section of en50318 on the default mesh; train: bench_train.py (one
 # pantograph against the checkout in $HEAD, the cost of a second one); irregularity: the
-# irregularity study (default mesh); evaluate: identify's reported set on seed18.
+# irregularity study (default mesh); evaluate: identify's reported set on seed18; mismatch:
+# identify's reported set under every mismatch condition, 6-span en50318 on the default mesh
+# (CONDITIONS: which, default all).
 # (BATCHES: the bench's batch sizes, BENCH_S its time limit, ONLY its layouts (bench_gpu.py --only); STUDY_RUNS: study2's runs, e.g. "w250 w1000" after the bench
 # has compiled the kernels)
 OUT=${1:?OUT_DIR}; BASE=${2:-}; shift; shift
@@ -56,3 +58,18 @@ has irregularity && T 240 python scripts/irregularity_study.py --model en50318 -
     --corr-m 110 --pantographs 1 2 --spacing 100 --device cuda:0 --workers 15 --out "$OUT" > "$OUT/irregularity.log" 2>&1
 has evaluate && T 330 python scripts/evaluate_identify.py --model seed18 --set reported --device cuda:0 --element-m 0.5 \
     --healthy 6 --dz-per-dropper 2 --workers 15 --out "$OUT" > "$OUT/evaluate.log" 2>&1
+for cond in ${CONDITIONS:-exact irregularity pantograph tension fine coloured combined}; do
+  has mismatch && T 150 python scripts/evaluate_identify.py --model en50318 --spans 6 --set reported --condition "$cond" \
+      --device cuda:0 --healthy 20 --dz-mm -7 -5 -4 -3 3 4 5 7 --dz-per-dropper 4 --workers 15 --out "$TMP/mismatch" \
+      > "$TMP/mismatch_$cond.log" 2>&1
+done
+# the cases stay on the machine (at most 8 files come back): their summaries in one file
+has mismatch && python - "$TMP/mismatch" > "$OUT/mismatch.json" <<'PY'
+import json, pathlib, sys
+out = {}
+for p in sorted(pathlib.Path(sys.argv[1]).glob("*.json")):
+    r = json.loads(p.read_text())
+    out[r["condition"]] = {k: r[k] for k in ("summary", "traces", "truth_s", "identify_s", "lines_simulated", "device", "element_m")}
+    out[r["condition"]]["cases"] = [{k: c[k] for k in ("defects_true", "found", "band_sigma_N", "top_drop")} for c in r["cases"]]
+print(json.dumps(out, indent=1))
+PY

@@ -24,14 +24,80 @@ def test_parabola_through_three_points_is_exact():
     assert zs in z and math.isnan(a)
 
 
-def test_bracketing_extends_toward_the_minimum_and_stops_at_the_feasible_end():
-    pts = [(-2.0, 5.0, "a"), (-1.0, 7.0, "b"), (0.0, 9.0, "c")]  # falling toward lower dz
-    assert ident._extend(pts, -10.0, 10.0, 1.0) == -3.0
-    assert ident._extend(pts, -2.5, 10.0, 1.0) is None  # -3 is not feasible
-    pts = [(-2.0, 5.0, "a"), (-1.0, 4.0, "b"), (0.0, 9.0, "c")]
-    assert ident._extend(pts, -10.0, 10.0, 1.0) is None
-    z, c, a, near = ident._bracketed_min(pts)
-    assert -2.0 < z < 0.0 and c < 4.0 and a > 0 and [q[2] for q in near] == ["a", "b", "c"]
+def test_residual_correlation_counts_the_samples_of_an_ar1_process():
+    """The integrated autocorrelation of an AR(1) residual of coefficient phi is (1 + phi) / (1 - phi)
+    grid samples per independent sample (within 10 % on 20 000 samples); white noise has one, and
+    the floor holds."""
+    rng = np.random.default_rng(5)
+    for phi in (0.5, 0.8):
+        e = np.zeros(20000)
+        w = rng.standard_normal(e.size)
+        for k in range(1, e.size):
+            e[k] = phi * e[k - 1] + w[k]
+        assert ident.correlation_samples(e, 1.0) == pytest.approx((1 + phi) / (1 - phi), rel=0.1)
+    assert ident.correlation_samples(rng.standard_normal(20000), 1.0) == pytest.approx(1.0, abs=0.05)
+    assert ident.correlation_samples(rng.standard_normal(20000), 7.0) == 7.0
+
+
+def _linear_joint(m=8, k=400, q=2, seed=0):
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 1, k)
+    xs = np.linspace(0, 40.0, m)
+    A = np.stack([np.exp(-((t - (i + 0.5) / m) / 0.05) ** 2) for i in range(m)]) * 3e3  # N per m of dz
+    N = rng.standard_normal((q, k))
+    opts = ident.IdentifyOptions(irregularity_std_m=0.0015, irregularity_corr_m=20.0, dropper_tolerance_m=0.0005)
+    joint = ident._JointModel(A, np.zeros_like(A), N, xs, np.full(m, -1.0), np.full(m, 1.0),
+                              np.array([0.0, 1.0 / 0.1 ** 2]), opts)
+    return joint, A, N, xs, rng
+
+
+def test_joint_fit_is_the_generalised_least_squares_answer_where_the_model_is_linear():
+    """With no quadratic term Gauss-Newton lands on the closed form of the regularised least
+    squares: the normal equations of data, irregularity prior and nuisance prior, solved directly."""
+    joint, A, N, xs, rng = _linear_joint()
+    r = rng.normal(0, 2.0, A.shape[1]) + A.T @ rng.normal(0, 0.002, len(xs))
+    w = 1.0 / 4.0
+    fit = joint.fit(r, np.zeros(len(xs)), [3], w)
+    m = len(xs)
+    E = np.zeros((m, 1))
+    E[3, 0] = 1.0
+    J = np.concatenate([A, E.T @ A, N])
+    P = np.zeros((len(J), len(J)))
+    P[:m, :m] = joint.K_inv
+    P[m + 1:, m + 1:] = np.diag(joint.theta_precision)
+    u = np.linalg.solve(w * J @ J.T + P, w * J @ r)
+    assert fit.delta[0] == pytest.approx(u[m], abs=1e-9)
+    assert fit.theta == pytest.approx(u[m + 1:], abs=1e-7)
+    assert fit.y == pytest.approx(u[:m] + E[:, 0] * u[m], abs=1e-9)
+
+
+def test_a_defect_on_an_irregular_line_is_told_apart_and_its_sigma_holds():
+    """Lines drawn from the fit's own prior (irregularity at every dropper) with one dropper off by
+    5 mm on top: the defect's hypothesis lowers the objective far more than any healthy dropper's
+    does on the healthy lines (a chi-square of one degree of freedom: 99 % below 11), and its dz is
+    inside one sigma in about two thirds of 300 draws and inside three in all but a few."""
+    joint, A, N, xs, rng = _linear_joint(seed=1)
+    K = np.linalg.inv(joint.K_inv)
+    L = np.linalg.cholesky(K)
+    w = 1.0 / 4.0
+    inside1 = inside3 = 0
+    healthy_drops = []
+    draws = 300
+    for n in range(draws):
+        z = L @ rng.standard_normal(len(xs))
+        noise = rng.normal(0, 2.0, A.shape[1])
+        r_h = A.T @ z + noise
+        h0 = joint.fit(r_h, np.zeros(len(xs)), [], w).objective
+        healthy_drops.append(max(h0 - joint.fit(r_h, np.zeros(len(xs)), [i], w).objective for i in range(len(xs))))
+        d = np.zeros(len(xs))
+        d[4] = -0.005
+        fit = joint.fit(A.T @ (z + d) + noise, np.zeros(len(xs)), [4], w)
+        err = abs(fit.delta[0] + 0.005) / fit.delta_sigma[0]
+        inside1 += err <= 1
+        inside3 += err <= 3
+    assert 0.6 <= inside1 / draws <= 0.76 and inside3 / draws >= 0.99
+    # the largest of 8 chi-square(1) drops: its 99 % point is about 11.3
+    assert np.quantile(healthy_drops, 0.95) < 11.3
 
 
 def test_noise_estimate_recovers_white_noise_on_a_line_with_its_own_dynamics():
@@ -71,7 +137,7 @@ def test_options_out_of_range_are_refused_by_name():
 
 
 SHORT = dict(spans=6, element_m=0.5, section=(165.0, 220.0))  # the 4th span searched: 9 candidates
-FAST = ident.IdentifyOptions(speed_span=0.02, candidates_refined=2, max_defects=2)
+FAST = ident.IdentifyOptions(speed_span=0.02, max_defects=2)
 
 
 def short_line():
@@ -126,7 +192,7 @@ def test_identifies_a_lowered_dropper_and_clears_a_healthy_line(tmp_path, capsys
     rep = json.loads(capsys.readouterr().out)
     assert rep["defects"] == [] and rep["speed_kmh"] == pytest.approx(320, rel=3e-3)
     assert rep["reported_speed_kmh"] == pytest.approx(320 * 0.99) and len(rep["candidates"]) == 9
-    assert rep["chi2_healthy"] - rep["candidates"][0]["chi2"] < ident.IdentifyOptions().threshold
+    assert rep["candidates"][0]["chi2_drop"] < ident.IdentifyOptions().threshold
 
 
 @pytest.mark.slow

@@ -184,9 +184,10 @@ def test_an_interrupted_study_says_how_to_resume_and_resumes(tmp_path):
     import sys
     import time
 
+    SAMPLES = 40  # enough batches that the signal comes long before the last (a fast machine runs one in 0.1 s)
     (tmp_path / "m.toml").write_text('[catenary]\nspans = 3\nmax_element_length_m = 1.0\n')
     out = tmp_path / "s.parquet"
-    cmd = [sys.executable, "-m", "oclwarp", "montecarlo", "--model", str(tmp_path / "m.toml"), "--samples", "12",
+    cmd = [sys.executable, "-m", "oclwarp", "montecarlo", "--model", str(tmp_path / "m.toml"), "--samples", str(SAMPLES),
            "--batch", "1", "--speed", "288", "--device", "cpu", "--precision", "64", "--workers", "1",
            "--dz-mm", "choice:-3", "--out", str(out)]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
@@ -194,20 +195,20 @@ def test_an_interrupted_study_says_how_to_resume_and_resumes(tmp_path):
     parts = out.with_name(out.name + ".parts")
     t0 = time.time()
     while not list(parts.glob("batch_*.parquet")) and time.time() - t0 < 120:
-        time.sleep(0.1)
+        time.sleep(0.02)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     lines = [ln for ln in err.splitlines() if ln.startswith("oclwarp: error: ")]
     assert proc.returncode == 2 and lines, err
     assert "interrupted; the study keeps the batches it finished: run the same command again to resume" in lines[-1]
     kept = len(list(parts.glob("batch_*.parquet")))
-    assert 1 <= kept < 12 and not out.exists()
+    assert 1 <= kept < SAMPLES and not out.exists()
     r = subprocess.run(cmd + ["--json"], env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     import json
 
     s = json.loads(r.stdout)
-    assert s["complete"] and s["batches_run_now"] == 12 - kept
+    assert s["complete"] and s["batches_run_now"] == SAMPLES - kept
 
 
 def test_report_reads_as_text():

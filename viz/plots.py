@@ -96,8 +96,8 @@ def _plus_minus(dz_m: float, sigma_m: float) -> str:
 
 def identification_png(out_dir, result, catenary, dpi=110, truth=()) -> Path:
     """identify.png of an `identify.Identification`: the trace's band against the healthy and the
-    identified line (top), and the round-1 ranking, the chi-square each dropper's best single
-    defect leaves (bottom). truth: (span, dropper, dz_m) of a synthetic trace's defects, marked."""
+    identified line (top), and the round-1 ranking, how much each dropper as the one defect
+    lowers the fit's objective (bottom). truth: (span, dropper, dz_m) of a synthetic trace's defects, marked."""
     plt = pyplot()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -119,7 +119,7 @@ def identification_png(out_dir, result, catenary, dpi=110, truth=()) -> Path:
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)  # off the trace
     cands = sorted(r.candidates, key=lambda c: c["x_m"])
     xs = np.array([c["x_m"] for c in cands])
-    drop = np.array([r.chi2_healthy - c["chi2"] for c in cands])
+    drop = np.array([c["chi2_drop"] for c in cands])
     found = {(d.span, d.dropper) for d in r.defects}
     colors = ["C3" if (c["span"], c["dropper"]) in found else "C0" for c in cands]
     bx.bar(xs, np.maximum(drop, 0.1), width=1.5, color=colors)
@@ -128,6 +128,6 @@ def identification_png(out_dir, result, catenary, dpi=110, truth=()) -> Path:
         bx.axvline(catenary.dropper_x(t[0], t[1]), color="k", ls="--", lw=0.8)
     bx.set_xlim(ax.get_xlim())
     bx.set_xlabel("candidate dropper position (m); red: found" + ("; dashed: the true defect" if truth else ""))
-    bx.set_ylabel("chi-square drop of its best dz")
+    bx.set_ylabel("objective drop as a defect")
     fig.tight_layout()
     return save_png(fig, out / "identify.png", dpi)

@@ -22,9 +22,10 @@ def run(args):
 
         identification_png(args.png, res, model.catenary)
     rep = res.report()
-    found = "; ".join(f"span {d['span']} dropper {d['dropper']} ({d['x_m']:.1f} m): dz {d['dz_mm']:+.1f} "
-                      f"+- {d['dz_sigma_mm']:.1f} mm" for d in rep["defects"])
-    text = ((f"defects: {found}" if found else "no defect: the healthy line explains the trace within the noise")
+    found = "; ".join(f"span {d['span']} (supports {d['supports'][0]}-{d['supports'][1]}) dropper {d['dropper']} "
+                      f"({d['x_m']:.1f} m): dz {d['dz_mm']:+.1f} +- {d['dz_sigma_mm']:.1f} mm, confidence "
+                      f"{100 * d['confidence']:.1f} %" for d in rep["defects"])
+    text = ((f"defects: {found}" if found else "no defect: the line's own irregularity explains the trace within the noise")
             + f" (speed {rep['speed_kmh']:.1f} km/h, reported {rep['reported_speed_kmh']:.1f}; set force "
               f"{rep['set_force_N']:.1f} N; chi-square {rep['chi2_healthy']:.0f} healthy, {rep['chi2_final']:.0f} "
               f"identified, on {rep['independent_samples']:.0f} samples; {rep['lines_simulated']} lines simulated "
