@@ -6,16 +6,17 @@ search is a sequence of batches, each shared by every trace being identified (`i
 
 A. speed: the healthy line at a grid of speeds around the reported one (and one set force
    higher); the speed whose force fits the trace best, to a parabola's minimum.
-B. probes, at that speed: the healthy line; its sensitivities to speed, set force and each of the
-   pantograph's uncertain parameters (masses, stiffnesses, frame damping); and every dropper of
-   the comparison window and one interval either side lowered and raised by `probe_dz_m`. Each
-   dropper's effect on the force is a quadratic in its dz through its three lines (slack droppers
-   make it far from linear).
+B. probes, at that speed: the healthy line; its sensitivities to speed, set force, each of the
+   pantograph's uncertain parameters (masses, stiffnesses, frame damping) and each wire's tension
+   (contact wire, messenger: its own TCUD shape); and every dropper of the comparison window and
+   one interval either side lowered and raised by `probe_dz_m`. Each dropper's effect on the
+   force is a quadratic in its dz through its three lines (slack droppers make it far from
+   linear), a straight line on beyond them.
 C. the joint fit, without the engine: every probed dropper's dz at once, with the line's normal
    irregularity as their prior (a Gaussian line of `irregularity_std_m` and correlation
    `irregularity_corr_m`, plus `dropper_tolerance_m` at each dropper alone), the speed and set
-   force as free nuisances and the pantograph's parameters as nuisances with a prior of
-   `pantograph_prior` (fraction). A defect is a dropper whose dz departs from that prior: a free
+   force as free nuisances, the pantograph's parameters and the tensions as nuisances with priors
+   of `pantograph_prior` and `tension_prior` (fractions). A defect is a dropper whose dz departs from that prior: a free
    dz of its own on top of the irregularity. Defects are added one at a time (the one that lowers
    the objective most) while the drop exceeds `threshold`, each decision an F-test: the noise is
    judged from the residual of the fuller fit.
@@ -31,12 +32,13 @@ fit's curvature, with the prior's uncertainty of that irregularity in it.
 
 The comparison: both forces on one 0.1 m grid of position, low-passed at 20 Hz of the reported
 speed (so both filters are the same in space), over the searched section and one dropper
-interval before it. Positions are taken as exact (an inspection train registers them at the
+interval before it and half of one after it. Positions are taken as exact (an inspection train registers them at the
 masts); the speed is not taken from t_s where the trace reports one, since a trace sampled on
 distance carries a rebuilt time axis. Units: SI (m, N, s); dz in m.
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import time
@@ -51,8 +53,8 @@ from .model import Defect, Model, Pantograph
 from .prepare import Preparation
 from .results import END_MARGIN_M, Scenario, defect_key
 
-__all__ = ["IdentifyOptions", "FoundDefect", "Identification", "identify", "identify_many",
-           "PANTOGRAPH_NUISANCES"]
+__all__ = ["IdentifyOptions", "FoundDefect", "Identification", "identify", "identify_many", "identify_line",
+           "inspection_sections", "suspects", "SUSPECT_COLUMNS", "PANTOGRAPH_NUISANCES", "TENSION_NUISANCES"]
 
 
 def _field(default, lo, hi, doc):
@@ -64,6 +66,21 @@ def _field(default, lo, hi, doc):
 PANTOGRAPH_NUISANCES = ("lower_frame_mass_kg", "upper_frame_mass_kg", "head_mass_kg",
                         "lower_frame_stiffness_N_per_m", "upper_frame_stiffness_N_per_m", "head_stiffness_N_per_m",
                         "lower_frame_damping_N_s_per_m", "upper_frame_damping_N_s_per_m", "head_damping_N_s_per_m")
+
+
+MAX_PRIOR_M = 0.05  # the largest irregularity prior (a line so irregular has no design heights to speak of)
+
+# the wires whose tension is estimated as a nuisance (a balance weight's tension is known to a few
+# per cent: friction in its pulleys, the weight's own tolerance)
+TENSION_NUISANCES = ("contact_wire", "messenger")
+
+
+def tensioned(model: Model, wire: str, factor: float) -> Model:
+    """The model with one wire's tension scaled by factor."""
+    c = model.catenary
+    w = getattr(c, wire)
+    return dataclasses.replace(model, catenary=dataclasses.replace(
+        c, **{wire: dataclasses.replace(w, tension_N=w.tension_N * factor)}))
 
 
 @dataclass(frozen=True)
@@ -79,13 +96,15 @@ class IdentifyOptions:
     max_defects: int = _field(3, 0, 20, "defects looked for in one section")
     # the largest of 9 healthy droppers' drops is the largest of 9 chi-square(1): 12 is about its 99 % point
     threshold: float = _field(12.0, 0.0, 1e6, "objective drop (chi-square units) that accepts a defect")
-    irregularity_std_m: float = _field(0.0015, 0.0, 0.05, "the line's normal height irregularity at the droppers, m rms")
+    irregularity_std_m: float = _field(0.0015, 0.0, MAX_PRIOR_M, "the line's normal height irregularity at the droppers, m rms")
     irregularity_corr_m: float = _field(20.0, 0.1, 1e4, "its correlation length along the line, m")
     dropper_tolerance_m: float = _field(0.0005, 1e-5, 0.05, "each dropper's own height error beside it, m rms")
     pantograph_prior: float = _field(0.1, 0.0, 0.5, "uncertainty of the pantograph's data, fraction rms (0: exact)")
     pantograph_probe: float = _field(0.1, 0.01, 0.5, "step of the pantograph's sensitivity lines, fraction")
-    refine_lines: int = _field(2, 0, 5, "identified lines simulated, the fit repeated about each")
-    model_error_N: float = _field(0.5, 0.0, 100.0, "floor of the band's noise beside the white noise, N rms")
+    tension_prior: float = _field(0.03, 0.0, 0.2, "uncertainty of each wire's tension, fraction rms (0: exact)")
+    tension_probe: float = _field(0.03, 0.005, 0.2, "step of the tension sensitivity lines, fraction")
+    refine_lines: int = _field(3, 0, 6, "identified lines simulated, the fit repeated about each")
+    model_error_N: float = _field(0.5, 0.0, 100.0, "floor of the band's noise (judged from the residual), N rms")
     grid_m: float = _field(0.1, 0.01, 1.0, "position grid of the comparison, m")
     cutoff_hz: float = _field(20.0, 1.0, 200.0, "low-pass of the comparison, Hz at the reported speed")
     speed_probe: float = _field(0.005, 0.0005, 0.05, "speed step of the speed sensitivity, fraction")
@@ -135,6 +154,7 @@ class Identification:
     candidates: list  # round 1: dicts span, dropper, x_m, dz_m, chi2_drop (what it as a defect lowers the objective by), ranked
     droppers: list  # every fitted dropper: dicts span, dropper, x_m, dz_m (the whole fitted height dz)
     pantograph: dict  # the pantograph's fitted parameters, fractions off its data
+    tension: dict  # each wire's fitted tension, fraction off the design
     section_m: tuple
     x_m: np.ndarray  # comparison grid
     measured_N: np.ndarray  # the trace's band
@@ -157,20 +177,28 @@ class Identification:
                 "droppers": [{"span": c["span"], "dropper": c["dropper"], "x_m": round(c["x_m"], 3),
                               "height_dz_mm": round(1e3 * c["dz_m"], 3)} for c in self.droppers],
                 "pantograph_off": {k: round(v, 4) for k, v in self.pantograph.items()},
+                "tension_off": {k: round(v, 4) for k, v in self.tension.items()},
                 "lines_simulated": self.lines_simulated, "wall_s": round(self.wall_s, 3)}
 
 
 class _Lines:
-    """Contact force of candidate lines (speed, set force, defects, pantograph), each distinct one
-    simulated once; shapes and starts from one `prepare.Preparation` (the healthy line first, the
-    others as its corrections); infeasible lines found before a batch."""
+    """Contact force of candidate lines (speed, set force, defects, pantograph, wire tension), each
+    distinct one simulated once; shapes and starts from one `prepare.Preparation` per tension (the
+    healthy line first, the others as its corrections); infeasible lines found before a batch."""
 
     def __init__(self, model: Model, section, device, precision, workers, engine):
         self.model, self.section, self.device, self.precision = model, section, device, precision
-        self.engine = engine
+        self.engine, self.workers = engine, workers
         self.prep = Preparation(model, workers=workers)
+        self.preps = {None: (model, self.prep)}  # tension variant (wire, factor) -> (model, preparation)
         self.runs = {}
         self.simulated = 0
+
+    def _variant(self, variant):
+        if variant not in self.preps:
+            m = tensioned(self.model, *variant)
+            self.preps[variant] = (m, Preparation(m, workers=self.workers))
+        return self.preps[variant]
 
     def shapes_of(self, defect_sets) -> list:
         """The TCUD shape of each line, None where it cannot be built (a dropper would push)."""
@@ -181,14 +209,17 @@ class _Lines:
         from .simulate import simulate  # the engine only when lines are simulated
 
         todo = [k for k in dict.fromkeys(keys) if k not in self.runs]
-        for lo in range(0, len(todo), 4096):
-            part = todo[lo:lo + 4096]
-            res = simulate(self.model, [Scenario(v, d, f, p) for v, f, d, p in part], device=self.device,
-                           precision=self.precision, section_m=self.section, preparation=self.prep,
-                           engine=self.engine)
-            for k, run in zip(part, res.runs):
-                self.runs[k] = run
-            self.simulated += len(part)
+        for variant in dict.fromkeys(k[4] for k in todo):
+            model, prep = self._variant(variant)
+            mine = [k for k in todo if k[4] == variant]
+            for lo in range(0, len(mine), 4096):
+                part = mine[lo:lo + 4096]
+                res = simulate(model, [Scenario(v, d, f, p) for v, f, d, p, _ in part], device=self.device,
+                               precision=self.precision, section_m=self.section, preparation=prep,
+                               engine=self.engine)
+                for k, run in zip(part, res.runs):
+                    self.runs[k] = run
+                self.simulated += len(part)
 
 
 # the estimated speed is rounded to this before lines are simulated there, so that traces of one
@@ -227,11 +258,12 @@ def _check_line(trace, model: Model) -> None:
                               field="model")
 
 
-def _key(speed, force, defects=(), pantograph: Pantograph | None = None):
+def _key(speed, force, defects=(), pantograph: Pantograph | None = None, tension=None):
     """A line's cache key: speed and set force to 1e-9, dz to 1e-3 mm, the pantograph where it is
-    not the model's (so that equal requests of different traces share one simulation)."""
+    not the model's, the tension variant (wire, factor) where not the design's (so that equal
+    requests of different traces share one simulation)."""
     return (round(float(speed), 9), round(float(force), 9),
-            defect_key(Defect(d.span, d.dropper, round(d.dz_m, 6)) for d in defects), pantograph)
+            defect_key(Defect(d.span, d.dropper, round(d.dz_m, 6)) for d in defects), pantograph, tension)
 
 
 class _Band:
@@ -330,16 +362,32 @@ class _JointModel:
     b(y, theta) = base + sum_i [g_i(y_i) - g_i(y0_i)] + N theta, g_i(y) = a_i y + c_i y^2, and
     the priors: y minus the defects ~ N(0, K), theta_p ~ N(0, P)."""
 
-    def __init__(self, A, C, N, x, lo, hi, theta_precision, opts: IdentifyOptions):
+    def __init__(self, A, C, N, x, lo, hi, theta_precision, opts: IdentifyOptions, z_lo=None, z_hi=None):
         self.A, self.C, self.N = A, C, N  # (m, k), (m, k), (q, k)
         self.lo, self.hi = lo, hi
+        # the quadratic holds between a dropper's probes; beyond them it goes on as a straight line
+        # (a parabola's vertex outside its points is no property of the line)
+        self.z_lo = np.full(len(x), -np.inf) if z_lo is None else z_lo
+        self.z_hi = np.full(len(x), np.inf) if z_hi is None else z_hi
         dx = np.abs(x[:, None] - x[None, :])
         K = opts.irregularity_std_m ** 2 * np.exp(-dx / opts.irregularity_corr_m) + opts.dropper_tolerance_m ** 2 * np.eye(len(x))
         self.K_inv = np.linalg.inv(K)
         self.theta_precision = theta_precision
 
     def g(self, y):
-        return y @ self.A + (y * y) @ self.C
+        yc = np.clip(y, self.z_lo, self.z_hi)
+        return yc @ self.A + (yc * yc) @ self.C + (y - yc) @ self.slope(y)
+
+    def slope(self, y):
+        """d g_i / d y_i, (m, k)."""
+        return self.A + 2.0 * np.clip(y, self.z_lo, self.z_hi)[:, None] * self.C
+
+    def linear(self, J) -> "_JointModel":
+        """The same priors and bounds with the band linear in y, of slopes J (m, k)."""
+        lin = copy.copy(self)
+        lin.A, lin.C = J, np.zeros_like(J)
+        lin.z_lo, lin.z_hi = np.full(len(J), -np.inf), np.full(len(J), np.inf)
+        return lin
 
     def fit(self, r, y0, defects, weight, iterations=12) -> _Fit:
         """Minimise weight ||r - [g(y) - g(y0)] - N theta||^2 + z K^-1 z + theta P theta, with
@@ -365,7 +413,7 @@ class _JointModel:
 
         y, e, chi, obj = state(z, delta, theta)
         for _ in range(iterations):
-            Jy = self.A + 2.0 * y[:, None] * self.C  # (m, k): d band / d y_i
+            Jy = self.slope(y)  # (m, k): d band / d y_i
             J = np.concatenate([Jy, E.T @ Jy, self.N])  # (m + nd + q, k)
             H = weight * (J @ J.T) + prior
             u = np.concatenate([z, delta, theta])
@@ -384,7 +432,7 @@ class _JointModel:
             z, delta, theta, y, e, chi, obj = zn, dn, tn, yn, en, chin, objn
             if converged:
                 break
-        Jy = self.A + 2.0 * y[:, None] * self.C
+        Jy = self.slope(y)
         J = np.concatenate([Jy, E.T @ Jy, self.N])
         H = weight * (J @ J.T) + prior
         cov = np.linalg.inv(H)
@@ -402,7 +450,10 @@ class _Target:
         self.section = section
         self.v_rep = reported_speed
         interval = c.dropper_interval_m
-        self.window = (section[0] - interval, section[1])
+        # a dropper's effect on the force runs on after the pantograph passes it: the window holds
+        # one interval before the section and half of one after it (a run recorded for the section
+        # goes on END_MARGIN_M past it)
+        self.window = (section[0] - interval, section[1] + 0.5 * interval)
         x = trace.x_m
         lo, hi = max(x[0], self.window[0] - 3 * interval), min(x[-1], section[1] + END_MARGIN_M - 1.0)
         if not (lo <= self.window[0] - 5.0 and hi >= self.window[1] + 5.0):
@@ -420,6 +471,7 @@ class _Target:
                        for d in range(1, len(c.dropper_positions_m) + 1) if reach[0] <= c.dropper_x(s, d) <= reach[1]]
         p = model.pantograph
         self.nuisances = [n for n in PANTOGRAPH_NUISANCES if getattr(p, n) != 0.0] if opts.pantograph_prior > 0 else []
+        self.tensions = list(TENSION_NUISANCES) if opts.tension_prior > 0 else []
 
     def law(self, v):
         return self.model.pantograph.set_force_N(v)
@@ -460,15 +512,17 @@ class _Target:
         p0 = self.model.pantograph
         kq = [_key(v, f_set, (), dataclasses.replace(p0, **{n: getattr(p0, n) * (1 + o.pantograph_probe)}))
               for n in self.nuisances]
+        kt = [_key(v, f_set, tension=(w, round(1 + o.tension_probe, 9))) for w in self.tensions]
         kp = [(_key(v, f_set, (Defect(p.span, p.dropper, p.z_lo),)), _key(v, f_set, (Defect(p.span, p.dropper, p.z_hi),)))
               for p in probes]
-        yield [k0, *kv, kf, *kq, *[k for pair in kp for k in pair]]
+        yield [k0, *kv, kf, *kq, *kt, *[k for pair in kp for k in pair]]
         b0 = self.bands([k0])[0]
         bv = self.bands(kv)
         cols = [(bv[1] - bv[0]) / (2 * v * o.speed_probe), (self.bands([kf])[0] - b0) / (f_set * o.force_probe)]
         cols += [(b - b0) / o.pantograph_probe for b in self.bands(kq)]
+        cols += [(b - b0) / o.tension_probe for b in self.bands(kt)]
         N = np.stack(cols)
-        precision = np.array([0.0, 0.0] + [1.0 / o.pantograph_prior ** 2] * len(kq))
+        precision = np.array([0.0, 0.0] + [1.0 / o.pantograph_prior ** 2] * len(kq) + [1.0 / o.tension_prior ** 2] * len(kt))
         self.noise = _noise_rms(self.trace, self.lines.runs[k0], self.window)
         # the band's noise is judged from the fit's residual; the white noise above 50 Hz says
         # nothing of it where the model errs (a finer mesh's truth has 18 N there, not 5)
@@ -487,7 +541,8 @@ class _Target:
         self.probes = kept
         xs = np.array([p.x_m for p in kept])
         joint = _JointModel(np.array(A).reshape(len(kept), -1), np.array(C).reshape(len(kept), -1), N, xs,
-                            np.array([p.dz_min for p in kept]), np.full(len(kept), o.dz_max_m), precision, o)
+                            np.array([p.dz_min for p in kept]), np.full(len(kept), o.dz_max_m), precision, o,
+                            np.array([p.z_lo for p in kept]), np.array([p.z_hi for p in kept]))
         self.searched = [i for i, p in enumerate(kept) if self.section[0] <= p.x_m <= self.section[1]]
 
         # C: the joint fit about the design line; D: about the identified line, simulated
@@ -495,6 +550,7 @@ class _Target:
         healthy = self._healthy(joint, self.measured - b0, y0)
         chosen, ranked, fit, w = self._select(joint, self.measured - b0, y0)
         self.ranked0 = ranked
+        model = joint
         for _ in range(o.refine_lines):
             key = _key(v, f_set, self._defects(fit.y))
             if key == base_key or self.lines.shapes_of([self._defects(fit.y)])[0] is None:
@@ -503,14 +559,22 @@ class _Target:
             b = self.bands([key])[0]
             if b is None:
                 break
-            y0, base_key, base = fit.y.copy(), key, b
-            chosen, _, fit, w = self._select(joint, self.measured - base, y0)
+            # about the simulated line the band is linear in y, its slopes those of the model with a
+            # secant (Broyden) correction: the change simulated since the last line holds exactly, so
+            # the refinement converges where the quadratic of the probes runs out
+            y1 = fit.y.copy()
+            J, dy = model.slope(y1), y1 - y0
+            if dy @ dy > 0:
+                J = J + np.outer(dy, (b - base) - dy @ J) / float(dy @ dy)
+            model = joint.linear(J)
+            y0, base_key, base = y1, key, b
+            chosen, _, fit, w = self._select(model, self.measured - base, y0)
         fitted = self.measured - fit.residual
         s2 = 1.0 / (w * self._samples(fit.residual))  # per grid sample
         found = []
         for j, i in enumerate(chosen):
             p = kept[i]
-            drop = self._drop(joint, self.measured - base, y0, chosen, i, w)
+            drop = self._drop(model, self.measured - base, y0, chosen, i, w)
             confidence = 1.0 - min(1.0, len(self.searched) * float(chi2_dist.sf(max(drop, 0.0), 1)))
             found.append(FoundDefect(p.span, p.dropper, p.x_m, round(float(fit.delta[j]), 6), float(fit.delta_sigma[j]),
                                      drop, confidence, round(float(fit.y[i]), 6)))
@@ -524,6 +588,7 @@ class _Target:
             chi2_final=fit.chi2, samples=len(self.measured) / tau, candidates=cands,
             droppers=[{"span": p.span, "dropper": p.dropper, "x_m": p.x_m, "dz_m": float(y)} for p, y in zip(kept, fit.y)],
             pantograph={n: float(t) for n, t in zip(self.nuisances, fit.theta[2:])},
+            tension={w: float(t) for w, t in zip(self.tensions, fit.theta[2 + len(self.nuisances):])},
             section_m=tuple(self.section), x_m=self.band.x[self.band.inside], measured_N=self.measured,
             healthy_N=b0, fitted_N=fitted, wall_s=time.perf_counter() - t0)
 
@@ -605,13 +670,14 @@ class _Target:
         return [p for p, lo in zip(out, los) if lo is not None]
 
 
-def identify_many(traces, model: Model, *, section_m=None, speeds_m_s=None, options: IdentifyOptions | None = None,
-                  device: str | None = None, precision: int = 64, workers: int | None = None,
-                  engine=None) -> list:
+def identify_many(traces, model: Model, *, section_m=None, sections_m=None, speeds_m_s=None,
+                  options: IdentifyOptions | None = None, device: str | None = None, precision: int = 64,
+                  workers: int | None = None, engine=None) -> list:
     """Identify the defects behind each trace (`analysis.trace.Trace`) on the line `model`; one
     batch of the engine per stage serves every trace. section_m: the searched section (default:
-    the trace's own, else the model's central one); speeds_m_s: the reported speed of each trace
-    (default: the trace's `speed_m_s`)."""
+    the trace's own, else the model's central one); sections_m: one section per trace instead
+    (the lines then run over all of them, each shared by every section); speeds_m_s: the
+    reported speed of each trace (default: the trace's `speed_m_s`)."""
     o = IdentifyOptions() if options is None else options
     o.check()
     traces = list(traces)
@@ -623,8 +689,12 @@ def identify_many(traces, model: Model, *, section_m=None, speeds_m_s=None, opti
                          f"trailing_pantographs")
     c = model.catenary
     sections = []
-    for tr in traces:
-        sec = tuple(section_m) if section_m is not None else (tr.section_m or central_section(c.spans, c.span_length_m))
+    if sections_m is not None and len(sections_m) != len(traces):
+        raise OptionError(f"sections_m has {len(sections_m)} sections for {len(traces)} traces: give one a trace",
+                          field="section_m")
+    for k, tr in enumerate(traces):
+        sec = (tuple(sections_m[k]) if sections_m is not None else tuple(section_m) if section_m is not None
+               else (tr.section_m or central_section(c.spans, c.span_length_m)))
         if not (0.0 <= sec[0] < sec[1] <= c.length_m):
             raise OptionError(f"section_m {sec} is out of range: allowed 0 <= x0 < x1 <= {c.length_m:g} m",
                               field="section_m")
@@ -642,10 +712,8 @@ def identify_many(traces, model: Model, *, section_m=None, speeds_m_s=None, opti
         if abs(own - v) > SPEED_AGREEMENT * v:
             raise OptionError(f"speed {3.6 * v:g} km/h is far from the trace's own x over t ({3.6 * own:.4g} km/h): "
                               f"allowed within {100 * SPEED_AGREEMENT:g} %", field="speed_m_s")
-    if len(set(sections)) != 1:
-        raise OptionError("traces identified together must share one section (give section_m)")
-    lines = _Lines(model, sections[0], device, precision, workers, engine)
-    targets = [_Target(tr, model, lines, o, sections[0], v) for tr, v in zip(traces, speeds)]
+    lines = _Lines(model, (min(s[0] for s in sections), max(s[1] for s in sections)), device, precision, workers, engine)
+    targets = [_Target(tr, model, lines, o, sec, v) for tr, sec, v in zip(traces, sections, speeds)]
     t0 = time.perf_counter()
     gens = {i: t.steps() for i, t in enumerate(targets)}
     pending = {i: next(g) for i, g in gens.items()}
@@ -668,3 +736,48 @@ def identify_many(traces, model: Model, *, section_m=None, speeds_m_s=None, opti
 def identify(trace, model: Model, **kwargs) -> Identification:
     """The defects behind one trace (see `identify_many`)."""
     return identify_many([trace], model, **kwargs)[0]
+
+
+def inspection_sections(trace, model: Model, spans_per_section: int = 2) -> list:
+    """The sections of `spans_per_section` spans, support to support, that the trace covers with
+    the margins a section's search needs (a dropper interval and 5 m before it, half an interval
+    and 5 m after it), in order along the line."""
+    c = model.catenary
+    interval, x0, x1 = c.dropper_interval_m, float(trace.x_m[0]), float(trace.x_m[-1])
+    out = []
+    for s in range(0, c.spans - spans_per_section + 1, spans_per_section):
+        sec = (c.support_x(s), c.support_x(s + spans_per_section))
+        if x0 <= sec[0] - interval - 5.0 and x1 >= sec[1] + 0.5 * interval + 5.0:
+            out.append(sec)
+    if not out:
+        raise OptionError(f"the trace covers {x0:.1f} .. {x1:.1f} m: no section of {spans_per_section} spans lies inside "
+                          f"it with its margins ({interval + 5:.1f} m before, {0.5 * interval + 5:.1f} m after)")
+    return out
+
+
+SUSPECT_COLUMNS = ("section_x0_m", "section_x1_m", "span", "dropper", "support_before", "support_after", "x_m",
+                   "dz_mm", "dz_sigma_mm", "height_dz_mm", "confidence", "chi2_drop")
+
+
+def identify_line(trace, model: Model, *, spans_per_section: int = 2, speed_m_s: float | None = None,
+                  **kwargs) -> list:
+    """A whole inspection run: every section the trace covers (`inspection_sections`) searched in
+    the same batches of the engine; one Identification a section, in order along the line.
+    speed_m_s: the reported speed (default: the trace's own)."""
+    secs = inspection_sections(trace, model, spans_per_section)
+    speeds = None if speed_m_s is None else [speed_m_s] * len(secs)
+    return identify_many([trace] * len(secs), model, sections_m=secs, speeds_m_s=speeds, **kwargs)
+
+
+def suspects(results) -> list:
+    """One table for the line: a row (SUSPECT_COLUMNS, mm where named) for each defect of each
+    section, in order along the line."""
+    rows = []
+    for r in results:
+        for d in r.defects:
+            rows.append(dict(section_x0_m=r.section_m[0], section_x1_m=r.section_m[1], span=d.span, dropper=d.dropper,
+                             support_before=d.span - 1, support_after=d.span, x_m=round(d.x_m, 3),
+                             dz_mm=round(1e3 * d.dz_m, 3), dz_sigma_mm=round(1e3 * d.dz_sigma_m, 3),
+                             height_dz_mm=round(1e3 * d.height_m, 3), confidence=round(d.confidence, 6),
+                             chi2_drop=round(d.chi2_drop, 2)))
+    return sorted(rows, key=lambda row: row["x_m"])

@@ -34,6 +34,7 @@ import argparse
 import dataclasses
 import json
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -46,7 +47,7 @@ from oclwarp.cli.common import add_device_option, add_element_option, add_model_
 from oclwarp.analysis import central_section  # noqa: E402
 from oclwarp.analysis.trace import Trace  # noqa: E402
 from oclwarp.analysis import lowpass  # noqa: E402
-from oclwarp.identify import PANTOGRAPH_NUISANCES, identify_many  # noqa: E402
+from oclwarp.identify import PANTOGRAPH_NUISANCES, IdentifyOptions, identify_many  # noqa: E402
 from oclwarp.irregularity import combine, random_line  # noqa: E402
 from oclwarp.mesh import build_mesh  # noqa: E402
 from oclwarp.model import Defect  # noqa: E402
@@ -93,6 +94,8 @@ def main():
     ap.add_argument("--healthy", type=int, default=10)
     ap.add_argument("--dz-per-dropper", type=int, default=None,
                     help="K dz values per dropper, taken in turn from --dz-mm (default: every dz at every dropper)")
+    ap.add_argument("--irregularity-mm", type=float, default=None,
+                    help="the identifier's prior of the line's irregularity, mm rms (default: identify's own)")
     ap.add_argument("--condition", choices=CONDITIONS, default="exact",
                     help="how the true line differs from the identifier's (see the module)")
     add_workers_option(ap, None)
@@ -158,7 +161,8 @@ def main():
             f = f + COLOURED_N * col / np.std(col)
         traces.append(Trace((run.x_m - run.x_m[0]) / vr, run.x_m.copy(), f, truth.rate_hz, vr, sec))
     t1 = time.perf_counter()
-    found = identify_many(traces, model, device=a.device, workers=a.workers)
+    opts = IdentifyOptions() if a.irregularity_mm is None else IdentifyOptions(irregularity_std_m=a.irregularity_mm / 1e3)
+    found = identify_many(traces, model, device=a.device, workers=a.workers, options=opts)
     t_id = time.perf_counter() - t1
     rows = []
     for case, res in zip(feasible, found):
@@ -178,13 +182,20 @@ def main():
                    top_candidate=[res.candidates[0]["span"], res.candidates[0]["dropper"]] if res.candidates else None)
         rows.append(row)
     summary = summarise(rows)
-    rep = dict(model=a.model, set=a.set, condition=a.condition, element_m=c.max_element_length_m, section_m=list(sec), speed_kmh=SPEED_KMH,
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                cwd=Path(__file__).parent).stdout.strip() or None
+    except OSError:
+        commit = None
+    rep = dict(model=a.model, set=a.set, condition=a.condition, commit=commit, element_m=c.max_element_length_m,
+               irregularity_prior_mm=1e3 * opts.irregularity_std_m, section_m=list(sec), speed_kmh=SPEED_KMH,
                noise_N=NOISE_N, speed_error=SPEED_ERROR, force_error=FORCE_ERROR, device=truth.device,
                traces=len(rows), infeasible=infeasible, truth_s=round(t_truth, 1), identify_s=round(t_id, 1),
                lines_simulated=found[0].lines_simulated if found else 0, summary=summary, cases=rows)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / f"identify_{a.model}_{a.set}_{a.condition}.json"
+    prior = "" if a.irregularity_mm is None else f"_prior{a.irregularity_mm:g}mm"
+    path = out / f"identify_{a.model}_{a.set}_{a.condition}{prior}.json"
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(rep, indent=1))
     os.replace(tmp, path)

@@ -200,101 +200,138 @@ def irregularity_section(meas) -> list:
     return md
 
 
+IDENTIFY_METHOD = (
+    "`oclwarp identify` answers which dropper is off and by how much from the contact force alone, on a line "
+    "the model does not know exactly (`oclwarp/identify.py`). The design line and its sensitivities are "
+    "simulated by the batch engine, each stage one batch shared by every trace: (A) the healthy line at speeds "
+    "0, +-1, +-2, +-3 % about the reported one and one set force 5 % higher, the speed that fits best to a "
+    "parabola's minimum; (B) at that speed, the healthy line and its sensitivities to speed (+-0.5 %), set force "
+    "(+5 %), each non-zero mass, stiffness and damping of the pantograph (+10 %) and each wire's tension (+3 %, "
+    "the line's own TCUD shape), and every dropper of the window and one interval either side lowered and "
+    "raised by 4 mm (the lower probe short of where it would go slack), each dropper's effect a quadratic in dz "
+    "between its probes and a straight line beyond them; (C) a joint fit without the engine: every probed "
+    "dropper's dz at once, with the line's normal irregularity as their prior (a Gaussian line of "
+    "`--irregularity-mm` 1.5 mm rms correlated as exp(-dx / 20 m), plus 0.5 mm at each dropper alone), the "
+    "speed and set force free, the pantograph's data (10 % rms) and the tensions (3 % rms) as nuisances with "
+    "priors. A defect is a dropper with a free dz of its own on top of the irregularity; defects are added one "
+    "at a time (the one that lowers the objective most) while the drop exceeds 12, about the 99 % point of "
+    "the largest of nine chi-square(1) drops; each decision is an F-test, the noise judged on the residual of "
+    "the fit with the new defect. (D) The identified line (every dropper at its fitted height) is simulated "
+    "and the fit repeated about it, three times. The comparison: both forces on one 0.1 m grid of position, "
+    "low-passed at 20 Hz of the reported speed, over the section, one dropper interval before it and half of "
+    "one after it. The noise of the band is the residual's own: its variance per grid sample and its "
+    "correlation length (the integrated autocorrelation, at least the band's own for white noise), floored at "
+    "0.5 N, so model error that is larger or more coloured than the white noise counts for what it is. dz is "
+    "the defect's departure from the irregularity the fit finds about it, dz_sigma from the fit's curvature "
+    "with the prior's uncertainty of that irregularity in it; confidence: one minus the chance (over the "
+    "section's candidates) that noise and irregularity alone lower the objective that much.")
+
+IDENTIFY_ASSUMES = (
+    "What the method assumes about the line: its design (span, droppers, wires, heights) is known and the "
+    "defects are departures at single droppers; the rest of the line departs from the design as a smooth "
+    "Gaussian line of the prior's size (1.5 mm rms over 20 m, 0.5 mm per dropper): a line more irregular "
+    "than its prior says raises false alarms, and a defect smaller than about three times the prior's "
+    "conditional spread at one dropper (about 1 mm for the default) is taken for irregularity; the "
+    "pantograph's data are right to about 10 % and the tensions to about 3 %; the model error left after "
+    "those nuisances is stationary along the section (it sets the noise the decisions stand on); positions "
+    "are exact (registered at the masts) and the speed is constant over the section.")
+
+IDENTIFY_TRACES = (
+    "The synthetic traces (`scripts/evaluate_identify.py`): the engine's run of the true line at 320 km/h "
+    "(float64) with the set force off by up to +-3 % (uniform), 5 N rms white noise on the 1 kHz samples, and "
+    "a reported speed 1 % off (sign at random) with the trace's time axis rebuilt from it. The identifier is "
+    "not told the defect, the speed, the force or how the line differs. Found exactly: the set of droppers "
+    "found equals the true one (irregularity is no defect). dz error: found minus true. The threshold is a "
+    "chi-square quantile and the prior an assumption about lines, neither fitted to these sets.")
+
+CONDITION_TEXT = {
+    "exact": "the identifier's own line and mesh",
+    "irregularity": "every dropper's height off (1.5 mm rms, correlated over 20 m, each trace its own)",
+    "pantograph": "each mass, stiffness and damping of the pantograph off by up to +-10 %",
+    "tension": "contact wire and messenger tension +-3 % (opposite signs)",
+    "fine": "the truth on half the identifier's element length",
+    "coloured": "3 N rms of 0-20 Hz noise besides the white",
+    "combined": "all of the above at once",
+}
+
+
+def _identify_row(name, r):
+    s = r["summary"]
+    h = s["healthy"]
+    five = s.get("|dz| >= 5 mm", {})
+    sig = s.get("sigma_coverage", {})
+    byz = s.get("found_pct by |dz| mm", {})
+    lim = s.get("detection_limit_mm")
+    return (name, f"{h['false_defects']} of {h['traces']}", f"{five.get('found_pct', '-')} % of {five.get('traces', 0)}",
+            five.get("dz_error_mm_max_abs", "-"), "-" if lim is None else f"{lim:g} mm",
+            ", ".join(f"{z}: {v:g} %" for z, v in byz.items()),
+            f"{sig.get('within_1_sigma_pct', '-')} % / {sig.get('within_3_sigma_pct', '-')} %")
+
+
+IDENTIFY_HEAD = ("condition", "healthy traces with a false defect", "abs(dz) >= 5 mm found exactly",
+                 "its dz error max (mm)", "detection limit (90 %)", "found exactly by abs(dz) (mm)",
+                 "dz within 1 / 3 sigma")
+
+
 def identify_section(meas) -> list:
     """`oclwarp identify` on synthetic traces (scripts/evaluate_identify.py)."""
-    md = ["## Defect identification from a trace (scripts/evaluate_identify.py)", "",
-          "`oclwarp identify` answers which dropper is off and by how much from the contact force alone: it "
-          "simulates the design line and candidate lines with the batch engine and keeps the line that explains "
-          "the trace (`oclwarp/identify.py`). The steps, each one batch of the engine: (A) the healthy line at "
-          "speeds 0, +-1, +-2, +-3 % about the reported one and one set force 5 % higher; the speed that fits best "
-          "(a parabola through the best three), the set force as a linear nuisance; (B) at that speed, the "
-          "healthy line, its speed (+-0.5 %) and set-force sensitivities, and every dropper of the searched "
-          "section lowered and raised by 4 mm (the lower probe kept short of where that dropper goes slack, from "
-          "its TCUD tension); each dropper's effect is a quadratic in dz through its three lines and its best dz "
-          "is found on a 0.1 mm grid with speed and force projected out; (C) rounds: the best three candidates "
-          "simulated at their dz and 1 mm either side (with the defects already accepted in the line), the best "
-          "one's minimum bracketed and fitted by a parabola; it is accepted where chi-square falls by more than "
-          "25, and the next round looks for one more; a round whose best candidate the quadratic model does not "
-          "give a drop of a quarter of the threshold simulates nothing and ends the search. The comparison: both forces on one 0.1 m grid of position, "
-          "low-passed at 20 Hz of the reported speed, over the section and one dropper interval before it; "
-          "chi-square counts 2 x 20 Hz / speed independent samples per metre and divides by the band's noise (the "
-          "trace's own white noise, estimated by the median absolute deviation of its residual against the "
-          "healthy line above 50 Hz, carried into the band) plus a model-error floor of 0.5 N. dz_sigma: from "
-          "the parabola's curvature, scaled up by sqrt(chi-square / dof) where that exceeds 1.", "",
-          "The synthetic traces: the engine's run of the true line at 320 km/h (float64) with the set force off "
-          "by up to +-3 % (uniform), 5 N rms white noise on the 1 kHz samples, and a reported speed 1 % off "
-          "(sign at random) with the trace's time axis rebuilt from it (positions exact, as a train that "
-          "registers them at the masts records them). The identifier is not told the defect, the speed or the "
-          "force. Two sets, kept apart: the tuning set (the first span of the central section, its healthy "
-          "traces of seeds 1000+) is where the threshold (25) and the model-error floor (0.5 N) were chosen; "
-          "the reported set (the second span, healthy traces of seeds 0+) was run once with them fixed. Found "
-          "exactly: the set of droppers found equals the true one. On this CPU the evaluation runs the 0.5 m "
-          "mesh (truth and identifier alike; a line of the default 0.22 m mesh costs about five times more), "
-          "and the truth comes from the same engine and mesh as the identifier's lines: the noise, the speed "
-          "and force errors are what separates them. dz_sigma falls back to the refinement step (1 mm) where "
-          "the best dz lies at the feasible end of its bracket (a dropper lowered close to going slack).", ""]
-    any_run = False
-    for name in ("en50318", "seed18"):
-        for which in ("reported", "tuning"):
-            r = _load(meas / f"identify_{name}_{which}.json")
-            if not r:
-                continue
-            any_run = True
-            s = r["summary"]
-            dzs = sorted({c["defects_true"][0][2] for c in r["cases"] if c["defects_true"]})
-            md += [f"**{name}, {which} set** ({r['traces']} traces, span {r['cases'][-1]['defects_true'][0][0] if r['cases'][-1]['defects_true'] else '?'}, "
-                   f"dz {', '.join(f'{z:+g}' for z in dzs)} mm, "
-                   f"{r['element_m']} m elements, {r['device']}; {r['lines_simulated']} lines simulated in "
-                   f"{r['identify_s']:.0f} s for all traces together; "
-                   f"{len(r['infeasible'])} cases left out because the line cannot be built):", ""]
-            rows = []
-            for band, v in s.items():
-                if band.startswith("|dz|") and "by dropper" not in band and isinstance(v, dict) and "traces" in v:
-                    cell = lambda x: "-" if x is None else x  # noqa: E731
-                    rows.append((band.replace("|dz|", "abs(dz)"), v["traces"], v.get("found_exactly", "-"),
-                                 f"{v['found_pct']:.1f} %", cell(v.get("dz_error_mm_mean")),
-                                 cell(v.get("dz_error_mm_max_abs")),
-                                 f"{v.get('within_1mm_pct') or v.get('dz_within_1mm_pct')} %"))
-            md += [_table(("band", "traces", "found exactly", "found", "dz error mean (mm)",
-                           "dz error max abs (mm)", "dz within 1 mm"), rows), ""]
-            byd = s.get("|dz| >= 3 mm by dropper (traces, found exactly)", {})
-            if byd:
-                md += ["By dropper, |dz| >= 3 mm (traces / found exactly): " +
-                       ", ".join(f"{d}: {v[1]}/{v[0]}" for d, v in byd.items()) + ".", ""]
-            h = s["healthy"]
-            md += [f"Healthy traces: {h['false_defects']} of {h['traces']} with a false defect.", ""]
-            more = _load(meas / f"identify_{name}_{which}_healthy.json")  # a run of healthy traces alone
-            if more:
-                hm, seeds = more["summary"]["healthy"], [c["seed"] for c in more["cases"]]
-                md += [f"Healthy traces alone (`scripts/evaluate_identify.py --model {name} --set {which} --healthy "
-                       f"{hm['traces']} --droppers`, seeds {min(seeds)}-{max(seeds)}, the first {h['traces']} of them the "
-                       f"set's own above, {more['element_m']} m elements, {more['device']}; {more['lines_simulated']} lines in "
-                       f"{more['identify_s']:.0f} s): **{hm['false_defects']} of {hm['traces']} with a false "
-                       "defect**.", ""]
-            missed = [c for c in r["cases"] if c["defects_true"] and not c["exact"]]
-            if missed:
-                md += ["Not found exactly: " + "; ".join(
-                    "true " + ", ".join(f"{t[0]}:{t[1]} {t[2]:+g} mm" for t in c["defects_true"]) + ", found "
-                    + (", ".join(f"{f['span']}:{f['dropper']} {f['dz_mm']:+.2f} mm" for f in c["found"]) or "none")
-                    for c in missed) + ".", ""]
-    if not any_run:
-        md += ["(not run: `scripts/evaluate_identify.py`)", ""]
-    t = [(_load(meas / f) or {}) for f in ("identify_time_cpu.json", "identify_time_cpu_default.json",
-                                         "identify_time_h100.json")]
-    for tt in t:
-        if tt:
-            where = "this CPU" if tt["device"] == "cpu" else "the H100" if "H100" in tt.get("machine", "") else tt["device"]
-            md += [f"One 110 m section (`scripts/time_identify.py --device {tt['device']}`, {where}, {tt['element_m']} m elements): "
-                   f"{tt['wall_s']:.1f} s wall" + (f", {tt['process_cpu_s']:.1f} s of one core's CPU time (one "
-                   "process pinned to one core, `--workers 1`: its CPU time is the cost)" if "process_cpu_s" in tt and
-                   tt["device"] == "cpu" else "") + f", {tt['lines_simulated']} lines simulated; answer "
-                   + (", ".join(f"span {d['span']} dropper {d['dropper']} {d['dz_mm']:+.2f} +- {d['dz_sigma_mm']:.2f} mm"
-                                for d in tt["answer"]) or "none") + f" (true: span {tt['true'][0]} dropper "
-                   f"{tt['true'][1]} {tt['true'][2]:+.1f} mm).", ""]
+    md = ["## Defect identification from a trace (scripts/evaluate_identify.py)", "", IDENTIFY_METHOD, "",
+          IDENTIFY_TRACES, "", IDENTIFY_ASSUMES, ""]
+    d = meas / "identify"
+    mm = _load(d / "mismatch_en50318_6spans_default_h200.json")
+    if mm:
+        any_c = next(iter(mm.values()))
+        md += ["### Under mismatch: the true line differs from the identifier's", "",
+               "Each condition: 6-span `en50318`, the default mesh (0.22 m) for the identifier, the reported set "
+               "(span 4, its droppers at dz -7, -5, -4, -3, +3, +4, +5, +7 mm, four per dropper, and 20 healthy "
+               "traces), "
+               f"measured on an {'H200' if 'cuda' in any_c['device'] else any_c['device']} at commit e82e0f4 "
+               "(`sh scripts/gpu_round.sh OUT '' mismatch`): before the tension nuisances, the straight line "
+               "beyond the probes, the window's half interval after the section and the third refinement, "
+               "which the CPU check below measures.", ""]
+        rows = [_identify_row(f"{c}: {CONDITION_TEXT.get(c, c)}", mm[c]) for c in CONDITION_TEXT if c in mm]
+        md += [_table(IDENTIFY_HEAD, rows), ""]
+        cost = [(c, v["identify_s"], v["traces"], v["lines_simulated"]) for c, v in mm.items()]
+        md += ["Cost: " + "; ".join(f"{c} {t:.0f} s for {n} sections ({k} lines)" for c, t, n, k in cost)
+               + " (H200, every trace of a condition identified together, lines shared where their speed is).", ""]
+    cpu = [(c, _load(d / f"mismatch_en50318_4spans_05_cpu_{c}.json")) for c in CONDITION_TEXT]
+    cpu = [(c, r) for c, r in cpu if r]
+    if cpu:
+        r0 = cpu[0][1]
+        md += ["### The code as it is, on this CPU (0.5 m elements)", "",
+               f"4-span `en50318`, 0.5 m elements for truth and identifier, span 3 at dz -7, -5, +5, +7 mm (two a "
+               f"dropper) and 10 healthy traces, commit {r0.get('commit') or '?'}, this 2-core CPU "
+               "(`scripts/evaluate_identify.py --model en50318 --spans 4 --element-m 0.5 --condition C --healthy 10 "
+               "--dz-mm -7 -5 5 7 --dz-per-dropper 2 --device cpu`):", ""]
+        md += [_table(IDENTIFY_HEAD, [_identify_row(f"{c}: {CONDITION_TEXT[c]}", r) for c, r in cpu]), ""]
+        md += ["Cost: " + "; ".join(f"{c} {r['identify_s']:.0f} s for {r['traces']} sections ({r['lines_simulated']} lines)"
+                                    for c, r in cpu) + ".", ""]
+    same = [(f, _load(d / f)) for f in ("same_en50318_reported_05_h200.json", "same_seed18_reported_05_h200.json",
+                                         "same_en50318_reported_05_prior0_cpu.json")]
+    same = [(f, r) for f, r in same if r]
+    if same:
+        md += ["### The same-model sets", "",
+               "The identifier's own line and mesh (0.5 m elements), 10-span `en50318` (span 6) and 18-span `seed18` "
+               "(span 10), dz -10, -7, -5, -3, +3, +5, +7, +10 mm (two a dropper) and 6 healthy traces "
+               "(`scripts/evaluate_identify.py --model M --set reported --element-m 0.5 --healthy 6 "
+               "--dz-per-dropper 2`):", ""]
+        rows = []
+        for f, r in same:
+            prior = r.get("irregularity_prior_mm", 1.5)
+            where = "H200, e82e0f4" if "h200" in f else f"this CPU, {r.get('commit') or '?'}"
+            rows.append(_identify_row(f"{r['model']}, prior {prior:g} mm ({where})", r))
+        md += [_table(IDENTIFY_HEAD, rows), "",
+               "With the default prior (1.5 mm) a 3 mm defect lowers the objective by 8-10, under the threshold: "
+               "on a line whose droppers may each be 1.5 mm off, a 3 mm one is not told apart from them. A line "
+               "known to be as designed is identified with `--irregularity-mm 0`, where the prior is each "
+               "dropper's 0.5 mm alone.", ""]
     if Path("docs/figures/identify_example.png").exists():
         md += ["![identify worked example](figures/identify_example.png)", "",
                "*A worked example: the trace's band, the healthy line at the estimated speed and the identified "
-               "line (top); every candidate's chi-square drop for its best dz, the true defect dashed (bottom).*", ""]
+               "line (top); how much each candidate as the one defect lowers the fit's objective, the true defect "
+               "dashed (bottom).*", ""]
+    if not (mm or cpu or same):
+        md += ["(not run: `scripts/evaluate_identify.py`)", ""]
     return md
 
 

@@ -220,3 +220,47 @@ def test_cli_reads_a_run_and_refuses_what_it_cannot_use(tmp_path, capsys):
     assert main(["identify", str(tmp_path / "run.npz"), "--model", str(path), "--speed", "-5", "--device", "cpu"]) == 2
     assert "--speed -5 km/h is out of range" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["model.toml", "run.npz"]
+
+
+@pytest.mark.slow
+def test_a_whole_inspection_run_gives_one_table_of_suspects(tmp_path, capsys):
+    """An 8-span line run end to end with one dropper of span 5 raised 7 mm: `--whole-run`
+    searches both two-span sections the trace covers (110-220 and 220-330 m) in the same batches
+    and its table names that dropper alone, in the second section, by its supports; the CSV
+    holds the same row."""
+    model = load_model("en50318", 8).with_element_length(1.0)
+    v = 320 / 3.6
+    res = simulate(model, [Scenario(v, (Defect(5, 4, 0.007),))], device="cpu", section_m=(110.0, 330.0), workers=2)
+    run = res.runs[0]
+    f = run.contact_force_N + np.random.default_rng(4).normal(0, 5.0, run.contact_force_N.shape)
+    save_trace(Trace((run.x_m - run.x_m[0]) / v, run.x_m.copy(), f, res.rate_hz, v, (110.0, 330.0)),
+               tmp_path / "run.npz")
+    (tmp_path / "model.toml").write_text(model_to_toml(model))
+    assert main(["identify", str(tmp_path / "run.npz"), "--model", str(tmp_path / "model.toml"), "--device", "cpu",
+                 "--whole-run", "--csv", str(tmp_path / "suspects.csv"), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert [s["section_m"] for s in rep["sections"]] == [[110.0, 220.0], [220.0, 330.0]]
+    assert [(r["span"], r["dropper"], r["support_before"], r["support_after"], r["section_x0_m"]) for r in rep["suspects"]] \
+        == [(5, 4, 4, 5, 220.0)]
+    assert abs(rep["suspects"][0]["dz_mm"] - 7.0) <= 3 * rep["suspects"][0]["dz_sigma_mm"]
+    rows = (tmp_path / "suspects.csv").read_text().splitlines()
+    assert rows[0].split(",") == list(ident.SUSPECT_COLUMNS) and len(rows) == 2 and rows[1].startswith("220.0,330.0,5,4,4,5,")
+
+
+def test_an_inspection_run_is_cut_into_the_sections_it_covers_and_its_suspects_are_one_table():
+    """The sections of a run: two spans, support to support, each with its search margins inside
+    the trace; none is an error that says what the trace covers. The table: every section's
+    defects in order along the line, with their supports."""
+    model = load_model("en50318", 8)
+    run = lambda x0, x1: type("T", (), {"x_m": np.array([x0, x1])})  # noqa: E731
+    assert ident.inspection_sections(run(0.0, 440.0), model) == [(110.0, 220.0), (220.0, 330.0)]
+    assert ident.inspection_sections(run(0.0, 330.0), model) == [(110.0, 220.0)]  # 330 + 7.9 m is not covered
+    assert ident.inspection_sections(run(0.0, 440.0), model, 1) == [(55.0 * k, 55.0 * (k + 1)) for k in range(1, 7)]
+    with pytest.raises(OptionError, match="the trace covers 100.0 .. 200.0 m"):
+        ident.inspection_sections(run(100.0, 200.0), model)
+    mk = lambda sec, ds: type("R", (), {"section_m": sec, "defects": ds})  # noqa: E731
+    d = lambda s, k, x: ident.FoundDefect(s, k, x, -0.005, 0.001, 30.0, 0.99, -0.0055)  # noqa: E731
+    rows = ident.suspects([mk((220.0, 330.0), [d(5, 4, 241.75)]), mk((110.0, 220.0), [d(3, 2, 120.25), d(4, 9, 215.5)])])
+    assert [(r["span"], r["dropper"], r["support_before"], r["support_after"], r["section_x0_m"]) for r in rows] == \
+        [(3, 2, 2, 3, 110.0), (4, 9, 3, 4, 110.0), (5, 4, 4, 5, 220.0)]
+    assert set(rows[0]) == set(ident.SUSPECT_COLUMNS) and rows[0]["dz_mm"] == -5.0

@@ -233,3 +233,36 @@ def test_pictures_state_their_numbers_as_measured():
     psd = [ax for ax in drawn if "PSD" in ax.get_ylabel()]
     assert len(psd) == 1 and psd[0].get_ylabel() == "PSD of the contact force (N² m)"
     assert sorted(drawn[psd[0]]) == pytest.approx(sorted([1 / 55.0, 1 / 5.75]))
+
+
+def test_identify_png_shows_each_suspect_and_every_candidate_evidence(tmp_path):
+    """identify.png: each candidate's bar is what it as the one defect lowers the objective by,
+    the found one in red; the suspect is marked at its position with dz +- sigma and confidence."""
+    pytest.importorskip("matplotlib", reason="the pictures need matplotlib")
+    import matplotlib.axes
+
+    from oclwarp.identify import FoundDefect, Identification
+    from oclwarp.viz import plots
+
+    x = np.arange(100.0, 160.0, 0.1)
+    band = 150 + 10 * np.sin(x / 5)
+    cands = [{"span": 3, "dropper": d, "x_m": 100 + 5.75 * d, "dz_m": 0.0, "chi2_drop": drop}
+             for d, drop in ((2, 3.5), (5, 40.0), (7, 1.0))]
+    found = FoundDefect(3, 5, 128.75, -0.005, 0.0011, 40.0, 0.9993, -0.0052)
+    res = Identification([found], 88.9, 88.0, 170.0, 5.0, 1.5, 2.2, 500.0, 30.0, 27.0, cands, [], {}, {},
+                         (110.0, 165.0), x, band, band, band)
+    bars, notes = [], []
+    real_bar, real_annotate = matplotlib.axes.Axes.bar, matplotlib.axes.Axes.annotate
+    mp = pytest.MonkeyPatch()
+    mp.setattr(matplotlib.axes.Axes, "bar", lambda ax, xs, h, **kw: bars.append((list(xs), list(h), kw["color"]))
+               or real_bar(ax, xs, h, **kw))
+    mp.setattr(matplotlib.axes.Axes, "annotate", lambda ax, text, xy, **kw: notes.append((text, xy[0]))
+               or real_annotate(ax, text, xy, **kw))
+    try:
+        path = plots.identification_png(tmp_path, res, load_model("en50318").catenary)
+    finally:
+        mp.undo()
+    assert path.stat().st_size > 0
+    (xs, heights, colors), = bars
+    assert heights == pytest.approx([3.5, 40.0, 1.0]) and colors == ["C0", "C3", "C0"]
+    assert notes == [("3:5\n-5.0 ± 1.1 mm\n99.9 %", 128.75)]

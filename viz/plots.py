@@ -94,7 +94,7 @@ def _plus_minus(dz_m: float, sigma_m: float) -> str:
     return f"{dz:+.{digits}f} ± {sigma:.{digits}f}"
 
 
-def identification_png(out_dir, result, catenary, dpi=110, truth=()) -> Path:
+def identification_png(out_dir, result, catenary, dpi=110, truth=(), name="identify.png") -> Path:
     """identify.png of an `identify.Identification`: the trace's band against the healthy and the
     identified line (top), and the round-1 ranking, how much each dropper as the one defect
     lowers the fit's objective (bottom). truth: (span, dropper, dz_m) of a synthetic trace's defects, marked."""
@@ -109,7 +109,8 @@ def identification_png(out_dir, result, catenary, dpi=110, truth=()) -> Path:
         ax.plot(r.x_m, r.fitted_N, color="C3", lw=1, ls="--", label="identified line")
     for d in r.defects:
         ax.axvline(d.x_m, color="C3", ls=":", lw=1)
-        ax.annotate(f"{d.span}:{d.dropper}\n{_plus_minus(d.dz_m, d.dz_sigma_m)} mm", (d.x_m, ax.get_ylim()[1]),
+        ax.annotate(f"{d.span}:{d.dropper}\n{_plus_minus(d.dz_m, d.dz_sigma_m)} mm\n{100 * d.confidence:.1f} %",
+                    (d.x_m, ax.get_ylim()[1]),
                     fontsize=8, color="C3", va="top", ha="left")
     ax.set_xlabel("pantograph position (m)")
     ax.set_ylabel("contact force (N)")
@@ -130,4 +131,4 @@ def identification_png(out_dir, result, catenary, dpi=110, truth=()) -> Path:
     bx.set_xlabel("candidate dropper position (m); red: found" + ("; dashed: the true defect" if truth else ""))
     bx.set_ylabel("objective drop as a defect")
     fig.tight_layout()
-    return save_png(fig, out / "identify.png", dpi)
+    return save_png(fig, out / name, dpi)

@@ -4,33 +4,72 @@ from __future__ import annotations
 from .common import add_device_option, add_output_options, add_precision_option, emit, engine_device, speed_kmh, writable
 
 
-def run(args):
-    from ..analysis.trace import load_trace
-    from ..identify import IdentifyOptions, identify
-    from ..model import load_model
-
-    writable(args.png, "--png", folder=True)
-    model = load_model(args.model, args.spans)
-    trace = load_trace(args.trace)
-    speed = None if args.speed is None else speed_kmh(args.speed)
-    opts = IdentifyOptions(max_defects=args.max_defects)
-    res = identify(trace, model, section_m=None if args.section is None else tuple(args.section),
-                   speeds_m_s=None if speed is None else [speed], options=opts,
-                   device=engine_device(args.device), precision=args.precision)
-    if args.png:
-        from ..viz.plots import identification_png  # matplotlib only when pictures are asked for
-
-        identification_png(args.png, res, model.catenary)
-    rep = res.report()
+def _text(rep) -> str:
     found = "; ".join(f"span {d['span']} (supports {d['supports'][0]}-{d['supports'][1]}) dropper {d['dropper']} "
                       f"({d['x_m']:.1f} m): dz {d['dz_mm']:+.1f} +- {d['dz_sigma_mm']:.1f} mm, confidence "
                       f"{100 * d['confidence']:.1f} %" for d in rep["defects"])
-    text = ((f"defects: {found}" if found else "no defect: the line's own irregularity explains the trace within the noise")
+    return ((f"defects: {found}" if found else "no defect: the line's own irregularity explains the trace within the noise")
             + f" (speed {rep['speed_kmh']:.1f} km/h, reported {rep['reported_speed_kmh']:.1f}; set force "
               f"{rep['set_force_N']:.1f} N; chi-square {rep['chi2_healthy']:.0f} healthy, {rep['chi2_final']:.0f} "
               f"identified, on {rep['independent_samples']:.0f} samples; {rep['lines_simulated']} lines simulated "
               f"in {rep['wall_s']:.1f} s)")
-    emit(args, rep, text)
+
+
+def _csv(rows, columns) -> str:
+    import csv
+    import io
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue()
+
+
+def run(args):
+    from ..analysis.trace import load_trace
+    from ..errors import OptionError, check_range
+    from ..identify import SUSPECT_COLUMNS, MAX_PRIOR_M, IdentifyOptions, identify, identify_line, suspects
+    from ..io import atomic_write_text
+    from ..model import load_model
+
+    writable(args.png, "--png", folder=True)
+    csv_path = writable(args.csv, "--csv")
+    if args.whole_run and args.section is not None:
+        raise OptionError("--whole-run searches every section the trace covers: give it or --section, not both")
+    if args.csv and not args.whole_run:
+        raise OptionError("--csv writes the line's table of suspects: it needs --whole-run")
+    model = load_model(args.model, args.spans)
+    trace = load_trace(args.trace)
+    speed = None if args.speed is None else speed_kmh(args.speed)
+    check_range("--irregularity-mm", args.irregularity_mm, 0.0, 1e3 * MAX_PRIOR_M, "mm")
+    opts = IdentifyOptions(max_defects=args.max_defects, irregularity_std_m=args.irregularity_mm / 1e3)
+    common = dict(options=opts, device=engine_device(args.device), precision=args.precision)
+    if args.whole_run:
+        results = identify_line(trace, model, speed_m_s=speed, **common)
+    else:
+        results = [identify(trace, model, section_m=None if args.section is None else tuple(args.section),
+                            speeds_m_s=None if speed is None else [speed], **common)]
+    if args.png:
+        from ..viz.plots import identification_png  # matplotlib only when pictures are asked for
+
+        for r in results:
+            name = "identify.png" if len(results) == 1 else f"identify_{r.section_m[0]:g}-{r.section_m[1]:g}.png"
+            identification_png(args.png, r, model.catenary, name=name)
+    if not args.whole_run:
+        rep = results[0].report()
+        emit(args, rep, _text(rep))
+        return
+    table = suspects(results)
+    if csv_path is not None:
+        atomic_write_text(csv_path, _csv(table, SUSPECT_COLUMNS))
+    reps = [r.report() for r in results]
+    lines = [f"{len(results)} sections, {results[0].section_m[0]:g} .. {results[-1].section_m[1]:g} m: "
+             f"{len(table)} suspect(s)"]
+    lines += [f"  span {row['span']} dropper {row['dropper']} at {row['x_m']:.1f} m (supports {row['support_before']}-"
+              f"{row['support_after']}): dz {row['dz_mm']:+.1f} +- {row['dz_sigma_mm']:.1f} mm, confidence "
+              f"{100 * row['confidence']:.1f} %" for row in table]
+    emit(args, {"suspects": table, "sections": reps}, "\n".join(lines))
 
 
 def register(sub) -> None:
@@ -46,8 +85,17 @@ def register(sub) -> None:
                    help="the section whose droppers are searched, m (default: the trace's section_m, else the "
                         "model's central two spans)")
     p.add_argument("--max-defects", type=int, default=3, help="the most defects looked for in the section (0 .. 20)")
+    p.add_argument("--irregularity-mm", type=float, default=1.5,
+                   help="the line's normal height irregularity at the droppers, mm rms, correlated over 20 m: the "
+                        "prior a defect must depart from (0 .. 50; 0: the line as designed, each dropper within "
+                        "0.5 mm)")
     add_device_option(p)
     add_precision_option(p, 64)
-    p.add_argument("--png", metavar="DIR", help="write identify.png (trace, fits, ranked candidates) to DIR")
+    p.add_argument("--whole-run", action="store_true",
+                   help="search every two-span section the trace covers (an inspection run), in the same batches; "
+                        "one table of suspects for the line")
+    p.add_argument("--csv", metavar="FILE", help="with --whole-run: write the table of suspects as CSV")
+    p.add_argument("--png", metavar="DIR", help="write identify.png (trace, fits, ranked candidates) to DIR "
+                                                "(identify_X0-X1.png a section with --whole-run)")
     add_output_options(p)
     p.set_defaults(func=run)
