@@ -321,6 +321,10 @@ def identify_section(meas) -> list:
             where = "H200, e82e0f4" if "h200" in f else f"this CPU, {r.get('commit') or '?'}"
             rows.append(_identify_row(f"{r['model']}, prior {prior:g} mm ({where})", r))
         md += [_table(IDENTIFY_HEAD, rows), "",
+               "With the prior at 0 every defect of 3 mm and more is found exactly, as with the former search that "
+               "simulated each candidate at its dz; its dz is not as close: a 10 mm defect comes out at 5.8-9.9 mm "
+               "(the fit about the simulated line lowers the neighbours instead, which the force tells apart only "
+               "weakly), where the former search's stayed within 0.25 mm. "
                "With the default prior (1.5 mm) a 3 mm defect lowers the objective by 8-10, under the threshold: "
                "on a line whose droppers may each be 1.5 mm off, a 3 mm one is not told apart from them. A line "
                "known to be as designed is identified with `--irregularity-mm 0`, where the prior is each "
