@@ -184,14 +184,17 @@ def test_an_interrupted_study_says_how_to_resume_and_resumes(tmp_path):
     import sys
     import time
 
-    SAMPLES = 40  # enough batches that the signal comes long before the last (a fast machine runs one in 0.1 s)
+    SAMPLES = 12
     (tmp_path / "m.toml").write_text('[catenary]\nspans = 3\nmax_element_length_m = 1.0\n')
     out = tmp_path / "s.parquet"
     cmd = [sys.executable, "-m", "oclwarp", "montecarlo", "--model", str(tmp_path / "m.toml"), "--samples", str(SAMPLES),
            "--batch", "1", "--speed", "288", "--device", "cpu", "--precision", "64", "--workers", "1",
            "--dz-mm", "choice:-3", "--out", str(out)]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # SIGINT as a terminal gives it, whatever the suite's own: a shell's background job starts
+    # with SIGINT ignored, and Python then keeps it ignored
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     parts = out.with_name(out.name + ".parts")
     t0 = time.time()
     while not list(parts.glob("batch_*.parquet")) and time.time() - t0 < 120:
