@@ -286,6 +286,16 @@ class _Band:
         return float(np.var(self(x, noise)))
 
 
+WINDOW_MARGIN_M = 5.0  # trace the comparison needs either side of its window (the band's filter)
+
+
+def comparison_window(section, interval) -> tuple:
+    """The window a section's search compares over: a dropper's effect on the force runs on after
+    the pantograph passes it, so one dropper interval before the section and half of one after
+    it (a run recorded for the section goes on END_MARGIN_M past it)."""
+    return section[0] - interval, section[1] + 0.5 * interval
+
+
 NOISE_CUTOFF_HZ = 50.0  # the white noise is judged above this, where the line's own force is weak
 
 
@@ -411,11 +421,17 @@ class _JointModel:
             chi = weight * float(e @ e)
             return y, e, chi, chi + float(z @ self.K_inv @ z) + float(theta @ (self.theta_precision * theta))
 
+        def normal(y):
+            """The Jacobian of the band in (z, delta, theta), (m + nd + q, k), and the data's
+            part of the Hessian."""
+            Jy = self.slope(y)  # (m, k): d band / d y_i
+            J = np.concatenate([Jy, E.T @ Jy, self.N])
+            return J, weight * (J @ J.T)
+
         y, e, chi, obj = state(z, delta, theta)
         for _ in range(iterations):
-            Jy = self.slope(y)  # (m, k): d band / d y_i
-            J = np.concatenate([Jy, E.T @ Jy, self.N])  # (m + nd + q, k)
-            H = weight * (J @ J.T) + prior
+            J, D = normal(y)
+            H = D + prior
             u = np.concatenate([z, delta, theta])
             grad = -weight * (J @ e) + prior @ u
             step = np.linalg.solve(H + 1e-12 * np.trace(H) / len(H) * np.eye(len(H)), -grad)
@@ -432,11 +448,9 @@ class _JointModel:
             z, delta, theta, y, e, chi, obj = zn, dn, tn, yn, en, chin, objn
             if converged:
                 break
-        Jy = self.slope(y)
-        J = np.concatenate([Jy, E.T @ Jy, self.N])
-        H = weight * (J @ J.T) + prior
-        cov = np.linalg.inv(H)
-        hat = float(np.trace(cov @ (weight * (J @ J.T))))
+        _, D = normal(y)
+        cov = np.linalg.inv(D + prior)
+        hat = float(np.trace(cov @ D))
         sig = np.sqrt(np.diag(cov)[m:m + nd]) if nd else np.zeros(0)
         return _Fit(obj, chi, y, delta, sig, theta, e, hat)
 
@@ -450,16 +464,13 @@ class _Target:
         self.section = section
         self.v_rep = reported_speed
         interval = c.dropper_interval_m
-        # a dropper's effect on the force runs on after the pantograph passes it: the window holds
-        # one interval before the section and half of one after it (a run recorded for the section
-        # goes on END_MARGIN_M past it)
-        self.window = (section[0] - interval, section[1] + 0.5 * interval)
+        self.window = comparison_window(section, interval)
         x = trace.x_m
         lo, hi = max(x[0], self.window[0] - 3 * interval), min(x[-1], section[1] + END_MARGIN_M - 1.0)
-        if not (lo <= self.window[0] - 5.0 and hi >= self.window[1] + 5.0):
+        if not (lo <= self.window[0] - WINDOW_MARGIN_M and hi >= self.window[1] + WINDOW_MARGIN_M):
             raise OptionError(f"the trace covers {x[0]:.1f} .. {x[-1]:.1f} m; identifying defects in "
-                             f"{section[0]:g} .. {section[1]:g} m needs {self.window[0] - 5.0:.1f} .. "
-                             f"{self.window[1] + 5.0:.1f} m")
+                             f"{section[0]:g} .. {section[1]:g} m needs {self.window[0] - WINDOW_MARGIN_M:.1f} .. "
+                             f"{self.window[1] + WINDOW_MARGIN_M:.1f} m")
         self.band = _Band(lo, hi, self.window, opts.grid_m, opts.cutoff_hz / reported_speed)
         self.measured = self.band(x, trace.force_N)
         # grid samples per independent sample of band-limited white noise
@@ -547,13 +558,13 @@ class _Target:
 
         # C: the joint fit about the design line; D: about the identified line, simulated
         y0, base_key, base = np.zeros(len(kept)), k0, b0
-        healthy = self._healthy(joint, self.measured - b0, y0)
+        healthy = self._healthy(joint, self.measured - b0)
         chosen, ranked, fit, w = self._select(joint, self.measured - b0, y0)
-        self.ranked0 = ranked
         model = joint
         for _ in range(o.refine_lines):
-            key = _key(v, f_set, self._defects(fit.y))
-            if key == base_key or self.lines.shapes_of([self._defects(fit.y)])[0] is None:
+            line = self._defects(fit.y)
+            key = _key(v, f_set, line)
+            if key == base_key or self.lines.shapes_of([line])[0] is None:
                 break
             yield [key]
             b = self.bands([key])[0]
@@ -570,15 +581,16 @@ class _Target:
             y0, base_key, base = y1, key, b
             chosen, _, fit, w = self._select(model, self.measured - base, y0)
         fitted = self.measured - fit.residual
-        s2 = 1.0 / (w * self._samples(fit.residual))  # per grid sample
+        tau = self._samples(fit.residual)
+        s2 = 1.0 / (w * tau)  # per grid sample
         found = []
         for j, i in enumerate(chosen):
             p = kept[i]
-            drop = self._drop(model, self.measured - base, y0, chosen, i, w)
+            # the objective's drop that this defect gives on top of the other chosen ones
+            drop = model.fit(self.measured - base, y0, [q for q in chosen if q != i], w).objective - fit.objective
             confidence = 1.0 - min(1.0, len(self.searched) * float(chi2_dist.sf(max(drop, 0.0), 1)))
             found.append(FoundDefect(p.span, p.dropper, p.x_m, round(float(fit.delta[j]), 6), float(fit.delta_sigma[j]),
                                      drop, confidence, round(float(fit.y[i]), 6)))
-        tau = self._samples(fit.residual)
         cands = [{"span": kept[i].span, "dropper": kept[i].dropper, "x_m": kept[i].x_m, "dz_m": dz, "chi2_drop": drop}
                  for i, dz, drop in ranked]
         return Identification(
@@ -605,7 +617,7 @@ class _Target:
         s2 = float(residual @ residual) / len(residual) * n_ind / max(n_ind - hat, 1.0)
         return 1.0 / (max(s2, self.floor2) * tau)
 
-    def _healthy(self, joint, r, y0) -> float:
+    def _healthy(self, joint, r) -> float:
         """||r - N theta||^2 of the design line with only the nuisances fitted (no irregularity);
         the caller weighs it with the final fit's noise."""
         coef, *_ = np.linalg.lstsq(joint.N.T, r, rcond=None)
@@ -639,11 +651,6 @@ class _Target:
             chosen.append(i)
             base, w = best, w1
         return chosen, ranked or [], base, w
-
-    def _drop(self, joint, r, y0, chosen, i, w) -> float:
-        """The objective's drop that defect i gives on top of the other chosen ones."""
-        rest = [j for j in chosen if j != i]
-        return joint.fit(r, y0, rest, w).objective - joint.fit(r, y0, chosen, w).objective
 
     def _defects(self, y) -> tuple:
         """Every fitted dropper at its dz, as the line's defects (TCUD builds them as it builds one)."""
@@ -740,18 +747,21 @@ def identify(trace, model: Model, **kwargs) -> Identification:
 
 def inspection_sections(trace, model: Model, spans_per_section: int = 2) -> list:
     """The sections of `spans_per_section` spans, support to support, that the trace covers with
-    the margins a section's search needs (a dropper interval and 5 m before it, half an interval
-    and 5 m after it), in order along the line."""
+    the margins a section's search needs (its `comparison_window` and WINDOW_MARGIN_M either
+    side), in order along the line."""
     c = model.catenary
     interval, x0, x1 = c.dropper_interval_m, float(trace.x_m[0]), float(trace.x_m[-1])
     out = []
     for s in range(0, c.spans - spans_per_section + 1, spans_per_section):
         sec = (c.support_x(s), c.support_x(s + spans_per_section))
-        if x0 <= sec[0] - interval - 5.0 and x1 >= sec[1] + 0.5 * interval + 5.0:
+        w0, w1 = comparison_window(sec, interval)
+        if x0 <= w0 - WINDOW_MARGIN_M and x1 >= w1 + WINDOW_MARGIN_M:
             out.append(sec)
     if not out:
+        w0, w1 = comparison_window((0.0, 0.0), interval)  # how far the window reaches past a section
+        before, after = WINDOW_MARGIN_M - w0, w1 + WINDOW_MARGIN_M
         raise OptionError(f"the trace covers {x0:.1f} .. {x1:.1f} m: no section of {spans_per_section} spans lies inside "
-                          f"it with its margins ({interval + 5:.1f} m before, {0.5 * interval + 5:.1f} m after)")
+                          f"it with its margins ({before:.1f} m before, {after:.1f} m after)")
     return out
 
 
@@ -774,10 +784,8 @@ def suspects(results) -> list:
     section, in order along the line."""
     rows = []
     for r in results:
-        for d in r.defects:
-            rows.append(dict(section_x0_m=r.section_m[0], section_x1_m=r.section_m[1], span=d.span, dropper=d.dropper,
-                             support_before=d.span - 1, support_after=d.span, x_m=round(d.x_m, 3),
-                             dz_mm=round(1e3 * d.dz_m, 3), dz_sigma_mm=round(1e3 * d.dz_sigma_m, 3),
-                             height_dz_mm=round(1e3 * d.height_m, 3), confidence=round(d.confidence, 6),
-                             chi2_drop=round(d.chi2_drop, 2)))
+        for rep in (d.report() for d in r.defects):
+            rows.append(dict(section_x0_m=r.section_m[0], section_x1_m=r.section_m[1], span=rep["span"],
+                             dropper=rep["dropper"], support_before=rep["supports"][0], support_after=rep["supports"][1],
+                             **{k: rep[k] for k in SUSPECT_COLUMNS[6:]}))
     return sorted(rows, key=lambda row: row["x_m"])

@@ -47,7 +47,7 @@ from oclwarp.cli.common import add_device_option, add_element_option, add_model_
 from oclwarp.analysis import central_section  # noqa: E402
 from oclwarp.analysis.trace import Trace  # noqa: E402
 from oclwarp.analysis import lowpass  # noqa: E402
-from oclwarp.identify import PANTOGRAPH_NUISANCES, IdentifyOptions, identify_many  # noqa: E402
+from oclwarp.identify import PANTOGRAPH_NUISANCES, IdentifyOptions, identify_many, tensioned  # noqa: E402
 from oclwarp.irregularity import combine, random_line  # noqa: E402
 from oclwarp.mesh import build_mesh  # noqa: E402
 from oclwarp.model import Defect  # noqa: E402
@@ -105,7 +105,8 @@ def main():
     c = model.catenary
     sec, todo = cases(model, a.set, a.droppers, a.dz_mm, a.healthy, a.dz_per_dropper)
     mesh = build_mesh(c)
-    built = Preparation(model, mesh=mesh).lines([[Defect(*d) for d in case["defects"]] for case in todo])
+    design = Preparation(model, mesh=mesh, workers=a.workers)
+    built = design.lines([[Defect(*d) for d in case["defects"]] for case in todo])
     feasible = [case for case, p in zip(todo, built) if p.ok]  # lines that cannot be built are not traces
     infeasible = [dict(case, reason=p.error[:200]) for case, p in zip(todo, built) if not p.ok]
     v = SPEED_KMH / 3.6
@@ -128,11 +129,8 @@ def main():
         truth_model = model
         if on("tension"):
             sign = 1.0 if k % 2 == 0 else -1.0
-            cw, ms = c.contact_wire, c.messenger
-            truth_model = dataclasses.replace(truth_model, catenary=dataclasses.replace(
-                truth_model.catenary,
-                contact_wire=dataclasses.replace(cw, tension_N=cw.tension_N * (1 + sign * TENSION_ERROR)),
-                messenger=dataclasses.replace(ms, tension_N=ms.tension_N * (1 - sign * TENSION_ERROR))))
+            truth_model = tensioned(tensioned(truth_model, "contact_wire", 1 + sign * TENSION_ERROR),
+                                    "messenger", 1 - sign * TENSION_ERROR)
             case["tension_sign"] = sign
         if on("fine"):
             truth_model = truth_model.with_element_length(0.5 * c.max_element_length_m)
@@ -143,7 +141,7 @@ def main():
     for tm, (cs, sc) in groups.items():
         # the true line as it is (its irregularity, its tensions) may not be buildable where the
         # defect alone was: left out and listed, as above
-        prep = Preparation(tm, workers=a.workers)
+        prep = design if tm == model else Preparation(tm, workers=a.workers)  # the design's shapes are solved
         built = prep.lines([q.defects for q in sc])
         infeasible += [dict(case, reason=p.error[:200]) for case, p in zip(cs, built) if not p.ok]
         cs, sc = [q for q, p in zip(cs, built) if p.ok], [q for q, p in zip(sc, built) if p.ok]
