@@ -60,6 +60,7 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
     node_update = p["node_update"]
     one_thread = node_sums(block_dim, parts, owned)
     cable_end_forces, dropper_end_forces, flexibility = p["cable_end_forces"], p["dropper_end_forces"], p["flexibility"]
+    bending_shear = p["bending_shear"]
     contact_loads, leapfrog, train_size, train_step = p["contact_loads"], p["leapfrog"], p["train_size"], p["train_step"]
     runaway = p["runaway"]
     write_sample, write_uplift = p["write_sample"], p["write_uplift"]
@@ -92,6 +93,11 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
             chord = vec3()
             f = vec3()
             c = flex_t()
+            ip = int(0)  # the bending law's neighbour nodes and chords
+            jn = int(0)
+            chord_p = vec3()
+            chord_n = vec3()
+            bend = vec3()
             if t < mc:
                 kind = 1
                 i = w.cable_nodes[t, 0]
@@ -102,6 +108,14 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
                 chord = w.cable_chord[b, t]
                 f = s.cable_force[b, t]
                 c = flexibility(f, le, ea, we)
+                if num.bending != 0:
+                    ep = w.cable_neighbours[t, 0]
+                    en = w.cable_neighbours[t, 1]
+                    ip = w.cable_nodes[ep, 0]
+                    jn = w.cable_nodes[en, 1]
+                    chord_p = w.cable_chord[b, ep]
+                    chord_n = w.cable_chord[b, en]
+                    bend = w.cable_bending[t]
             elif t < n_elem:
                 kind = 2
                 d = t - mc
@@ -134,8 +148,15 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
         for _ in range(n_steps):
             if wp.static(owned):
                 if kind == 1:
-                    f, c, fi, fj = cable_end_forces(f, c, chord + (s.u[b, j] - s.u[b, i]), s.v[b, j] - s.v[b, i], le, ea,
-                                                    we, num.beta, num.newton_iters, num.axial_damping)
+                    l = chord + (s.u[b, j] - s.u[b, i])
+                    dv = s.v[b, j] - s.v[b, i]
+                    sb = vec3()
+                    if num.bending != 0:
+                        sb = bending_shear(bend, chord_p + (s.u[b, i] - s.u[b, ip]) + num.beta * (s.v[b, i] - s.v[b, ip]),
+                                           l + num.beta * dv,
+                                           chord_n + (s.u[b, jn] - s.u[b, j]) + num.beta * (s.v[b, jn] - s.v[b, j]))
+                    f, c, fi, fj = cable_end_forces(f, c, l, dv, sb, le, ea, we, num.beta, num.newton_iters,
+                                                    num.axial_damping)
                     sc.end_force[b, 2 * t] = fi
                     sc.end_force[b, 2 * t + 1] = fj
                 elif kind == 2:

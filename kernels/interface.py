@@ -30,6 +30,8 @@ def make(dtype):
         cable_w: wp.array(dtype=dtype)  # (mc,) weight per length, N/m
         cable_l0: wp.array2d(dtype=dtype)  # (B, mc) unstrained lengths, m
         cable_chord: wp.array2d(dtype=vec3)  # (B, mc) x_J - x_I of the TCUD configuration
+        cable_neighbours: wp.array2d(dtype=wp.int32)  # (mc, 2) previous, next element of its wire (itself: none)
+        cable_bending: wp.array(dtype=vec3)  # (mc,) its row (a_p, a_e, a_n) of the bending law, N/m
         dropper_nodes: wp.array2d(dtype=wp.int32)  # (md, 2) contact wire I, messenger J
         dropper_k: wp.array(dtype=dtype)  # (md,) N/m
         dropper_w: wp.array(dtype=dtype)  # (md,) N/m
@@ -55,6 +57,7 @@ def make(dtype):
         newton_iters: int  # cable end-force corrections a step
         axial_damping: int  # 1: stiffness damping on the whole tangent, 0: on its transverse part
         bilateral: int  # 1: droppers push as well as pull
+        bending: int  # 1: the wires have bending stiffness (Wire.cable_bending)
         max_displacement: dtype  # m: a node further from its TCUD position has diverged
         max_force: dtype  # N: a sample's contact force above this has diverged
 

@@ -134,12 +134,34 @@ def make(dtype):
         return -ft, ft - vec3(zero, zero, weight)
 
     @wp.func
-    def cable_end_forces(f: vec3, c: flex_t, l: vec3, dv: vec3, le: dtype, ea: dtype, we: dtype, beta: dtype,
-                         newton_iters: int, axial_damping: int):
+    def bending_shear(a: vec3, qp: vec3, q: vec3, qn: vec3):
+        """A cable's bending shear (+ on node I, - on node J) from its row a = (a_p, a_e, a_n)
+        of the bending law and the chords q of its previous element, itself and its next, each
+        with beta times its end-velocity difference added: Rayleigh damping of a linear law
+        (oclwarp/bending.py)."""
+        return a[1] * q - a[0] * qp - a[2] * qn
+
+    @wp.func
+    def bending_force(b: int, e: int, i: int, j: int, q: vec3, w: Wire, num: Numerics, s: State):
+        """`bending_shear` of cable e (nodes i, j; q its chord plus beta times its velocity
+        difference) of instance b, its neighbours' chords from state s; zero without bending."""
+        if num.bending == 0:
+            return vec3()
+        ep = w.cable_neighbours[e, 0]
+        en = w.cable_neighbours[e, 1]
+        ip = w.cable_nodes[ep, 0]
+        jn = w.cable_nodes[en, 1]
+        qp = w.cable_chord[b, ep] + (s.u[b, i] - s.u[b, ip]) + num.beta * (s.v[b, i] - s.v[b, ip])
+        qn = w.cable_chord[b, en] + (s.u[b, jn] - s.u[b, j]) + num.beta * (s.v[b, jn] - s.v[b, j])
+        return bending_shear(w.cable_bending[e], qp, q, qn)
+
+    @wp.func
+    def cable_end_forces(f: vec3, c: flex_t, l: vec3, dv: vec3, sb: vec3, le: dtype, ea: dtype, we: dtype,
+                         beta: dtype, newton_iters: int, axial_damping: int):
         """Cable element: its new end force at I and flexibility (the Newton's next warm start)
-        and the forces it puts on its nodes I and J, damping included."""
+        and the forces it puts on its nodes I and J, damping and the bending shear sb included."""
         f, c, fd = cable_step(f, c, l, dv, le, ea, we, beta, newton_iters, axial_damping)
-        fi, fj = cable_node_forces(f + fd, cable_weight(we, le))
+        fi, fj = cable_node_forces(f + fd - sb, cable_weight(we, le))
         return f, c, fi, fj
 
     @wp.func
@@ -241,9 +263,11 @@ def make(dtype):
                 c = s.cable_flex[b, e]
             else:
                 c = flexibility(f0, w.cable_l0[b, e], w.cable_EA[e], w.cable_w[e])
-            f, c, fi, fj = cable_end_forces(f0, c, w.cable_chord[b, e] + (s.u[b, j] - s.u[b, i]),
-                                            s.v[b, j] - s.v[b, i], w.cable_l0[b, e], w.cable_EA[e], w.cable_w[e],
-                                            num.beta, num.newton_iters, num.axial_damping)
+            l = w.cable_chord[b, e] + (s.u[b, j] - s.u[b, i])
+            dv = s.v[b, j] - s.v[b, i]
+            f, c, fi, fj = cable_end_forces(f0, c, l, dv, bending_force(b, e, i, j, l + num.beta * dv, w, num, s),
+                                            w.cable_l0[b, e], w.cable_EA[e], w.cable_w[e], num.beta,
+                                            num.newton_iters, num.axial_damping)
             o.cable_force[b, e] = f
             if cached != 0:
                 o.cable_flex[b, e] = c
@@ -313,7 +337,7 @@ def make(dtype):
         node_update(b, i, P, gathered_force(b, i, w, sc), w, num, dt, s, o, sc)
 
     return dict(api, flexibility=flexibility, cable_step=cable_step, cable_weight=cable_weight,
-                cable_end_forces=cable_end_forces,
+                cable_end_forces=cable_end_forces, bending_shear=bending_shear, bending_force=bending_force,
                 dropper_end_forces=dropper_end_forces, dropper_tension=dropper_tension, dropper_weight=dropper_weight,
                 slot_force=slot_force, cable_damping=cable_damping, contact_load=contact_load, train_size=train_size, contact_loads=contact_loads, leapfrog=leapfrog, runaway=runaway, element_force=element_force, store_end_forces=store_end_forces, gathered_force=gathered_force,
                 node_update=node_update,

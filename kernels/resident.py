@@ -64,7 +64,7 @@ def make(dtype, block_dim: int, blocks: int, n_nodes: int, n_cables: int, n_drop
     State, Scratch, Samples = p["State"], p["Scratch"], p["Samples"]
     cable_step, cable_weight = p["cable_step"], p["cable_weight"]
     dropper_tension, dropper_weight = p["dropper_tension"], p["dropper_weight"]
-    flexibility, slot_force = p["flexibility"], p["slot_force"]
+    flexibility, slot_force, bending_shear = p["flexibility"], p["slot_force"], p["bending_shear"]
     contact_load, leapfrog, locate, penalty, runaway = (p["contact_load"], p["leapfrog"], p["locate"], p["penalty"],
                                                         p["runaway"])
     pantograph_update, position, write_sample = p["pantograph_update"], p["position"], p["write_sample"]
@@ -115,10 +115,22 @@ def make(dtype, block_dim: int, blocks: int, n_nodes: int, n_cables: int, n_drop
                     ea = w.cable_EA[e]
                     we = w.cable_w[e]
                     f0 = s.cable_force[b, e]
-                    f, c, fd = cable_step(f0, flexibility(f0, le, ea, we), w.cable_chord[b, e] + (u[j] - u[i]),
-                                          v[j] - v[i], le, ea, we, num.beta, num.newton_iters, num.axial_damping)
+                    l = w.cable_chord[b, e] + (u[j] - u[i])
+                    dv = v[j] - v[i]
+                    sb = vec3()
+                    if num.bending != 0:  # as ocl.bending_force, from the shared state
+                        ep = w.cable_neighbours[e, 0]
+                        en = w.cable_neighbours[e, 1]
+                        ip = w.cable_nodes[ep, 0]
+                        jn = w.cable_nodes[en, 1]
+                        sb = bending_shear(w.cable_bending[e],
+                                           w.cable_chord[b, ep] + (u[i] - u[ip]) + num.beta * (v[i] - v[ip]),
+                                           l + num.beta * dv,
+                                           w.cable_chord[b, en] + (u[jn] - u[j]) + num.beta * (v[jn] - v[j]))
+                    f, c, fd = cable_step(f0, flexibility(f0, le, ea, we), l, dv, le, ea, we, num.beta,
+                                          num.newton_iters, num.axial_damping)
                     s.cable_force[b, e] = f
-                    shared_set(element, e, f + fd)
+                    shared_set(element, e, f + fd - sb)
                 else:
                     d = e - N_CABLES
                     i = w.dropper_nodes[d, 0]

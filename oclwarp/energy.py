@@ -3,12 +3,14 @@
 Cable element: V = w l0 z_I + Phi(l), with Phi(l) = -f.l + Psi(f) + w l0 l_z and
 Psi(f) = -int_0^l0 [T(s) + T(s)^2 / (2 EA)] ds, T(s) = |f - w s e_z|: the Legendre transform
 of the complementary energy, since l = dPsi/df (the flexibility F is its Hessian). Then
--dV/dx_J = f - w l0 e_z and -dV/dx_I = -f, the element's nodal forces.
+-dV/dx_J = f - w l0 e_z and -dV/dx_I = -f, the element's nodal forces. The wires' bending
+energy is l.H l / 2 (oclwarp/bending.py).
 """
 from __future__ import annotations
 
 import numpy as np
 
+from . import bending
 from . import elements as el
 from .equilibrium import chords, node_masses
 from .model import GRAVITY
@@ -37,6 +39,7 @@ def potential_energy(shape, U, cable_f_guess=None):
                            shape.cable_force if cable_f_guess is None else cable_f_guess)
     V = np.sum(mesh.cable_w * shape.cable_l0 * X[mesh.cable_nodes[:, 0], 2])
     V += np.sum(cable_potential(f, lc, shape.cable_l0, mesh.cable_EA, mesh.cable_w))
+    V += bending.energy(mesh.cable_bending, mesh.cable_neighbours, lc)
     lt = np.linalg.norm(chords(shape.X, U, mesh.dropper_nodes), axis=1)
     stretch = np.maximum(lt - shape.dropper_l0, 0.0)
     V += np.sum(0.5 * mesh.dropper_k * stretch**2)

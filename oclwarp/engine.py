@@ -21,6 +21,7 @@ import warp as wp
 
 from oclwarp.kernels import fused, interface, ocl, pantograph as pk, resident
 
+from . import bending
 from . import elements as el
 from .equilibrium import dead_load, node_masses
 from .mesh import Mesh
@@ -64,8 +65,12 @@ def _pantograph_omega(p: Pantograph, kc: float) -> float:
 
 def _omega_bound(mesh: Mesh, m: np.ndarray, rho_cable: np.ndarray, kc: float) -> float:
     """Gershgorin bound on omega of M^-1 K: each element adds twice its largest stiffness
-    eigenvalue to both its nodes; the contact spring acts on the contact wire."""
+    eigenvalue to both its nodes, the bending law its row sums; the contact spring acts on
+    the contact wire."""
     lam = np.zeros(mesh.n_nodes)
+    if mesh.has_bending:
+        lam += np.asarray(abs(bending.node_matrix(mesh.cable_bending, mesh.cable_neighbours, mesh.cable_nodes,
+                                                   mesh.n_nodes)).sum(axis=1)).ravel()
     for nodes, rho in ((mesh.cable_nodes, rho_cable), (mesh.dropper_nodes, mesh.dropper_k)):
         np.add.at(lam, nodes[:, 0], 2.0 * rho)
         np.add.at(lam, nodes[:, 1], 2.0 * rho)
@@ -152,6 +157,7 @@ class BatchModel:
         d = self.dtype
         num.alpha, num.beta, num.newton_iters = d(self.alpha), d(self.beta), int(newton_iters)
         num.axial_damping, num.bilateral = int(self.axial_damping), int(self.bilateral)
+        num.bending = int(self.mesh.has_bending)
         num.max_displacement, num.max_force = d(MAX_DISPLACEMENT_M), d(MAX_FORCE_N)
         return num
 
@@ -226,6 +232,7 @@ class BatchModel:
         w.cable_nodes, w.cable_EA, w.cable_w = ints(mesh.cable_nodes), reals(mesh.cable_EA), reals(mesh.cable_w)
         w.cable_l0 = reals(np.stack([s.cable_l0 for s in shapes]))
         w.cable_chord = reals(X[:, cj] - X[:, ci], vec3)
+        w.cable_neighbours, w.cable_bending = ints(mesh.cable_neighbours), reals(mesh.cable_bending, vec3)
         w.dropper_nodes, w.dropper_k, w.dropper_w = ints(mesh.dropper_nodes), reals(mesh.dropper_k), reals(mesh.dropper_w)
         w.dropper_l0 = reals(np.stack([s.dropper_l0 for s in shapes]))
         w.dropper_chord = reals(X[:, tj] - X[:, ti], vec3)

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from . import bending
 from . import elements as el
 from .mesh import Mesh
 from .model import GRAVITY
@@ -105,6 +106,9 @@ def assemble(mesh: Mesh, X, cable_l0, dropper_l0, cable_f_guess=None, *, U=None,
     fJ = f.copy()
     fJ[:, 2] -= s
     R += _gather(n, (ci, -f), (cj, fJ), (ti, te + wt), (tj, -te + wt))
+    if mesh.has_bending:  # each cable's bending shear: +s on node I, -s on node J
+        sb = bending.shear(mesh.cable_bending, mesh.cable_neighbours, lc)
+        R += _gather(n, (ci, sb), (cj, -sb))
     out = Balance(residual=R, cable_force=f, dropper_tension=t,
                   tension=np.linalg.norm(f[mesh.tension_cable], axis=1))
     if not jacobian:
@@ -123,6 +127,8 @@ def assemble(mesh: Mesh, X, cable_l0, dropper_l0, cable_f_guess=None, *, U=None,
     c = np.concatenate([p[1] for p in parts])
     v = np.concatenate([p[2] for p in parts])
     out.K_G = sp.csr_matrix((v, (r, c)), shape=(3 * n, 3 * n))
+    if mesh.has_bending:
+        out.K_G = out.K_G - mesh.bending_stiffness
     lr = np.concatenate([p[3] for p in parts])
     lcn = np.concatenate([p[4] for p in parts])
     lv = np.concatenate([p[5] for p in parts])

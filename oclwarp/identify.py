@@ -479,7 +479,7 @@ class _Target:
         # the droppers fitted: those whose effect reaches the window; defects are looked for in the section
         reach = (self.window[0] - interval, self.window[1] + interval)
         self.fitted = [(s, d, c.dropper_x(s, d)) for s in range(1, c.spans + 1)
-                       for d in range(1, len(c.dropper_positions_m) + 1) if reach[0] <= c.dropper_x(s, d) <= reach[1]]
+                       for d in range(1, c.droppers_per_span + 1) if reach[0] <= c.dropper_x(s, d) <= reach[1]]
         p = model.pantograph
         self.nuisances = [n for n in PANTOGRAPH_NUISANCES if getattr(p, n) != 0.0] if opts.pantograph_prior > 0 else []
         self.tensions = list(TENSION_NUISANCES) if opts.tension_prior > 0 else []

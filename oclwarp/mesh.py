@@ -14,12 +14,14 @@ at a swinging cantilever and a wire end on a balance weight are prescribed in x 
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
 
+from . import bending
 from .model import GRAVITY, Catenary
 
 class Status(IntEnum):
@@ -38,26 +40,31 @@ class CableGroup(IntEnum):
     CONTACT_WIRE = 0
     MESSENGER = 1
     STEADY_ARM = 2
+    STITCH_WIRE = 3
 
 
-CONTACT_WIRE, MESSENGER, STEADY_ARM = CableGroup.CONTACT_WIRE, CableGroup.MESSENGER, CableGroup.STEADY_ARM
+CONTACT_WIRE, MESSENGER, STEADY_ARM, STITCH_WIRE = (CableGroup.CONTACT_WIRE, CableGroup.MESSENGER,
+                                                    CableGroup.STEADY_ARM, CableGroup.STITCH_WIRE)
 
 
 class StationKind(IntEnum):
     WIRE_END = 0
     SUPPORT = 1
     DROPPER = 2
+    STITCH_CLAMP = 3  # a stitch wire's end on the messenger
 
 
 @dataclass(frozen=True)
 class Station:
-    """An x where both wires have a node: a wire end, a support (index from 0) or a dropper
-    (span and dropper, from 1)."""
+    """An x where both wires have a node: a wire end, a support (index from 0), a dropper (span
+    and dropper, from 1; span 0 and spans + 1 for the stitch droppers beyond the end supports)
+    or a stitch wire's clamp on the messenger (the support's index)."""
 
     x_m: float
     kind: StationKind
-    span: int = -1  # the support's index for a support
+    span: int = -1  # the support's index for a support or a stitch clamp
     dropper: int = -1
+    stitch: bool = False  # a dropper that hangs from a stitch wire
 
 
 @dataclass(frozen=True)
@@ -70,6 +77,7 @@ class Mesh:
     end_mass: np.ndarray  # (n,) kg, the balance weights' mass reflected to the wire ends (no weight)
     contact_wire_nodes: np.ndarray  # (nc,) by x
     messenger_nodes: np.ndarray  # (nc,) same stations
+    stitch_nodes: np.ndarray  # (k,) every stitch wire's own nodes (its ends are messenger nodes), by support
     cable_nodes: np.ndarray  # (mc, 2) I, J
     cable_EA: np.ndarray  # (mc,) N
     cable_w: np.ndarray  # (mc,) weight per unstrained length, N/m
@@ -86,6 +94,17 @@ class Mesh:
     support_arm: np.ndarray  # (ns,) cable index of the steady arm
     tension_cable: np.ndarray  # (k,) first element of each wire anchored at both ends (Eq. 9 at its node I)
     tension_value: np.ndarray  # (k,) N
+    cable_neighbours: np.ndarray  # (mc, 2) previous and next element of the same wire (itself at an end)
+    cable_bending: np.ndarray  # (mc, 3) the element's row of the bending law (oclwarp/bending.py), zeros: none
+
+    @property
+    def has_bending(self) -> bool:
+        return bending.any_bending(self.cable_bending)
+
+    @functools.cached_property
+    def bending_stiffness(self):
+        """C^T H C over all coordinates (3n x 3n, sparse): the bending forces are minus it times X."""
+        return bending.stiffness(self.cable_bending, self.cable_neighbours, self.cable_nodes, self.n_nodes)
 
     @property
     def n_nodes(self) -> int:
@@ -115,11 +134,20 @@ class Mesh:
 
 
 def _stations(c: Catenary) -> list[Station]:
-    """Wire ends, supports and droppers, by x."""
+    """Wire ends, supports, droppers and stitch clamps, by x. A stitch wire sits at every
+    support; beyond the end supports its outer half runs over the anchor span, and its droppers
+    there are numbered in span 0 and span spans + 1."""
     st = [Station(-c.anchor_offset_m, StationKind.WIRE_END), Station(c.length_m + c.anchor_offset_m, StationKind.WIRE_END)]
     st += [Station(c.support_x(s), StationKind.SUPPORT, s) for s in range(c.spans + 1)]
-    st += [Station(c.dropper_x(span, i), StationKind.DROPPER, span, i)
-           for span in range(1, c.spans + 1) for i in range(1, len(c.dropper_positions_m) + 1)]
+    st += [Station(c.dropper_x(span, i), StationKind.DROPPER, span, i, hang)
+           for span in range(1, c.spans + 1) for i, (_, _, hang) in enumerate(c.span_droppers, start=1)]
+    if c.stitch.present:
+        half = 0.5 * c.stitch.length_m
+        st += [Station(c.support_x(s) + side * half, StationKind.STITCH_CLAMP, s)
+               for s in range(c.spans + 1) for side in (-1, 1)]
+        offsets = c.stitch.dropper_offsets_m
+        st += [Station(-o, StationKind.DROPPER, 0, len(offsets) - k, True) for k, o in enumerate(offsets)]
+        st += [Station(c.length_m + o, StationKind.DROPPER, c.spans + 1, k + 1, True) for k, o in enumerate(offsets)]
     return sorted(st, key=lambda t: t.x_m)
 
 
@@ -164,8 +192,8 @@ def build_mesh(c: Catenary, max_element_length_m: float | None = None) -> Mesh:
     sx = np.array([c.support_x(s) for s in range(ns)])
     y_cw = np.interp(xs, sx, [c.stagger(s) for s in range(ns)])
     y_m = np.interp(xs, sx, [np.sign(c.stagger(s)) * c.messenger_stagger_m for s in range(ns)])
-    key_x = [0.0] + list(c.dropper_positions_m) + [L]
-    key_sag = [0.0] + list(c.dropper_presag_m) + [0.0]
+    key_x = [0.0] + [x for x, _, _ in c.span_droppers] + [L]
+    key_sag = [0.0] + [z for _, z, _ in c.span_droppers] + [0.0]
     local = np.clip(xs, 0.0, c.length_m) % L
     local[xs >= c.length_m] = L
     z_cw = H - np.interp(local, key_x, key_sag)
@@ -179,13 +207,17 @@ def build_mesh(c: Catenary, max_element_length_m: float | None = None) -> Mesh:
     cw = np.arange(nc)
     ms = nc + np.arange(nc)
     hinges = 2 * nc + np.arange(ns)
-    n = 2 * nc + ns
+    stitch_runs = _stitch_runs(c, xs, key)  # per stitch wire: the grid indices of its own nodes
+    st_nodes = 2 * nc + ns + np.arange(sum(len(r) for r in stitch_runs))
+    st_of = dict(zip(np.concatenate(stitch_runs + [np.zeros(0, int)]).tolist(), st_nodes.tolist()))
+    n = 2 * nc + ns + st_nodes.size
     X = np.zeros((n, 3))
     X[cw] = np.stack([xs, y_cw, z_cw], axis=1)
     X[ms] = np.stack([xs, y_m, z_m], axis=1)
     status = np.full((n, 3), FREE, dtype=np.int8)
     status[cw, 0] = PRESCRIBED
     status[ms, 0] = PRESCRIBED
+    status[st_nodes, 0] = PRESCRIBED
     for wire in (cw, ms):
         for end in (0, nc - 1):
             status[wire[end]] = FIXED
@@ -197,17 +229,21 @@ def build_mesh(c: Catenary, max_element_length_m: float | None = None) -> Mesh:
         if t is None:
             continue
         if t.kind == StationKind.DROPPER:  # contact wire height prescribed, clamps lumped
+            upper = st_of[k] if t.stitch else ms[k]
             status[cw[k], 2] = PRESCRIBED
-            dnodes.append((cw[k], ms[k]))
+            dnodes.append((cw[k], upper))
             dspan.append(t.span)
             didx.append(t.dropper)
             clamp[cw[k]] += c.dropper.contact_clamp_kg
-            clamp[ms[k]] += c.dropper.messenger_clamp_kg
+            clamp[upper] += c.dropper.messenger_clamp_kg
         elif t.kind == StationKind.SUPPORT:  # registration point by the steady arm, messenger held in y, z
             status[cw[k], 1:] = PRESCRIBED
             status[ms[k], 1:] = FIXED
             sup_node[t.span] = k
-    held = (status == FIXED) | (status == HINGE)  # wire nodes; the hinges are appended below
+        elif t.kind == StationKind.STITCH_CLAMP:
+            clamp[ms[k]] += c.stitch.clamp_kg
+    stitch_el = _stitch_geometry(c, X, ms, stitch_runs, st_of, len(dnodes))
+    held = (status == FIXED) | (status == HINGE)  # wire nodes; the hinges are set below
     if c.messenger_support == "fixed":
         held[ms[sup_node], 0] = True
     end_load, end_mass, tension_wires = _wire_ends(c, status, held, cw, ms, sup_node)
@@ -221,33 +257,72 @@ def build_mesh(c: Catenary, max_element_length_m: float | None = None) -> Mesh:
                           X[reg, 2] + arm.length_m * lift_N / pull_N], axis=1)
     status[hinges] = FIXED
     status[hinges, 2] = HINGE
-    held = np.concatenate([held[:2 * nc], np.ones((ns, 3), bool)])
+    held[hinges] = True
 
     cw_el = np.stack([cw[:-1], cw[1:]], axis=1)
     ms_el = np.stack([ms[:-1], ms[1:]], axis=1)
     arm_el = np.stack([hinges, cw[sup_node]], axis=1)
-    cable_nodes = np.concatenate([cw_el, ms_el, arm_el])
-    m_w, a_w = nc - 1, ns
-    group = np.concatenate([np.full(m_w, CONTACT_WIRE), np.full(m_w, MESSENGER), np.full(a_w, STEADY_ARM)])
+    cable_nodes = np.concatenate([cw_el, ms_el, arm_el, stitch_el.reshape(-1, 2)])
+    m_w, a_w, s_w = nc - 1, ns, len(stitch_el)
+    st = c.stitch
+    group = np.concatenate([np.full(m_w, CONTACT_WIRE), np.full(m_w, MESSENGER), np.full(a_w, STEADY_ARM),
+                            np.full(s_w, STITCH_WIRE)])
     EA = np.concatenate([np.full(m_w, c.contact_wire.axial_rigidity_N), np.full(m_w, c.messenger.axial_rigidity_N),
-                         np.full(a_w, arm.axial_rigidity_N)])
+                         np.full(a_w, arm.axial_rigidity_N), np.full(s_w, st.axial_rigidity_N)])
     w = np.concatenate([np.full(m_w, c.contact_wire.weight_N_per_m), np.full(m_w, c.messenger.weight_N_per_m),
-                        np.full(a_w, arm_w)])
+                        np.full(a_w, arm_w), np.full(s_w, st.linear_mass_kg_per_m * GRAVITY)])
     T_guess = np.concatenate([np.full(m_w, c.contact_wire.tension_N), np.full(m_w, c.messenger.tension_N),
-                              np.hypot(pull_N, lift_N)])
+                              np.hypot(pull_N, lift_N), np.full(s_w, st.tension_N)])
     dn = np.asarray(dnodes, dtype=int).reshape(-1, 2)
     first = {CONTACT_WIRE: 0, MESSENGER: m_w}
+    h = np.linalg.norm(X[cable_nodes[:, 1]] - X[cable_nodes[:, 0]], axis=1)  # the bending law's reference lengths
+    stitch_first = 2 * m_w + a_w + np.concatenate([[0], np.cumsum([len(r) + 1 for r in stitch_runs])]).astype(int)
+    runs = [(0, m_w, c.contact_wire.bending_stiffness_N_m2), (m_w, 2 * m_w, c.messenger.bending_stiffness_N_m2)]
+    runs += [(a, b, st.bending_stiffness_N_m2) for a, b in zip(stitch_first[:-1], stitch_first[1:])]
+    neighbours, bend = bending.coefficients(h, runs)
     return Mesh(
         catenary=c, X_design=X, status=status, held=held, end_load=end_load, end_mass=end_mass,
-        contact_wire_nodes=cw, messenger_nodes=ms,
+        contact_wire_nodes=cw, messenger_nodes=ms, stitch_nodes=st_nodes,
         cable_nodes=cable_nodes, cable_EA=EA, cable_w=w, cable_group=group, cable_tension_guess=T_guess,
         dropper_nodes=dn, dropper_k=np.full(len(dn), c.dropper.stiffness_N_per_m),
         dropper_w=np.full(len(dn), c.dropper.linear_mass_kg_per_m * GRAVITY),
         dropper_span=np.asarray(dspan, dtype=int), dropper_index=np.asarray(didx, dtype=int),
         clamp_mass=clamp, support_x=sx, support_node=cw[sup_node],
-        support_arm=2 * m_w + np.arange(ns), tension_cable=np.array([first[g] for g, _ in tension_wires], dtype=int),
-        tension_value=np.array([T for _, T in tension_wires], dtype=float),
+        support_arm=2 * m_w + np.arange(ns),
+        # Eq. (9) at the first element of each wire anchored at both ends and of each stitch wire
+        tension_cable=np.array([first[g] for g, _ in tension_wires] + list(stitch_first[:-1]), dtype=int),
+        tension_value=np.array([T for _, T in tension_wires] + [st.tension_N] * len(stitch_runs), dtype=float),
+        cable_neighbours=neighbours, cable_bending=bend,
     )
+
+
+def _stitch_runs(c: Catenary, xs, key) -> list:
+    """Per support, the grid indices strictly between its stitch wire's two clamps: the stitch
+    wire's own nodes (none without a stitch wire)."""
+    if not c.stitch.present:
+        return []
+    clamps = [k for k, t in enumerate(key) if t is not None and t.kind == StationKind.STITCH_CLAMP]
+    return [np.arange(a + 1, b) for a, b in zip(clamps[0::2], clamps[1::2])]
+
+
+def _stitch_geometry(c: Catenary, X, ms, runs, st_of, n_droppers) -> np.ndarray:
+    """The stitch wires' design positions (set in X) and elements (clamp, own nodes, clamp).
+    Start of TCUD: in plan under the messenger, a parabola below the chord of its clamps that
+    carries its own weight and its droppers' share of the contact wire's."""
+    elements = []
+    st = c.stitch
+    for run in runs:
+        a, b = ms[run[0] - 1], ms[run[-1] + 1]
+        nodes = np.array([st_of[k] for k in run])
+        t = (X[ms[run], 0] - X[a, 0]) / (X[b, 0] - X[a, 0])
+        load = st.linear_mass_kg_per_m * GRAVITY + (2 * len(st.dropper_offsets_m) * c.dropper_interval_m
+                                                    * c.contact_wire.weight_N_per_m / st.length_m)
+        sag = load * st.length_m**2 / (8.0 * st.tension_N)
+        X[nodes] = X[ms[run]]
+        X[nodes, 2] = (1 - t) * X[a, 2] + t * X[b, 2] - 4.0 * sag * t * (1 - t)
+        chain = np.concatenate([[a], nodes, [b]])
+        elements.append(np.stack([chain[:-1], chain[1:]], axis=1))
+    return np.concatenate(elements) if elements else np.zeros((0, 2), dtype=int)
 
 
 def _wire_ends(c: Catenary, status, held, cw, ms, sup_node):

@@ -47,6 +47,8 @@ class WireProperties:
     tension_N: float = _f(22000.0, 1000.0, 100000.0)
     youngs_modulus_Pa: float = _f(1.0e11, 1.0e9, 5.0e11)
     area_m2: float = _f(150e-6, 1e-6, 1e-3)
+    bending_stiffness_N_m2: float = _f(195.0, 0.0, 1.0e4, "EI of the wire as a beam (0: a pure cable, the paper's "
+                                                         "element); defaults from the 2015 benchmark's data set")
 
     @property
     def axial_rigidity_N(self) -> float:
@@ -58,7 +60,7 @@ class WireProperties:
 
 
 def _messenger():
-    return WireProperties(1.08, 16000.0, 0.97e11, 120e-6)
+    return WireProperties(1.08, 16000.0, 0.97e11, 120e-6, 131.7)
 
 
 @dataclass(frozen=True)
@@ -78,6 +80,26 @@ class SteadyArm:
     length_m: float = _f(1.0, 0.2, 5.0, "horizontal length, hinge to registration point (assumed)")
     mass_kg: float = _f(1.0, 0.0, 20.0, "assumed")
     axial_rigidity_N: float = _f(1.0e7, 1.0e4, 1.0e10, "assumed: stiff tube")
+
+
+@dataclass(frozen=True)
+class StitchWire:
+    """A stitch wire at every support (a stitched catenary): clamped to the messenger at
+    length_m/2 either side of the support, it hangs the contact wire by its own droppers at
+    dropper_offsets_m either side (their pre-sag dropper_presag_m). length_m = 0: none."""
+
+    length_m: float = _f(0.0, 0.0, 50.0, "along the track, centred on each support; 0: a simple catenary")
+    tension_N: float = _f(3500.0, 100.0, 20000.0, "installed tension, at its clamps")
+    linear_mass_kg_per_m: float = _f(0.31, 0.01, 5.0)
+    axial_rigidity_N: float = _f(3.85e6, 1.0e5, 1.0e9, "EA")
+    bending_stiffness_N_m2: float = _f(0.0, 0.0, 1.0e4, "EI")
+    clamp_kg: float = _f(0.2, 0.0, 5.0, "each of its two clamps on the messenger")
+    dropper_offsets_m: tuple = (2.5, 7.0)
+    dropper_presag_m: tuple = (0.0, 0.0)
+
+    @property
+    def present(self) -> bool:
+        return self.length_m > 0.0
 
 
 @dataclass(frozen=True)
@@ -104,6 +126,7 @@ class Catenary:
     messenger: WireProperties = _nested(_messenger)
     dropper: DropperProperties = _nested(DropperProperties)
     steady_arm: SteadyArm = _nested(SteadyArm)
+    stitch: StitchWire = _nested(StitchWire)
     rayleigh_alpha_per_s: float = _f(0.0125, 0.0, 10.0, "mass-proportional damping (unverified)")
     rayleigh_beta_s: float = _f(1.0e-4, 0.0, 1.0e-2, "stiffness-proportional damping (unverified)")
     max_element_length_m: float = _f(0.22, 0.02, 10.0, "mesh: longest wire element (converged, docs/validation.md)")
@@ -115,14 +138,31 @@ class Catenary:
     def support_x(self, index: int) -> float:
         return index * self.span_length_m
 
+    @property
+    def span_droppers(self) -> tuple:
+        """(x in the span, pre-sag, True where it hangs from a stitch wire) of every dropper of a
+        span by x: the stitch droppers after its first support, its own droppers, the stitch
+        droppers before its second support. Droppers are numbered from 1 in this order."""
+        own = [(x, z, False) for x, z in zip(self.dropper_positions_m, self.dropper_presag_m)]
+        if not self.stitch.present:
+            return tuple(own)
+        st = self.stitch
+        after = [(o, z, True) for o, z in zip(st.dropper_offsets_m, st.dropper_presag_m)]
+        before = [(self.span_length_m - o, z, True) for o, z in zip(st.dropper_offsets_m, st.dropper_presag_m)]
+        return tuple(sorted(after + own + before))
+
+    @property
+    def droppers_per_span(self) -> int:
+        return len(self.span_droppers)
+
     def dropper_x(self, span: int, index: int) -> float:
-        """x of dropper `index` (1-based) in span `span` (1-based)."""
-        return (span - 1) * self.span_length_m + self.dropper_positions_m[index - 1]
+        """x of dropper `index` (1-based, `span_droppers`) in span `span` (1-based)."""
+        return (span - 1) * self.span_length_m + self.span_droppers[index - 1][0]
 
     @property
     def dropper_interval_m(self) -> float:
         """The typical distance between neighbouring droppers (the median), a structural wavelength."""
-        pos = sorted(self.dropper_positions_m)
+        pos = sorted(x for x, _, _ in self.span_droppers)
         gaps = [b - a for a, b in zip(pos[:-1], pos[1:])] or [self.span_length_m]
         return float(sorted(gaps)[len(gaps) // 2])
 
@@ -182,6 +222,13 @@ class Model:
         """The same line on another mesh (`Catenary.max_element_length_m`)."""
         return dataclasses.replace(self, catenary=dataclasses.replace(self.catenary,
                                                                       max_element_length_m=max_element_length_m))
+
+    def with_bending(self, contact_wire_N_m2: float, messenger_N_m2: float) -> "Model":
+        """The same line with these bending stiffnesses (0 and 0: pure cables, the paper's element)."""
+        c = self.catenary
+        return dataclasses.replace(self, catenary=dataclasses.replace(
+            c, contact_wire=dataclasses.replace(c.contact_wire, bending_stiffness_N_m2=contact_wire_N_m2),
+            messenger=dataclasses.replace(c.messenger, bending_stiffness_N_m2=messenger_N_m2)))
 
     def with_train(self, pantographs: int, spacing_m: float) -> "Model":
         """`pantographs` alike at `spacing_m` from each other (the leading one's data for all)."""
@@ -283,11 +330,52 @@ def _validate_droppers(c: Catenary, path: str) -> None:
     for i, z in enumerate(sag):
         if not (isinstance(z, (int, float)) and -0.5 <= z <= 0.5):
             raise ModelError(f"{path}dropper_presag_m[{i}] = {z!r} is out of range: allowed -0.5 .. 0.5 m")
+    st = c.stitch
+    if not st.present:
+        return
+    p = f"{path}stitch."
+    half = 0.5 * st.length_m
+    if not half < min(0.5 * c.span_length_m, c.anchor_offset_m):
+        raise ModelError(f"{p}length_m = {st.length_m!r} is out of range: allowed 0 (none) or up to "
+                         f"{2 * min(0.5 * c.span_length_m, c.anchor_offset_m):g} m (shorter than its span, "
+                         f"span_length_m = {c.span_length_m:g}, and its half within anchor_offset_m = "
+                         f"{c.anchor_offset_m:g})")
+    offs, zs = st.dropper_offsets_m, st.dropper_presag_m
+    if len(offs) < 1 or len(offs) != len(zs):
+        raise ModelError(f"{p}dropper_offsets_m and {p}dropper_presag_m must have the same length >= 1 "
+                         f"(got {len(offs)} and {len(zs)})")
+    prev = 0.0
+    for i, o in enumerate(offs):
+        if not (isinstance(o, (int, float)) and prev < o < half):
+            raise ModelError(f"{p}dropper_offsets_m[{i}] = {o!r} must increase strictly within (0, length_m/2 = "
+                             f"{half:g}) m: a stitch dropper hangs from its stitch wire")
+        prev = o
+    for i, z in enumerate(zs):
+        if not (isinstance(z, (int, float)) and -0.5 <= z <= 0.5):
+            raise ModelError(f"{p}dropper_presag_m[{i}] = {z!r} is out of range: allowed -0.5 .. 0.5 m")
+    for i, x in enumerate(pos):
+        if not half < x < c.span_length_m - half:
+            raise ModelError(f"{path}dropper_positions_m[{i}] = {x!r} lies under a stitch wire (it reaches "
+                             f"{half:g} m from each support): allowed {half:g} .. {c.span_length_m - half:g} m, "
+                             f"or make it a stitch dropper (stitch.dropper_offsets_m)")
+
+
+def _stitched() -> Model:
+    """A 10-span stitched catenary like en50318 (the same wires, tensions, spans and supports)
+    with an 18 m stitch wire at every support: every value of the stitch assumed (docs/model.md),
+    typical of a 250-300 km/h stitched line."""
+    stitch = StitchWire(length_m=18.0, tension_N=3500.0, linear_mass_kg_per_m=0.31, axial_rigidity_N=3.85e6,
+                        bending_stiffness_N_m2=33.0, clamp_kg=0.2, dropper_offsets_m=(2.5, 7.0),
+                        dropper_presag_m=(0.0, 0.0))
+    own = (11.0, 17.6, 24.2, 30.8, 37.4, 44.0)
+    return Model(name="stitched", catenary=Catenary(spans=10, stitch=stitch, dropper_positions_m=own,
+                                                    dropper_presag_m=(0.0,) * len(own)))
 
 
 PRESETS = {
     "en50318": lambda: Model(name="en50318", catenary=Catenary(spans=10)),
-    "seed18": lambda: Model(name="seed18", catenary=Catenary(spans=18)),
+    "stitched": _stitched,
+    "seed18": lambda: Model(name="seed18", catenary=Catenary(spans=18)).with_bending(0.0, 0.0),  # the paper's cables
 }
 
 
@@ -462,7 +550,7 @@ class Defect:
                                  f"{d.dz_m * 1e3:g} mm): give one defect per dropper")
 
     def check(self, catenary: Catenary) -> None:
-        n = len(catenary.dropper_positions_m)
+        n = catenary.droppers_per_span
         if not 1 <= self.span <= catenary.spans:
             raise ModelError(f"defect span = {self.span} is out of range: allowed 1 .. {catenary.spans}")
         if not 1 <= self.dropper <= n:

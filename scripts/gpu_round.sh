@@ -2,7 +2,7 @@
 # Every GPU measurement in one call (GPU time is scarce; each part has its own
 # time limit and writes under $OUT as it goes, so a part cut short keeps what it did):
 #   sh scripts/gpu_round.sh OUT_DIR [BASE_CHECKOUT] [PART ...]   (parts: tests bench train prep study identify
-#   irregularity evaluate, and side fine study2 mismatch, not in the default;
+#   irregularity evaluate, and side fine study2 mismatch beams, not in the default;
 #   default all; a call is limited to 600 s, so a round is usually split over two calls)
 # 1. the CUDA tests of the kernels (the layouts against the three-launch step, CPU-free ones);
 # 2. bench_gpu.py: throughput against batch size, every layout, old kernel side by side (BASE);
@@ -53,6 +53,12 @@ for run in ${STUDY_RUNS:-c250 w250 w1000}; do  # c: cold, w: warm; then the batc
   has study2 && T 60 python -m oclwarp montecarlo --model "$TMP/model05.toml" --samples 1000 --speed 320 --device cuda:0 \
       --batch "${run#?}" --workers 15 --json --out "$TMP/mc_$run.parquet" > "$OUT/mc_$run.json" 2> "$OUT/mc_$run.log"
 done
+# beams: the wires with and without bending, the stitched line, the paper study's baseline with
+# bending (scripts/beams_study.py), and the default mesh's convergence with bending
+has beams && T 300 python scripts/beams_study.py --device cuda:0 --parts stats paper --out "$OUT/beams_gpu.json" \
+    > "$OUT/beams.log" 2>&1
+has beams && T 240 python scripts/convergence.py --device cuda:0 --levels 3 --out "$OUT/convergence_gpu.json" \
+    > "$OUT/convergence.log" 2>&1
 has identify && T 120 python scripts/time_identify.py --device cuda:0 --out "$OUT/identify_h100.json" > "$OUT/identify.log" 2>&1
 has irregularity && T 240 python scripts/irregularity_study.py --model en50318 --std-mm 0 2 4 6 8 10 --lines 8 \
     --corr-m 110 --pantographs 1 2 --spacing 100 --device cuda:0 --workers 15 --out "$OUT" > "$OUT/irregularity.log" 2>&1

@@ -124,3 +124,23 @@ def test_a_saved_shape_runs_in_simulate(capsys, tmp_path):
     assert rc == 2 and "give one or the other" in err
     rc, _, err = run(capsys, "simulate", "--spans", "4", "--speed", "250", "--shape", str(shape))
     assert rc == 2 and "not the model's" in err
+
+
+def test_a_stitched_line_through_shape_elasticity_and_a_recording(capsys, tmp_path):
+    """The stitch droppers are droppers of their span (numbered by x), the stitch wires are in
+    the recording; a defect on a stitch dropper builds."""
+    rc, stdout, _ = run(capsys, "shape", "--model", "stitched", "--spans", "3", "--defect", "2:1:5", "--json")
+    rep = json.loads(stdout)
+    assert rc == 0 and rep["converged"] and len([d for d in rep["droppers"] if d["span"] == 2]) == 10
+    rc, stdout, _ = run(capsys, "elasticity", "--model", "stitched", "--spans", "3", "--span", "2", "--json")
+    kinds = [p["kind"] for p in json.loads(stdout)["points"]]
+    assert rc == 0 and kinds == ["support"] + ["dropper"] * 10 + ["support"]
+    pytest.importorskip("rerun", reason="the recording needs rerun-sdk")
+    import rerun as rr
+
+    rrd = tmp_path / "run.rrd"
+    rc, _, _ = run(capsys, "simulate", "--model", "stitched", "--spans", "2", "--speed", "250", "--device", "cpu",
+                   "--rerun", str(rrd), "--json")
+    assert rc == 0
+    paths = {ch.entity_path for ch in rr.chunk.RrdReader(rrd).stream().to_chunks()}
+    assert "/ocl/stitch_wires" in paths and "/ocl/droppers" in paths

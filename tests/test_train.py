@@ -44,15 +44,20 @@ def test_a_trailing_pantograph_out_of_wave_reach_leaves_the_leading_one_alone():
     assert trail.stats is not None and trail.stats["mean_N"] > 0
 
 
-@pytest.mark.parametrize("dt_ref", [5e-4, pytest.param(2.5e-4, marks=pytest.mark.slow)])
-def test_two_pantographs_agree_with_the_implicit_reference(dt_ref):
+@pytest.mark.parametrize("dt_ref,bending", [(5e-4, False), pytest.param(2.5e-4, True, marks=pytest.mark.slow)])
+def test_two_pantographs_agree_with_the_implicit_reference(dt_ref, bending):
     """Two pantographs 20 m apart on 3 spans of 0.5 m elements at 300 km/h, the trailing one in
     the leading one's waves: each pantograph's statistics within 2 % of the implicit Newmark
-    reference's and its 20 Hz trace correlated above 0.99 (measured: 0.7 % and 0.9992 with the
-    reference's step of 0.25 ms, a long validation run; 1.5 % and 0.9990 with 0.5 ms, by default)."""
+    reference's and its 20 Hz trace correlated above 0.99. On cables with the reference's step of
+    0.5 ms, by default (measured 1.5 % and 0.9990); with the wires' bending (en50318's default)
+    the reference needs 0.25 ms, a long validation run: at 0.5 ms its mean - 3 sigma missed by
+    2.4 % of the std (the bending stiffens the short waves that the coarse implicit step
+    distorts)."""
     from oclwarp.reference import simulate_reference
 
     m = _coarse("en50318", 3, 0.5).with_train(2, 20.0)
+    if not bending:
+        m = m.with_bending(0.0, 0.0)
     sc, section = Scenario(300 / 3.6), (55.0, 110.0)
     e = simulate(m, [sc], device="cpu", section_m=section).runs[0]
     r = simulate_reference(m, sc, dt_s=dt_ref, section_m=section)
@@ -63,7 +68,7 @@ def test_two_pantographs_agree_with_the_implicit_reference(dt_ref):
         a, b = lowpass(pe.contact_force_N, 1000.0), lowpass(pr.contact_force_N, 1000.0)
         assert np.corrcoef(a[100:], b[100:])[0, 1] > 0.99
     # the pantographs interact: the leading one is not the single pantograph's run
-    alone = simulate(_coarse("en50318", 3, 0.5), [sc], device="cpu", section_m=section,
+    alone = simulate(dataclasses.replace(m, trailing_pantographs=()), [sc], device="cpu", section_m=section,
                      lead_spans=(section[0] - e.x_m[0] + sc.speed_m_s / 1000.0) / 55.0).runs[0]
     assert _worst(alone.stats, e.stats) > 0.05
 

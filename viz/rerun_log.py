@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from oclwarp.mesh import STITCH_WIRE
+
 CONTACT_WIRE_COLOR = (230, 120, 30)
 MESSENGER_COLOR = (70, 130, 220)
 DROPPER_COLOR = (160, 160, 160)
@@ -77,7 +79,11 @@ def log_instance(rec, res, b, shape, prefix="", exaggeration=20.0):
     dcol = [DEFECT_COLOR if (s, i) in defective else DROPPER_COLOR
             for s, i in zip(mesh.dropper_span, mesh.dropper_index)]
     arms = mesh.cable_nodes[mesh.support_arm]
-    for name, pairs, colors in (("droppers", mesh.dropper_nodes, dcol), ("steady_arms", arms, [ARM_COLOR] * len(arms))):
+    stitch = mesh.cable_nodes[mesh.cable_group == STITCH_WIRE]
+    for name, pairs, colors in (("droppers", mesh.dropper_nodes, dcol), ("steady_arms", arms, [ARM_COLOR] * len(arms)),
+                                ("stitch_wires", stitch, [MESSENGER_COLOR] * len(stitch))):
+        if not len(pairs):
+            continue
         S = _strips(D, pairs)
         m = len(pairs)
         cols = rr.LineStrips3D.columns(strips=list(S.reshape(ns * m, 2, 3)), colors=list(colors) * ns,

@@ -7,6 +7,7 @@ import os
 
 import numpy as np
 
+from oclwarp.mesh import STITCH_WIRE
 from oclwarp.viz.rerun_log import ARM_COLOR, CONTACT_WIRE_COLOR, DEFECT_COLOR, DROPPER_COLOR, MESSENGER_COLOR
 
 
@@ -60,6 +61,10 @@ def _add_line(pl, pv, shape, P, keep=None, color_override=None, width=2.0, defec
     arms = arms[keep[arms].all(axis=1)]
     if len(arms):
         pl.add_mesh(_segments(pv, P, arms), color=color_override or ARM_COLOR, line_width=width)
+    stitch = mesh.cable_nodes[mesh.cable_group == STITCH_WIRE]
+    stitch = stitch[keep[stitch].all(axis=1)]
+    if len(stitch):
+        pl.add_mesh(_segments(pv, P, stitch), color=color_override or MESSENGER_COLOR, line_width=width)
 
 
 def _scales(pl, z, length, length_label, height, height_label, x0=0.0) -> None:

@@ -63,7 +63,7 @@ def sample_defects(model: Model, n: int, seed: int, dz: DzDistribution, defects_
         x0, x1 = analysis.central_section(c.spans, c.span_length_m)
         spans = [s for s in range(1, c.spans + 1)
                  if (s - 1) * c.span_length_m >= x0 - 1e-9 and s * c.span_length_m <= x1 + 1e-9]
-    nd = len(c.dropper_positions_m)
+    nd = c.droppers_per_span
     if defects_per_line < 1 or defects_per_line > len(spans) * nd:
         raise OptionError(f"defects_per_line {defects_per_line} is out of range: allowed 1 .. {len(spans) * nd}",
                           field="defects_per_line")
