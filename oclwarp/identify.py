@@ -244,10 +244,10 @@ def _check_line(trace, model: Model) -> None:
         raise OptionError(f"the trace runs {x0:.1f} .. {x1:.1f} m, off the model's line (0 .. {c.length_m:g} m, "
                           f"{c.spans} spans): give the model of the trace's line", field="model")
     geo = trace.geometry
-    if geo is not None and not (math.isclose(geo.span_m, c.span_length_m, rel_tol=1e-6)
+    if geo is not None and not (math.isclose(geo.span_m, c.typical_span_m, rel_tol=1e-6)
                                 and math.isclose(geo.dropper_interval_m, c.dropper_interval_m, rel_tol=1e-6)):
         raise OptionError(f"the trace's line has spans of {geo.span_m:g} m and droppers {geo.dropper_interval_m:g} m "
-                          f"apart, the model's {c.span_length_m:g} m and {c.dropper_interval_m:g} m: give the model "
+                          f"apart, the model's {c.typical_span_m:g} m and {c.dropper_interval_m:g} m: give the model "
                           f"of the trace's line", field="model")
     supports = trace.support_x_m
     if supports is not None:
@@ -479,7 +479,7 @@ class _Target:
         # the droppers fitted: those whose effect reaches the window; defects are looked for in the section
         reach = (self.window[0] - interval, self.window[1] + interval)
         self.fitted = [(s, d, c.dropper_x(s, d)) for s in range(1, c.spans + 1)
-                       for d in range(1, c.droppers_per_span + 1) if reach[0] <= c.dropper_x(s, d) <= reach[1]]
+                       for d in range(1, c.droppers_in(s) + 1) if reach[0] <= c.dropper_x(s, d) <= reach[1]]
         p = model.pantograph
         self.nuisances = [n for n in PANTOGRAPH_NUISANCES if getattr(p, n) != 0.0] if opts.pantograph_prior > 0 else []
         self.tensions = list(TENSION_NUISANCES) if opts.tension_prior > 0 else []
@@ -701,7 +701,7 @@ def identify_many(traces, model: Model, *, section_m=None, sections_m=None, spee
                           field="section_m")
     for k, tr in enumerate(traces):
         sec = (tuple(sections_m[k]) if sections_m is not None else tuple(section_m) if section_m is not None
-               else (tr.section_m or central_section(c.spans, c.span_length_m)))
+               else (tr.section_m or central_section(c.line.support_x)))
         if not (0.0 <= sec[0] < sec[1] <= c.length_m):
             raise OptionError(f"section_m {sec} is out of range: allowed 0 <= x0 < x1 <= {c.length_m:g} m",
                               field="section_m")

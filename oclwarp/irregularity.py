@@ -29,7 +29,7 @@ MAX_CORR_M = 10_000.0
 def dropper_points(c: Catenary) -> list[tuple[int, int, float]]:
     """(span, dropper, x_m) of every dropper of the line, 1-based, by position."""
     return [(s, d, c.dropper_x(s, d)) for s in range(1, c.spans + 1)
-            for d in range(1, c.droppers_per_span + 1)]
+            for d in range(1, c.droppers_in(s) + 1)]
 
 
 def _defects(c: Catenary, dz_m) -> tuple:

@@ -139,8 +139,8 @@ def _stations(c: Catenary) -> list[Station]:
     there are numbered in span 0 and span spans + 1."""
     st = [Station(-c.anchor_offset_m, StationKind.WIRE_END), Station(c.length_m + c.anchor_offset_m, StationKind.WIRE_END)]
     st += [Station(c.support_x(s), StationKind.SUPPORT, s) for s in range(c.spans + 1)]
-    st += [Station(c.dropper_x(span, i), StationKind.DROPPER, span, i, hang)
-           for span in range(1, c.spans + 1) for i, (_, _, hang) in enumerate(c.span_droppers, start=1)]
+    st += [Station(x, StationKind.DROPPER, span, i, hang)
+           for span in range(1, c.spans + 1) for i, (x, _, hang) in enumerate(c.line.droppers[span - 1], start=1)]
     if c.stitch.present:
         half = 0.5 * c.stitch.length_m
         st += [Station(c.support_x(s) + side * half, StationKind.STITCH_CLAMP, s)
@@ -185,24 +185,24 @@ def build_mesh(c: Catenary, max_element_length_m: float | None = None) -> Mesh:
     key.append(st[-1])
     xs = np.asarray(xs)
     nc = xs.size
-    L, H = c.span_length_m, c.contact_wire_height_m
+    line = c.line
     ns = c.spans + 1
 
-    # design contact wire: stagger linear between supports, height minus pre-sag
-    sx = np.array([c.support_x(s) for s in range(ns)])
-    y_cw = np.interp(xs, sx, [c.stagger(s) for s in range(ns)])
-    y_m = np.interp(xs, sx, [np.sign(c.stagger(s)) * c.messenger_stagger_m for s in range(ns)])
-    key_x = [0.0] + [x for x, _, _ in c.span_droppers] + [L]
-    key_sag = [0.0] + [z for _, z, _ in c.span_droppers] + [0.0]
-    local = np.clip(xs, 0.0, c.length_m) % L
-    local[xs >= c.length_m] = L
-    z_cw = H - np.interp(local, key_x, key_sag)
-    z_cw[(xs < 0) | (xs > c.length_m)] = H
-    # messenger start: a parabola carrying both wires' weight
+    # design contact wire: stagger linear between supports, the design heights linear between
+    # supports and droppers (the end supports' beyond them)
+    sx = np.asarray(line.support_x)
+    y_cw = np.interp(xs, sx, line.support_stagger)
+    y_m = np.interp(xs, sx, np.sign(line.support_stagger) * c.messenger_stagger_m)
+    pts = sorted([(x, z) for x, z in zip(sx, line.support_height)]
+                 + [(x, z) for span in line.droppers for x, z, _ in span])
+    z_cw = np.interp(xs, [p[0] for p in pts], [p[1] for p in pts])
+    # messenger start: in each span a parabola below the chord of its supports carrying both wires' weight
+    top = np.asarray(line.support_height) + np.asarray(line.support_encumbrance)
+    sp = np.clip(np.searchsorted(sx, xs, side="right") - 1, 0, ns - 2)  # the span of each node
+    L = sx[sp + 1] - sx[sp]
+    xi = np.clip((xs - sx[sp]) / L, 0.0, 1.0)
     sag_m = (c.contact_wire.weight_N_per_m + c.messenger.weight_N_per_m) * L**2 / (8 * c.messenger.tension_N)
-    xi = local / L
-    z_m = H + c.encumbrance_m - 4.0 * sag_m * xi * (1.0 - xi)
-    z_m[(xs < 0) | (xs > c.length_m)] = H + c.encumbrance_m
+    z_m = (1.0 - xi) * top[sp] + xi * top[sp + 1] - 4.0 * sag_m * xi * (1.0 - xi)
 
     cw = np.arange(nc)
     ms = nc + np.arange(nc)

@@ -7,11 +7,14 @@ provenance is weak are listed, with their sources, in docs/model.md.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import sys
 import unicodedata
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -131,43 +134,134 @@ class Catenary:
     rayleigh_beta_s: float = _f(1.0e-4, 0.0, 1.0e-2, "stiffness-proportional damping (unverified)")
     max_element_length_m: float = _f(0.22, 0.02, 10.0, "mesh: longest wire element (converged, docs/validation.md)")
 
+    survey: "Survey" = field(default_factory=lambda: Survey())
+
+    @functools.cached_property
+    def line(self) -> "Line":
+        """The line span by span: the survey's where there is one, else generated from the uniform
+        fields (spans, span_length_m, dropper_positions_m, dropper_presag_m, encumbrance_m,
+        contact_wire_height_m, stagger_m)."""
+        return Line.of(self)
+
     @property
     def length_m(self) -> float:
-        return self.spans * self.span_length_m
+        return self.line.support_x[-1]
 
     def support_x(self, index: int) -> float:
-        return index * self.span_length_m
+        """x of support `index` (0 .. spans)."""
+        return self.line.support_x[index]
 
-    @property
-    def span_droppers(self) -> tuple:
-        """(x in the span, pre-sag, True where it hangs from a stitch wire) of every dropper of a
-        span by x: the stitch droppers after its first support, its own droppers, the stitch
-        droppers before its second support. Droppers are numbered from 1 in this order."""
-        own = [(x, z, False) for x, z in zip(self.dropper_positions_m, self.dropper_presag_m)]
-        if not self.stitch.present:
-            return tuple(own)
-        st = self.stitch
-        after = [(o, z, True) for o, z in zip(st.dropper_offsets_m, st.dropper_presag_m)]
-        before = [(self.span_length_m - o, z, True) for o, z in zip(st.dropper_offsets_m, st.dropper_presag_m)]
-        return tuple(sorted(after + own + before))
+    def support_height(self, index: int) -> float:
+        """Design contact-wire height at support `index`."""
+        return self.line.support_height[index]
 
-    @property
-    def droppers_per_span(self) -> int:
-        return len(self.span_droppers)
+    def stagger(self, support_index: int) -> float:
+        return self.line.support_stagger[support_index]
+
+    def encumbrance(self, support_index: int) -> float:
+        """The messenger's height above the contact wire at support `support_index`."""
+        return self.line.support_encumbrance[support_index]
+
+    def span_length(self, span: int) -> float:
+        """Length of span `span` (1-based): from support span - 1 to support span."""
+        return self.line.support_x[span] - self.line.support_x[span - 1]
+
+    def droppers_in(self, span: int) -> int:
+        return len(self.line.droppers[span - 1])
 
     def dropper_x(self, span: int, index: int) -> float:
-        """x of dropper `index` (1-based, `span_droppers`) in span `span` (1-based)."""
-        return (span - 1) * self.span_length_m + self.span_droppers[index - 1][0]
+        """x of dropper `index` (1-based, by x) in span `span` (1-based)."""
+        return self.line.droppers[span - 1][index - 1][0]
+
+    def dropper_height(self, span: int, index: int) -> float:
+        """Design contact-wire height at dropper `index` of span `span`."""
+        return self.line.droppers[span - 1][index - 1][1]
+
+    def on_stitch(self, span: int, index: int) -> bool:
+        """Whether dropper `index` of span `span` hangs from a stitch wire."""
+        return self.line.droppers[span - 1][index - 1][2]
+
+    def chord_height(self, x_m: float) -> float:
+        """The straight line between the design heights of the supports either side of x (the
+        reference of a pre-sag); the end supports' heights beyond them."""
+        return float(np.interp(x_m, self.line.support_x, self.line.support_height))
+
+    def span_of(self, x_m: float) -> int:
+        """The span (1-based) that holds x (the first or last beyond the line)."""
+        return int(np.clip(np.searchsorted(self.line.support_x, x_m, side="right"), 1, self.spans))
+
+    def span_lengths_in(self, x0_m: float, x1_m: float) -> tuple:
+        """The distinct lengths (to the millimetre) of the spans that overlap x0 .. x1, by length."""
+        sx = self.line.support_x
+        return tuple(sorted({round(sx[k + 1] - sx[k], 3) for k in range(self.spans)
+                             if sx[k + 1] > x0_m and sx[k] < x1_m}))
+
+    @property
+    def typical_span_m(self) -> float:
+        """The median span length, the line's structural wavelength (the span on a uniform line)."""
+        return float(np.median(np.diff(self.line.support_x)))
 
     @property
     def dropper_interval_m(self) -> float:
-        """The typical distance between neighbouring droppers (the median), a structural wavelength."""
-        pos = sorted(x for x, _, _ in self.span_droppers)
-        gaps = [b - a for a, b in zip(pos[:-1], pos[1:])] or [self.span_length_m]
-        return float(sorted(gaps)[len(gaps) // 2])
+        """The typical distance between neighbouring droppers of a span (the median), a
+        structural wavelength."""
+        gaps = [b[0] - a[0] for span in self.line.droppers for a, b in zip(span[:-1], span[1:])]
+        return float(sorted(gaps)[len(gaps) // 2]) if gaps else self.typical_span_m
 
-    def stagger(self, support_index: int) -> float:
-        return self.stagger_m * (1.0 if support_index % 2 == 0 else -1.0)
+
+@dataclass(frozen=True)
+class Survey:
+    """A line as surveyed, support by support and dropper by dropper (docs/model.md, *Survey*):
+    supports ((x_m, height_m, stagger_m, encumbrance_m), ...) from x = 0 by x, droppers
+    ((x_m, height_m), ...) by x, each strictly inside a span; heights are the contact wire's
+    design heights. A dropper within a stitch wire's reach hangs from it. None (empty): the line
+    is generated from the catenary's uniform fields."""
+
+    supports: tuple = ()
+    droppers: tuple = ()
+
+    @property
+    def present(self) -> bool:
+        return len(self.supports) > 0
+
+
+@dataclass(frozen=True)
+class Line:
+    """Span-by-span geometry (`Catenary.line`): per support its x, design contact-wire height,
+    stagger and encumbrance; per span its droppers (x, design height, hangs from a stitch wire)
+    by x."""
+
+    support_x: tuple
+    support_height: tuple
+    support_stagger: tuple
+    support_encumbrance: tuple
+    droppers: tuple  # per span, a tuple of (x_m, height_m, on_stitch)
+
+    @staticmethod
+    def of(c: "Catenary") -> "Line":
+        st = c.stitch
+        if c.survey.present:
+            sup = c.survey.supports
+            sx = tuple(float(r[0]) for r in sup)
+            half = 0.5 * st.length_m if st.present else -1.0
+            spans = [[] for _ in range(len(sx) - 1)]
+            for x, z in c.survey.droppers:
+                k = int(np.searchsorted(sx, x)) - 1
+                near = min(x - sx[k], sx[k + 1] - x)
+                spans[k].append((float(x), float(z), bool(near < half)))
+            return Line(sx, tuple(float(r[1]) for r in sup), tuple(float(r[2]) for r in sup),
+                        tuple(float(r[3]) for r in sup), tuple(tuple(d) for d in spans))
+        L, H = c.span_length_m, c.contact_wire_height_m
+        own = [(x, z, False) for x, z in zip(c.dropper_positions_m, c.dropper_presag_m)]
+        if st.present:
+            own += [(o, z, True) for o, z in zip(st.dropper_offsets_m, st.dropper_presag_m)]
+            own += [(L - o, z, True) for o, z in zip(st.dropper_offsets_m, st.dropper_presag_m)]
+        own.sort()
+        ns = c.spans + 1
+        return Line(tuple(k * L for k in range(ns)), (H,) * ns,
+                    tuple(c.stagger_m * (1.0 if k % 2 == 0 else -1.0) for k in range(ns)), (c.encumbrance_m,) * ns,
+                    tuple(tuple(((span - 1) * L + x, H - z, hang) for x, z, hang in own)
+                          for span in range(1, c.spans + 1)))
 
 
 @dataclass(frozen=True)
@@ -216,7 +310,13 @@ class Model:
         validate(self)
 
     def with_spans(self, spans: int) -> "Model":
-        return dataclasses.replace(self, catenary=dataclasses.replace(self.catenary, spans=int(spans)))
+        """The first `spans` spans of the line (all of a uniform line's spans are alike)."""
+        c = self.catenary
+        survey = c.survey
+        if survey.present:
+            end = survey.supports[int(spans)][0] if spans < len(survey.supports) else math.inf
+            survey = Survey(survey.supports[:int(spans) + 1], tuple(d for d in survey.droppers if d[0] < end))
+        return dataclasses.replace(self, catenary=dataclasses.replace(c, spans=int(spans), survey=survey))
 
     def with_element_length(self, max_element_length_m: float) -> "Model":
         """The same line on another mesh (`Catenary.max_element_length_m`)."""
@@ -330,15 +430,22 @@ def _validate_droppers(c: Catenary, path: str) -> None:
     for i, z in enumerate(sag):
         if not (isinstance(z, (int, float)) and -0.5 <= z <= 0.5):
             raise ModelError(f"{path}dropper_presag_m[{i}] = {z!r} is out of range: allowed -0.5 .. 0.5 m")
+    if c.survey.present:
+        check_survey(c.survey.supports, c.survey.droppers,
+                     lambda kind, i: f"{path}survey.{kind}s[{i}]")
+        if c.spans != len(c.survey.supports) - 1:
+            raise ModelError(f"{path}spans = {c.spans} disagrees with the survey's {len(c.survey.supports) - 1} "
+                             f"spans: leave spans out where a survey gives the line")
     st = c.stitch
     if not st.present:
         return
     p = f"{path}stitch."
     half = 0.5 * st.length_m
-    if not half < min(0.5 * c.span_length_m, c.anchor_offset_m):
+    shortest = min(c.span_length(k) for k in range(1, c.spans + 1))
+    if not half < min(0.5 * shortest, c.anchor_offset_m):
         raise ModelError(f"{p}length_m = {st.length_m!r} is out of range: allowed 0 (none) or up to "
-                         f"{2 * min(0.5 * c.span_length_m, c.anchor_offset_m):g} m (shorter than its span, "
-                         f"span_length_m = {c.span_length_m:g}, and its half within anchor_offset_m = "
+                         f"{2 * min(0.5 * shortest, c.anchor_offset_m):g} m (shorter than its span, "
+                         f"the shortest {shortest:g} m, and its half within anchor_offset_m = "
                          f"{c.anchor_offset_m:g})")
     offs, zs = st.dropper_offsets_m, st.dropper_presag_m
     if len(offs) < 1 or len(offs) != len(zs):
@@ -353,7 +460,7 @@ def _validate_droppers(c: Catenary, path: str) -> None:
     for i, z in enumerate(zs):
         if not (isinstance(z, (int, float)) and -0.5 <= z <= 0.5):
             raise ModelError(f"{p}dropper_presag_m[{i}] = {z!r} is out of range: allowed -0.5 .. 0.5 m")
-    for i, x in enumerate(pos):
+    for i, x in enumerate([] if c.survey.present else pos):  # a surveyed dropper in reach hangs from the stitch wire
         if not half < x < c.span_length_m - half:
             raise ModelError(f"{path}dropper_positions_m[{i}] = {x!r} lies under a stitch wire (it reaches "
                              f"{half:g} m from each support): allowed {half:g} .. {c.span_length_m - half:g} m, "
@@ -372,6 +479,58 @@ def _stitched() -> Model:
                                                     dropper_presag_m=(0.0,) * len(own)))
 
 
+SURVEY_LIMITS = {"span_m": (10.0, 100.0), "height_m": (3.0, 8.0), "stagger_m": (-0.4, 0.4),
+                 "encumbrance_m": (0.3, 3.0)}
+
+
+def check_survey(supports, droppers, label) -> None:
+    """A survey's rows in order and in range; label(kind, i) names row i of kind 'support' or
+    'dropper' in the error (a TOML path or a CSV line)."""
+    def need(ok, kind, i, msg):
+        if not ok:
+            raise ModelError(f"{label(kind, i)}: {msg}")
+
+    def number(kind, i, row, k, name):
+        v = row[k]
+        need(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v), kind, i,
+             f"{name} = {v!r} is not a finite number")
+        return float(v)
+
+    need(len(supports) >= 2, "support", len(supports), f"a survey needs at least 2 supports (got {len(supports)})")
+    xs = []
+    for i, row in enumerate(supports):
+        need(isinstance(row, (list, tuple)) and len(row) == 4, "support", i,
+             "must be (x_m, height_m, stagger_m, encumbrance_m)")
+        x, h, y, e = (number("support", i, row, k, n)
+                      for k, n in enumerate(("x_m", "height_m", "stagger_m", "encumbrance_m")))
+        if i == 0:
+            need(x == 0.0, "support", i, f"x_m = {x:g} must be 0 (the line starts at its first support)")
+        else:
+            lo, hi = SURVEY_LIMITS["span_m"]
+            need(lo <= x - xs[-1] <= hi, "support", i, f"x_m = {x:g} makes a span of {x - xs[-1]:g} m after the "
+                                                       f"support before (x_m = {xs[-1]:g}): allowed {lo:g} .. {hi:g} m, "
+                                                       "in increasing order")
+        for v, name in ((h, "height_m"), (y, "stagger_m"), (e, "encumbrance_m")):
+            lo, hi = SURVEY_LIMITS[name]
+            need(lo <= v <= hi, "support", i, f"{name} = {v:g} is out of range: allowed {lo:g} .. {hi:g}")
+        xs.append(x)
+    prev, counts = -math.inf, [0] * (len(xs) - 1)
+    for i, row in enumerate(droppers):
+        need(isinstance(row, (list, tuple)) and len(row) == 2, "dropper", i, "must be (x_m, height_m)")
+        x, h = number("dropper", i, row, 0, "x_m"), number("dropper", i, row, 1, "height_m")
+        need(x > prev, "dropper", i, f"x_m = {x:g} must be after the dropper before (x_m = {prev:g}): droppers in "
+                                     "increasing order")
+        k = int(np.searchsorted(xs, x)) - 1
+        need(0 <= k < len(counts) and xs[k] < x < xs[k + 1], "dropper", i,
+             f"x_m = {x:g} is outside every span: allowed strictly between two supports (0 .. {xs[-1]:g} m, not at one)")
+        lo, hi = SURVEY_LIMITS["height_m"]
+        need(lo <= h <= hi, "dropper", i, f"height_m = {h:g} is out of range: allowed {lo:g} .. {hi:g}")
+        counts[k] += 1
+        prev = x
+    for k, n in enumerate(counts):
+        need(n > 0, "support", k, f"the span after it ({xs[k]:g} .. {xs[k + 1]:g} m) has no dropper")
+
+
 PRESETS = {
     "en50318": lambda: Model(name="en50318", catenary=Catenary(spans=10)),
     "stitched": _stitched,
@@ -388,6 +547,12 @@ def _from_dict(cls, data: dict, path: str):
         raise ModelError(f"unknown field(s) {', '.join(sorted(path + u for u in unknown))}; "
                          f"allowed: {', '.join(sorted(names))}")
     kwargs = {}
+    if cls is Survey:
+        for key, value in data.items():
+            if not isinstance(value, list):
+                raise ModelError(f"{path}{key} must be a list of rows")
+            kwargs[key] = tuple(tuple(r) if isinstance(r, list) else r for r in value)
+        return Survey(**kwargs)
     for key, value in data.items():
         fld = names[key]
         if cls is Model and key == "trailing_pantographs":
@@ -406,6 +571,8 @@ def _from_dict(cls, data: dict, path: str):
             kwargs[key] = int(value)  # spans = 4.0 is 4
         else:
             kwargs[key] = value
+    if cls is Catenary and "survey" in kwargs and kwargs["survey"].present and "spans" not in kwargs:
+        kwargs["spans"] = len(kwargs["survey"].supports) - 1  # the survey gives the line
     if cls is Model:
         name = kwargs.get("name", "model")
         if (not isinstance(name, str) or not name.strip() or len(name) > 200
@@ -454,11 +621,17 @@ def load_model(name_or_path: str, spans: int | None = None) -> Model:
     """A built-in preset by name or a description from a TOML file; `spans` overrides."""
     if name_or_path in PRESETS:
         model = PRESETS[name_or_path]()
+    elif Path(name_or_path).suffix == ".csv" and Path(name_or_path).is_file():
+        from .survey import read_survey_csv
+
+        survey = read_survey_csv(name_or_path)  # the line as surveyed, en50318's wires and the rest
+        model = Model(name=Path(name_or_path).stem or "survey",
+                      catenary=Catenary(survey=survey, spans=len(survey.supports) - 1))
     else:
         path = Path(name_or_path)
         if path.suffix != ".toml" or not path.is_file():
             raise OptionError(f"model {name_or_path!r}: not a preset ({', '.join(PRESETS)}) "
-                              f"nor an existing .toml file", field="model")
+                              f"nor an existing .toml or survey .csv file", field="model")
         try:
             text = path.read_text(encoding="utf-8-sig")  # a byte-order mark is no error
             data = tomllib.loads(text)
@@ -550,7 +723,7 @@ class Defect:
                                  f"{d.dz_m * 1e3:g} mm): give one defect per dropper")
 
     def check(self, catenary: Catenary) -> None:
-        n = catenary.droppers_per_span
+        n = catenary.droppers_in(self.span) if 1 <= self.span <= catenary.spans else 0
         if not 1 <= self.span <= catenary.spans:
             raise ModelError(f"defect span = {self.span} is out of range: allowed 1 .. {catenary.spans}")
         if not 1 <= self.dropper <= n:

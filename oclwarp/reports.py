@@ -7,19 +7,19 @@ import math
 def shape_report(shape) -> dict:
     """The `oclwarp shape --json` payload."""
     mesh, c = shape.mesh, shape.mesh.catenary
-    H = c.contact_wire_height_m
     droppers = []
     for k in range(mesh.n_droppers):
         node = mesh.dropper_nodes[k, 0]
         droppers.append({"span": int(mesh.dropper_span[k]), "index": int(mesh.dropper_index[k]),
-                         "x_m": float(shape.X[node, 0]), "presag_mm": float((H - shape.X[node, 2]) * 1e3),
+                         "x_m": float(shape.X[node, 0]),
+                         "presag_mm": float((c.chord_height(shape.X[node, 0]) - shape.X[node, 2]) * 1e3),
                          "unstrained_length_m": float(shape.dropper_l0[k])})
     supports = []
     for s, (node, arm) in enumerate(zip(mesh.support_node, mesh.support_arm)):
         hinge = mesh.cable_nodes[arm, 0]
         d = shape.X[hinge] - shape.X[node]
         supports.append({"index": s + 1, "x_m": float(shape.X[node, 0]),  # 1-based, like spans
-                         "presag_mm": float((H - shape.X[node, 2]) * 1e3),
+                         "presag_mm": float((c.support_height(s) - shape.X[node, 2]) * 1e3),
                          "steady_arm_angle_deg": math.degrees(math.atan2(d[2], math.hypot(d[0], d[1])))})
     return {"converged": bool(shape.converged), "iterations": shape.iterations,
             "max_residual_N": shape.max_residual_N, "wall_s": shape.wall_s,

@@ -117,6 +117,7 @@ class SimulationResult:
     kernel: dict = field(default_factory=dict)  # how the engine ran: kernel, block_dim, parts, owned
     span_length_m: float = float("nan")  # the line's structural wavelengths, for the analysis of a saved run
     dropper_interval_m: float = float("nan")
+    span_lengths_m: tuple = ()  # the distinct lengths of the spans over the section
 
     def save(self, path) -> None:
         """npz: per-instance arrays with a leading axis of length B, dropped for a single run;
@@ -136,7 +137,7 @@ class SimulationResult:
             support_x_m=self.support_x_m, speed_m_s=rows(np.array([q.scenario.speed_m_s for q in r])),
             set_force_N=rows(np.array([q.set_force_N for q in r])), dt_s=self.dt_s, rate_hz=self.rate_hz,
             section_m=np.array(self.section_m), span_length_m=self.span_length_m,
-            dropper_interval_m=self.dropper_interval_m,
+            dropper_interval_m=self.dropper_interval_m, span_lengths_m=np.array(self.span_lengths_m, dtype=float),
             diverged_at_s=rows(np.array([np.nan if q.diverged_at_s is None else q.diverged_at_s for q in r])))
 
 
@@ -159,11 +160,11 @@ def run_plan(c, slowest_m_s, section_m=None, lead_spans=3.0, duration_s=None, tr
     train_length_m behind the leading one) starts with its last pantograph on the line (at or
     past the first support) and runs until that one has passed the section; the leading one
     must stay on the line, before the last support."""
-    section = tuple(section_m) if section_m is not None else analysis.central_section(c.spans, c.span_length_m)
+    section = tuple(section_m) if section_m is not None else analysis.central_section(c.line.support_x)
     if not (0.0 <= section[0] < section[1] <= c.length_m):
         raise OptionError(f"section_m {section} is out of range: allowed 0 <= x0 < x1 <= {c.length_m:g} m",
                           field="section_m")
-    x0 = max(section[0] - lead_spans * c.span_length_m, train_length_m)
+    x0 = max(section[0] - lead_spans * c.typical_span_m, train_length_m)
     if train_length_m > 0.0:
         if x0 >= section[0]:
             raise OptionError(f"the train ({train_length_m:g} m from first to last pantograph) does not fit before the "

@@ -81,7 +81,7 @@ def _runs(scenarios, out, diverged, set_force, frame_rest, distances, t, dt_s, n
     uplift is that of its own passage (`passage_window_m`)."""
     B, P = set_force.shape
     per = {k: out.samples[k].reshape(B, P, -1) for k in ("force", "x", "head", "frame")}
-    window = passage_window_m(distances, mesh.catenary.span_length_m)
+    window = passage_window_m(distances, mesh.catenary.typical_span_m)
     # every trace filtered in one call (a diverged one's rows are not read); none without contact
     filtered = analysis.Filtered.of_batch(t, per["x"].reshape(B * P, -1), per["force"].reshape(B * P, -1),
                                           rate_hz) if pantograph else None
@@ -223,7 +223,8 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
     return SimulationResult(runs=runs, dt_s=dt_s, dt_limit_s=limit, steps=n_samples * n_sub, rate_hz=rate_hz,
                             wall_s=time.perf_counter() - t_wall, engine_wall_s=engine_wall, device=str(device),
                             precision=precision, section_m=section, support_x_m=mesh.support_x.copy(),
-                            span_length_m=c.span_length_m, dropper_interval_m=c.dropper_interval_m,
+                            span_length_m=c.typical_span_m, dropper_interval_m=c.dropper_interval_m,
+                            span_lengths_m=c.span_lengths_in(*section),
                             positions={b: np.stack(out.positions[b]) + bm.X[b] for b in record},
                             positions_t_s=np.asarray(out.position_t) if record else None,
                             final_u_m=state.u.numpy().astype(np.float64),

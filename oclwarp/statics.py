@@ -104,7 +104,7 @@ def elasticity(shape: Shape, span: int, force_N: float = 100.0) -> list[Elastici
         raise OptionError(f"force_N {force_N} is out of range: allowed 0 < |F| <= 1000 N", field="force_N")
     # supports numbered from 1 like spans and droppers: span k lies between supports k and k + 1
     points = [("support", span, mesh.support_node[span - 1])]
-    for i in range(1, c.droppers_per_span + 1):
+    for i in range(1, c.droppers_in(span) + 1):
         points.append(("dropper", i, mesh.dropper_nodes[mesh.dropper_element(span, i), 0]))
     points.append(("support", span + 1, mesh.support_node[span]))
     out = []

@@ -28,11 +28,10 @@ from oclwarp.analysis import filtered_at_stats_rate  # noqa: E402
 from oclwarp.io import atomic_write_text  # noqa: E402
 from oclwarp.model import Defect, load_model  # noqa: E402
 from oclwarp.simulate import Scenario, simulate  # noqa: E402
-from oclwarp.statics import elasticity  # noqa: E402
+from oclwarp.statics import BENCHMARK_ELASTICITY_MM_PER_N, elasticity  # noqa: E402
 from oclwarp.study.metrics import peak_near  # noqa: E402
 from oclwarp.tcud import solve_shape  # noqa: E402
 
-BENCHMARK_SPAN5 = (0.206, 0.165, 0.273, 0.345, 0.388, 0.400, 0.388, 0.345, 0.273, 0.165, 0.206)  # mm/N
 EI = (195.0, 131.7)  # contact wire, messenger (N m^2)
 PAPER_SPAN, PAPER_DZ_MM, PAPER_DROPPERS = 10, (-10.0, -5.0, 5.0, 10.0), (1, 9)
 
@@ -50,7 +49,7 @@ def part_elasticity(a):
         pts = elasticity(solve_shape(m), 5)
         out[label] = [{"point": f"{p.kind} {p.index}", "x_m": p.x_m, "mm_per_N": p.elasticity_mm_per_N,
                        "benchmark_mm_per_N": b, "error": p.elasticity_mm_per_N / b - 1}
-                      for p, b in zip(pts, BENCHMARK_SPAN5)]
+                      for p, b in zip(pts, BENCHMARK_ELASTICITY_MM_PER_N)]
     for name in ("en50318", "stitched"):
         v = np.array([p.elasticity_mm_per_N for p in elasticity(solve_shape(load_model(name)), 5)])
         out[f"uniformity_{name}"] = {"max_mm_per_N": v.max(), "min_mm_per_N": v.min(),

@@ -37,7 +37,7 @@ def main():
     for mode in ("reference", "alone"):
         ref = (x[0], F[0]) if mode == "reference" else None
         for b in range(len(F)):
-            d = locate_defect(x[b], F[b], rate, span_m=c.span_length_m, dropper_interval_m=c.dropper_interval_m,
+            d = locate_defect(x[b], F[b], rate, span_m=c.typical_span_m, dropper_interval_m=c.dropper_interval_m,
                               reference=ref)
             true = float(z["dropper_x_m"][b])
             hit = bool(d.flagged and np.isfinite(true) and abs(d.location_m - true) <= c.dropper_interval_m)

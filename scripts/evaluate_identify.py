@@ -2,7 +2,7 @@
 
     python scripts/evaluate_identify.py --model en50318 --set reported --device cuda:0 --out DIR
         [--element-m 0.5] [--dz-mm -10 -7 -5 -3 3 5 7 10] [--healthy 20] [--droppers 1 .. 9]
-        [--dz-per-dropper 2] [--condition exact|irregularity|pantograph|tension|fine|coloured|combined]
+        [--dz-per-dropper 2] [--condition exact|irregularity|pantograph|tension|fine|coloured|combined|beams]
 
 --condition: how the true line differs from the identifier's design (the evaluation under
 mismatch; `exact`, the default, is the same line and mesh):
@@ -14,7 +14,9 @@ mismatch; `exact`, the default, is the same line and mesh):
   the two wires opposite);
 - fine: the truth on half the identifier's element length (closer to the continuum);
 - coloured: besides the white noise, COLOURED_N rms of noise low-passed at 20 Hz (in the band);
-- combined: all of them at once.
+- combined: all of them at once;
+- beams: the true wires have their bending stiffness (BEAMS_EI, the benchmark's), the
+  identifier's are pure cables (not part of `combined`).
 
 Two sets, kept apart: `tuning` (the first span of the model's central section, and healthy
 traces of seeds 1000+) is what the identifier's threshold and model-error floor were set on;
@@ -63,13 +65,14 @@ IRREGULARITY_MM, IRREGULARITY_CORR_M = 1.5, 20.0
 PANTOGRAPH_ERROR = 0.10
 TENSION_ERROR = 0.03
 COLOURED_N = 3.0
-CONDITIONS = ("exact", "irregularity", "pantograph", "tension", "fine", "coloured", "combined")
+BEAMS_EI = (195.0, 131.7)  # N m^2, contact wire and messenger
+CONDITIONS = ("exact", "irregularity", "pantograph", "tension", "fine", "coloured", "combined", "beams")
 
 
 def cases(model, which, droppers, dz_mm, healthy, per_dropper=None):
     c = model.catenary
-    sec = central_section(c.spans, c.span_length_m)
-    span = int(round(sec[0] / c.span_length_m)) + (1 if which == "tuning" else 2)
+    sec = central_section(c.line.support_x)
+    span = c.span_of(sec[0]) + (0 if which == "tuning" else 1)
     seed0 = 1000 if which == "tuning" else 0
     out = [dict(defects=[], seed=seed0 + k) for k in range(healthy)]
     n = len(dz_mm)
@@ -102,6 +105,8 @@ def main():
     ap.add_argument("--out", default=".")
     a = ap.parse_args()
     model = model_of(a)
+    if a.condition == "beams":  # the identifier on cables, the truth below on beams
+        model = model.with_bending(0.0, 0.0)
     c = model.catenary
     sec, todo = cases(model, a.set, a.droppers, a.dz_mm, a.healthy, a.dz_per_dropper)
     mesh = build_mesh(c)
@@ -134,6 +139,8 @@ def main():
             case["tension_sign"] = sign
         if on("fine"):
             truth_model = truth_model.with_element_length(0.5 * c.max_element_length_m)
+        if a.condition == "beams":
+            truth_model = truth_model.with_bending(*BEAMS_EI)
         cs, sc = groups.setdefault(truth_model, ([], []))
         cs.append(case)
         sc.append(Scenario(v, defects, model.pantograph.set_force_N(v) * (1 + case["force_error"]), panto))

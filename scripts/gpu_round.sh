@@ -64,7 +64,7 @@ has irregularity && T 240 python scripts/irregularity_study.py --model en50318 -
     --corr-m 110 --pantographs 1 2 --spacing 100 --device cuda:0 --workers 15 --out "$OUT" > "$OUT/irregularity.log" 2>&1
 has evaluate && T 330 python scripts/evaluate_identify.py --model seed18 --set reported --device cuda:0 --element-m 0.5 \
     --healthy 6 --dz-per-dropper 2 --workers 15 --out "$OUT" > "$OUT/evaluate.log" 2>&1
-for cond in ${CONDITIONS:-exact irregularity pantograph tension fine coloured combined}; do
+for cond in ${CONDITIONS:-exact irregularity pantograph tension fine coloured combined beams}; do
   has mismatch && T 150 python scripts/evaluate_identify.py --model en50318 --spans 6 --set reported --condition "$cond" \
       --device cuda:0 --healthy 20 --dz-mm -7 -5 -4 -3 3 4 5 7 --dz-per-dropper 4 --workers 15 --out "$TMP/mismatch" \
       > "$TMP/mismatch_$cond.log" 2>&1

@@ -40,7 +40,7 @@ def main():
     ref = (z["x_m"][0], z["contact_force_N"][0])
     rows = []
     for name, run in zip(variants, r.runs):
-        d = locate_defect(run.x_m, run.contact_force_N, r.rate_hz, span_m=m.catenary.span_length_m,
+        d = locate_defect(run.x_m, run.contact_force_N, r.rate_hz, span_m=m.catenary.typical_span_m,
                           dropper_interval_m=m.catenary.dropper_interval_m, reference=ref)
         rows.append({"variant": name, "flagged": d.flagged, "location_m": d.location_m, "score": round(d.score, 2)})
     n = max(q.x_m.size for q in r.runs)

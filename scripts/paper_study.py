@@ -130,7 +130,7 @@ def dropper_statics(model, span, dz_list, workers=None):
 
     from oclwarp.pool import map_in_pool
 
-    n = model.catenary.droppers_per_span
+    n = model.catenary.droppers_in(span)
     rows = map_in_pool(functools.partial(_dropper_statics_one, model, span, tuple(dz_list)), range(1, n + 1), workers)
     return [r for per_dropper in rows for r in per_dropper]
 

@@ -56,7 +56,7 @@ def findings(z, catenary):
         "std_change_max_pct": max(abs(r["std_N"] - healthy["std_N"]) / healthy["std_N"] * 100 for r in rows[1:]),
         "peak_rises_with_abs_dz": [
             {"dropper": d, "rise_5mm_N": by[(d, -5.0)]["peak_rise_N"], "rise_10mm_N": by[(d, -10.0)]["peak_rise_N"]}
-            for d in range(1, catenary.droppers_per_span + 1) if (d, -5.0) in by and (d, -10.0) in by],
+            for d in range(1, catenary.droppers_in(SPAN) + 1) if (d, -5.0) in by and (d, -10.0) in by],
         "rise_by_dropper_at_minus5_N": {r["dropper"]: r["peak_rise_N"] for r in sag if r["dz_mm"] == -5.0},
         "mean_peak_offset_m": float(np.mean([r["peak_offset_m"] for r in sag])),
         "reverse_sag": {f"{r['dropper']}:{r['dz_mm']:+g}": r["peak_rise_N"] for r in rows[1:] if r["dz_mm"] > 0},
@@ -89,7 +89,7 @@ def figures(z, m, out_dir):
         pass
     # Figs. 10-11: force around each defective dropper for d = 0, -5, -10 mm
     fig, axs = plt.subplots(3, 3, figsize=(12, 8), sharey=True)
-    for d, ax in zip(range(1, c.droppers_per_span + 1), axs.ravel()):
+    for d, ax in zip(range(1, c.droppers_in(SPAN) + 1), axs.ravel()):
         xd = c.dropper_x(SPAN, d)
         for key, style in (((0, 0.0), "k-"), ((d, -5.0), "C0-"), ((d, -10.0), "C3-")):
             if key in idx:
@@ -123,11 +123,11 @@ def figures(z, m, out_dir):
         b = idx[key]
         spec = welch_psd(F[b], rate, speed)
         ax.semilogy(spec.spatial_frequency_per_m[1:], spec.power[1:], color=color, lw=1, label=f"global, {label}")
-        sel = (x[b] >= (SPAN - 1) * c.span_length_m) & (x[b] <= SPAN * c.span_length_m)
+        sel = (x[b] >= c.support_x(SPAN - 1)) & (x[b] <= c.support_x(SPAN))
         spec = welch_psd(F[b][sel], rate, speed)
         ax.semilogy(spec.spatial_frequency_per_m[1:], spec.power[1:], color=color, lw=1, ls="--",
                     label=f"local (span {SPAN}), {label}")
-    for w in (c.span_length_m, c.dropper_interval_m):
+    for w in (c.span_length(SPAN), c.dropper_interval_m):
         ax.axvline(1 / w, color="0.5", ls=":")
     ax.set_xlim(0, 0.3)
     ax.set_xlabel("spatial frequency (1/m)")

@@ -61,7 +61,7 @@ def test_stitch_data_survives_the_toml_round_trip():
     m = load_model("stitched")
     back = model_from_dict(tomllib.loads(model_to_toml(m)))
     assert back == m
-    assert back.catenary.droppers_per_span == 10
+    assert back.catenary.droppers_in(3) == 10
     assert not load_model("en50318").catenary.stitch.present
 
 

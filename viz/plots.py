@@ -48,7 +48,8 @@ def analysis_pngs(out_dir, result, dpi=110) -> list[Path]:
     spatial = spec.power[sel] * speed
     ax.semilogy(spec.spatial_frequency_per_m[sel], spatial, lw=1)
     top = ax.get_ylim()[1]
-    for w, name in ((geo.span_m, "span"), (geo.dropper_interval_m, "dropper interval")):
+    spans = [(w, "span" if len(geo.passed_spans) == 1 else f"span {w:g} m") for w in geo.passed_spans]
+    for w, name in spans + [(geo.dropper_interval_m, "dropper interval")]:
         ax.axvline(1 / w, color="C3", ls=":")  # the line's own wavelengths, where its peaks belong
         ax.annotate(f"{name}\n{w:g} m", (1 / w, top), fontsize=8, color="C3", va="top", ha="left",
                     xytext=(3, 0), textcoords="offset points")

@@ -99,8 +99,9 @@ def render_shape(shape, path, window_size=(1600, 900), z_exaggeration=40.0, heal
     pl.add_text(f"{shape.mesh.catenary.spans} spans, heights x{z_exaggeration:g}", font_size=10, color="black")
     # scales: one span along the track, 0.5 m of height (drawn x z_exaggeration) at the start
     c = shape.mesh.catenary
-    below = (X[:, 2].min() - H) * z_exaggeration - 0.15 * c.span_length_m
-    _scales(pl, below, c.span_length_m, f"{c.span_length_m:g} m", 0.5 * z_exaggeration, "0.5 m")
+    span = c.typical_span_m
+    below = (X[:, 2].min() - H) * z_exaggeration - 0.15 * span
+    _scales(pl, below, span, f"{span:g} m", 0.5 * z_exaggeration, "0.5 m")
     pl.view_xz()
     pl.camera.zoom(2.0)
     if defects:

@@ -56,7 +56,7 @@ def _filtered(trace, rate_hz) -> Filtered:
 def locate_defect(x, force, rate_hz, *, span_m: float, dropper_interval_m: float, section=None, reference=None,
                   threshold=4.0, floor_N=0.5, filtered: Filtered | None = None) -> Detection:
     """x, force: raw trace (>= 200 Hz) of a pantograph at constant speed; span_m and
-    dropper_interval_m: the line's (`Catenary.span_length_m`, `dropper_interval_m`; the anomaly's
+    dropper_interval_m: the line's (`Catenary.typical_span_m`, `dropper_interval_m`; the anomaly's
     window is one dropper interval); reference: (x, force) of a healthy run of the same line, or
     its `Filtered` (a study filters it once), or None. section: (x0, x1) searched (default: the
     whole trace minus two dropper intervals at each end with a reference, one span without).

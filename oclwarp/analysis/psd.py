@@ -41,18 +41,21 @@ def welch_psd(force, rate_hz, speed_m_s, segment_s=None, oversample=8) -> Spectr
     return Spectrum(fr, p, float(speed_m_s))
 
 
-def find_peaks(spec: Spectrum, span_m: float, dropper_interval_m: float, max_hz=40.0, n=6,
+def find_peaks(spec: Spectrum, spans_m, dropper_interval_m: float, max_hz=40.0, n=6,
                tolerance=0.15) -> list[Peak]:
-    """The n strongest local maxima below max_hz. For the line's two structural wavelengths
-    (span, dropper interval) the strongest peak within `tolerance` (relative) of each is marked
-    with its name."""
+    """The n strongest local maxima below max_hz. For the line's structural wavelengths (each
+    span length passed, `spans_m`, and the dropper interval) the strongest peak within
+    `tolerance` (relative) of each is marked with its name ('span', or 'span 63 m' where the
+    spans passed differ)."""
+    spans_m = tuple(np.atleast_1d(spans_m))
     sel = (spec.frequency_hz > 0) & (spec.frequency_hz <= max_hz)
     fr, p = spec.frequency_hz[sel], spec.power[sel]
     idx, _ = signal.find_peaks(p)
     idx = idx[np.argsort(p[idx])[::-1][:n]]
     lam = spec.speed_m_s / fr[idx]
     mark = {}
-    for w, name in ((span_m, "span"), (dropper_interval_m, "dropper interval")):
+    names = [(w, "span" if len(spans_m) == 1 else f"span {w:g} m") for w in spans_m]
+    for w, name in names + [(dropper_interval_m, "dropper interval")]:
         close = np.flatnonzero(np.abs(lam - w) <= tolerance * w)
         if close.size:
             mark[int(close[np.argmax(p[idx][close])])] = name

@@ -16,11 +16,19 @@ CUTOFF_HZ = 20.0
 STATS_RATE_HZ = 200.0
 
 
-def central_section(spans: int, span_length_m: float) -> tuple[float, float]:
-    """The central two spans (the EN 50318 analysis section of the 10-span model)."""
-    c = 0.5 * spans * span_length_m
-    half = span_length_m if spans >= 2 else 0.5 * span_length_m
-    return c - half, c + half
+def central_section(support_x) -> tuple[float, float]:
+    """The central two spans of a line with supports at support_x (the EN 50318 analysis
+    section of the 10-span model): about the middle support, or from the middle of the span
+    before the middle one to the middle of the span after it where the count is odd; the one
+    span of a one-span line."""
+    x = [float(v) for v in support_x]
+    n = len(x) - 1
+    if n == 1:
+        return x[0], x[1]
+    m = n // 2
+    if n % 2 == 0:
+        return x[m - 1], x[m + 1]
+    return 0.5 * (x[m - 1] + x[m]), 0.5 * (x[m + 1] + x[m + 2])
 
 
 @functools.lru_cache(maxsize=64)

@@ -23,12 +23,20 @@ from .stats import contact_stats
 class LineGeometry:
     """The structural wavelengths of a line, as the analysis needs them."""
 
-    span_m: float
+    span_m: float  # the typical (median) span
     dropper_interval_m: float
+    spans_m: tuple = ()  # the distinct span lengths the trace passed, where they differ
 
     @staticmethod
-    def of(catenary: Catenary) -> "LineGeometry":
-        return LineGeometry(catenary.span_length_m, catenary.dropper_interval_m)
+    def of(catenary: Catenary, section=None) -> "LineGeometry":
+        x0, x1 = section or (0.0, catenary.length_m)
+        spans = catenary.span_lengths_in(x0, x1)
+        return LineGeometry(catenary.typical_span_m, catenary.dropper_interval_m, spans if len(spans) > 1 else ())
+
+    @property
+    def passed_spans(self) -> tuple:
+        """The span lengths whose wavelengths a trace's PSD marks."""
+        return self.spans_m or (self.span_m,)
 
 
 @dataclass
@@ -150,7 +158,9 @@ def load_trace(path: str, row: int = 0, pantograph: int = 0) -> Trace:
         if not 0.0 < interval < span:
             raise InputFileError(f"{path}: span_length_m {span:g} and dropper_interval_m {interval:g} must satisfy "
                              f"0 < interval < span")
-        trace.geometry = LineGeometry(span, interval)
+        spans = tuple(float(v) for v in np.ravel(_numeric(path, "span_lengths_m", z["span_lengths_m"]))) \
+            if "span_lengths_m" in z else ()
+        trace.geometry = LineGeometry(span, interval, spans if len(spans) > 1 else ())
     if "uplift_support_m" in z and "support_x_m" in z:
         u = z["uplift_support_m"]
         trace.uplift_support_m, trace.support_x_m = (u[row] if u.ndim == 3 else u), z["support_x_m"]
@@ -202,7 +212,7 @@ def analyse_trace(trace: Trace, reference: Trace | None = None, geometry: Catena
     line's span and dropper-interval wavelengths marked, and the defect detector (against a
     healthy `reference` trace of the same line where one is given). geometry: the line's model,
     where the trace does not carry its geometry."""
-    geo = trace.geometry or (LineGeometry.of(geometry) if geometry is not None else None)
+    geo = trace.geometry or (LineGeometry.of(geometry, trace.section_m) if geometry is not None else None)
     if geo is None:
         raise OptionError("the trace carries no line geometry (span_length_m, dropper_interval_m): give the model",
                           field="model")
@@ -217,7 +227,7 @@ def analyse_trace(trace: Trace, reference: Trace | None = None, geometry: Catena
     stats = contact_stats(trace.t_s, x, f, rate, section, trace.uplift_support_m, trace.support_x_m,
                           trace.uplift_window_m)
     spec = welch_psd(f[inside], rate, trace.speed_m_s)
-    peaks: list[Peak] = find_peaks(spec, geo.span_m, geo.dropper_interval_m)
+    peaks: list[Peak] = find_peaks(spec, geo.passed_spans, geo.dropper_interval_m)
     ref = None if reference is None else (reference.x_m, reference.force_N)
     det = locate_defect(x, f, rate, span_m=geo.span_m, dropper_interval_m=geo.dropper_interval_m, reference=ref,
                         section=section)

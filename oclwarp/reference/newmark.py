@@ -184,7 +184,7 @@ def simulate_reference(model: Model, scenario: Scenario, *, dt_s: float = 2.5e-4
             out["head"][:, k], out["frame"][:, k] = y[2::3], y[0::3] - start.frame_rest_m
             uplift[k] = Ufull[mesh.support_node, 2]
     t = (np.arange(n_samples) + 1) / rate_hz
-    window = passage_window_m(distances, c.span_length_m)
+    window = passage_window_m(distances, c.typical_span_m)
     traces = [PantographTrace(float(distances[q]), float(F0[q]), out["x"][q], out["force"][q], out["head"][q],
                               out["frame"][q], analysis.contact_stats(t, out["x"][q], out["force"][q], rate_hz, section,
                                                                       uplift, mesh.support_x, window))

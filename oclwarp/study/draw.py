@@ -60,20 +60,20 @@ def sample_defects(model: Model, n: int, seed: int, dz: DzDistribution, defects_
     1-9, dz from the distribution; no dropper twice in one line."""
     c = model.catenary
     if spans is None:
-        x0, x1 = analysis.central_section(c.spans, c.span_length_m)
+        x0, x1 = analysis.central_section(c.line.support_x)
         spans = [s for s in range(1, c.spans + 1)
-                 if (s - 1) * c.span_length_m >= x0 - 1e-9 and s * c.span_length_m <= x1 + 1e-9]
-    nd = c.droppers_per_span
-    if defects_per_line < 1 or defects_per_line > len(spans) * nd:
-        raise OptionError(f"defects_per_line {defects_per_line} is out of range: allowed 1 .. {len(spans) * nd}",
+                 if c.support_x(s - 1) >= x0 - 1e-9 and c.support_x(s) <= x1 + 1e-9]
+    cells = [(s, d) for s in spans for d in range(1, c.droppers_in(s) + 1)]  # every dropper of those spans
+    if defects_per_line < 1 or defects_per_line > len(cells):
+        raise OptionError(f"defects_per_line {defects_per_line} is out of range: allowed 1 .. {len(cells)}",
                           field="defects_per_line")
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(n):
-        cells = rng.choice(len(spans) * nd, defects_per_line, replace=False)
+        picked = rng.choice(len(cells), defects_per_line, replace=False)
         dzs = dz.draw(rng, defects_per_line)
-        out.append(tuple(sorted((Defect(int(spans[k // nd]), int(k % nd + 1), float(round(z, 6)))
-                                 for k, z in zip(cells, dzs)), key=lambda d: (d.span, d.dropper))))
+        out.append(tuple(sorted((Defect(int(cells[k][0]), int(cells[k][1]), float(round(z, 6)))
+                                 for k, z in zip(picked, dzs)), key=lambda d: (d.span, d.dropper))))
     return out
 
 

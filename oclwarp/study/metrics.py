@@ -40,7 +40,7 @@ def sample_row(run, rate_hz, defects, reference, c, filtered=None) -> dict:
     for q, p in enumerate(run.trailing, start=2):  # the leading pantograph's are the plain columns
         row.update({f"pantograph{q}_{k}": v for k, v in (p.stats or {}).items()})
     row["local_peak_N"] = local_peak(run.x_m, run.contact_force_N, rate_hz, defects, c, filtered)
-    det = locate_defect(run.x_m, run.contact_force_N, rate_hz, span_m=c.span_length_m,
+    det = locate_defect(run.x_m, run.contact_force_N, rate_hz, span_m=c.typical_span_m,
                         dropper_interval_m=c.dropper_interval_m, reference=reference, filtered=filtered)
     row["detector_flagged"] = det.flagged
     row["detector_location_m"] = det.location_m
