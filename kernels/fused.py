@@ -199,6 +199,6 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
             if kind == 1:
                 s.cable_force[b, t] = f
         if t == 0:
-            write_uplift(b, write_sample(b, n_steps, num, train, dt, s, out), w, s.u, out)
+            write_uplift(b, write_sample(b, n_steps, num, train, dt, s, sc, out), w, s.u, out)
 
     return dict(advance_sample=advance_sample)

@@ -11,6 +11,8 @@ import functools
 
 import warp as wp
 
+CONTACT_SLOTS = 2  # contact wires a pantograph may touch at once: two sections' over an overlap
+
 # module options of every kernel: one set, so that the CPU paths stay equal bit for bit
 # (-O3: measured 10 % faster than the CPU's default -O2 on the fused kernel)
 OPTIONS = {"optimization_level": 3}
@@ -43,8 +45,9 @@ def make(dtype):
         cw_index: wp.array(dtype=wp.int32)  # (n,) position along the contact wire, -1 elsewhere
         inv_mass: wp.array2d(dtype=vec3)  # (B, n) per coordinate, 0 where a support holds it
         dead_load: wp.array(dtype=vec3)  # (n,) clamp weight and balance-weight pull, N
-        cw_x: wp.array(dtype=dtype)  # (nc,) reference x of the contact-wire nodes
+        cw_x: wp.array(dtype=dtype)  # (nc,) reference x of the contact-wire nodes, wire after wire
         cw_nodes: wp.array(dtype=wp.int32)  # (nc,) their node ids
+        cw_start: wp.array(dtype=wp.int32)  # (W + 1,) where each tension section's contact wire starts in cw_x
         cw_zeta: wp.array2d(dtype=dtype)  # (B, nc) reference height minus the design height H
         support_nodes: wp.array(dtype=wp.int32)  # (ns,) registration points
 
@@ -92,6 +95,7 @@ def make(dtype):
         yd: wp.array2d(dtype=dtype)  # (B P, 3)
         step: wp.array(dtype=wp.int32)  # (B,) steps taken
         force_sum: wp.array(dtype=dtype)  # (B P,) contact force summed over the sample's steps
+        slot_force_sum: wp.array(dtype=dtype)  # (B P 2,) the same, of each contact slot (CONTACT_SLOTS)
         active: wp.array(dtype=wp.int32)  # (B,) 0 once an instance has diverged
         blown: wp.array(dtype=wp.int32)  # (B,) set to 1 on NaN or runaway displacement
         diverged_at: wp.array(dtype=wp.int32)  # (B,) step of divergence, -1 while healthy
@@ -103,9 +107,12 @@ def make(dtype):
         end_force: wp.array2d(dtype=vec3)  # (B, 2 m) force of element e on its node I (2e), J (2e+1)
         node_force: wp.array2d(dtype=vec3)  # (B, n) dead load plus the end forces added so far, where
         # one thread carries an instance and adds them as it goes (kernels/fused.py), else empty
-        contact_element: wp.array(dtype=wp.int32)  # (B P,) contact-wire element under the head, -1: none
-        contact_xi: wp.array(dtype=dtype)  # (B P,) xi of the contact point in it
-        contact_force: wp.array(dtype=dtype)  # (B P,) N, upward on the wire
+        # a pantograph's two contact slots, row (b P + q) 2 + j: slot j on the contact wire of
+        # tension section contact_wire[b P + q] + j (over an overlap both wires are under the head)
+        contact_wire: wp.array(dtype=wp.int32)  # (B P,) the lowest section whose contact wire spans the head
+        contact_element: wp.array(dtype=wp.int32)  # (B P 2,) contact-wire element (index into cw_x), -1: none
+        contact_xi: wp.array(dtype=dtype)  # (B P 2,) xi of the contact point in it
+        contact_force: wp.array(dtype=dtype)  # (B P 2,) N, upward on the wire
 
     @wp.struct
     class Samples:
@@ -117,6 +124,8 @@ def make(dtype):
         head: wp.array2d(dtype=dtype)  # (B P, chunk) head displacement y3
         frame: wp.array2d(dtype=dtype)  # (B P, chunk) lower-frame displacement y1
         uplift: wp.array3d(dtype=dtype)  # (B, chunk, ns) registration-point uplift
+        slot_force: wp.array2d(dtype=dtype)  # (B P 2, chunk) mean force of each contact slot
+        slot_wire: wp.array2d(dtype=wp.int32)  # (B P, chunk) the section of slot 0 at the sample's end
 
     return dict(vec3=vec3, flex_t=flex_t, Wire=Wire, Numerics=Numerics, Pantograph=Pantograph, State=State, Scratch=Scratch,
                 Samples=Samples)

@@ -16,6 +16,7 @@ from .interface import OPTIONS
 @functools.lru_cache(maxsize=None)
 def make(dtype):
     api = interface.make(dtype)
+    SLOTS = interface.CONTACT_SLOTS
     vec3, Wire, Numerics, State, Scratch = api["vec3"], api["Wire"], api["Numerics"], api["State"], api["Scratch"]
     flex_t = api["flex_t"]
     zero = dtype(0.0)
@@ -228,11 +229,12 @@ def make(dtype):
 
     @wp.func
     def contact_loads(c: int, b: int, P: int, sc: Scratch):
-        """Every pantograph's upward share on contact-wire node c (-1: not one) of instance b
-        (P pantographs: `train_size`, found once per kernel, not per node: it divides)."""
+        """Every pantograph's upward share on contact-wire node c (-1: not one; an index into
+        cw_x, so a slot on another wire adds nothing) of instance b, slot by slot (P
+        pantographs: `train_size`, found once per kernel, not per node: it divides)."""
         F = vec3(zero, zero, zero)
         if c >= 0:
-            for r in range(b * P, b * P + P):
+            for r in range(b * P * SLOTS, (b * P + P) * SLOTS):
                 F = F + contact_load(c, sc.contact_element[r], sc.contact_xi[r], sc.contact_force[r])
         return F
 

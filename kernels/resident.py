@@ -27,7 +27,7 @@ import functools
 import warp as wp
 
 from . import pantograph
-from .interface import OPTIONS
+from .interface import CONTACT_SLOTS, OPTIONS
 from .native import cluster_barrier, shared_set
 
 MAX_PANTOGRAPHS = 4  # contacts a block keeps in shared memory (oclwarp.model.MAX_PANTOGRAPHS)
@@ -40,11 +40,11 @@ def _tile(nbytes: int) -> int:
 
 def shared_bytes(n_nodes: int, n_cables: int, n_droppers: int, real_bytes: int, block_dim: int) -> int:
     """Shared memory of one block: u, v per node and one vector per element (vec3 each), a
-    weight per element, each pantograph's contact (an int and two scalars), and Warp's own
-    offset slot per thread."""
+    weight per element, each pantograph's contact slots (an int and two scalars each), and
+    Warp's own offset slot per thread."""
     m = n_cables + n_droppers
     tiles = (2 * _tile(3 * real_bytes * n_nodes) + _tile(3 * real_bytes * m) + _tile(real_bytes * m)
-             + _tile(4 * MAX_PANTOGRAPHS) + _tile(2 * real_bytes * MAX_PANTOGRAPHS))
+             + _tile(4 * MAX_PANTOGRAPHS * CONTACT_SLOTS) + _tile(2 * real_bytes * MAX_PANTOGRAPHS * CONTACT_SLOTS))
     return tiles + 4 * block_dim
 
 
@@ -68,13 +68,15 @@ def make(dtype, block_dim: int, blocks: int, n_nodes: int, n_cables: int, n_drop
     contact_load, leapfrog, locate, penalty, runaway = (p["contact_load"], p["leapfrog"], p["locate"], p["penalty"],
                                                         p["runaway"])
     pantograph_update, position, write_sample = p["pantograph_update"], p["position"], p["write_sample"]
+    lowest_wire = p["lowest_wire"]
     train_size = p["train_size"]
     zero = dtype(0.0)
     N_NODES = n_nodes
     N_CABLES = n_cables
     N_ELEMENTS = n_cables + n_droppers
-    N_PANTOGRAPHS = MAX_PANTOGRAPHS  # tile shapes: compile-time constants of this closure
-    N_CONTACT = 2 * MAX_PANTOGRAPHS
+    SLOTS = CONTACT_SLOTS
+    N_SLOTS = MAX_PANTOGRAPHS * CONTACT_SLOTS  # tile shapes: compile-time constants of this closure
+    N_CONTACT = 2 * N_SLOTS
 
     @wp.kernel(module="unique", module_options=OPTIONS, launch_bounds=(block_dim, blocks), enable_backward=False)
     def advance_sample(n_steps: int, dt: dtype, w: Wire, num: Numerics, train: wp.array(dtype=Pantograph),
@@ -87,8 +89,8 @@ def make(dtype, block_dim: int, blocks: int, n_nodes: int, n_cables: int, n_drop
         v = wp.tile_zeros(shape=N_NODES, dtype=vec3, storage="shared")
         element = wp.tile_zeros(shape=N_ELEMENTS, dtype=vec3, storage="shared")  # a cable's ft, a dropper's pull
         weight = wp.tile_zeros(shape=N_ELEMENTS, dtype=dtype, storage="shared")  # their weight terms
-        contact_element = wp.tile_zeros(shape=N_PANTOGRAPHS, dtype=wp.int32, storage="shared")
-        contact = wp.tile_zeros(shape=N_CONTACT, dtype=dtype, storage="shared")  # xi, force of each
+        contact_element = wp.tile_zeros(shape=N_SLOTS, dtype=wp.int32, storage="shared")  # each pantograph's slots
+        contact = wp.tile_zeros(shape=N_CONTACT, dtype=dtype, storage="shared")  # xi, force of each slot
         for i in range(lane, N_NODES, nt):
             shared_set(u, i, s.u[b, i])
             shared_set(v, i, s.v[b, i])
@@ -100,10 +102,10 @@ def make(dtype, block_dim: int, blocks: int, n_nodes: int, n_cables: int, n_drop
                 shared_set(weight, e, dropper_weight(w.dropper_w[d], w.dropper_l0[b, d]))
         P = train_size(train.shape[0], s)
         p = train[b * P]  # the leading pantograph, in registers
-        nc = w.cw_x.shape[0]
+        W = w.cw_start.shape[0] - 1
         if lane == nt - 1:
-            for q in range(P):
-                shared_set(contact_element, q, sc.contact_element[b * P + q])
+            for q in range(P * SLOTS):
+                shared_set(contact_element, q, sc.contact_element[b * P * SLOTS + q])
         cluster_barrier()
         for _ in range(n_steps):
             for e in range(lane, N_ELEMENTS, nt):
@@ -146,17 +148,28 @@ def make(dtype, block_dim: int, blocks: int, n_nodes: int, n_cables: int, n_drop
                     if q > 0:
                         pq = train[r]
                     x = position(pq, dt, n0)
-                    kk = int(-1)
-                    xi = zero
-                    fc = zero
-                    if x > w.cw_x[0] and x < w.cw_x[nc - 1]:
-                        kk = locate(w.cw_x, x, contact_element[q])
-                        xi, fc = penalty(x, w.cw_x[kk], w.cw_x[kk + 1], w.cw_zeta[b, kk] + u[w.cw_nodes[kk]][2],
-                                         w.cw_zeta[b, kk + 1] + u[w.cw_nodes[kk + 1]][2], s.y[r, 2], pq.kc)
-                    shared_set(contact_element, q, kk)
-                    shared_set(contact, 2 * q, xi)
-                    shared_set(contact, 2 * q + 1, fc)
-                    pantograph_update(r, pq, fc, dt, s, s)
+                    sec = lowest_wire(w, x, sc.contact_wire[r])  # as train_contacts, then applied_contacts
+                    sc.contact_wire[r] = sec
+                    total = zero
+                    for j in range(SLOTS):
+                        k = q * SLOTS + j
+                        kk = int(-1)
+                        xi = zero
+                        fc = zero
+                        if sec + j < W:
+                            first = w.cw_start[sec + j]
+                            last = w.cw_start[sec + j + 1] - 1
+                            if x > w.cw_x[first] and x < w.cw_x[last]:
+                                kk = locate(w.cw_x, x, contact_element[k], first, last)
+                                xi, fc = penalty(x, w.cw_x[kk], w.cw_x[kk + 1],
+                                                 w.cw_zeta[b, kk] + u[w.cw_nodes[kk]][2],
+                                                 w.cw_zeta[b, kk + 1] + u[w.cw_nodes[kk + 1]][2], s.y[r, 2], pq.kc)
+                        shared_set(contact_element, k, kk)
+                        shared_set(contact, 2 * k, xi)
+                        shared_set(contact, 2 * k + 1, fc)
+                        s.slot_force_sum[r * SLOTS + j] = s.slot_force_sum[r * SLOTS + j] + fc
+                        total = total + fc
+                    pantograph_update(r, pq, total, dt, s, s)
                 s.step[b] = n0 + 1
             cluster_barrier()
             for i in range(lane, N_NODES, nt):
@@ -167,7 +180,7 @@ def make(dtype, block_dim: int, blocks: int, n_nodes: int, n_cables: int, n_drop
                         F = F + slot_force(slot, element[slot >> 1], weight[slot >> 1], N_CABLES)
                     cwi = w.cw_index[i]
                     if cwi >= 0:
-                        for q in range(P):
+                        for q in range(P * SLOTS):
                             F = F + contact_load(cwi, contact_element[q], contact[2 * q], contact[2 * q + 1])
                     un, vn = leapfrog(F, u[i], v[i], w.inv_mass[b, i], num.alpha, dt)
                     shared_set(u, i, un)
@@ -179,11 +192,11 @@ def make(dtype, block_dim: int, blocks: int, n_nodes: int, n_cables: int, n_drop
             s.u[b, i] = u[i]
             s.v[b, i] = v[i]
         if lane == nt - 1:
-            for q in range(P):
-                sc.contact_element[b * P + q] = contact_element[q]
-                sc.contact_xi[b * P + q] = contact[2 * q]
-                sc.contact_force[b * P + q] = contact[2 * q + 1]
-            slot = write_sample(b, n_steps, num, train, dt, s, out)
+            for q in range(P * SLOTS):
+                sc.contact_element[b * P * SLOTS + q] = contact_element[q]
+                sc.contact_xi[b * P * SLOTS + q] = contact[2 * q]
+                sc.contact_force[b * P * SLOTS + q] = contact[2 * q + 1]
+            slot = write_sample(b, n_steps, num, train, dt, s, sc, out)
             for q in range(w.support_nodes.shape[0]):
                 out.uplift[b, slot, q] = u[w.support_nodes[q]][2]
 

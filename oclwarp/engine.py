@@ -173,6 +173,7 @@ class BatchModel:
         st.cable_flex = wp.zeros((B, 0), dtype=self.api["flex_t"], device=dev)
         st.y, st.yd = wp.array(y, dtype=d, device=dev), wp.zeros((B * P, 3), dtype=d, device=dev)
         st.step, st.force_sum = wp.zeros(B, dtype=wp.int32, device=dev), wp.zeros(B * P, dtype=d, device=dev)
+        st.slot_force_sum = wp.zeros(B * P * interface.CONTACT_SLOTS, dtype=d, device=dev)
         st.active, st.blown = wp.ones(B, dtype=wp.int32, device=dev), wp.zeros(B, dtype=wp.int32, device=dev)
         st.diverged_at = wp.full(B, -1, dtype=wp.int32, device=dev)
         return BatchState(st)
@@ -184,6 +185,8 @@ class BatchModel:
         s.force, s.x, s.head, s.frame = (wp.zeros((self.B * self.P, chunk), dtype=self.dtype, device=self.device)
                                          for _ in range(4))
         s.uplift = wp.zeros((self.B, chunk, self.mesh.support_node.size), dtype=self.dtype, device=self.device)
+        s.slot_force = wp.zeros((self.B * self.P * interface.CONTACT_SLOTS, chunk), dtype=self.dtype, device=self.device)
+        s.slot_wire = wp.zeros((self.B * self.P, chunk), dtype=wp.int32, device=self.device)
         return SampleBuffers(s)
 
     @staticmethod
@@ -239,6 +242,7 @@ class BatchModel:
         w.incidence_start, w.incidence, w.moving, w.cw_index = ints(start), ints(inc), ints(moving), ints(cw_index)
         w.inv_mass, w.dead_load = reals(inv_mass, vec3), reals(dead_load(mesh), vec3)
         w.cw_x, w.cw_nodes = reals(mesh.X_design[mesh.contact_wire_nodes, 0]), ints(mesh.contact_wire_nodes)
+        w.cw_start = ints(mesh.contact_wire_start)
         w.cw_zeta = reals(X[:, mesh.contact_wire_nodes, 2] - H)
         w.support_nodes = ints(mesh.support_node)
         bm.wire = w
@@ -279,7 +283,7 @@ class SampleBuffers(_StructView):
         return {k: getattr(self, k).numpy()[:, :n].astype(np.float64) for k in SAMPLE_KEYS}
 
 
-SAMPLE_KEYS = ("force", "x", "head", "frame", "uplift")
+SAMPLE_KEYS = ("force", "x", "head", "frame", "uplift", "slot_force", "slot_wire")
 
 
 
@@ -433,9 +437,11 @@ class ExplicitSolver:
         B, dev = bm.B, bm.device
         sc = bm.api["Scratch"]()
         sc.end_force = wp.zeros((B, 2 * (mesh.n_cables + mesh.n_droppers)), dtype=bm.vec3, device=dev)
-        sc.contact_element = wp.full(B * bm.P, -1, dtype=wp.int32, device=dev)
-        sc.contact_xi = wp.zeros(B * bm.P, dtype=bm.dtype, device=dev)
-        sc.contact_force = wp.zeros(B * bm.P, dtype=bm.dtype, device=dev)
+        slots = B * bm.P * interface.CONTACT_SLOTS
+        sc.contact_wire = wp.full(B * bm.P, -1, dtype=wp.int32, device=dev)
+        sc.contact_element = wp.full(slots, -1, dtype=wp.int32, device=dev)
+        sc.contact_xi = wp.zeros(slots, dtype=bm.dtype, device=dev)
+        sc.contact_force = wp.zeros(slots, dtype=bm.dtype, device=dev)
         sc.node_force = wp.zeros((B, mesh.n_nodes if self.node_sums else 0), dtype=bm.vec3, device=dev)
         self.scratch = sc
 
@@ -472,7 +478,7 @@ class ExplicitSolver:
         bm = self.bm
         wp.launch(self.pantograph_kernels["sample"], dim=bm.B, device=bm.device,
                   inputs=[bm.wire, self.numerics, bm.train, bm.dtype(dt), int(steps_per_sample), state.struct,
-                          buffers.struct])
+                          self.scratch, buffers.struct])
 
     def sample_runner(self, state: BatchState, dt: float, n_sub: int, buffers: SampleBuffers):
         """A function that advances the batch by one output sample of n_sub steps into buffers

@@ -249,7 +249,7 @@ def _check_line(trace, model: Model) -> None:
         raise OptionError(f"the trace's line has spans of {geo.span_m:g} m and droppers {geo.dropper_interval_m:g} m "
                           f"apart, the model's {c.typical_span_m:g} m and {c.dropper_interval_m:g} m: give the model "
                           f"of the trace's line", field="model")
-    supports = trace.support_x_m
+    supports = None if trace.support_x_m is None else np.unique(trace.support_x_m)  # one per support
     if supports is not None:
         mine = np.array([c.support_x(s) for s in range(c.spans + 1)])
         if len(supports) != len(mine) or not np.allclose(supports, mine, atol=1e-6):

@@ -75,7 +75,7 @@ class Mesh:
     held: np.ndarray  # (n, 3) bool: coordinates a support holds in the static and dynamic stages
     end_load: np.ndarray  # (n, 3) N, the balance weights' constant pull at the wire ends
     end_mass: np.ndarray  # (n,) kg, the balance weights' mass reflected to the wire ends (no weight)
-    contact_wire_nodes: np.ndarray  # (nc,) by x
+    contact_wire_nodes: np.ndarray  # (nc,) every tension section's contact wire by x, one after the other
     messenger_nodes: np.ndarray  # (nc,) same stations
     stitch_nodes: np.ndarray  # (k,) every stitch wire's own nodes (its ends are messenger nodes), by support
     cable_nodes: np.ndarray  # (mc, 2) I, J
@@ -96,6 +96,39 @@ class Mesh:
     tension_value: np.ndarray  # (k,) N
     cable_neighbours: np.ndarray  # (mc, 2) previous and next element of the same wire (itself at an end)
     cable_bending: np.ndarray  # (mc, 3) the element's row of the bending law (oclwarp/bending.py), zeros: none
+    contact_wire_start: np.ndarray  # (W + 1,) where each contact wire starts in contact_wire_nodes (W sections)
+    support_index: np.ndarray  # (ns entries,) the line's support of each entry of support_x, support_node
+
+    @property
+    def contact_wires(self) -> list:
+        """The node ids of each tension section's contact wire, by x."""
+        s = self.contact_wire_start
+        return [self.contact_wire_nodes[a:b] for a, b in zip(s[:-1], s[1:])]
+
+    @property
+    def messengers(self) -> list:
+        """The node ids of each tension section's messenger (at its contact wire's stations)."""
+        s = self.contact_wire_start
+        return [self.messenger_nodes[a:b] for a, b in zip(s[:-1], s[1:])]
+
+    def registration(self, support: int) -> int:
+        """The registration node at the line's support `support` of the contact wire a pantograph
+        works on there (of several sections' at an overlap's support, the lowest)."""
+        entries = np.flatnonzero(self.support_index == support)
+        return int(self.support_node[entries[np.argmin(self.X_design[self.support_node[entries], 2])]])
+
+    def working_wire(self, x_m: float, X=None) -> np.ndarray:
+        """The contact wire a pantograph at x touches first: of the wires over x, the lowest at x
+        (in X, the design by default)."""
+        X = self.X_design if X is None else X
+        best, low = None, np.inf
+        for nodes in self.contact_wires:
+            xs = self.X_design[nodes, 0]
+            if xs[0] < x_m < xs[-1]:
+                z = np.interp(x_m, xs, X[nodes, 2])
+                if z < low:
+                    best, low = nodes, z
+        return self.contact_wires[0] if best is None else best
 
     @property
     def has_bending(self) -> bool:
@@ -140,7 +173,7 @@ def _stations(c: Catenary) -> list[Station]:
     st = [Station(-c.anchor_offset_m, StationKind.WIRE_END), Station(c.length_m + c.anchor_offset_m, StationKind.WIRE_END)]
     st += [Station(c.support_x(s), StationKind.SUPPORT, s) for s in range(c.spans + 1)]
     st += [Station(x, StationKind.DROPPER, span, i, hang)
-           for span in range(1, c.spans + 1) for i, (x, _, hang) in enumerate(c.line.droppers[span - 1], start=1)]
+           for span in range(1, c.spans + 1) for i, (x, _, hang, _) in enumerate(c.line.droppers[span - 1], start=1)]
     if c.stitch.present:
         half = 0.5 * c.stitch.length_m
         st += [Station(c.support_x(s) + side * half, StationKind.STITCH_CLAMP, s)
@@ -174,7 +207,69 @@ def registration_load(c: Catenary, X, status, cw, reg, clamp):
 
 
 def build_mesh(c: Catenary, max_element_length_m: float | None = None) -> Mesh:
+    """The mesh of the line: of each tension section (`Catenary.section_catenary`), one after
+    the other, on a line of several."""
     h = c.max_element_length_m if max_element_length_m is None else max_element_length_m
+    if len(c.sections) == 1:
+        return _section_mesh(c, h)
+    return _merged(c, [(_section_mesh(c.section_catenary(s.index), h), s) for s in c.sections])
+
+
+def _merged(c: Catenary, parts) -> Mesh:
+    """Independent tension sections in one mesh: each one's nodes and elements after the ones
+    before, moved to its place along the line; droppers numbered in the line's spans (over an
+    overlap the earlier section's first)."""
+    cat = lambda xs: np.concatenate(xs)  # noqa: E731
+    n_off = np.cumsum([0] + [m.n_nodes for m, _ in parts])
+    e_off = np.cumsum([0] + [m.n_cables for m, _ in parts])
+    X = []
+    spans, index = [], []
+    for m, sec in parts:
+        Xs = m.X_design.copy()
+        Xs[:, 0] += c.support_x(sec.first)
+        X.append(Xs)
+        for sp, di in zip(m.dropper_span, m.dropper_index):
+            if 1 <= sp <= sec.last - sec.first:
+                spans.append(sec.first + int(sp))
+                index.append(int(di))
+            else:  # a stitch dropper beyond the section's end support: no defect there
+                spans.append(0 if sp == 0 else c.spans + 1)
+                index.append(int(di))
+    # renumber over the overlaps: in a span that an earlier section covers too, on from its droppers
+    spans, index = np.asarray(spans), np.asarray(index)
+    before, k = {}, 0  # droppers of earlier sections in each span
+    for m, sec in parts:
+        mine = slice(k, k + m.n_droppers)
+        for g in range(sec.first + 1, sec.last + 1):
+            here = np.flatnonzero(spans[mine] == g) + k
+            index[here] += before.get(g, 0)
+            before[g] = before.get(g, 0) + here.size
+        k += m.n_droppers
+    off_nodes = lambda name: cat([getattr(m, name) + no for (m, _), no in zip(parts, n_off)])  # noqa: E731
+    return Mesh(
+        catenary=c, X_design=cat(X), status=cat([m.status for m, _ in parts]), held=cat([m.held for m, _ in parts]),
+        end_load=cat([m.end_load for m, _ in parts]), end_mass=cat([m.end_mass for m, _ in parts]),
+        contact_wire_nodes=off_nodes("contact_wire_nodes"), messenger_nodes=off_nodes("messenger_nodes"),
+        stitch_nodes=off_nodes("stitch_nodes"), cable_nodes=off_nodes("cable_nodes"),
+        cable_EA=cat([m.cable_EA for m, _ in parts]), cable_w=cat([m.cable_w for m, _ in parts]),
+        cable_group=cat([m.cable_group for m, _ in parts]),
+        cable_tension_guess=cat([m.cable_tension_guess for m, _ in parts]),
+        dropper_nodes=off_nodes("dropper_nodes"), dropper_k=cat([m.dropper_k for m, _ in parts]),
+        dropper_w=cat([m.dropper_w for m, _ in parts]), dropper_span=spans, dropper_index=index,
+        clamp_mass=cat([m.clamp_mass for m, _ in parts]),
+        support_x=cat([m.support_x + c.support_x(s.first) for m, s in parts]), support_node=off_nodes("support_node"),
+        support_arm=cat([m.support_arm + eo for (m, _), eo in zip(parts, e_off)]),
+        tension_cable=cat([m.tension_cable + eo for (m, _), eo in zip(parts, e_off)]),
+        tension_value=cat([m.tension_value for m, _ in parts]),
+        cable_neighbours=cat([m.cable_neighbours + eo for (m, _), eo in zip(parts, e_off)]).astype(np.int32),
+        cable_bending=cat([m.cable_bending for m, _ in parts]),
+        contact_wire_start=np.cumsum([0] + [m.contact_wire_nodes.size for m, _ in parts]),
+        support_index=cat([m.support_index + s.first for m, s in parts]),
+    )
+
+
+def _section_mesh(c: Catenary, h: float) -> Mesh:
+    """The mesh of one tension section."""
     st = _stations(c)
     xs, key = [], []  # node x, station (or None for subdivision nodes)
     for a, b in zip(st[:-1], st[1:]):
@@ -192,9 +287,10 @@ def build_mesh(c: Catenary, max_element_length_m: float | None = None) -> Mesh:
     # supports and droppers (the end supports' beyond them)
     sx = np.asarray(line.support_x)
     y_cw = np.interp(xs, sx, line.support_stagger)
-    y_m = np.interp(xs, sx, np.sign(line.support_stagger) * c.messenger_stagger_m)
+    # the messenger over the contact wire in plan, scaled by messenger_stagger_m / stagger_m (1: vertical droppers)
+    y_m = y_cw * (c.messenger_stagger_m / c.stagger_m if c.stagger_m > 0 else 0.0)
     pts = sorted([(x, z) for x, z in zip(sx, line.support_height)]
-                 + [(x, z) for span in line.droppers for x, z, _ in span])
+                 + [(x, z) for span in line.droppers for x, z, _, _ in span])
     z_cw = np.interp(xs, [p[0] for p in pts], [p[1] for p in pts])
     # messenger start: in each span a parabola below the chord of its supports carrying both wires' weight
     top = np.asarray(line.support_height) + np.asarray(line.support_encumbrance)
@@ -292,7 +388,8 @@ def build_mesh(c: Catenary, max_element_length_m: float | None = None) -> Mesh:
         # Eq. (9) at the first element of each wire anchored at both ends and of each stitch wire
         tension_cable=np.array([first[g] for g, _ in tension_wires] + list(stitch_first[:-1]), dtype=int),
         tension_value=np.array([T for _, T in tension_wires] + [st.tension_N] * len(stitch_runs), dtype=float),
-        cable_neighbours=neighbours, cable_bending=bend,
+        cable_neighbours=neighbours, cable_bending=bend, contact_wire_start=np.array([0, nc]),
+        support_index=np.arange(ns),
     )
 
 

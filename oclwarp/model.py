@@ -25,6 +25,7 @@ GRAVITY = 9.81
 
 
 from .errors import InputFileError, ModelError, OptionError  # noqa: F401 - ModelError is the model's error
+from .survey import Line, Survey, check_survey, read_survey_csv
 
 
 def _f(default, lo, hi, doc=""):
@@ -106,6 +107,27 @@ class StitchWire:
 
 
 @dataclass(frozen=True)
+class Overlap:
+    """Where two tension sections meet: over `spans` spans both sections' wires run side by side
+    (docs/model.md, *Tension sections and overlaps*); every value assumed."""
+
+    spans: int = _f(3, 2, 5, "spans the two sections share")
+    separation_m: float = _f(0.2, 0.0, 0.8, "lateral distance between the two contact wires at the overlap's "
+                                            "supports (assumed)")
+    rise_m: float = _f(0.5, 0.05, 1.5, "the out-of-running contact wire's height above the design at the "
+                                       "overlap's outer support (assumed), linear to 0 at its middle")
+
+
+@dataclass(frozen=True)
+class TensionSection:
+    """Section `index` (from 0) of a line: its wires run from support `first` to support `last`."""
+
+    index: int
+    first: int
+    last: int
+
+
+@dataclass(frozen=True)
 class Catenary:
     spans: int = _f(10, 1, 200)
     span_length_m: float = _f(55.0, 10.0, 100.0)
@@ -135,6 +157,67 @@ class Catenary:
     max_element_length_m: float = _f(0.22, 0.02, 10.0, "mesh: longest wire element (converged, docs/validation.md)")
 
     survey: "Survey" = field(default_factory=lambda: Survey())
+    tension_sections: tuple = ()  # spans of each tension section, overlaps counted in both; (): one section
+    overlap: Overlap = _nested(Overlap)
+
+    @property
+    def sections(self) -> tuple:
+        """The tension sections, by x (one of the whole line without `tension_sections`)."""
+        if not self.tension_sections:
+            return (TensionSection(0, 0, self.spans),)
+        out, first = [], 0
+        for k, n in enumerate(self.tension_sections):
+            out.append(TensionSection(k, first, first + int(n)))
+            first += int(n) - self.overlap.spans
+        return tuple(out)
+
+    @property
+    def overlaps(self) -> tuple:
+        """(first support, last support) of every overlap, by x."""
+        return tuple((b.first, a.last) for a, b in zip(self.sections[:-1], self.sections[1:]))
+
+    @property
+    def overlaps_m(self) -> tuple:
+        """(x0, x1) of every overlap, m."""
+        return tuple((self.support_x(i), self.support_x(j)) for i, j in self.overlaps)
+
+    def section_catenary(self, k: int) -> "Catenary":
+        """Section k alone, as a line of its own from x = 0 (its wires, its supports): its
+        contact wire raised over the overlaps' outer spans (`overlap_raise`) and, at the
+        overlaps' supports, separation/2 to either side of the line's stagger (the earlier
+        section's to +y), so that both wires keep the zig-zag their steady arms hold."""
+        sec = self.sections[k]
+        base = Line.single(self)
+        x0 = base.support_x[sec.first]
+        sup, drops = [], []
+        for j in range(sec.first, sec.last + 1):
+            raise_m, side = self.overlap_raise(k, j)
+            y = base.support_stagger[j] + 0.5 * side * self.overlap.separation_m
+            sup.append((base.support_x[j] - x0, base.support_height[j] + raise_m, y, base.support_encumbrance[j]))
+        for span in range(sec.first + 1, sec.last + 1):
+            r0, r1 = self.overlap_raise(k, span - 1)[0], self.overlap_raise(k, span)[0]
+            xa, xb = base.support_x[span - 1], base.support_x[span]
+            for x, z, _, _ in base.droppers[span - 1]:  # (x, height, on_stitch, section)
+                t = (x - xa) / (xb - xa)
+                drops.append((x - x0, z + (1 - t) * r0 + t * r1))
+        return dataclasses.replace(self, survey=Survey(tuple(sup), tuple(drops)), spans=sec.last - sec.first,
+                                   tension_sections=())
+
+    def overlap_raise(self, k: int, support: int) -> tuple:
+        """Section k's contact wire at support `support`: how far above the design it is raised
+        and on which side of the track it is held (+1 outgoing, -1 incoming, 0: outside the
+        overlaps). Over an overlap of n spans the incoming wire comes down from rise_m at the
+        first support to the design at support n // 2, the outgoing one rises from the design at
+        support ceil(n / 2) to rise_m at the last; between them both are at the design height."""
+        sec, ov = self.sections[k], self.overlap
+        n = ov.spans
+        if k > 0 and support <= sec.first + n:  # incoming from section k - 1
+            j, m0 = support - sec.first, n // 2
+            return ov.rise_m * max(0.0, (m0 - j) / m0), -1
+        if k < len(self.sections) - 1 and support >= sec.last - n:  # outgoing to section k + 1
+            j, m1 = support - (sec.last - n), -(-n // 2)
+            return ov.rise_m * max(0.0, (j - m1) / (n - m1)), 1
+        return 0.0, 0
 
     @functools.cached_property
     def line(self) -> "Line":
@@ -205,63 +288,8 @@ class Catenary:
     def dropper_interval_m(self) -> float:
         """The typical distance between neighbouring droppers of a span (the median), a
         structural wavelength."""
-        gaps = [b[0] - a[0] for span in self.line.droppers for a, b in zip(span[:-1], span[1:])]
+        gaps = [b[0] - a[0] for span in self.line.droppers for a, b in zip(span[:-1], span[1:]) if a[3] == b[3]]
         return float(sorted(gaps)[len(gaps) // 2]) if gaps else self.typical_span_m
-
-
-@dataclass(frozen=True)
-class Survey:
-    """A line as surveyed, support by support and dropper by dropper (docs/model.md, *Survey*):
-    supports ((x_m, height_m, stagger_m, encumbrance_m), ...) from x = 0 by x, droppers
-    ((x_m, height_m), ...) by x, each strictly inside a span; heights are the contact wire's
-    design heights. A dropper within a stitch wire's reach hangs from it. None (empty): the line
-    is generated from the catenary's uniform fields."""
-
-    supports: tuple = ()
-    droppers: tuple = ()
-
-    @property
-    def present(self) -> bool:
-        return len(self.supports) > 0
-
-
-@dataclass(frozen=True)
-class Line:
-    """Span-by-span geometry (`Catenary.line`): per support its x, design contact-wire height,
-    stagger and encumbrance; per span its droppers (x, design height, hangs from a stitch wire)
-    by x."""
-
-    support_x: tuple
-    support_height: tuple
-    support_stagger: tuple
-    support_encumbrance: tuple
-    droppers: tuple  # per span, a tuple of (x_m, height_m, on_stitch)
-
-    @staticmethod
-    def of(c: "Catenary") -> "Line":
-        st = c.stitch
-        if c.survey.present:
-            sup = c.survey.supports
-            sx = tuple(float(r[0]) for r in sup)
-            half = 0.5 * st.length_m if st.present else -1.0
-            spans = [[] for _ in range(len(sx) - 1)]
-            for x, z in c.survey.droppers:
-                k = int(np.searchsorted(sx, x)) - 1
-                near = min(x - sx[k], sx[k + 1] - x)
-                spans[k].append((float(x), float(z), bool(near < half)))
-            return Line(sx, tuple(float(r[1]) for r in sup), tuple(float(r[2]) for r in sup),
-                        tuple(float(r[3]) for r in sup), tuple(tuple(d) for d in spans))
-        L, H = c.span_length_m, c.contact_wire_height_m
-        own = [(x, z, False) for x, z in zip(c.dropper_positions_m, c.dropper_presag_m)]
-        if st.present:
-            own += [(o, z, True) for o, z in zip(st.dropper_offsets_m, st.dropper_presag_m)]
-            own += [(L - o, z, True) for o, z in zip(st.dropper_offsets_m, st.dropper_presag_m)]
-        own.sort()
-        ns = c.spans + 1
-        return Line(tuple(k * L for k in range(ns)), (H,) * ns,
-                    tuple(c.stagger_m * (1.0 if k % 2 == 0 else -1.0) for k in range(ns)), (c.encumbrance_m,) * ns,
-                    tuple(tuple(((span - 1) * L + x, H - z, hang) for x, z, hang in own)
-                          for span in range(1, c.spans + 1)))
 
 
 @dataclass(frozen=True)
@@ -312,6 +340,9 @@ class Model:
     def with_spans(self, spans: int) -> "Model":
         """The first `spans` spans of the line (all of a uniform line's spans are alike)."""
         c = self.catenary
+        if c.tension_sections and int(spans) != c.spans:
+            raise ModelError(f"spans {spans} is out of range: a line of tension sections keeps its {c.spans} spans",
+                             field="spans")
         survey = c.survey
         if survey.present:
             end = survey.supports[int(spans)][0] if spans < len(survey.supports) else math.inf
@@ -416,20 +447,28 @@ def _validate_choice(name: str, value, choices, count: int) -> None:
         raise ModelError(f"{name} = {value!r} is not allowed: {allowed}")
 
 
-def _validate_droppers(c: Catenary, path: str) -> None:
-    pos, sag = c.dropper_positions_m, c.dropper_presag_m
+def _positions_and_sags(where: str, positions: str, pos, sags: str, sag, upper: str, hi: float, why: str = "") -> None:
+    """Positions increasing strictly within (0, hi) and a pre-sag (-0.5 .. 0.5 m) for each."""
     if len(pos) < 1 or len(pos) != len(sag):
-        raise ModelError(f"{path}dropper_positions_m and {path}dropper_presag_m must have the same length >= 1 "
+        raise ModelError(f"{where}{positions} and {where}{sags} must have the same length >= 1 "
                          f"(got {len(pos)} and {len(sag)})")
     prev = 0.0
     for i, x in enumerate(pos):
-        if not (isinstance(x, (int, float)) and prev < x < c.span_length_m):
-            raise ModelError(f"{path}dropper_positions_m[{i}] = {x!r} must increase strictly within "
-                             f"(0, span_length_m = {c.span_length_m})")
+        if not (isinstance(x, (int, float)) and prev < x < hi):
+            raise ModelError(f"{where}{positions}[{i}] = {x!r} must increase strictly within (0, {upper} = {hi:g})"
+                             f"{why}")
         prev = x
     for i, z in enumerate(sag):
         if not (isinstance(z, (int, float)) and -0.5 <= z <= 0.5):
-            raise ModelError(f"{path}dropper_presag_m[{i}] = {z!r} is out of range: allowed -0.5 .. 0.5 m")
+            raise ModelError(f"{where}{sags}[{i}] = {z!r} is out of range: allowed -0.5 .. 0.5 m")
+
+
+def _validate_droppers(c: Catenary, path: str) -> None:
+    pos = c.dropper_positions_m
+    _positions_and_sags(path, "dropper_positions_m", pos, "dropper_presag_m", c.dropper_presag_m, "span_length_m",
+                        c.span_length_m)
+    if c.tension_sections:
+        _validate_sections(c, path)
     if c.survey.present:
         check_survey(c.survey.supports, c.survey.droppers,
                      lambda kind, i: f"{path}survey.{kind}s[{i}]")
@@ -447,19 +486,8 @@ def _validate_droppers(c: Catenary, path: str) -> None:
                          f"{2 * min(0.5 * shortest, c.anchor_offset_m):g} m (shorter than its span, "
                          f"the shortest {shortest:g} m, and its half within anchor_offset_m = "
                          f"{c.anchor_offset_m:g})")
-    offs, zs = st.dropper_offsets_m, st.dropper_presag_m
-    if len(offs) < 1 or len(offs) != len(zs):
-        raise ModelError(f"{p}dropper_offsets_m and {p}dropper_presag_m must have the same length >= 1 "
-                         f"(got {len(offs)} and {len(zs)})")
-    prev = 0.0
-    for i, o in enumerate(offs):
-        if not (isinstance(o, (int, float)) and prev < o < half):
-            raise ModelError(f"{p}dropper_offsets_m[{i}] = {o!r} must increase strictly within (0, length_m/2 = "
-                             f"{half:g}) m: a stitch dropper hangs from its stitch wire")
-        prev = o
-    for i, z in enumerate(zs):
-        if not (isinstance(z, (int, float)) and -0.5 <= z <= 0.5):
-            raise ModelError(f"{p}dropper_presag_m[{i}] = {z!r} is out of range: allowed -0.5 .. 0.5 m")
+    _positions_and_sags(p, "dropper_offsets_m", st.dropper_offsets_m, "dropper_presag_m", st.dropper_presag_m,
+                        "length_m/2", half, " m: a stitch dropper hangs from its stitch wire")
     for i, x in enumerate([] if c.survey.present else pos):  # a surveyed dropper in reach hangs from the stitch wire
         if not half < x < c.span_length_m - half:
             raise ModelError(f"{path}dropper_positions_m[{i}] = {x!r} lies under a stitch wire (it reaches "
@@ -479,60 +507,37 @@ def _stitched() -> Model:
                                                     dropper_presag_m=(0.0,) * len(own)))
 
 
-SURVEY_LIMITS = {"span_m": (10.0, 100.0), "height_m": (3.0, 8.0), "stagger_m": (-0.4, 0.4),
-                 "encumbrance_m": (0.3, 3.0)}
+def _validate_sections(c: Catenary, path: str) -> None:
+    secs, n = c.tension_sections, c.overlap.spans
+    p = f"{path}tension_sections"
+    if len(secs) < 2 or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 1 for s in secs):
+        raise ModelError(f"{p} = {list(secs)!r} must list the spans of 2 or more tension sections (whole numbers, "
+                         f"overlaps counted in both), or be empty (one section)")
+    for k, s in enumerate(secs):
+        need = (n + 1) if k in (0, len(secs) - 1) else (2 * n + 1)
+        if s < need:
+            raise ModelError(f"{p}[{k}] = {s} spans is shorter than its overlap{'s' if need > n + 1 else ''} of "
+                             f"{path}overlap.spans = {n}: allowed at least {need} (a plain span besides)")
+    total = sum(secs) - (len(secs) - 1) * n
+    if total != c.spans:
+        raise ModelError(f"{p} = {list(secs)!r} covers {total} spans (overlaps of {n} counted once), the line "
+                         f"{c.spans}: they must agree")
 
 
-def check_survey(supports, droppers, label) -> None:
-    """A survey's rows in order and in range; label(kind, i) names row i of kind 'support' or
-    'dropper' in the error (a TOML path or a CSV line)."""
-    def need(ok, kind, i, msg):
-        if not ok:
-            raise ModelError(f"{label(kind, i)}: {msg}")
+def _line3km() -> Model:
+    """Three tension sections of mixed spans (45-65 m, 3.0 km) joined by two 3-span overlaps,
+    from the synthetic survey shipped in the package (oclwarp/data/line3km.csv, made by
+    scripts/make_line3km.py: not a real line); en50318's wires and the rest."""
+    from importlib.resources import files
 
-    def number(kind, i, row, k, name):
-        v = row[k]
-        need(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v), kind, i,
-             f"{name} = {v!r} is not a finite number")
-        return float(v)
-
-    need(len(supports) >= 2, "support", len(supports), f"a survey needs at least 2 supports (got {len(supports)})")
-    xs = []
-    for i, row in enumerate(supports):
-        need(isinstance(row, (list, tuple)) and len(row) == 4, "support", i,
-             "must be (x_m, height_m, stagger_m, encumbrance_m)")
-        x, h, y, e = (number("support", i, row, k, n)
-                      for k, n in enumerate(("x_m", "height_m", "stagger_m", "encumbrance_m")))
-        if i == 0:
-            need(x == 0.0, "support", i, f"x_m = {x:g} must be 0 (the line starts at its first support)")
-        else:
-            lo, hi = SURVEY_LIMITS["span_m"]
-            need(lo <= x - xs[-1] <= hi, "support", i, f"x_m = {x:g} makes a span of {x - xs[-1]:g} m after the "
-                                                       f"support before (x_m = {xs[-1]:g}): allowed {lo:g} .. {hi:g} m, "
-                                                       "in increasing order")
-        for v, name in ((h, "height_m"), (y, "stagger_m"), (e, "encumbrance_m")):
-            lo, hi = SURVEY_LIMITS[name]
-            need(lo <= v <= hi, "support", i, f"{name} = {v:g} is out of range: allowed {lo:g} .. {hi:g}")
-        xs.append(x)
-    prev, counts = -math.inf, [0] * (len(xs) - 1)
-    for i, row in enumerate(droppers):
-        need(isinstance(row, (list, tuple)) and len(row) == 2, "dropper", i, "must be (x_m, height_m)")
-        x, h = number("dropper", i, row, 0, "x_m"), number("dropper", i, row, 1, "height_m")
-        need(x > prev, "dropper", i, f"x_m = {x:g} must be after the dropper before (x_m = {prev:g}): droppers in "
-                                     "increasing order")
-        k = int(np.searchsorted(xs, x)) - 1
-        need(0 <= k < len(counts) and xs[k] < x < xs[k + 1], "dropper", i,
-             f"x_m = {x:g} is outside every span: allowed strictly between two supports (0 .. {xs[-1]:g} m, not at one)")
-        lo, hi = SURVEY_LIMITS["height_m"]
-        need(lo <= h <= hi, "dropper", i, f"height_m = {h:g} is out of range: allowed {lo:g} .. {hi:g}")
-        counts[k] += 1
-        prev = x
-    for k, n in enumerate(counts):
-        need(n > 0, "support", k, f"the span after it ({xs[k]:g} .. {xs[k + 1]:g} m) has no dropper")
+    survey = read_survey_csv(files("oclwarp.data") / "line3km.csv")
+    return Model(name="line3km", catenary=Catenary(survey=survey, spans=len(survey.supports) - 1,
+                                                    tension_sections=(21, 22, 18), overlap=Overlap(spans=3)))
 
 
 PRESETS = {
     "en50318": lambda: Model(name="en50318", catenary=Catenary(spans=10)),
+    "line3km": _line3km,
     "stitched": _stitched,
     "seed18": lambda: Model(name="seed18", catenary=Catenary(spans=18)).with_bending(0.0, 0.0),  # the paper's cables
 }
@@ -622,8 +627,6 @@ def load_model(name_or_path: str, spans: int | None = None) -> Model:
     if name_or_path in PRESETS:
         model = PRESETS[name_or_path]()
     elif Path(name_or_path).suffix == ".csv" and Path(name_or_path).is_file():
-        from .survey import read_survey_csv
-
         survey = read_survey_csv(name_or_path)  # the line as surveyed, en50318's wires and the rest
         model = Model(name=Path(name_or_path).stem or "survey",
                       catenary=Catenary(survey=survey, spans=len(survey.supports) - 1))

@@ -15,11 +15,11 @@ def shape_report(shape) -> dict:
                          "presag_mm": float((c.chord_height(shape.X[node, 0]) - shape.X[node, 2]) * 1e3),
                          "unstrained_length_m": float(shape.dropper_l0[k])})
     supports = []
-    for s, (node, arm) in enumerate(zip(mesh.support_node, mesh.support_arm)):
+    for s, node, arm in zip(mesh.support_index, mesh.support_node, mesh.support_arm):  # each section's
         hinge = mesh.cable_nodes[arm, 0]
         d = shape.X[hinge] - shape.X[node]
-        supports.append({"index": s + 1, "x_m": float(shape.X[node, 0]),  # 1-based, like spans
-                         "presag_mm": float((c.support_height(s) - shape.X[node, 2]) * 1e3),
+        supports.append({"index": int(s) + 1, "x_m": float(shape.X[node, 0]),  # 1-based, like spans
+                         "presag_mm": float((c.support_height(int(s)) - shape.X[node, 2]) * 1e3),
                          "steady_arm_angle_deg": math.degrees(math.atan2(d[2], math.hypot(d[0], d[1])))})
     return {"converged": bool(shape.converged), "iterations": shape.iterations,
             "max_residual_N": shape.max_residual_N, "wall_s": shape.wall_s,
@@ -41,4 +41,5 @@ def run_report(res, run) -> dict:
             "device": res.device, "precision": res.precision, "rate_hz": res.rate_hz,
             "diverged_at_s": run.diverged_at_s, "stats": run.stats,
             "pantographs": [{"distance_m": p.distance_m, "set_force_N": p.set_force_N, "stats": p.stats}
-                            for p in run.pantographs]}
+                            for p in run.pantographs],
+            "zones": list(run.zone_stats)}

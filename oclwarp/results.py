@@ -78,6 +78,11 @@ class Run:
     stats: dict | None
     trailing: tuple = ()  # of PantographTrace
     filtered: analysis.Filtered | None = field(default=None, repr=False, compare=False)  # the leading trace's
+    # a line of several tension sections: the leading pantograph's force on each section's
+    # contact wire (sections, samples), and the statistics of each section's plain part and of
+    # each overlap it passed (dicts of zone, x_m, stats)
+    wire_force_N: np.ndarray | None = None
+    zone_stats: tuple = ()
 
     @classmethod
     def from_traces(cls, scenario, t_s, traces, uplift_support_m, diverged_at_s, **extra) -> "Run":
@@ -118,6 +123,7 @@ class SimulationResult:
     span_length_m: float = float("nan")  # the line's structural wavelengths, for the analysis of a saved run
     dropper_interval_m: float = float("nan")
     span_lengths_m: tuple = ()  # the distinct lengths of the spans over the section
+    overlaps_m: tuple = ()  # (x0, x1) of every overlap of the line
 
     def save(self, path) -> None:
         """npz: per-instance arrays with a leading axis of length B, dropped for a single run;
@@ -138,6 +144,7 @@ class SimulationResult:
             set_force_N=rows(np.array([q.set_force_N for q in r])), dt_s=self.dt_s, rate_hz=self.rate_hz,
             section_m=np.array(self.section_m), span_length_m=self.span_length_m,
             dropper_interval_m=self.dropper_interval_m, span_lengths_m=np.array(self.span_lengths_m, dtype=float),
+            overlaps_m=np.array(self.overlaps_m, dtype=float).reshape(-1, 2),
             diverged_at_s=rows(np.array([np.nan if q.diverged_at_s is None else q.diverged_at_s for q in r])))
 
 

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from oclwarp.kernels.interface import CONTACT_SLOTS
+
 from . import analysis
 from .engine import BatchModel, EngineOptions, ExplicitSolver, run_batch, stable_step
 from .errors import OptionError
@@ -111,8 +113,53 @@ def _runs(scenarios, out, diverged, set_force, frame_rest, distances, t, dt_s, n
                     log.warning("instance %d, pantograph %d: %s", b, q + 1, exc)
             traces.append(PantographTrace(float(distances[q]), float(set_force[b, q]), x[q], f[q], head[q], frame[q],
                                           stats, flt))
-        runs.append(Run.from_traces(s, t, traces, up, div))
+        extra = {}
+        if len(mesh.contact_wires) > 1:
+            extra = _sections_of_run(mesh.catenary, out.samples, b, P, t, x[0], f[0], rate_hz, up, mesh, window,
+                                     traces[0].filtered, section)
+        runs.append(Run.from_traces(s, t, traces, up, div, **extra))
     return runs
+
+
+def zones(c) -> list:
+    """(name, x0, x1) of each tension section's plain part and of each overlap, by x."""
+    out = []
+    ov = c.overlaps
+    for sec in c.sections:
+        a = c.support_x(ov[sec.index - 1][1]) if sec.index > 0 else 0.0
+        b = c.support_x(ov[sec.index][0]) if sec.index < len(ov) else c.length_m
+        out.append((f"section {sec.index + 1}", a, b))
+        if sec.index < len(ov):
+            out.append((f"overlap {sec.index + 1}-{sec.index + 2}", c.support_x(ov[sec.index][0]),
+                        c.support_x(ov[sec.index][1])))
+    return out
+
+
+def _sections_of_run(c, samples, b, P, t, x, f, rate_hz, up, mesh, window, filtered, section) -> dict:
+    """The leading pantograph's force on each section's contact wire (from its two contact
+    slots) and the statistics of every zone (`zones`) within the analysis section (the part of
+    it there)."""
+    W, S = len(mesh.contact_wires), CONTACT_SLOTS
+    sf = samples["slot_force"].reshape(-1, P, S, t.size)[b, 0]
+    first = samples["slot_wire"].reshape(-1, P, t.size)[b, 0].astype(int)
+    wire = np.zeros((W, t.size))
+    cols = np.arange(t.size)
+    for j in range(S):
+        k = first + j
+        ok = (k >= 0) & (k < W)
+        np.add.at(wire, (k[ok], cols[ok]), sf[j][ok])
+    rows = []
+    for name, a, z in zones(c):
+        a, z = max(a, section[0]), min(z, section[1])
+        if z - a < 1.0:
+            continue
+        try:
+            st = analysis.contact_stats(t, x, f, rate_hz, (a, z), up, mesh.support_x, window, filtered=filtered)
+        except ValueError:  # too few samples there
+            continue
+        rows.append({"zone": name, "x_m": [a, z], "stats": st})
+    return {"wire_force_N": wire, "zone_stats": tuple(rows)}
+
 
 
 MAX_STEPS = 100_000_000  # steps of one run: about a day of CPU on the default mesh
@@ -224,7 +271,7 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
                             wall_s=time.perf_counter() - t_wall, engine_wall_s=engine_wall, device=str(device),
                             precision=precision, section_m=section, support_x_m=mesh.support_x.copy(),
                             span_length_m=c.typical_span_m, dropper_interval_m=c.dropper_interval_m,
-                            span_lengths_m=c.span_lengths_in(*section),
+                            span_lengths_m=c.span_lengths_in(*section), overlaps_m=c.overlaps_m,
                             positions={b: np.stack(out.positions[b]) + bm.X[b] for b in record},
                             positions_t_s=np.asarray(out.position_t) if record else None,
                             final_u_m=state.u.numpy().astype(np.float64),

@@ -68,17 +68,81 @@ def _factorised(b, mesh):
 
 
 def contact_wire_point_load(mesh, x_m, force_N) -> np.ndarray:
-    """Upward forces at along-track positions x (scalars, or one per pantograph), each shared by
-    its element's linear shape functions."""
-    cw = mesh.contact_wire_nodes
-    xs = mesh.X_design[cw, 0]
+    """Upward forces at along-track positions x (scalars, or one per pantograph), each on the
+    contact wire a pantograph there touches first (`Mesh.working_wire`), shared by its element's
+    linear shape functions."""
     load = np.zeros((mesh.n_nodes, 3))
     for x, f in zip(np.atleast_1d(x_m), np.atleast_1d(force_N)):
+        cw = mesh.working_wire(x)
+        xs = mesh.X_design[cw, 0]
         k = int(np.clip(np.searchsorted(xs, x) - 1, 0, len(cw) - 2))
         xi = (x - xs[k]) / (xs[k + 1] - xs[k])
         load[cw[k], 2] += f * (1.0 - xi)
         load[cw[k + 1], 2] += f * xi
     return load
+
+
+def _point_load_on(mesh, cw, x, f, load):
+    """f upward at x on contact wire cw (its element's linear shape functions), added to load."""
+    xs = mesh.X_design[cw, 0]
+    k = int(np.clip(np.searchsorted(xs, x) - 1, 0, len(cw) - 2))
+    xi = (x - xs[k]) / (xs[k + 1] - xs[k])
+    load[cw[k], 2] += f * (1.0 - xi)
+    load[cw[k + 1], 2] += f * xi
+
+
+@dataclass
+class SharedContact:
+    """A pantograph head at rest at x under its force on every contact wire over x."""
+
+    x_m: float
+    force_N: np.ndarray  # (wires over x,) each wire's share, N
+    head_m: float  # the head's height (contact point on the penalty springs), m
+    X: np.ndarray  # (n, 3) the wires' positions
+
+
+def shared_static_contact(shape: Shape, x_m: float, force_N: float, contact_stiffness_N_per_m: float,
+                          tol_N: float = 1e-6, max_iter: int = 30) -> SharedContact:
+    """Static contact of a head at x pressing with force_N on the contact wires over x (an
+    overlap has two), each through its own penalty spring kc: f_w = kc max(0, y - z_w), the
+    shares summing to force_N. Newton on the head height y with each wire's local flexibility
+    (z_w = z_w(f) from static solves; the flexibility by a one-newton finite difference once)."""
+    mesh = shape.mesh
+    kc = contact_stiffness_N_per_m
+    wires = [cw for cw in mesh.contact_wires if mesh.X_design[cw[0], 0] < x_m < mesh.X_design[cw[-1], 0]]
+
+    def heights(f):
+        load = np.zeros((mesh.n_nodes, 3))
+        for cw, fw in zip(wires, f):
+            _point_load_on(mesh, cw, x_m, fw, load)
+        X, _ = static_equilibrium(shape, load)
+        return X, np.array([np.interp(x_m, mesh.X_design[cw, 0], X[cw, 2]) for cw in wires])
+
+    f = np.full(len(wires), force_N / len(wires))
+    X, z = heights(f)
+    flex = np.empty(len(wires))  # the rise of each wire at x per newton on it
+    for k in range(len(wires)):
+        df = np.zeros(len(wires))
+        df[k] = 1.0
+        flex[k] = (heights(f + df)[1][k] - z[k])
+    for _ in range(max_iter):
+        # f_w = kc (y - z_w - flex_w (f_w' - f_w)) on the active wires, sum = force_N: linear in y
+        z0 = z - flex * f
+        g = kc / (1.0 + kc * flex)
+        order = np.argsort(z0)
+        for n_active in range(len(wires), 0, -1):
+            act = order[:n_active]
+            y = (force_N + np.sum(g[act] * z0[act])) / np.sum(g[act])
+            if np.all(y > z0[act]):
+                break
+        f_new = np.zeros(len(wires))
+        f_new[act] = g[act] * (y - z0[act])
+        if np.abs(f_new - f).max() < tol_N:
+            f = f_new
+            break
+        f = f_new
+        X, z = heights(f)
+    return SharedContact(x_m, f, float(np.max(z[f > 0]) + force_N / kc if np.any(f > 0) else y), X)
 
 
 # The benchmark's static elasticity of span 5 of the EN 50318 reference model, mm/N: support,
@@ -103,10 +167,10 @@ def elasticity(shape: Shape, span: int, force_N: float = 100.0) -> list[Elastici
     if not 0 < abs(force_N) <= 1000:
         raise OptionError(f"force_N {force_N} is out of range: allowed 0 < |F| <= 1000 N", field="force_N")
     # supports numbered from 1 like spans and droppers: span k lies between supports k and k + 1
-    points = [("support", span, mesh.support_node[span - 1])]
+    points = [("support", span, mesh.registration(span - 1))]
     for i in range(1, c.droppers_in(span) + 1):
         points.append(("dropper", i, mesh.dropper_nodes[mesh.dropper_element(span, i), 0]))
-    points.append(("support", span + 1, mesh.support_node[span]))
+    points.append(("support", span + 1, mesh.registration(span)))
     out = []
     for kind, idx, node in points:
         load = np.zeros((mesh.n_nodes, 3))
@@ -157,10 +221,9 @@ def static_contact(shape, x0, F0, pantograph, guess: StaticStart | None = None, 
     factorised stiffness (`stiffness_lu`), for chord iterations (`static_equilibrium`).
     Depends on this instance (and the guess) only, so a batch equals its single runs."""
     mesh = shape.mesh
-    cw = mesh.contact_wire_nodes
-    xw = mesh.X_design[cw, 0]
     H = mesh.catenary.contact_wire_height_m
     xs, F0s, pantos = _train(x0, F0, pantograph)
+    under = [mesh.working_wire(x) for x in xs]  # each head's contact wire (a start is on one)
     P = len(xs)
     k1 = np.array([p.lower_frame_stiffness_N_per_m for p in pantos])
     comp = np.array([1.0 / p.contact_stiffness_N_per_m + 1.0 / p.head_stiffness_N_per_m
@@ -168,7 +231,8 @@ def static_contact(shape, x0, F0, pantograph, guess: StaticStart | None = None, 
 
     def wire(F, start=None):
         X, b = static_equilibrium(shape, contact_wire_point_load(mesh, xs, F), start=start, lu=lu if start is not None else None)
-        return X - shape.X, np.interp(xs, xw, X[cw, 2]) - H, b.cable_force
+        z = np.array([np.interp(x, mesh.X_design[cw, 0], X[cw, 2]) for x, cw in zip(xs, under)])
+        return X - shape.X, z - H, b.cable_force
 
     def heads(z, Fc):
         out = np.empty((P, 3))

@@ -1,4 +1,7 @@
-"""A line's survey table as CSV: one row per support and per dropper, by x (docs/model.md, *Survey*).
+"""A line span by span: the survey (model data), the line geometry every stage reads
+(`Catenary.line`), and the survey table as CSV (docs/model.md, *Survey*).
+
+The CSV holds one row per support and per dropper, by x:
 
     kind,x_m,height_m,stagger_m,encumbrance_m
     support,0.0,5.30,0.20,1.20
@@ -16,10 +19,136 @@ from __future__ import annotations
 
 import csv
 import io
+import math
+from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from .errors import InputFileError, ModelError
-from .model import Survey, check_survey
+
+@dataclass(frozen=True)
+class Survey:
+    """A line as surveyed, support by support and dropper by dropper (docs/model.md, *Survey*):
+    supports ((x_m, height_m, stagger_m, encumbrance_m), ...) from x = 0 by x, droppers
+    ((x_m, height_m), ...) by x, each strictly inside a span; heights are the contact wire's
+    design heights. A dropper within a stitch wire's reach hangs from it. None (empty): the line
+    is generated from the catenary's uniform fields."""
+
+    supports: tuple = ()
+    droppers: tuple = ()
+
+    @property
+    def present(self) -> bool:
+        return len(self.supports) > 0
+
+
+@dataclass(frozen=True)
+class Line:
+    """Span-by-span geometry (`Catenary.line`): per support its x, design contact-wire height,
+    stagger and encumbrance; per span its droppers (x, design height, hangs from a stitch wire)
+    by x."""
+
+    support_x: tuple
+    support_height: tuple
+    support_stagger: tuple
+    support_encumbrance: tuple
+    droppers: tuple  # per span, a tuple of (x_m, height_m, on_stitch, tension section) by section, then x
+
+    @staticmethod
+    def of(c: "Catenary") -> "Line":
+        """The line of c; over an overlap each span holds both sections' droppers (the earlier
+        section's first, numbered on from them), each at its own section's design height."""
+        if len(c.sections) == 1:
+            return Line.single(c)
+        base = Line.single(c)
+        spans = [[] for _ in range(c.spans)]
+        for sec in c.sections:
+            x0 = base.support_x[sec.first]
+            for j, ds in enumerate(Line.single(c.section_catenary(sec.index)).droppers):
+                spans[sec.first + j].extend((x + x0, z, hang, sec.index) for x, z, hang, _ in ds)
+        return Line(base.support_x, base.support_height, base.support_stagger, base.support_encumbrance,
+                    tuple(tuple(d) for d in spans))
+
+    @staticmethod
+    def single(c: "Catenary") -> "Line":
+        """The line of c as one tension section (its sections ignored)."""
+        st = c.stitch
+        if c.survey.present:
+            sup = c.survey.supports
+            sx = tuple(float(r[0]) for r in sup)
+            half = 0.5 * st.length_m if st.present else -1.0
+            spans = [[] for _ in range(len(sx) - 1)]
+            for x, z in c.survey.droppers:
+                k = int(np.searchsorted(sx, x)) - 1
+                near = min(x - sx[k], sx[k + 1] - x)
+                spans[k].append((float(x), float(z), bool(near < half), 0))
+            return Line(sx, tuple(float(r[1]) for r in sup), tuple(float(r[2]) for r in sup),
+                        tuple(float(r[3]) for r in sup), tuple(tuple(d) for d in spans))
+        L, H = c.span_length_m, c.contact_wire_height_m
+        own = [(x, z, False) for x, z in zip(c.dropper_positions_m, c.dropper_presag_m)]
+        if st.present:
+            own += [(o, z, True) for o, z in zip(st.dropper_offsets_m, st.dropper_presag_m)]
+            own += [(L - o, z, True) for o, z in zip(st.dropper_offsets_m, st.dropper_presag_m)]
+        own.sort()
+        ns = c.spans + 1
+        return Line(tuple(k * L for k in range(ns)), (H,) * ns,
+                    tuple(c.stagger_m * (1.0 if k % 2 == 0 else -1.0) for k in range(ns)), (c.encumbrance_m,) * ns,
+                    tuple(tuple(((span - 1) * L + x, H - z, hang, 0) for x, z, hang in own)
+                          for span in range(1, c.spans + 1)))
+
+
+SURVEY_LIMITS = {"span_m": (10.0, 100.0), "height_m": (3.0, 8.0), "stagger_m": (-0.4, 0.4),
+                 "encumbrance_m": (0.3, 3.0)}
+
+
+def check_survey(supports, droppers, label) -> None:
+    """A survey's rows in order and in range; label(kind, i) names row i of kind 'support' or
+    'dropper' in the error (a TOML path or a CSV line)."""
+    def need(ok, kind, i, msg):
+        if not ok:
+            raise ModelError(f"{label(kind, i)}: {msg}")
+
+    def number(kind, i, row, k, name):
+        v = row[k]
+        need(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v), kind, i,
+             f"{name} = {v!r} is not a finite number")
+        return float(v)
+
+    need(len(supports) >= 2, "support", len(supports), f"a survey needs at least 2 supports (got {len(supports)})")
+    xs = []
+    for i, row in enumerate(supports):
+        need(isinstance(row, (list, tuple)) and len(row) == 4, "support", i,
+             "must be (x_m, height_m, stagger_m, encumbrance_m)")
+        x, h, y, e = (number("support", i, row, k, n)
+                      for k, n in enumerate(("x_m", "height_m", "stagger_m", "encumbrance_m")))
+        if i == 0:
+            need(x == 0.0, "support", i, f"x_m = {x:g} must be 0 (the line starts at its first support)")
+        else:
+            lo, hi = SURVEY_LIMITS["span_m"]
+            need(lo <= x - xs[-1] <= hi, "support", i, f"x_m = {x:g} makes a span of {x - xs[-1]:g} m after the "
+                                                       f"support before (x_m = {xs[-1]:g}): allowed {lo:g} .. {hi:g} m, "
+                                                       "in increasing order")
+        for v, name in ((h, "height_m"), (y, "stagger_m"), (e, "encumbrance_m")):
+            lo, hi = SURVEY_LIMITS[name]
+            need(lo <= v <= hi, "support", i, f"{name} = {v:g} is out of range: allowed {lo:g} .. {hi:g}")
+        xs.append(x)
+    prev, counts = -math.inf, [0] * (len(xs) - 1)
+    for i, row in enumerate(droppers):
+        need(isinstance(row, (list, tuple)) and len(row) == 2, "dropper", i, "must be (x_m, height_m)")
+        x, h = number("dropper", i, row, 0, "x_m"), number("dropper", i, row, 1, "height_m")
+        need(x > prev, "dropper", i, f"x_m = {x:g} must be after the dropper before (x_m = {prev:g}): droppers in "
+                                     "increasing order")
+        k = int(np.searchsorted(xs, x)) - 1
+        need(0 <= k < len(counts) and xs[k] < x < xs[k + 1], "dropper", i,
+             f"x_m = {x:g} is outside every span: allowed strictly between two supports (0 .. {xs[-1]:g} m, not at one)")
+        lo, hi = SURVEY_LIMITS["height_m"]
+        need(lo <= h <= hi, "dropper", i, f"height_m = {h:g} is out of range: allowed {lo:g} .. {hi:g}")
+        counts[k] += 1
+        prev = x
+    for k, n in enumerate(counts):
+        need(n > 0, "support", k, f"the span after it ({xs[k]:g} .. {xs[k + 1]:g} m) has no dropper")
+
 
 COLUMNS = ("kind", "x_m", "height_m", "stagger_m", "encumbrance_m")
 KINDS = ("support", "dropper")
@@ -90,7 +219,7 @@ def survey_csv(survey: Survey) -> str:
 def surveyed(catenary) -> Survey:
     """The survey of a catenary's line as it is (a uniform line's, generated): supports and every
     dropper of the spans, stitch droppers included."""
-    line = catenary.line
+    line = Line.single(catenary)  # one tension section (the survey of a line of several: their common line)
     supports = tuple((x, h, y, e) for x, h, y, e in zip(line.support_x, line.support_height, line.support_stagger,
                                                         line.support_encumbrance))
-    return Survey(supports, tuple((x, z) for span in line.droppers for x, z, _ in span))
+    return Survey(supports, tuple((x, z) for span in line.droppers for x, z, _, _ in span))

@@ -268,12 +268,12 @@ def _correct(healthy: HealthyLine, mesh: Mesh, X, tol_N: float, max_iter: int, m
 def _defect_hat(mesh: Mesh, X, X_healthy):
     """Contact-wire height change that carries each moved dropper point linearly to its
     neighbouring droppers (the chord iteration's start: no kink at the defect)."""
-    cw = mesh.contact_wire_nodes
-    pinned = np.flatnonzero(mesh.status[cw, 2] == PRESCRIBED)
-    dz = X[cw[pinned], 2] - X_healthy[cw[pinned], 2]
     out = np.zeros(mesh.n_nodes)
-    out[cw] = np.interp(mesh.X_design[cw, 0], mesh.X_design[cw[pinned], 0], dz)
-    out[cw[pinned]] = 0.0  # prescribed: X holds them already
+    for cw in mesh.contact_wires:
+        pinned = np.flatnonzero(mesh.status[cw, 2] == PRESCRIBED)
+        dz = X[cw[pinned], 2] - X_healthy[cw[pinned], 2]
+        out[cw] = np.interp(mesh.X_design[cw, 0], mesh.X_design[cw[pinned], 0], dz)
+        out[cw[pinned]] = 0.0  # prescribed: X holds them already
     return out
 
 

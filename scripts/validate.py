@@ -368,7 +368,7 @@ def beams_section(meas) -> list:
             continue
         out += [f"Contact-force statistics (central two spans, default mesh, float64) with and without bending, "
                 f"`scripts/beams_study.py --parts stats` on {where}:", "",
-                _table(["model", "wires", "km/h"] + list(STATS) + ["dt (s)", "engine (s)"],
+                _table(["model", "wires", "km/h"] + list(STATS) + ["dt (s)", "engine, both speeds' batch (s)"],
                        [(r["model"], r["wires"], int(r["speed_kmh"]), *(f"{r['stats'][k]:.2f}" for k in STATS),
                          f"{r['dt_s']:.3g}", f"{r['engine_s']:.1f}") for r in rows]), ""]
     for data, where in ((cpu, "this CPU"), (gpu, "the H200")):
@@ -382,6 +382,10 @@ def beams_section(meas) -> list:
                 f"`scripts/beams_study.py --parts paper` on {where}:", "",
                 _table(["wires"] + head, [("bending", *(f"{r['peak_change_N']:+.1f}" for r in b)),
                                           ("cables", *(f"{r['peak_change_N']:+.1f}" for r in c))]), ""]
+    out += ["With bending en50318's elasticity stays within 2.5 % of the benchmark's (the cables' 2.3 %), the "
+            "default mesh stays converged (std and max within 2 %, min and uplift within 5 % of half the element "
+            "length, below) and a step costs 1.2 times as much on the CPU: the wires' bending is on by default for "
+            "en50318 (and stitched), as in the benchmark's codes; seed18 keeps the paper's cables.", ""]
     cost = (cpu or {}).get("cost")
     if cost:
         out += [f"Engine cost per step on this CPU (`--parts cost`: 3 spans, alternating, best of three): "
@@ -399,6 +403,46 @@ def beams_section(meas) -> list:
                 _table(["km/h", "from (m)", "to (m)"] + list(CONV),
                        [(int(r["speed_kmh"]), r["from_m"], r["to_m"],
                          *(f"{100 * r['rel_change'][k]:+.2f} %" for k in CONV)) for r in conv["refinement"]]), ""]
+    return out
+
+
+def line_section(meas) -> list:
+    """line3km: the statistics of the whole line, its sections and overlaps; the cost against the
+    line's length (scripts/line_study.py)."""
+    out = ["## Kilometres in one run: line3km, sections and overlaps", ""]
+    runs = [r for r in (_load(meas / f"line3km_{v}_cpu.json") for v in (250, 320)) if r]
+    if not runs:
+        out += ["(not measured: run `scripts/line_study.py line3km`)", ""]
+    for r in runs:
+        out += [f"`scripts/line_study.py line3km --speed {r['speed_kmh']:g}` on this CPU: line3km "
+                f"({r['length_m']:.0f} m, {r['nodes']} nodes, default mesh, float64), one run over "
+                f"{r['section_m'][0]:.1f} .. {r['section_m'][1]:.1f} m, {r['steps']} steps, engine "
+                f"{r['engine_s']:.0f} s.", "",
+                _table(["zone", "x (m)"] + list(STATS),
+                       [("whole", f"{r['section_m'][0]:.0f} .. {r['section_m'][1]:.0f}",
+                         *(f"{r['stats'][k]:.2f}" for k in STATS))]
+                       + [(z["zone"], f"{z['x_m'][0]:.0f} .. {z['x_m'][1]:.0f}", *(f"{z['stats'][k]:.2f}" for k in STATS))
+                          for z in r["zones"]]), ""]
+    if runs:
+        out += ["![line3km: the contact force over the whole line](figures/line3km.png)", ""]
+    ov = _load(meas / "overlap_reference_cpu.json")
+    if ov:
+        e, r = ov["engine"], ov["reference"]
+        out += [f"An overlap against the implicit reference (`{ov['command']}`, {ov['machine']}): {ov['model']}, "
+                f"the reference's step {ov['reference_dt_s']:g} s. Engine / reference:", "",
+                _table(["statistic", "engine", "reference", "difference"],
+                       [(k, f"{e[k]:.2f}", f"{r[k]:.2f}",
+                         f"{100 * (e[k] - r[k]) / abs(e['std_N'] if k == 'stat_min_N' else r[k]):+.2f} %"
+                         + (" of the std" if k == "stat_min_N" else "")) for k in STATS if k != "contact_loss_pct"]), ""]
+    ln = _load(meas / "line_length_cpu.json")
+    if ln:
+        out += ["Cost of one run over the whole line against its length (`scripts/line_study.py length` on this "
+                "CPU, en50318 lines of 55 m spans, 320 km/h, one after the other in one process):", "",
+                _table(["km", "spans", "nodes", "steps", "engine (s)", "us per node-step"],
+                       [(r["km"], r["spans"], r["nodes"], r["steps"], f"{r['engine_s']:.1f}",
+                         f"{r['us_per_node_step']:.3f}") for r in ln["runs"]]), "",
+                "The engine holds the line whole (docs/model.md): the cost per node-step stays put, and a run "
+                "over the whole line costs nodes x steps, both in proportion to its length.", ""]
     return out
 
 
@@ -521,6 +565,7 @@ def main():
                + " and ".join(f"{v:.2f}" for v in cost["cost"]["default_s_per_s"]) + " s now, measured twice).", ""]
 
     md += beams_section(meas)
+    md += line_section(meas)
 
     md += ["## Defect detector (scripts/evaluate_detector.py on scripts/defect_sweep.py batches, GPU)", "",
            "Measured on the former model (commit 68c705f: messenger held along the track, fixed anchors, "

@@ -38,7 +38,8 @@ def straight_wire(elements: int, length_m: float = SPAN, weight: bool = False):
                 dropper_nodes=np.zeros((0, 2), int), dropper_k=np.zeros(0), dropper_w=np.zeros(0),
                 dropper_span=np.zeros(0, int), dropper_index=np.zeros(0, int), clamp_mass=np.zeros(n),
                 support_x=np.zeros(0), support_node=np.zeros(0, int), support_arm=np.zeros(0, int),
-                tension_cable=np.zeros(0, int), tension_value=np.zeros(0), cable_neighbours=nb, cable_bending=a)
+                tension_cable=np.zeros(0, int), tension_value=np.zeros(0), cable_neighbours=nb, cable_bending=a,
+                contact_wire_start=np.array([0, n]), support_index=np.zeros(0, int))
     return mesh, X, h / (1.0 + T / EA)
 
 

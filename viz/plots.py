@@ -34,6 +34,8 @@ def analysis_pngs(out_dir, result, dpi=110) -> list[Path]:
         _, rx, rf = filtered_at_stats_rate(ref.t_s, ref.x_m, ref.force_N, ref.rate_hz)
         ax.plot(rx, rf, lw=1.0, color="C1", ls="--", label="healthy reference, 0-20 Hz")
     ax.axvspan(*section, color="C2", alpha=0.08, label="analysis section")
+    for k, (a, b) in enumerate(geo.overlaps_m):  # where the pantograph passes from one section's wire to the next
+        ax.axvspan(a, b, color="0.5", alpha=0.15, hatch="//", label="overlap" if k == 0 else None)
     if det.flagged:
         ax.axvline(det.location_m, color="C3", ls="--", label=f"detected defect {det.location_m:.1f} m")
     ax.set_xlabel("pantograph position (m)")
@@ -133,3 +135,27 @@ def identification_png(out_dir, result, catenary, dpi=110, truth=(), name="ident
     bx.set_ylabel("objective drop as a defect")
     fig.tight_layout()
     return save_png(fig, out / name, dpi)
+
+
+def line_force_png(runs, out_png, dpi=110) -> Path:
+    """The 20 Hz contact force over a whole line, one panel per run (dicts of label, x_m,
+    force_20Hz_N, wire_force_N, overlaps_m, support_x_m, section_m), each tension section's
+    stretch and each overlap shaded, every support ticked."""
+    plt = pyplot()
+    fig, axes = plt.subplots(len(runs), 1, figsize=(14, 3.2 * len(runs)), sharex=True, squeeze=False)
+    for ax, r in zip(axes[:, 0], runs):
+        ax.plot(r["x_m"], r["force_20Hz_N"], lw=0.8, color="C0", label="contact force, 0-20 Hz")
+        for k, (a, b) in enumerate(np.asarray(r["overlaps_m"]).reshape(-1, 2)):
+            ax.axvspan(a, b, color="C3", alpha=0.12, label="overlap" if k == 0 else None)
+        for x in r["support_x_m"]:
+            ax.axvline(x, color="0.85", lw=0.5, zorder=0)
+        edges = [r["x_m"][0]] + [v for ab in np.asarray(r["overlaps_m"]).reshape(-1, 2) for v in ab] + [r["x_m"][-1]]
+        for k in range(0, len(edges), 2):
+            ax.annotate(f"section {k // 2 + 1}", (0.5 * (edges[k] + edges[k + 1]), 1.0), xycoords=("data", "axes fraction"),
+                        ha="center", va="bottom", fontsize=8)
+        ax.set_ylabel("N")
+        ax.set_title(r["label"], fontsize=9, loc="left")
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1, 0].set_xlabel("pantograph position (m)")
+    fig.tight_layout()
+    return save_png(fig, Path(out_png), dpi)

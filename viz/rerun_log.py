@@ -71,10 +71,13 @@ def log_instance(rec, res, b, shape, prefix="", exaggeration=20.0):
     D = X[None] + exaggeration * (P - X[None])
     ts = rr.TimeColumn("time", duration=res.positions_t_s)
     ns = len(res.positions_t_s)
-    cw, ms = mesh.contact_wire_nodes, mesh.messenger_nodes
-    for name, nodes, color in (("contact_wire", cw, CONTACT_WIRE_COLOR), ("messenger", ms, MESSENGER_COLOR)):
-        cols = rr.LineStrips3D.columns(strips=list(D[:, nodes]), colors=[color] * ns, radii=[0.02] * ns)
-        rec.send_columns(f"{prefix}ocl/{name}", indexes=[ts], columns=cols)
+    cw = mesh.contact_wire_nodes
+    several = len(mesh.contact_wires) > 1  # a line of tension sections: each section's wires apart
+    for k, (cwk, msk) in enumerate(zip(mesh.contact_wires, mesh.messengers)):
+        where = f"{prefix}ocl/section_{k + 1}/" if several else f"{prefix}ocl/"
+        for name, nodes, color in (("contact_wire", cwk, CONTACT_WIRE_COLOR), ("messenger", msk, MESSENGER_COLOR)):
+            cols = rr.LineStrips3D.columns(strips=list(D[:, nodes]), colors=[color] * ns, radii=[0.02] * ns)
+            rec.send_columns(f"{where}{name}", indexes=[ts], columns=cols)
     defective = {(d.span, d.dropper) for d in run.scenario.defects}
     dcol = [DEFECT_COLOR if (s, i) in defective else DROPPER_COLOR
             for s, i in zip(mesh.dropper_span, mesh.dropper_index)]
@@ -92,16 +95,16 @@ def log_instance(rec, res, b, shape, prefix="", exaggeration=20.0):
 
     t = run.t_s
     k = np.clip(np.searchsorted(t, res.positions_t_s), 0, t.size - 1)
-    xs = mesh.X_design[cw, 0]
     tt = rr.TimeColumn("time", duration=t)
     series = {}
     train = run.pantographs
     for q, panto in enumerate(train):
         # each pantograph's head and contact point at each snapshot (exaggerated like the wire)
         xp, head = panto.x_m[k], panto.head_m[k]
-        z_shape = np.interp(xp, xs, X[cw, 2])
-        y_wire = np.interp(xp, xs, X[cw, 1])
-        z_wire = np.array([np.interp(x, xs, Pi[cw, 2]) for x, Pi in zip(xp, P)])
+        under = [mesh.working_wire(x, X) if several else cw for x in xp]  # the wire the head is on
+        z_shape = np.array([np.interp(x, mesh.X_design[w, 0], X[w, 2]) for x, w in zip(xp, under)])
+        y_wire = np.array([np.interp(x, mesh.X_design[w, 0], X[w, 1]) for x, w in zip(xp, under)])
+        z_wire = np.array([np.interp(x, mesh.X_design[w, 0], Pi[w, 2]) for x, w, Pi in zip(xp, under, P)])
         z_head = H + head
         one = len(train) == 1
         for name, z, color, r in (("pantograph_head" if one else f"pantograph_{q + 1}/head", z_head, (20, 20, 20), 0.08),
@@ -119,6 +122,12 @@ def log_instance(rec, res, b, shape, prefix="", exaggeration=20.0):
                        f"pantograph/{sub}head_height_mm": 1e3 * panto.head_m})
     for s, sx in enumerate(res.support_x_m):
         series[f"uplift/support_{s:02d}_x{sx:.0f}m"] = 1e3 * run.uplift_support_m[:, s]
+    if run.wire_force_N is not None:  # each tension section's share of the leading pantograph's force
+        series.update({f"force/section_{w + 1}": f for w, f in enumerate(run.wire_force_N)})
+        # every overlap marked along the track, under the wires
+        strips = [[[a, 0.0, H - 0.5], [b, 0.0, H - 0.5]] for a, b in mesh.catenary.overlaps_m]
+        rec.log(f"{prefix}ocl/overlaps", rr.LineStrips3D(strips, colors=[(200, 40, 40)] * len(strips),
+                                                         radii=[0.1] * len(strips)), static=True)
     for path, y in series.items():
         rec.send_columns(f"{prefix}{path}", indexes=[tt], columns=rr.Scalars.columns(scalars=y))
 

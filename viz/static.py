@@ -37,7 +37,8 @@ def _station_mask(mesh) -> np.ndarray:
     """Positions along the wires that sit at a wire end, support or dropper."""
     cw = mesh.contact_wire_nodes
     at = np.isin(cw, np.concatenate([mesh.support_node, mesh.dropper_nodes[:, 0]]))
-    at[[0, -1]] = True
+    at[mesh.contact_wire_start[:-1]] = True  # every wire's ends
+    at[mesh.contact_wire_start[1:] - 1] = True
     return at
 
 
@@ -48,9 +49,13 @@ def _add_line(pl, pv, shape, P, keep=None, color_override=None, width=2.0, defec
     mesh = shape.mesh
     keep = np.ones(len(P), bool) if keep is None else keep
     along = _station_mask(mesh) if stations_only else np.ones(mesh.contact_wire_nodes.size, bool)
-    for nodes, color in ((mesh.contact_wire_nodes, CONTACT_WIRE_COLOR), (mesh.messenger_nodes, MESSENGER_COLOR)):
-        nodes = nodes[along & keep[nodes]]
-        pl.add_mesh(pv.lines_from_points(P[nodes]), color=color_override or color, line_width=width)
+    start = mesh.contact_wire_start
+    for k, (cw, ms) in enumerate(zip(mesh.contact_wires, mesh.messengers)):  # each tension section's wires
+        at = along[start[k]:start[k + 1]]
+        for nodes, color in ((cw, CONTACT_WIRE_COLOR), (ms, MESSENGER_COLOR)):
+            nodes = nodes[at & keep[nodes]]
+            if len(nodes) > 1:
+                pl.add_mesh(pv.lines_from_points(P[nodes]), color=color_override or color, line_width=width)
     bad = np.array([(s, i) in defects for s, i in zip(mesh.dropper_span, mesh.dropper_index)], bool)
     inside = keep[mesh.dropper_nodes].all(axis=1)
     for sel, color in ((~bad & inside, DROPPER_COLOR), (bad & inside, DEFECT_COLOR)):
@@ -110,13 +115,14 @@ def render_shape(shape, path, window_size=(1600, 900), z_exaggeration=40.0, heal
         k = mesh.dropper_element(d.span, d.dropper)
         x0 = X[mesh.dropper_nodes[k, 0], 0]
         near = np.abs(X[:, 0] - x0) <= 1.5 * mesh.catenary.dropper_interval_m
+        wire = next(w for w in mesh.contact_wires if mesh.dropper_nodes[k, 0] in w)  # the defect's contact wire
         pl.subplot(1, 0)
         pl.add_text(f"contact wire at dropper {d.dropper} of span {d.span}, dz = {d.dz_m * 1e3:+.1f} mm "
                     f"(heights x{CLOSE_UP_EXAGGERATION:g}; grey: healthy; stubs: droppers)", font_size=10, color="black")
         for sh, color, width in ((healthy, (150, 150, 150), 2.0), (shape, CONTACT_WIRE_COLOR, 3.0)):
             if sh is None:
                 continue
-            cw = mesh.contact_wire_nodes[near[mesh.contact_wire_nodes]]
+            cw = wire[near[wire]]
             P = (sh.X[cw] - np.array([x0, 0.0, H])) * np.array([1.0, 0.0, CLOSE_UP_EXAGGERATION])
             pl.add_mesh(pv.lines_from_points(P), color=color, line_width=width)
             if sh is shape:
@@ -126,7 +132,7 @@ def render_shape(shape, path, window_size=(1600, 900), z_exaggeration=40.0, heal
                         bad = (s_, i) in defects
                         pl.add_mesh(pv.Line(a, a + np.array([0, 0, 1.5])), color=DEFECT_COLOR if bad else DROPPER_COLOR,
                                     line_width=5 if bad else 2)
-        lowest = min(((sh.X[mesh.contact_wire_nodes[near[mesh.contact_wire_nodes]], 2] - H).min()
+        lowest = min(((sh.X[wire[near[wire]], 2] - H).min()
                       for sh in (healthy, shape) if sh is not None)) * CLOSE_UP_EXAGGERATION
         interval = mesh.catenary.dropper_interval_m
         _scales(pl, lowest - 0.5, interval, f"{interval:g} m", 0.01 * CLOSE_UP_EXAGGERATION, "10 mm",

@@ -1,6 +1,7 @@
 """`oclwarp simulate`: one dynamic run on the CPU or a CUDA GPU (km/h only at this interface)."""
 from __future__ import annotations
 
+import dataclasses
 import logging
 
 from ..errors import OptionError
@@ -62,6 +63,9 @@ def run(args):
             text = f"{model.name} at {args.speed:g} km/h, {where} ({cost}):" + "".join(
                 f"\n  {pantograph_label(q, p.distance_m)}, set force {p.set_force_N:.1f} N: "
                 f"{stats_text(p)}" for q, p in enumerate(run_.pantographs))
+        for z in run_.zone_stats:  # a line of tension sections: each section's plain part and overlap
+            text += (f"\n  {z['zone']} ({z['x_m'][0]:g}-{z['x_m'][1]:g} m): "
+                     f"{stats_text(dataclasses.replace(run_.pantographs[0], stats=z['stats']))}")
     emit(args, run_report(res, run_), text)
     if run_.diverged_at_s is not None:
         raise OptionError(f"the run diverged at t = {run_.diverged_at_s:.4f} s; try a smaller --dt")

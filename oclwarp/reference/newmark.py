@@ -41,15 +41,18 @@ class ReferenceRun(Run):
     dt_s: float = 0.0
 
 
-def _contact(mesh, xs, x, U, y3, zeta):
-    """Contact-wire element under the head, shape functions, penalty gap (negative: overlap)."""
-    cw = mesh.contact_wire_nodes
-    if x <= xs[0] or x >= xs[-1]:
-        return None
-    k = int(np.searchsorted(xs, x, side="right") - 1)
-    xi = (x - xs[k]) / (xs[k + 1] - xs[k])
-    w = (1 - xi) * (zeta[k] + U[cw[k], 2]) + xi * (zeta[k + 1] + U[cw[k + 1], 2])
-    return (cw[k], cw[k + 1]), (1 - xi, xi), w - y3
+def _contacts(wires, x, U, y3):
+    """On each contact wire (nodes, reference x, reference height) that spans x: its element's
+    nodes under the head, their shape functions and the penalty gap (negative: overlap)."""
+    out = []
+    for cw, xs, zeta in wires:
+        if x <= xs[0] or x >= xs[-1]:
+            continue
+        k = int(np.searchsorted(xs, x, side="right") - 1)
+        xi = (x - xs[k]) / (xs[k + 1] - xs[k])
+        w = (1 - xi) * (zeta[k] + U[cw[k], 2]) + xi * (zeta[k + 1] + U[cw[k + 1], 2])
+        out.append(((cw[k], cw[k + 1]), (1 - xi, xi), w - y3))
+    return out
 
 
 def simulate_reference(model: Model, scenario: Scenario, *, dt_s: float = 2.5e-4, rate_hz: float = 1000.0,
@@ -88,8 +91,7 @@ def simulate_reference(model: Model, scenario: Scenario, *, dt_s: float = 2.5e-4
     lift[0::3] = F0 + np.array([p.lower_frame_stiffness_N_per_m for p in train]) * start.frame_rest_m
     alpha, beta = c.rayleigh_alpha_per_s, c.rayleigh_beta_s
     H = c.contact_wire_height_m
-    xs = mesh.X_design[mesh.contact_wire_nodes, 0]
-    zeta = shape.X[mesh.contact_wire_nodes, 2] - H
+    wires = [(cw, mesh.X_design[cw, 0], shape.X[cw, 2] - H) for cw in mesh.contact_wires]
     pos = {int(d) // 3: i for i, d in enumerate(dofs) if d % 3 == 2}  # node -> row of its z
     u = U.ravel()[dofs].copy()
     v, a = np.zeros(nd), np.zeros(nd)
@@ -113,18 +115,18 @@ def simulate_reference(model: Model, scenario: Scenario, *, dt_s: float = 2.5e-4
         r_p = m_p * ap + C_p @ vp + K_p @ y - lift
         rows, cols, vals = [], [], []
         fc = np.zeros(P)
-        for q in range(P):
-            con = _contact(mesh, xs, xp[q], Ufull, y[3 * q + 2], zeta)
-            if con is None or con[2] >= 0.0:
+        for q, con in ((q, con) for q in range(P) for con in _contacts(wires, xp[q], Ufull, y[3 * q + 2])):
+            if con[2] >= 0.0:
                 continue
             kc, h = train[q].contact_stiffness_N_per_m, nd + 3 * q + 2  # h: the row of head q
             (ia, ib), (na, nb), gap = con
-            fc[q] = -kc * gap
-            r_p[3 * q + 2] += fc[q]
+            fw = -kc * gap  # this wire's share; fc[q] sums the wires under head q
+            fc[q] += fw
+            r_p[3 * q + 2] += fw
             # contact-wire nodes that move (an anchor at the end of the wire does not)
             moving = [(pos[i], n_) for i, n_ in ((ia, na), (ib, nb)) if i in pos]
             for r_, n_ in moving:
-                r_w[r_] -= n_ * fc[q]
+                r_w[r_] -= n_ * fw
             # d fc / d u_z(a, b) = -kc N, d fc / d y3 = kc
             for r_, n_ in moving:
                 for c_, m_ in moving:

@@ -1,0 +1,132 @@
+"""Tension sections joined by an overlap: both sections' shapes, the pantograph passing from one
+contact wire to the other (static shares, every kernel layout, the implicit reference), and bad
+section data."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from oclwarp.errors import ModelError
+from oclwarp.mesh import FREE
+from oclwarp.model import Catenary, Model, Overlap, model_from_dict
+from oclwarp.prepare import Preparation
+from oclwarp.simulate import EngineOptions, Scenario, simulate
+from oclwarp.statics import shared_static_contact
+from oclwarp.tcud import solve_shape
+
+from helpers import shape_of  # noqa: F401 - the suite's shared helpers
+
+
+def two_sections(element_m=1.0, spans=5, sections=(3, 4), overlap_spans=2):
+    """Sections of 3 and 4 spans of en50318 (55 m) joined by a 2-span overlap over supports 1-3."""
+    c = dataclasses.replace(Catenary(), spans=spans, tension_sections=sections, overlap=Overlap(spans=overlap_spans),
+                            max_element_length_m=element_m)
+    return Model(name="overlap", catenary=c)
+
+
+@pytest.fixture(scope="module")
+def shape():
+    return solve_shape(two_sections())
+
+
+def test_both_sections_hold_their_design_heights_and_the_outgoing_wire_rises(shape):
+    mesh = shape.mesh
+    c = mesh.catenary
+    assert len(mesh.contact_wires) == 2 and c.overlaps == ((1, 3),)
+    for cw in mesh.contact_wires:
+        pinned = cw[mesh.status[cw, 2] != FREE]
+        assert np.abs(shape.X[pinned, 2] - mesh.X_design[pinned, 2]).max() < 1e-9
+    a, b = mesh.contact_wires
+    z_at = lambda cw, x: np.interp(x, mesh.X_design[cw, 0], shape.X[cw, 2])  # noqa: E731
+    H, rise = c.contact_wire_height_m, c.overlap.rise_m
+    assert abs(z_at(a, 110.0) - H) < 1e-6 and abs(z_at(b, 110.0) - H) < 1e-6  # both working at the middle
+    assert abs(z_at(a, 165.0) - (H + rise)) < 1e-6 and abs(z_at(b, 55.0) - (H + rise)) < 1e-6
+    assert shape.dropper_tension.min() > 0.0
+    # the droppers of an overlap span are numbered on from the earlier section's
+    assert c.droppers_in(2) == 18 and c.droppers_in(1) == 9
+
+
+def test_the_static_contact_shares_sum_to_the_force_and_change_continuously(shape):
+    xs = np.arange(100.0, 121.0, 1.0)
+    shares = np.array([shared_static_contact(shape, x, 160.0, 50000.0).force_N for x in xs])
+    assert np.abs(shares.sum(axis=1) - 160.0).max() < 1e-6
+    assert shares[0, 0] == pytest.approx(160.0) and shares[-1, 1] == pytest.approx(160.0)  # from A, onto B
+    assert np.abs(np.diff(shares[:, 0])).max() < 0.35 * 160.0  # no jump: the share moves over metres
+    assert np.any((shares[:, 0] > 10.0) & (shares[:, 1] > 10.0))  # both wires carry the head somewhere
+
+
+def test_a_run_reports_its_sections_and_overlap_apart():
+    r = simulate(two_sections(), [Scenario(300 / 3.6)], device="cpu", section_m=(10.0, 265.0), lead_spans=0.0)
+    q = r.runs[0]
+    zones = {z["zone"]: z for z in q.zone_stats}
+    assert list(zones) == ["section 1", "overlap 1-2", "section 2"]
+    assert zones["overlap 1-2"]["x_m"] == [55.0, 165.0] and zones["section 1"]["x_m"] == [10.0, 55.0]
+    assert zones["overlap 1-2"]["stats"]["std_N"] != zones["section 2"]["stats"]["std_N"]
+
+
+def run_over(m, kernel=None, block_dim=None, **kw):
+    return simulate(m, [Scenario(300 / 3.6)], device="cpu", section_m=(70.0, 150.0), lead_spans=0.2,
+                    engine=EngineOptions(kernel=kernel, block_dim=block_dim), **kw)
+
+
+def test_a_run_passes_from_one_wire_to_the_other_in_every_layout():
+    m = two_sections()
+    prep = Preparation(m)
+    steps = run_over(m, "steps", preparation=prep)
+    q = steps.runs[0]
+    wf = q.wire_force_N
+    assert wf.shape[0] == 2 and np.abs(wf.sum(axis=0) - q.contact_force_N).max() < 1e-9
+    x = q.x_m
+    assert wf[1, x < 90].max() == 0.0 and wf[0, x > 135].max() == 0.0  # A before, B after
+    for kernel, block_dim in (("fused", 1), ("fused", 8), ("resident", 1), ("resident", 8)):
+        one = run_over(m, kernel, block_dim, preparation=prep)
+        assert np.array_equal(one.runs[0].contact_force_N, q.contact_force_N), (kernel, block_dim)
+        assert np.array_equal(one.runs[0].wire_force_N, wf), (kernel, block_dim)
+
+
+@pytest.mark.slow
+def test_an_overlap_run_agrees_with_the_implicit_reference():
+    """0.5 m elements, 300 km/h over the whole overlap (a long validation run: the reference
+    takes minutes): statistics within 2 % (mean - 3 sigma against the std) and the 20 Hz traces
+    correlated. On 1 m elements the contact leaves the wire in the overlap (1.7 %) and the
+    minimum (20.7 N against 18.6 N) misses by 10 %, the other statistics within 0.6 %."""
+    from oclwarp.analysis import lowpass
+    from oclwarp.reference import simulate_reference
+
+    m = two_sections(element_m=0.5)
+    sc = Scenario(300 / 3.6)
+    e = simulate(m, [sc], device="cpu", section_m=(55.0, 165.0)).runs[0]
+    r = simulate_reference(m, sc, dt_s=2.5e-4, section_m=(55.0, 165.0))
+    print({k: (round(v, 3), round(r.stats[k], 3)) for k, v in e.stats.items()})
+    worst = max(abs(r.stats[k] - v) / abs(e.stats["std_N"] if k == "stat_min_N" else v)
+                for k, v in e.stats.items() if k != "contact_loss_pct")
+    a, b = lowpass(e.contact_force_N, 1000.0), lowpass(r.contact_force_N, 1000.0)
+    assert worst < 0.02, worst
+    assert np.corrcoef(a[100:], b[100:])[0, 1] > 0.99
+
+
+@pytest.mark.parametrize("sections,spans,needle", [
+    ((2, 4), 4, r"tension_sections\[0\] = 2 spans is shorter than its overlap of catenary.overlap.spans = 2"),
+    ((3, 4), 6, r"covers 5 spans \(overlaps of 2 counted once\), the line 6"),
+    ((7,), 7, r"must list the spans of 2 or more tension sections"),
+])
+def test_bad_sections_are_one_line_errors(sections, spans, needle):
+    data = {"catenary": {"spans": spans, "tension_sections": list(sections), "overlap": {"spans": 2}}}
+    with pytest.raises(ModelError, match=needle):
+        model_from_dict(data)
+
+
+def test_the_recording_and_the_run_file_carry_the_sections_and_overlaps(tmp_path):
+    from oclwarp.analysis.trace import load_trace
+
+    r = simulate(two_sections(), [Scenario(300 / 3.6)], device="cpu", section_m=(70.0, 150.0), lead_spans=0.2,
+                 record={0: True})
+    r.save(tmp_path / "run.npz")
+    assert load_trace(str(tmp_path / "run.npz")).geometry.overlaps_m == ((55.0, 165.0),)
+    rr = pytest.importorskip("rerun", reason="the recording needs rerun-sdk")
+    from oclwarp.viz.rerun_log import log_run
+
+    log_run(r, [0], tmp_path / "run.rrd")
+    paths = {ch.entity_path for ch in rr.chunk.RrdReader(tmp_path / "run.rrd").stream().to_chunks()}
+    assert {"/ocl/section_1/contact_wire", "/ocl/section_2/contact_wire", "/ocl/overlaps", "/force/section_1",
+            "/force/section_2"} <= paths
