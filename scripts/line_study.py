@@ -9,8 +9,8 @@ line3km: one run over the whole line (from the first span to the last: the analy
 from 1.5 spans after the first support to 60 m before the last), the statistics of the whole,
 of each section's plain part and of each overlap (`Run.zone_stats`), and the 20 Hz force with
 its share on each section's contact wire every 0.1 m beside the JSON (.npz, for the figure).
-length: en50318 lines of 0.5, 1 and 3 km (9, 18 and 55 spans of 55 m), one run each over the
-whole line at 320 km/h, one after the other in this process: nodes, steps, engine seconds.
+length: en50318 lines of 0.5, 1 and 3 km (--km; 9, 18 and 55 spans of 55 m), one run each over
+the whole line at 320 km/h, one after the other in this process: nodes, steps, engine seconds.
 """
 import argparse
 import json
@@ -58,7 +58,8 @@ def cmd_line3km(a):
 def cmd_length(a):
     rows = []
     simulate(load_model("en50318", 3), [Scenario(80.0)], device=a.device, duration_s=0.02)  # compile
-    for km, spans in ((0.5, 9), (1.0, 18), (3.0, 55)):
+    for km in a.km:
+        spans = int(round(1000.0 * km / 55.0))
         m = load_model("en50318", spans)
         r = simulate(m, [Scenario(320 / 3.6)], device=a.device, section_m=whole_line(m.catenary))
         rows.append({"km": km, "spans": spans, "nodes": int(r.shapes[0].X.shape[0]), "steps": r.steps,
@@ -89,6 +90,7 @@ def main():
     ap.add_argument("--speed", type=float, default=320.0, help="km/h (line3km)")
     ap.add_argument("--model", default="line3km", help="the line of the line3km part (a preset or a file)")
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--km", type=float, nargs="+", default=[0.5, 1.0, 3.0], help="the lines' lengths (length)")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
     {"line3km": cmd_line3km, "length": cmd_length, "figure": cmd_figure}[a.part](a)

@@ -276,6 +276,8 @@ IDENTIFY_HEAD = ("condition", "healthy traces with a false defect", "abs(dz) >= 
 def identify_section(meas) -> list:
     """`oclwarp identify` on synthetic traces (scripts/evaluate_identify.py)."""
     md = ["## Defect identification from a trace (scripts/evaluate_identify.py)", "", IDENTIFY_METHOD, "",
+          "The measurements below ran on pure-cable wires, before the wires' bending stiffness (en50318's default "
+          "now); `evaluate_identify.py --condition beams` puts the truth on beams and the identifier on cables.", "",
           IDENTIFY_TRACES, "", IDENTIFY_ASSUMES, ""]
     d = meas / "identify"
     mm = _load(d / "mismatch_en50318_6spans_default_h200.json")
@@ -437,10 +439,10 @@ def line_section(meas) -> list:
     ln = _load(meas / "line_length_cpu.json")
     if ln:
         out += ["Cost of one run over the whole line against its length (`scripts/line_study.py length` on this "
-                "CPU, en50318 lines of 55 m spans, 320 km/h, one after the other in one process):", "",
-                _table(["km", "spans", "nodes", "steps", "engine (s)", "us per node-step"],
-                       [(r["km"], r["spans"], r["nodes"], r["steps"], f"{r['engine_s']:.1f}",
-                         f"{r['us_per_node_step']:.3f}") for r in ln["runs"]]), "",
+                f"CPU, 320 km/h; {ln.get('note', '')}):", "",
+                _table(["km", "line", "spans", "nodes", "steps", "engine (s)", "us per node-step"],
+                       [(r["km"], r.get("line", "en50318, 55 m spans"), r["spans"], r["nodes"], r["steps"],
+                         f"{r['engine_s']:.1f}", f"{r['us_per_node_step']:.3f}") for r in ln["runs"]]), "",
                 "The engine holds the line whole (docs/model.md): the cost per node-step stays put, and a run "
                 "over the whole line costs nodes x steps, both in proportion to its length.", ""]
     return out

@@ -98,3 +98,13 @@ def test_the_mesh_of_a_stitched_line_has_its_wires_and_none_by_default():
     mesh = build_mesh(load_model("stitched", 3).catenary)
     assert mesh.stitch_nodes.size > 0 and mesh.has_bending
     assert build_mesh(load_model("en50318", 3).catenary).stitch_nodes.size == 0
+
+
+def test_the_study_draws_the_stitch_droppers_too():
+    from oclwarp.study.draw import DzDistribution, sample_defects
+
+    m = load_model("stitched")
+    sets = sample_defects(m, 400, seed=1, dz=DzDistribution.parse("uniform:2:6"))
+    droppers = {d.dropper for s in sets for d in s}
+    assert droppers == set(range(1, 11))  # ten a span: four of them the stitch wire's
+    assert {m.catenary.on_stitch(d.span, d.dropper) for s in sets for d in s} == {True, False}
