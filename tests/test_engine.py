@@ -34,13 +34,16 @@ def test_tcud_shape_stays_at_rest(device):
     assert np.abs(r.final_u_m).max() < 5e-5
 
 
-def test_energy_is_conserved_without_damping():
-    """Release the wire from its static shape under a 300 N mid-span push; 1 s of free vibration."""
-    m = load_model("en50318", 3)
-    shape = shape_of("en50318", 3)
+@pytest.mark.parametrize("name,dt", [("en50318", 5.0e-5), ("stitched", 2.5e-5)])
+def test_energy_is_conserved_without_damping(name, dt):
+    """Release the wire from its static shape under a 300 N mid-span push; 1 s of free vibration
+    (the wires' bending energy in it; on stitched the stitch wires' too). stitched's stable step
+    is 5.1e-5 s: at 5e-5 s, 0.98 of it, the leapfrog's energy error was 1.8e-4, at 2.5e-5 s
+    3.7e-5 (second order)."""
+    m = load_model(name, 3)
+    shape = shape_of(name, 3)
     X1, _ = static_equilibrium(shape, contact_wire_point_load(shape.mesh, 82.5, 300.0))
     U0 = X1 - shape.X
-    dt = 5.0e-5
     V0 = -0.5 * dt * _accel(shape, U0)  # leapfrog start: v at t = -dt/2
     r = simulate(m, [Scenario(0.0)], device=CPU, pantograph=False, damping=False, duration_s=1.0, dt_s=dt,
                  engine=EngineOptions(start_state=(U0[None], V0[None])))

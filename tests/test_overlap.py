@@ -130,3 +130,13 @@ def test_the_recording_and_the_run_file_carry_the_sections_and_overlaps(tmp_path
     paths = {ch.entity_path for ch in rr.chunk.RrdReader(tmp_path / "run.rrd").stream().to_chunks()}
     assert {"/ocl/section_1/contact_wire", "/ocl/section_2/contact_wire", "/ocl/overlaps", "/force/section_1",
             "/force/section_2"} <= paths
+
+
+def test_float32_matches_float64_over_an_overlap():
+    m = two_sections()
+    prep = Preparation(m)
+    r64, r32 = (simulate(m, [Scenario(300 / 3.6)], device="cpu", precision=p, preparation=prep,
+                         section_m=(55.0, 165.0)).runs[0] for p in (64, 32))
+    for key in ("mean_N", "std_N", "max_N", "stat_max_N", "max_uplift_mm"):
+        assert abs(r32.stats[key] - r64.stats[key]) < 0.005 * abs(r64.stats[key]), key
+    assert np.abs(r32.wire_force_N - r64.wire_force_N).max() < 0.02 * r64.stats["max_N"]
