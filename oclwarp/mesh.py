@@ -188,20 +188,22 @@ def registration_load(c: Catenary, X, status, cw, reg, clamp):
     """Pull-off and vertical load a steady arm must carry, from the design geometry.
 
     Straight wire between the nearest height-prescribed neighbours: a start for the hinge
-    height and arm length, so that TCUD's Newton begins close to the stiff arm's solution."""
+    height and arm length, so that TCUD's Newton begins close to the stiff arm's solution.
+    cw: one contact wire's nodes by x (increasing ids), reg: registration nodes on it."""
     T, w = c.contact_wire.tension_N, c.contact_wire.weight_N_per_m
-    held = np.flatnonzero(status[cw, 2] != FREE)  # contact-wire nodes with known height
+    held = np.flatnonzero(status[cw, 2] != FREE)  # positions along cw of the nodes with known height
     ypin = np.flatnonzero(status[cw, 1] != FREE)
     pull, lift = np.zeros(len(reg)), np.zeros(len(reg))
     for k, node in enumerate(reg):
+        at = int(np.searchsorted(cw, node))  # the node's position along the wire
         for pins, out, comp in ((held, lift, 2), (ypin, pull, 1)):
-            j = int(np.searchsorted(pins, node))
+            j = int(np.searchsorted(pins, at))
             left, right = cw[pins[j - 1]], cw[pins[j + 1]]
             kink = ((X[node, comp] - X[left, comp]) / (X[node, 0] - X[left, 0])
                     + (X[node, comp] - X[right, comp]) / (X[right, 0] - X[node, 0]))
             out[k] = T * kink * (np.sign(X[node, 1]) if comp == 1 and X[node, 1] != 0 else 1.0)
-        lift[k] += w * 0.5 * (X[cw[held[np.searchsorted(held, node) + 1]], 0]
-                              - X[cw[held[np.searchsorted(held, node) - 1]], 0]) + GRAVITY * clamp[node]
+        lift[k] += w * 0.5 * (X[cw[held[np.searchsorted(held, at) + 1]], 0]
+                              - X[cw[held[np.searchsorted(held, at) - 1]], 0]) + GRAVITY * clamp[node]
     lift += 0.5 * c.steady_arm.mass_kg * GRAVITY
     return np.maximum(pull, 1.0), lift
 

@@ -132,8 +132,12 @@ def _hinges(mesh: Mesh):
 def _hinge_height(mesh: Mesh, X):
     """Steady-arm hinge heights that balance the registration loads of targets X."""
     c, reg = mesh.catenary, mesh.support_node
-    pull, lift = registration_load(c, X, mesh.status, mesh.contact_wire_nodes, reg, mesh.clamp_mass)
-    return X[reg, 2] + c.steady_arm.length_m * lift / pull
+    out = np.empty(len(reg))
+    for cw in mesh.contact_wires:  # each tension section's registrations on its own wire
+        on = np.isin(reg, cw)
+        pull, lift = registration_load(c, X, mesh.status, cw, reg[on], mesh.clamp_mass)
+        out[on] = X[reg[on], 2] + c.steady_arm.length_m * lift / pull
+    return out
 
 
 def _initial_lengths(mesh: Mesh, X):

@@ -140,3 +140,15 @@ def test_float32_matches_float64_over_an_overlap():
     for key in ("mean_N", "std_N", "max_N", "stat_max_N", "max_uplift_mm"):
         assert abs(r32.stats[key] - r64.stats[key]) < 0.005 * abs(r64.stats[key]), key
     assert np.abs(r32.wire_force_N - r64.wire_force_N).max() < 0.02 * r64.stats["max_N"]
+
+
+def test_a_defect_builds_on_either_section_and_in_the_overlap():
+    from oclwarp.model import Defect
+
+    m = two_sections()
+    healthy = solve_shape(m)
+    mesh = healthy.mesh
+    for d in (Defect(4, 3, -0.005), Defect(2, 12, 0.005), Defect(1, 5, 0.004)):  # B's plain span, B in the overlap, A
+        s = solve_shape(m, (d,))
+        node = mesh.dropper_nodes[mesh.dropper_element(d.span, d.dropper), 0]
+        assert abs((s.X[node, 2] - healthy.X[node, 2]) - d.dz_m) < 1e-9
