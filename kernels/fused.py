@@ -60,7 +60,7 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
     node_update = p["node_update"]
     one_thread = node_sums(block_dim, parts, owned)
     cable_end_forces, dropper_end_forces, flexibility = p["cable_end_forces"], p["dropper_end_forces"], p["flexibility"]
-    bending_shear = p["bending_shear"]
+    bending_shear, bending_chord = p["bending_shear"], p["bending_chord"]
     contact_loads, leapfrog, train_size, train_step = p["contact_loads"], p["leapfrog"], p["train_size"], p["train_step"]
     runaway = p["runaway"]
     write_sample, write_uplift = p["write_sample"], p["write_uplift"]
@@ -152,9 +152,10 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
                     dv = s.v[b, j] - s.v[b, i]
                     sb = vec3()
                     if num.bending != 0:
-                        sb = bending_shear(bend, chord_p + (s.u[b, i] - s.u[b, ip]) + num.beta * (s.v[b, i] - s.v[b, ip]),
+                        sb = bending_shear(bend,
+                                           bending_chord(chord_p, s.u[b, i] - s.u[b, ip], s.v[b, i] - s.v[b, ip], num.beta),
                                            l + num.beta * dv,
-                                           chord_n + (s.u[b, jn] - s.u[b, j]) + num.beta * (s.v[b, jn] - s.v[b, j]))
+                                           bending_chord(chord_n, s.u[b, jn] - s.u[b, j], s.v[b, jn] - s.v[b, j], num.beta))
                     f, c, fi, fj = cable_end_forces(f, c, l, dv, sb, le, ea, we, num.beta, num.newton_iters,
                                                     num.axial_damping)
                     sc.end_force[b, 2 * t] = fi

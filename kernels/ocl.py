@@ -143,6 +143,12 @@ def make(dtype):
         return a[1] * q - a[0] * qp - a[2] * qn
 
     @wp.func
+    def bending_chord(chord: vec3, du: vec3, dv: vec3, beta: dtype):
+        """A neighbour's chord (reference chord plus its end-displacement difference du) with beta
+        times its end-velocity difference dv: what `bending_shear` takes for it."""
+        return chord + du + beta * dv
+
+    @wp.func
     def bending_force(b: int, e: int, i: int, j: int, q: vec3, w: Wire, num: Numerics, s: State):
         """`bending_shear` of cable e (nodes i, j; q its chord plus beta times its velocity
         difference) of instance b, its neighbours' chords from state s; zero without bending."""
@@ -152,8 +158,8 @@ def make(dtype):
         en = w.cable_neighbours[e, 1]
         ip = w.cable_nodes[ep, 0]
         jn = w.cable_nodes[en, 1]
-        qp = w.cable_chord[b, ep] + (s.u[b, i] - s.u[b, ip]) + num.beta * (s.v[b, i] - s.v[b, ip])
-        qn = w.cable_chord[b, en] + (s.u[b, jn] - s.u[b, j]) + num.beta * (s.v[b, jn] - s.v[b, j])
+        qp = bending_chord(w.cable_chord[b, ep], s.u[b, i] - s.u[b, ip], s.v[b, i] - s.v[b, ip], num.beta)
+        qn = bending_chord(w.cable_chord[b, en], s.u[b, jn] - s.u[b, j], s.v[b, jn] - s.v[b, j], num.beta)
         return bending_shear(w.cable_bending[e], qp, q, qn)
 
     @wp.func
@@ -339,7 +345,8 @@ def make(dtype):
         node_update(b, i, P, gathered_force(b, i, w, sc), w, num, dt, s, o, sc)
 
     return dict(api, flexibility=flexibility, cable_step=cable_step, cable_weight=cable_weight,
-                cable_end_forces=cable_end_forces, bending_shear=bending_shear, bending_force=bending_force,
+                cable_end_forces=cable_end_forces, bending_shear=bending_shear, bending_chord=bending_chord,
+                bending_force=bending_force,
                 dropper_end_forces=dropper_end_forces, dropper_tension=dropper_tension, dropper_weight=dropper_weight,
                 slot_force=slot_force, cable_damping=cable_damping, contact_load=contact_load, train_size=train_size, contact_loads=contact_loads, leapfrog=leapfrog, runaway=runaway, element_force=element_force, store_end_forces=store_end_forces, gathered_force=gathered_force,
                 node_update=node_update,

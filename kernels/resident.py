@@ -64,7 +64,8 @@ def make(dtype, block_dim: int, blocks: int, n_nodes: int, n_cables: int, n_drop
     State, Scratch, Samples = p["State"], p["Scratch"], p["Samples"]
     cable_step, cable_weight = p["cable_step"], p["cable_weight"]
     dropper_tension, dropper_weight = p["dropper_tension"], p["dropper_weight"]
-    flexibility, slot_force, bending_shear = p["flexibility"], p["slot_force"], p["bending_shear"]
+    flexibility, slot_force = p["flexibility"], p["slot_force"]
+    bending_shear, bending_chord = p["bending_shear"], p["bending_chord"]
     contact_load, leapfrog, locate, penalty, runaway = (p["contact_load"], p["leapfrog"], p["locate"], p["penalty"],
                                                         p["runaway"])
     pantograph_update, position, write_sample = p["pantograph_update"], p["position"], p["write_sample"]
@@ -126,9 +127,9 @@ def make(dtype, block_dim: int, blocks: int, n_nodes: int, n_cables: int, n_drop
                         ip = w.cable_nodes[ep, 0]
                         jn = w.cable_nodes[en, 1]
                         sb = bending_shear(w.cable_bending[e],
-                                           w.cable_chord[b, ep] + (u[i] - u[ip]) + num.beta * (v[i] - v[ip]),
+                                           bending_chord(w.cable_chord[b, ep], u[i] - u[ip], v[i] - v[ip], num.beta),
                                            l + num.beta * dv,
-                                           w.cable_chord[b, en] + (u[jn] - u[j]) + num.beta * (v[jn] - v[j]))
+                                           bending_chord(w.cable_chord[b, en], u[jn] - u[j], v[jn] - v[j], num.beta))
                     f, c, fd = cable_step(f0, flexibility(f0, le, ea, we), l, dv, le, ea, we, num.beta,
                                           num.newton_iters, num.axial_damping)
                     s.cable_force[b, e] = f

@@ -78,6 +78,7 @@ def node_matrix(a: np.ndarray, neighbours: np.ndarray, cable_nodes: np.ndarray, 
     return (C.T @ chord_matrix(a, neighbours) @ C).tocsr()
 
 
-def stiffness(a: np.ndarray, neighbours: np.ndarray, cable_nodes: np.ndarray, n_nodes: int) -> sp.csr_matrix:
-    """C^T H C for all three coordinates (3n x 3n, coordinate 3 node + k): d force / d x is its negative."""
-    return sp.kron(node_matrix(a, neighbours, cable_nodes, n_nodes), sp.identity(3), format="csr")
+def stiffness(node_matrix_: sp.csr_matrix) -> sp.csr_matrix:
+    """C^T H C (`node_matrix`) for all three coordinates (3n x 3n, coordinate 3 node + k):
+    d force / d x is its negative."""
+    return sp.kron(node_matrix_, sp.identity(3), format="csr")

@@ -21,7 +21,6 @@ import warp as wp
 
 from oclwarp.kernels import fused, interface, ocl, pantograph as pk, resident
 
-from . import bending
 from . import elements as el
 from .equilibrium import dead_load, node_masses
 from .mesh import Mesh
@@ -69,8 +68,7 @@ def _omega_bound(mesh: Mesh, m: np.ndarray, rho_cable: np.ndarray, kc: float) ->
     the contact wire."""
     lam = np.zeros(mesh.n_nodes)
     if mesh.has_bending:
-        lam += np.asarray(abs(bending.node_matrix(mesh.cable_bending, mesh.cable_neighbours, mesh.cable_nodes,
-                                                   mesh.n_nodes)).sum(axis=1)).ravel()
+        lam += np.asarray(abs(mesh.bending_node_matrix).sum(axis=1)).ravel()
     for nodes, rho in ((mesh.cable_nodes, rho_cable), (mesh.dropper_nodes, mesh.dropper_k)):
         np.add.at(lam, nodes[:, 0], 2.0 * rho)
         np.add.at(lam, nodes[:, 1], 2.0 * rho)

@@ -49,6 +49,7 @@ from scipy.stats import chi2 as chi2_dist
 
 from .analysis import central_section, lowpass
 from .errors import OptionError, check_speed
+from .irregularity import dropper_points
 from .model import Defect, Model, Pantograph
 from .prepare import Preparation
 from .results import END_MARGIN_M, Scenario, defect_key
@@ -478,8 +479,7 @@ class _Target:
         self.gain = self.band.white_gain(x)
         # the droppers fitted: those whose effect reaches the window; defects are looked for in the section
         reach = (self.window[0] - interval, self.window[1] + interval)
-        self.fitted = [(s, d, c.dropper_x(s, d)) for s in range(1, c.spans + 1)
-                       for d in range(1, c.droppers_in(s) + 1) if reach[0] <= c.dropper_x(s, d) <= reach[1]]
+        self.fitted = [p for p in dropper_points(c) if reach[0] <= p[2] <= reach[1]]
         p = model.pantograph
         self.nuisances = [n for n in PANTOGRAPH_NUISANCES if getattr(p, n) != 0.0] if opts.pantograph_prior > 0 else []
         self.tensions = list(TENSION_NUISANCES) if opts.tension_prior > 0 else []

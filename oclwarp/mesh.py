@@ -135,9 +135,14 @@ class Mesh:
         return bending.any_bending(self.cable_bending)
 
     @functools.cached_property
+    def bending_node_matrix(self):
+        """C^T H C of one coordinate (n x n, sparse, `bending.node_matrix`)."""
+        return bending.node_matrix(self.cable_bending, self.cable_neighbours, self.cable_nodes, self.n_nodes)
+
+    @functools.cached_property
     def bending_stiffness(self):
         """C^T H C over all coordinates (3n x 3n, sparse): the bending forces are minus it times X."""
-        return bending.stiffness(self.cable_bending, self.cable_neighbours, self.cable_nodes, self.n_nodes)
+        return bending.stiffness(self.bending_node_matrix)
 
     @property
     def n_nodes(self) -> int:
@@ -233,10 +238,9 @@ def _merged(c: Catenary, parts) -> Mesh:
         for sp, di in zip(m.dropper_span, m.dropper_index):
             if 1 <= sp <= sec.last - sec.first:
                 spans.append(sec.first + int(sp))
-                index.append(int(di))
             else:  # a stitch dropper beyond the section's end support: no defect there
                 spans.append(0 if sp == 0 else c.spans + 1)
-                index.append(int(di))
+            index.append(int(di))
     # renumber over the overlaps: in a span that an earlier section covers too, on from its droppers
     spans, index = np.asarray(spans), np.asarray(index)
     before, k = {}, 0  # droppers of earlier sections in each span
@@ -305,7 +309,7 @@ def _section_mesh(c: Catenary, h: float) -> Mesh:
     cw = np.arange(nc)
     ms = nc + np.arange(nc)
     hinges = 2 * nc + np.arange(ns)
-    stitch_runs = _stitch_runs(c, xs, key)  # per stitch wire: the grid indices of its own nodes
+    stitch_runs = _stitch_runs(c, key)  # per stitch wire: the grid indices of its own nodes
     st_nodes = 2 * nc + ns + np.arange(sum(len(r) for r in stitch_runs))
     st_of = dict(zip(np.concatenate(stitch_runs + [np.zeros(0, int)]).tolist(), st_nodes.tolist()))
     n = 2 * nc + ns + st_nodes.size
@@ -340,7 +344,7 @@ def _section_mesh(c: Catenary, h: float) -> Mesh:
             sup_node[t.span] = k
         elif t.kind == StationKind.STITCH_CLAMP:
             clamp[ms[k]] += c.stitch.clamp_kg
-    stitch_el = _stitch_geometry(c, X, ms, stitch_runs, st_of, len(dnodes))
+    stitch_el = _stitch_geometry(c, X, ms, stitch_runs, st_of)
     held = (status == FIXED) | (status == HINGE)  # wire nodes; the hinges are set below
     if c.messenger_support == "fixed":
         held[ms[sup_node], 0] = True
@@ -395,7 +399,7 @@ def _section_mesh(c: Catenary, h: float) -> Mesh:
     )
 
 
-def _stitch_runs(c: Catenary, xs, key) -> list:
+def _stitch_runs(c: Catenary, key) -> list:
     """Per support, the grid indices strictly between its stitch wire's two clamps: the stitch
     wire's own nodes (none without a stitch wire)."""
     if not c.stitch.present:
@@ -404,7 +408,7 @@ def _stitch_runs(c: Catenary, xs, key) -> list:
     return [np.arange(a + 1, b) for a, b in zip(clamps[0::2], clamps[1::2])]
 
 
-def _stitch_geometry(c: Catenary, X, ms, runs, st_of, n_droppers) -> np.ndarray:
+def _stitch_geometry(c: Catenary, X, ms, runs, st_of) -> np.ndarray:
     """The stitch wires' design positions (set in X) and elements (clamp, own nodes, clamp).
     Start of TCUD: in plan under the messenger, a parabola below the chord of its clamps that
     carries its own weight and its droppers' share of the contact wire's."""

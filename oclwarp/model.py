@@ -160,7 +160,7 @@ class Catenary:
     tension_sections: tuple = ()  # spans of each tension section, overlaps counted in both; (): one section
     overlap: Overlap = _nested(Overlap)
 
-    @property
+    @functools.cached_property
     def sections(self) -> tuple:
         """The tension sections, by x (one of the whole line without `tension_sections`)."""
         if not self.tension_sections:
@@ -186,8 +186,15 @@ class Catenary:
         contact wire raised over the overlaps' outer spans (`overlap_raise`) and, at the
         overlaps' supports, separation/2 to either side of the line's stagger (the earlier
         section's to +y), so that both wires keep the zig-zag their steady arms hold."""
-        sec = self.sections[k]
-        base = Line.single(self)
+        return self._section_catenaries[k]
+
+    @functools.cached_property
+    def _section_catenaries(self) -> tuple:
+        return tuple(self._section_alone(sec) for sec in self.sections)
+
+    def _section_alone(self, sec: TensionSection) -> "Catenary":
+        k = sec.index
+        base = self.base_line
         x0 = base.support_x[sec.first]
         sup, drops = [], []
         for j in range(sec.first, sec.last + 1):
@@ -218,6 +225,12 @@ class Catenary:
             j, m1 = support - (sec.last - n), -(-n // 2)
             return ov.rise_m * max(0.0, (j - m1) / (n - m1)), 1
         return 0.0, 0
+
+    @functools.cached_property
+    def base_line(self) -> "Line":
+        """The line as one tension section (`Line.single`): on a line of several, what the
+        sections share."""
+        return Line.single(self)
 
     @functools.cached_property
     def line(self) -> "Line":
@@ -472,8 +485,8 @@ def _validate_droppers(c: Catenary, path: str) -> None:
     if c.survey.present:
         check_survey(c.survey.supports, c.survey.droppers,
                      lambda kind, i: f"{path}survey.{kind}s[{i}]")
-        if c.spans != len(c.survey.supports) - 1:
-            raise ModelError(f"{path}spans = {c.spans} disagrees with the survey's {len(c.survey.supports) - 1} "
+        if c.spans != c.survey.spans:
+            raise ModelError(f"{path}spans = {c.spans} disagrees with the survey's {c.survey.spans} "
                              f"spans: leave spans out where a survey gives the line")
     st = c.stitch
     if not st.present:
@@ -531,7 +544,7 @@ def _line3km() -> Model:
     from importlib.resources import files
 
     survey = read_survey_csv(files("oclwarp.data") / "line3km.csv")
-    return Model(name="line3km", catenary=Catenary(survey=survey, spans=len(survey.supports) - 1,
+    return Model(name="line3km", catenary=Catenary(survey=survey, spans=survey.spans,
                                                     tension_sections=(21, 22, 18), overlap=Overlap(spans=3)))
 
 
@@ -577,7 +590,7 @@ def _from_dict(cls, data: dict, path: str):
         else:
             kwargs[key] = value
     if cls is Catenary and "survey" in kwargs and kwargs["survey"].present and "spans" not in kwargs:
-        kwargs["spans"] = len(kwargs["survey"].supports) - 1  # the survey gives the line
+        kwargs["spans"] = kwargs["survey"].spans  # the survey gives the line
     if cls is Model:
         name = kwargs.get("name", "model")
         if (not isinstance(name, str) or not name.strip() or len(name) > 200
@@ -629,7 +642,7 @@ def load_model(name_or_path: str, spans: int | None = None) -> Model:
     elif Path(name_or_path).suffix == ".csv" and Path(name_or_path).is_file():
         survey = read_survey_csv(name_or_path)  # the line as surveyed, en50318's wires and the rest
         model = Model(name=Path(name_or_path).stem or "survey",
-                      catenary=Catenary(survey=survey, spans=len(survey.supports) - 1))
+                      catenary=Catenary(survey=survey, spans=survey.spans))
     else:
         path = Path(name_or_path)
         if path.suffix != ".toml" or not path.is_file():

@@ -161,7 +161,6 @@ def _sections_of_run(c, samples, b, P, t, x, f, rate_hz, up, mesh, window, filte
     return {"wire_force_N": wire, "zone_stats": tuple(rows)}
 
 
-
 MAX_STEPS = 100_000_000  # steps of one run: about a day of CPU on the default mesh
 MIN_SECTION_SAMPLES = 50  # samples of the analysis section, the fewest its statistics take
 

@@ -73,12 +73,7 @@ def contact_wire_point_load(mesh, x_m, force_N) -> np.ndarray:
     linear shape functions."""
     load = np.zeros((mesh.n_nodes, 3))
     for x, f in zip(np.atleast_1d(x_m), np.atleast_1d(force_N)):
-        cw = mesh.working_wire(x)
-        xs = mesh.X_design[cw, 0]
-        k = int(np.clip(np.searchsorted(xs, x) - 1, 0, len(cw) - 2))
-        xi = (x - xs[k]) / (xs[k + 1] - xs[k])
-        load[cw[k], 2] += f * (1.0 - xi)
-        load[cw[k + 1], 2] += f * xi
+        _point_load_on(mesh, mesh.working_wire(x), x, f, load)
     return load
 
 
@@ -97,7 +92,7 @@ class SharedContact:
 
     x_m: float
     force_N: np.ndarray  # (wires over x,) each wire's share, N
-    head_m: float  # the head's height (contact point on the penalty springs), m
+    head_m: float  # the head's height, m (the wires' local flexibility taken linear about the last solve)
     X: np.ndarray  # (n, 3) the wires' positions
 
 
@@ -142,7 +137,7 @@ def shared_static_contact(shape: Shape, x_m: float, force_N: float, contact_stif
             break
         f = f_new
         X, z = heights(f)
-    return SharedContact(x_m, f, float(np.max(z[f > 0]) + force_N / kc if np.any(f > 0) else y), X)
+    return SharedContact(x_m, f, float(y), X)
 
 
 # The benchmark's static elasticity of span 5 of the EN 50318 reference model, mm/N: support,

@@ -42,6 +42,10 @@ class Survey:
     def present(self) -> bool:
         return len(self.supports) > 0
 
+    @property
+    def spans(self) -> int:
+        return len(self.supports) - 1
+
 
 @dataclass(frozen=True)
 class Line:
@@ -60,12 +64,12 @@ class Line:
         """The line of c; over an overlap each span holds both sections' droppers (the earlier
         section's first, numbered on from them), each at its own section's design height."""
         if len(c.sections) == 1:
-            return Line.single(c)
-        base = Line.single(c)
+            return c.base_line
+        base = c.base_line
         spans = [[] for _ in range(c.spans)]
         for sec in c.sections:
             x0 = base.support_x[sec.first]
-            for j, ds in enumerate(Line.single(c.section_catenary(sec.index)).droppers):
+            for j, ds in enumerate(c.section_catenary(sec.index).line.droppers):
                 spans[sec.first + j].extend((x + x0, z, hang, sec.index) for x, z, hang, _ in ds)
         return Line(base.support_x, base.support_height, base.support_stagger, base.support_encumbrance,
                     tuple(tuple(d) for d in spans))
@@ -219,7 +223,7 @@ def survey_csv(survey: Survey) -> str:
 def surveyed(catenary) -> Survey:
     """The survey of a catenary's line as it is (a uniform line's, generated): supports and every
     dropper of the spans, stitch droppers included."""
-    line = Line.single(catenary)  # one tension section (the survey of a line of several: their common line)
+    line = catenary.base_line  # one tension section (the survey of a line of several: their common line)
     supports = tuple((x, h, y, e) for x, h, y, e in zip(line.support_x, line.support_height, line.support_stagger,
                                                         line.support_encumbrance))
     return Survey(supports, tuple((x, z) for span in line.droppers for x, z, _, _ in span))

@@ -25,14 +25,17 @@ class LineGeometry:
 
     span_m: float  # the typical (median) span
     dropper_interval_m: float
-    spans_m: tuple = ()  # the distinct span lengths the trace passed, where they differ
+    spans_m: tuple = ()  # the distinct span lengths the trace passed, where they differ (else ())
     overlaps_m: tuple = ()  # (x0, x1) of every overlap of the line's tension sections
+
+    def __post_init__(self):
+        if len(self.spans_m) < 2:  # one length passed is the typical span's: a uniform line's geometry
+            object.__setattr__(self, "spans_m", ())
 
     @staticmethod
     def of(catenary: Catenary, section=None) -> "LineGeometry":
         x0, x1 = section or (0.0, catenary.length_m)
-        spans = catenary.span_lengths_in(x0, x1)
-        return LineGeometry(catenary.typical_span_m, catenary.dropper_interval_m, spans if len(spans) > 1 else (),
+        return LineGeometry(catenary.typical_span_m, catenary.dropper_interval_m, catenary.span_lengths_in(x0, x1),
                             catenary.overlaps_m)
 
     @property
@@ -164,7 +167,7 @@ def load_trace(path: str, row: int = 0, pantograph: int = 0) -> Trace:
             if "span_lengths_m" in z else ()
         overlaps = tuple(tuple(float(v) for v in row) for row in np.asarray(z["overlaps_m"], float).reshape(-1, 2)) \
             if "overlaps_m" in z else ()
-        trace.geometry = LineGeometry(span, interval, spans if len(spans) > 1 else (), overlaps)
+        trace.geometry = LineGeometry(span, interval, spans, overlaps)
     if "uplift_support_m" in z and "support_x_m" in z:
         u = z["uplift_support_m"]
         trace.uplift_support_m, trace.support_x_m = (u[row] if u.ndim == 3 else u), z["support_x_m"]
