@@ -49,7 +49,9 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
     nodes' Scratch.node_force as it goes, and each node takes its sum and leaves its dead load
     for the next step: no gather through the incidence (30 % of such a step was the node
     update). The slots are in element order at every node (engine._incidence), so the sums
-    are those of the gather, bit for bit."""
+    are those of the gather, bit for bit. The cables go in order along their wires, each chord
+    that the bending law reads evaluated once and carried to the next element (a cable's next
+    neighbour starts at its node J: the mesh's order), where the other layouts read three."""
     p = pantograph.make(dtype)
     vec3, Wire, Numerics, Pantograph = p["vec3"], p["Wire"], p["Numerics"], p["Pantograph"]
     State, Scratch, Samples = p["State"], p["Scratch"], p["Samples"]
@@ -166,7 +168,56 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
                     sc.end_force[b, 2 * t] = fi
                     sc.end_force[b, 2 * t + 1] = fj
             elif wp.static(one_thread):
-                for e in range(n_elem):
+                # the cables in order along each wire: an element's chord (with beta times its
+                # velocity difference) is the next one's previous neighbour, and the next one's
+                # chord, read for this one's bending, is that one's own: each evaluated once, not
+                # three times (the same arithmetic as element_force's, bit for bit)
+                prev = int(-1)
+                q_prev = vec3()
+                ahead = int(0)
+                l_next = vec3()
+                dv_next = vec3()
+                for e in range(mc):
+                    i = w.cable_nodes[e, 0]
+                    j = w.cable_nodes[e, 1]
+                    l = l_next
+                    dv = dv_next
+                    if ahead == 0:
+                        l = w.cable_chord[b, e] + (s.u[b, j] - s.u[b, i])
+                        dv = s.v[b, j] - s.v[b, i]
+                    q = l + num.beta * dv
+                    ahead = 0
+                    sb = vec3()
+                    if num.bending != 0:
+                        ep = w.cable_neighbours[e, 0]
+                        en = w.cable_neighbours[e, 1]
+                        qp = q_prev
+                        if ep != prev:
+                            ip = w.cable_nodes[ep, 0]
+                            qp = bending_chord(w.cable_chord[b, ep], s.u[b, i] - s.u[b, ip], s.v[b, i] - s.v[b, ip],
+                                               num.beta)
+                        jn = w.cable_nodes[en, 1]
+                        l_next = w.cable_chord[b, en] + (s.u[b, jn] - s.u[b, j])
+                        dv_next = s.v[b, jn] - s.v[b, j]
+                        if en == e + 1:
+                            ahead = 1
+                        sb = bending_shear(w.cable_bending[e], qp, q, l_next + num.beta * dv_next)
+                    f = s.cable_force[b, e]
+                    c = flex_t()
+                    if wp.static(cached):
+                        c = s.cable_flex[b, e]
+                    else:
+                        c = flexibility(f, w.cable_l0[b, e], w.cable_EA[e], w.cable_w[e])
+                    f, c, fi, fj = cable_end_forces(f, c, l, dv, sb, w.cable_l0[b, e], w.cable_EA[e], w.cable_w[e],
+                                                    num.beta, num.newton_iters, num.axial_damping)
+                    s.cable_force[b, e] = f
+                    if wp.static(cached):
+                        s.cable_flex[b, e] = c
+                    sc.node_force[b, i] = sc.node_force[b, i] + fi
+                    sc.node_force[b, j] = sc.node_force[b, j] + fj
+                    q_prev = q
+                    prev = e
+                for e in range(mc, n_elem):  # the droppers
                     i, j, fi, fj = element_force(b, e, w, num, s, s, wp.static(int(cached)))
                     sc.node_force[b, i] = sc.node_force[b, i] + fi
                     sc.node_force[b, j] = sc.node_force[b, j] + fj

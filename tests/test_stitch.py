@@ -57,6 +57,20 @@ def test_a_stitched_line_stays_at_rest_in_the_engine():
     assert np.abs(r.final_u_m).max() < 5e-5
 
 
+def test_a_stitched_run_is_the_same_in_the_cpu_layout_that_carries_the_chords():
+    """The CPU's one-thread layout carries each cable's bending chords along its wire (the stitch
+    wires' among them); the three-launch step reads all three: the same run bit for bit."""
+    from oclwarp.engine import EngineOptions
+
+    m = load_model("stitched", 3).with_element_length(0.5)
+    sc = [Scenario(320 / 3.6)]
+    runs = [simulate(m, sc, device="cpu", duration_s=0.2, section_m=(27.5, 137.5), workers=1,
+                     engine=EngineOptions(kernel=k, block_dim=1)) for k in ("steps", "fused")]
+    assert runs[1].kernel["kernel"] == "fused" and not runs[1].kernel["owned"]
+    assert np.array_equal(runs[0].runs[0].contact_force_N, runs[1].runs[0].contact_force_N)
+    assert np.array_equal(runs[0].final_u_m, runs[1].final_u_m)
+
+
 def test_stitch_data_survives_the_toml_round_trip():
     m = load_model("stitched")
     back = model_from_dict(tomllib.loads(model_to_toml(m)))
