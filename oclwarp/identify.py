@@ -14,14 +14,20 @@ B. probes, at that speed: the healthy line; its sensitivities to speed, set forc
    linear), a straight line on beyond them.
 C. the joint fit, without the engine: every probed dropper's dz at once, with the line's normal
    irregularity as their prior (a Gaussian line of `irregularity_std_m` and correlation
-   `irregularity_corr_m`, plus `dropper_tolerance_m` at each dropper alone), the speed and set
-   force as free nuisances, the pantograph's parameters and the tensions as nuisances with priors
-   of `pantograph_prior` and `tension_prior` (fractions). A defect is a dropper whose dz departs from that prior: a free
+   `irregularity_corr_m`, plus `dropper_tolerance_m` at each dropper alone), the set force as a
+   free nuisance, the speed about the reported one with a prior of `speed_prior`, the pantograph's
+   parameters and the tensions as nuisances with priors of `pantograph_prior` and
+   `tension_prior` (fractions): a wire's tension and the speed move the force alike (through the
+   ratio of the speed to the wire's wave speed), and only the speed's prior tells them apart. A defect is a dropper whose dz departs from that prior: a free
    dz of its own on top of the irregularity. Defects are added one at a time (the one that lowers
    the objective most) while the drop exceeds `threshold`, each decision an F-test: the noise is
    judged from the residual of the fuller fit.
-D. refinement: the identified line (every dropper at its fitted dz) simulated as it is, and the
-   fit of C repeated about it (the quadratic models anchored at that line), `refine_lines` times.
+D. refinement: the identified line (every dropper at its fitted dz, the speed, the pantograph and
+   the tensions as fitted, rounded to SPEED_QUANTUM_M_S, PANTOGRAPH_QUANTUM and TENSION_QUANTUM)
+   simulated as it is, and
+   the fit of C repeated about it (linear in dz with a secant correction, the nuisances' columns
+   about the line's own values), `refine_lines` times: a wire's tension moves the force far from
+   linearly over its prior's +-3 %, which the columns of B alone leave as model error.
 
 The noise of the comparison is the residual's own, in the band: its variance per grid sample and
 its correlation length (the integrated autocorrelation, at least the band's own), so a model error
@@ -84,6 +90,14 @@ def tensioned(model: Model, wire: str, factor: float) -> Model:
         c, **{wire: dataclasses.replace(w, tension_N=w.tension_N * factor)}))
 
 
+# the refinement's lines run at the nuisances fitted so far, rounded to these (fractions) so that
+# traces that fit alike share a line and each tension a preparation (a TCUD shape and a batch of
+# its own); what is left is within the columns' linear range: a wire's tension moves the force
+# far from linearly over +-3 % (its shape changes), about linearly over +-0.5 %
+PANTOGRAPH_QUANTUM = 0.01
+TENSION_QUANTUM = 0.01
+
+
 @dataclass(frozen=True)
 class IdentifyOptions:
     """The search's knobs (SI). The irregularity prior is an assumption about the line (a well-kept
@@ -91,6 +105,9 @@ class IdentifyOptions:
     evaluation sets of scripts/evaluate_identify.py."""
 
     speed_span: float = _field(0.03, 0.0, 0.2, "reported speed's uncertainty searched, +- fraction")
+    # a wire's tension and the speed move the force alike (the ratio of the speed to the wire's wave
+    # speed): the reported speed's own accuracy tells them apart
+    speed_prior: float = _field(0.01, 0.0, 0.2, "uncertainty of the reported speed, fraction rms (0: free)")
     speed_step: float = _field(0.01, 0.001, 0.05, "speed grid step, fraction of the reported speed")
     probe_dz_m: float = _field(0.004, 0.0005, 0.02, "dz of the probe lines, m")
     dz_max_m: float = _field(0.012, 0.001, 0.1, "largest |dz| searched, m")
@@ -191,20 +208,24 @@ class _Lines:
         self.model, self.section, self.device, self.precision = model, section, device, precision
         self.engine, self.workers = engine, workers
         self.prep = Preparation(model, workers=workers)
-        self.preps = {None: (model, self.prep)}  # tension variant (wire, factor) -> (model, preparation)
+        self.preps = {None: (model, self.prep)}  # tension variant ((wire, factor), ...) -> (model, preparation)
         self.runs = {}
         self.simulated = 0
 
     def _variant(self, variant):
         if variant not in self.preps:
-            m = tensioned(self.model, *variant)
+            m = self.model
+            for wire, factor in variant:
+                m = tensioned(m, wire, factor)
             self.preps[variant] = (m, Preparation(m, workers=self.workers))
         return self.preps[variant]
 
-    def shapes_of(self, defect_sets) -> list:
-        """The TCUD shape of each line, None where it cannot be built (a dropper would push)."""
-        _ = self.prep.healthy
-        return [p.shape for p in self.prep.lines(defect_sets)]
+    def shapes_of(self, defect_sets, variant=None) -> list:
+        """The TCUD shape of each line (of the tension variant), None where it cannot be built (a
+        dropper would push)."""
+        prep = self._variant(variant)[1]
+        _ = prep.healthy
+        return [p.shape for p in prep.lines(defect_sets)]
 
     def simulate(self, keys) -> None:
         from .simulate import simulate  # the engine only when lines are simulated
@@ -259,12 +280,19 @@ def _check_line(trace, model: Model) -> None:
                               field="model")
 
 
-def _key(speed, force, defects=(), pantograph: Pantograph | None = None, tension=None):
+def _key(speed, force, defects=(), pantograph: Pantograph | None = None, tension=()):
     """A line's cache key: speed and set force to 1e-9, dz to 1e-3 mm, the pantograph where it is
-    not the model's, the tension variant (wire, factor) where not the design's (so that equal
-    requests of different traces share one simulation)."""
+    not the model's, the tension variant ((wire, factor), ...) where not the design's (so that
+    equal requests of different traces share one simulation)."""
     return (round(float(speed), 9), round(float(force), 9),
-            defect_key(Defect(d.span, d.dropper, round(d.dz_m, 6)) for d in defects), pantograph, tension)
+            defect_key(Defect(d.span, d.dropper, round(d.dz_m, 6)) for d in defects), pantograph,
+            tension_variant(tension))
+
+
+def tension_variant(tension) -> tuple | None:
+    """A tension variant as the lines key it: its (wire, factor) pairs off the design, sorted and
+    rounded to 1e-9 (None: the design's tensions)."""
+    return tuple(sorted((w, round(float(f), 9)) for w, f in tension if round(float(f), 9) != 1.0)) or None
 
 
 class _Band:
@@ -370,8 +398,9 @@ class _Fit:
 
 class _JointModel:
     """The band as a function of every probed dropper's dz y and the nuisances theta:
-    b(y, theta) = base + sum_i [g_i(y_i) - g_i(y0_i)] + N theta, g_i(y) = a_i y + c_i y^2, and
-    the priors: y minus the defects ~ N(0, K), theta_p ~ N(0, P)."""
+    b(y, theta) = base + sum_i [g_i(y_i) - g_i(y0_i)] + N (theta - theta0), g_i(y) = a_i y + c_i y^2
+    (theta0: the nuisances the base line ran at), and the priors: y minus the defects ~ N(0, K),
+    theta ~ N(theta_mean, P^-1) (the speed's mean the reported one, the others' the design)."""
 
     def __init__(self, A, C, N, x, lo, hi, theta_precision, opts: IdentifyOptions, z_lo=None, z_hi=None):
         self.A, self.C, self.N = A, C, N  # (m, k), (m, k), (q, k)
@@ -384,6 +413,8 @@ class _JointModel:
         K = opts.irregularity_std_m ** 2 * np.exp(-dx / opts.irregularity_corr_m) + opts.dropper_tolerance_m ** 2 * np.eye(len(x))
         self.K_inv = np.linalg.inv(K)
         self.theta_precision = theta_precision
+        self.theta0 = np.zeros(len(N))
+        self.theta_mean = np.zeros(len(N))  # the nuisances' prior mean
 
     def g(self, y):
         yc = np.clip(y, self.z_lo, self.z_hi)
@@ -393,10 +424,11 @@ class _JointModel:
         """d g_i / d y_i, (m, k)."""
         return self.A + 2.0 * np.clip(y, self.z_lo, self.z_hi)[:, None] * self.C
 
-    def linear(self, J) -> "_JointModel":
-        """The same priors and bounds with the band linear in y, of slopes J (m, k)."""
+    def linear(self, J, theta0) -> "_JointModel":
+        """The same priors and bounds with the band linear in y, of slopes J (m, k), about a line
+        run at the nuisances theta0."""
         lin = copy.copy(self)
-        lin.A, lin.C = J, np.zeros_like(J)
+        lin.A, lin.C, lin.theta0 = J, np.zeros_like(J), theta0
         lin.z_lo, lin.z_hi = np.full(len(J), -np.inf), np.full(len(J), np.inf)
         return lin
 
@@ -407,7 +439,7 @@ class _JointModel:
         nd = len(defects)
         E = np.zeros((m, nd))
         E[list(defects), range(nd)] = 1.0
-        z, delta, theta = y0.copy(), np.zeros(nd), np.zeros(q)
+        z, delta, theta = y0.copy(), np.zeros(nd), self.theta0.copy()
         if nd:  # the defects start as the whole of their dropper's dz
             delta = y0[list(defects)].copy()
             z[list(defects)] = 0.0
@@ -415,12 +447,14 @@ class _JointModel:
         prior = np.zeros((m + nd + q, m + nd + q))
         prior[:m, :m] = self.K_inv
         prior[m + nd:, m + nd:] = np.diag(self.theta_precision)
+        mean = np.concatenate([np.zeros(m + nd), self.theta_mean])
 
         def state(z, delta, theta):
             y = np.clip(z + E @ delta, self.lo, self.hi)
-            e = r - (self.g(y) - g0) - theta @ self.N
+            e = r - (self.g(y) - g0) - (theta - self.theta0) @ self.N
             chi = weight * float(e @ e)
-            return y, e, chi, chi + float(z @ self.K_inv @ z) + float(theta @ (self.theta_precision * theta))
+            t = theta - self.theta_mean
+            return y, e, chi, chi + float(z @ self.K_inv @ z) + float(t @ (self.theta_precision * t))
 
         def normal(y):
             """The Jacobian of the band in (z, delta, theta), (m + nd + q, k), and the data's
@@ -434,7 +468,7 @@ class _JointModel:
             J, D = normal(y)
             H = D + prior
             u = np.concatenate([z, delta, theta])
-            grad = -weight * (J @ e) + prior @ u
+            grad = -weight * (J @ e) + prior @ (u - mean)
             step = np.linalg.solve(H + 1e-12 * np.trace(H) / len(H) * np.eye(len(H)), -grad)
             for _ in range(6):  # halve a step that does not lower the objective
                 un = u + step
@@ -523,7 +557,7 @@ class _Target:
         p0 = self.model.pantograph
         kq = [_key(v, f_set, (), dataclasses.replace(p0, **{n: getattr(p0, n) * (1 + o.pantograph_probe)}))
               for n in self.nuisances]
-        kt = [_key(v, f_set, tension=(w, round(1 + o.tension_probe, 9))) for w in self.tensions]
+        kt = [_key(v, f_set, tension=((w, 1 + o.tension_probe),)) for w in self.tensions]
         kp = [(_key(v, f_set, (Defect(p.span, p.dropper, p.z_lo),)), _key(v, f_set, (Defect(p.span, p.dropper, p.z_hi),)))
               for p in probes]
         yield [k0, *kv, kf, *kq, *kt, *[k for pair in kp for k in pair]]
@@ -533,7 +567,9 @@ class _Target:
         cols += [(b - b0) / o.pantograph_probe for b in self.bands(kq)]
         cols += [(b - b0) / o.tension_probe for b in self.bands(kt)]
         N = np.stack(cols)
-        precision = np.array([0.0, 0.0] + [1.0 / o.pantograph_prior ** 2] * len(kq) + [1.0 / o.tension_prior ** 2] * len(kt))
+        speed_precision = 1.0 / (o.speed_prior * self.v_rep) ** 2 if o.speed_prior > 0 else 0.0
+        precision = np.array([speed_precision, 0.0] + [1.0 / o.pantograph_prior ** 2] * len(kq)
+                             + [1.0 / o.tension_prior ** 2] * len(kt))
         self.noise = _noise_rms(self.trace, self.lines.runs[k0], self.window)
         # the band's noise is judged from the fit's residual; the white noise above 50 Hz says
         # nothing of it where the model errs (a finer mesh's truth has 18 N there, not 5)
@@ -554,6 +590,7 @@ class _Target:
         joint = _JointModel(np.array(A).reshape(len(kept), -1), np.array(C).reshape(len(kept), -1), N, xs,
                             np.array([p.dz_min for p in kept]), np.full(len(kept), o.dz_max_m), precision, o,
                             np.array([p.z_lo for p in kept]), np.array([p.z_hi for p in kept]))
+        joint.theta_mean[0] = self.v_rep - v  # theta[0]: the speed off the lines' v, m/s
         self.searched = [i for i, p in enumerate(kept) if self.section[0] <= p.x_m <= self.section[1]]
 
         # C: the joint fit about the design line; D: about the identified line, simulated
@@ -563,21 +600,24 @@ class _Target:
         model = joint
         for _ in range(o.refine_lines):
             line = self._defects(fit.y)
-            key = _key(v, f_set, line)
-            if key == base_key or self.lines.shapes_of([line])[0] is None:
+            theta1, panto, tension = self._nuisance_line(v, fit.theta)
+            key = _key(v + theta1[0], f_set, line, panto, tension)
+            if key == base_key or self.lines.shapes_of([line], tension_variant(tension))[0] is None:
                 break
             yield [key]
             b = self.bands([key])[0]
             if b is None:
                 break
-            # about the simulated line the band is linear in y, its slopes those of the model with a
-            # secant (Broyden) correction: the change simulated since the last line holds exactly, so
-            # the refinement converges where the quadratic of the probes runs out
+            # about the simulated line (its droppers and its nuisances as fitted) the band is linear
+            # in y, its slopes those of the model with a secant (Broyden) correction: the change
+            # simulated since the last line holds exactly (less the nuisances' columns' share), so
+            # the refinement converges where the quadratic of the probes runs out; the nuisances'
+            # columns act about the line's own values, where the fit finds them far off the design
             y1 = fit.y.copy()
             J, dy = model.slope(y1), y1 - y0
             if dy @ dy > 0:
-                J = J + np.outer(dy, (b - base) - dy @ J) / float(dy @ dy)
-            model = joint.linear(J)
+                J = J + np.outer(dy, (b - base) - dy @ J - (theta1 - model.theta0) @ joint.N) / float(dy @ dy)
+            model = joint.linear(J, theta1)
             y0, base_key, base = y1, key, b
             chosen, _, fit, w = self._select(model, self.measured - base, y0)
         fitted = self.measured - fit.residual
@@ -651,6 +691,21 @@ class _Target:
             chosen.append(i)
             base, w = best, w1
         return chosen, ranked or [], base, w
+
+    def _nuisance_line(self, v, theta):
+        """The nuisances a refinement's line runs at: the fitted speed, pantograph and tensions,
+        rounded (SPEED_QUANTUM_M_S, PANTOGRAPH_QUANTUM, TENSION_QUANTUM); as theta (the speed
+        off v; the set force 0: the line runs at v's), the pantograph (None: the model's) and the
+        tension variant."""
+        q = len(self.nuisances)
+        dv = float(_snap(v + theta[0], SPEED_QUANTUM_M_S)) - v
+        tp = np.round(theta[2:2 + q] / PANTOGRAPH_QUANTUM) * PANTOGRAPH_QUANTUM
+        tt = np.round(theta[2 + q:] / TENSION_QUANTUM) * TENSION_QUANTUM
+        p0 = self.model.pantograph
+        panto = (dataclasses.replace(p0, **{n: getattr(p0, n) * (1 + float(t)) for n, t in zip(self.nuisances, tp)})
+                 if np.any(tp != 0) else None)
+        tension = tuple((w, 1 + float(t)) for w, t in zip(self.tensions, tt))
+        return np.concatenate([[dv, 0.0], tp, tt]), panto, tension
 
     def _defects(self, y) -> tuple:
         """Every fitted dropper at its dz, as the line's defects (TCUD builds them as it builds one)."""

@@ -212,12 +212,15 @@ IDENTIFY_METHOD = (
     "between its probes and a straight line beyond them; (C) a joint fit without the engine: every probed "
     "dropper's dz at once, with the line's normal irregularity as their prior (a Gaussian line of "
     "`--irregularity-mm` 1.5 mm rms correlated as exp(-dx / 20 m), plus 0.5 mm at each dropper alone), the "
-    "speed and set force free, the pantograph's data (10 % rms) and the tensions (3 % rms) as nuisances with "
-    "priors. A defect is a dropper with a free dz of its own on top of the irregularity; defects are added one "
+    "set force free, the speed about the reported one (1 % rms), the pantograph's data (10 % rms) and the "
+    "tensions (3 % rms) as nuisances with priors (a wire's tension and the speed move the force alike, through "
+    "the ratio of the speed to the wire's wave speed: the speed's prior tells them apart). A defect is a dropper with a free dz of its own on top of the irregularity; defects are added one "
     "at a time (the one that lowers the objective most) while the drop exceeds 12, about the 99 % point of "
     "the largest of nine chi-square(1) drops; each decision is an F-test, the noise judged on the residual of "
-    "the fit with the new defect. (D) The identified line (every dropper at its fitted height) is simulated "
-    "and the fit repeated about it, three times. The comparison: both forces on one 0.1 m grid of position, "
+    "the fit with the new defect. (D) The identified line (every dropper at its fitted height, the speed, the "
+    "pantograph's data and the tensions as fitted, rounded to 0.25 km/h, 1 % and 1 %) is simulated and the fit "
+    "repeated about it, three times: a wire's tension moves the force far from linearly over +-3 %, which "
+    "the columns of (B) alone would leave as model error. The comparison: both forces on one 0.1 m grid of position, "
     "low-passed at 20 Hz of the reported speed, over the section, one dropper interval before it and half of "
     "one after it. The noise of the band is the residual's own: its variance per grid sample and its "
     "correlation length (the integrated autocorrelation, at least the band's own for white noise), floored at "
@@ -234,7 +237,8 @@ IDENTIFY_ASSUMES = (
     "conditional spread at one dropper (about 1 mm for the default) is taken for irregularity; the "
     "pantograph's data are right to about 10 % and the tensions to about 3 %; the model error left after "
     "those nuisances is stationary along the section (it sets the noise the decisions stand on); positions "
-    "are exact (registered at the masts) and the speed is constant over the section.")
+    "are exact (registered at the masts), the speed is constant over the section and the reported speed "
+    "right to about 1 %.")
 
 IDENTIFY_TRACES = (
     "The synthetic traces (`scripts/evaluate_identify.py`): the engine's run of the true line at 320 km/h "
@@ -276,8 +280,10 @@ IDENTIFY_HEAD = ("condition", "healthy traces with a false defect", "abs(dz) >= 
 def identify_section(meas) -> list:
     """`oclwarp identify` on synthetic traces (scripts/evaluate_identify.py)."""
     md = ["## Defect identification from a trace (scripts/evaluate_identify.py)", "", IDENTIFY_METHOD, "",
-          "The measurements below ran on pure-cable wires, before the wires' bending stiffness (en50318's default "
-          "now); `evaluate_identify.py --condition beams` puts the truth on beams and the identifier on cables.", "",
+          "The H200 table and the same-model sets below ran on pure-cable wires, before the wires' bending "
+          "stiffness (en50318's default now), the speed's prior and the refinement at the fitted nuisances; the "
+          "CPU table runs the code as it is, on the default wires (beams). `evaluate_identify.py --condition "
+          "beams` puts the truth on beams and the identifier on cables.", "",
           IDENTIFY_TRACES, "", IDENTIFY_ASSUMES, ""]
     d = meas / "identify"
     mm = _load(d / "mismatch_en50318_6spans_default_h200.json")
@@ -289,8 +295,8 @@ def identify_section(meas) -> list:
                "traces), "
                f"measured on an {'H200' if 'cuda' in any_c['device'] else any_c['device']} at commit e82e0f4 "
                "(`sh scripts/gpu_round.sh OUT '' mismatch`): before the tension nuisances, the straight line "
-               "beyond the probes, the window's half interval after the section and the third refinement, "
-               "which the CPU check below measures.", ""]
+               "beyond the probes, the window's half interval after the section, the third refinement, the "
+               "speed's prior and the refinement at the fitted nuisances, which the CPU check below measures.", ""]
         rows = [_identify_row(f"{c}: {CONDITION_TEXT.get(c, c)}", mm[c]) for c in CONDITION_TEXT if c in mm]
         md += [_table(IDENTIFY_HEAD, rows), ""]
         cost = [(c, v["identify_s"], v["traces"], v["lines_simulated"]) for c, v in mm.items()]
@@ -301,10 +307,11 @@ def identify_section(meas) -> list:
     if cpu:
         r0 = cpu[0][1]
         md += ["### The code as it is, on this CPU (0.5 m elements)", "",
-               f"4-span `en50318`, 0.5 m elements for truth and identifier, span 3 at dz -7, -5, +5, +7 mm (two a "
-               f"dropper) and 10 healthy traces, commit {r0.get('commit') or '?'}, this 2-core CPU "
+               f"4-span `en50318` (its wires as beams), 0.5 m elements for truth and identifier, span 3 at dz -7, "
+               f"-5, +5, +7 mm (two a dropper) and 10 healthy traces, commit {r0.get('commit') or '?'}, this 2-core "
+               "CPU, one core "
                "(`scripts/evaluate_identify.py --model en50318 --spans 4 --element-m 0.5 --condition C --healthy 10 "
-               "--dz-mm -7 -5 5 7 --dz-per-dropper 2 --device cpu`):", ""]
+               "--dz-mm -7 -5 5 7 --dz-per-dropper 2 --device cpu --workers 1`):", ""]
         md += [_table(IDENTIFY_HEAD, [_identify_row(f"{c}: {CONDITION_TEXT[c]}", r) for c, r in cpu]), ""]
         md += ["Cost: " + "; ".join(f"{c} {r['identify_s']:.0f} s for {r['traces']} sections ({r['lines_simulated']} lines)"
                                     for c, r in cpu) + ".", ""]

@@ -53,11 +53,11 @@ def _linear_joint(m=8, k=400, q=2, seed=0):
 
 def test_joint_fit_is_the_generalised_least_squares_answer_where_the_model_is_linear():
     """With no quadratic term Gauss-Newton lands on the closed form of the regularised least
-    squares: the normal equations of data, irregularity prior and nuisance prior, solved directly."""
+    squares: the normal equations of data, irregularity prior and nuisance prior (with its mean),
+    solved directly."""
     joint, A, N, xs, rng = _linear_joint()
     r = rng.normal(0, 2.0, A.shape[1]) + A.T @ rng.normal(0, 0.002, len(xs))
     w = 1.0 / 4.0
-    fit = joint.fit(r, np.zeros(len(xs)), [3], w)
     m = len(xs)
     E = np.zeros((m, 1))
     E[3, 0] = 1.0
@@ -65,10 +65,30 @@ def test_joint_fit_is_the_generalised_least_squares_answer_where_the_model_is_li
     P = np.zeros((len(J), len(J)))
     P[:m, :m] = joint.K_inv
     P[m + 1:, m + 1:] = np.diag(joint.theta_precision)
-    u = np.linalg.solve(w * J @ J.T + P, w * J @ r)
-    assert fit.delta[0] == pytest.approx(u[m], abs=1e-9)
-    assert fit.theta == pytest.approx(u[m + 1:], abs=1e-7)
-    assert fit.y == pytest.approx(u[:m] + E[:, 0] * u[m], abs=1e-9)
+    for mean in (np.zeros(len(N)), np.array([0.0, 0.07])):  # the nuisances' prior about the design, and off it
+        joint.theta_mean = mean
+        fit = joint.fit(r, np.zeros(len(xs)), [3], w)
+        u = np.linalg.solve(w * J @ J.T + P, w * J @ r + P @ np.concatenate([np.zeros(m + 1), mean]))
+        assert fit.delta[0] == pytest.approx(u[m], abs=1e-9)
+        assert fit.theta == pytest.approx(u[m + 1:], abs=1e-7)
+        assert fit.y == pytest.approx(u[:m] + E[:, 0] * u[m], abs=1e-9)
+
+
+def test_a_fit_about_a_line_run_at_other_nuisances_gives_the_same_answer_where_the_model_is_linear():
+    """The refinement's line runs at the nuisances fitted so far (theta0): about it the residual
+    is the trace less that line, and the nuisances' prior still holds about the design. Where the
+    band is linear both fits are one answer: the same dz, defect and nuisances, to rounding."""
+    joint, A, N, xs, rng = _linear_joint()
+    r = rng.normal(0, 2.0, A.shape[1]) + A.T @ rng.normal(0, 0.002, len(xs))
+    theta0 = rng.normal(0, 0.05, len(N))
+    about = joint.linear(A, theta0)
+    for defects in ([], [3]):
+        ref = joint.fit(r, np.zeros(len(xs)), defects, 0.25)
+        fit = about.fit(r - theta0 @ N, np.zeros(len(xs)), defects, 0.25)
+        assert fit.theta == pytest.approx(ref.theta, abs=1e-7)
+        assert fit.y == pytest.approx(ref.y, abs=1e-9)
+        assert fit.delta == pytest.approx(ref.delta, abs=1e-9)
+        assert fit.objective == pytest.approx(ref.objective, rel=1e-9)
 
 
 def test_a_defect_on_an_irregular_line_is_told_apart_and_its_sigma_holds():
@@ -173,24 +193,26 @@ LINES = [pytest.param(dict(spans=3, element_m=0.5, section=(55.0, 110.0)), 2, id
 @pytest.mark.parametrize("line,span", LINES)
 def test_identifies_a_lowered_dropper_and_clears_a_healthy_line(tmp_path, capsys, line, span):
     """A dropper lowered 5 mm (its trace with 5 N noise and a speed reported 1 % high) is found
-    exactly, dz within 1 mm and inside three of its sigmas, the speed within 0.3 %; the healthy
-    line's trace (speed reported 1 % low), through `oclwarp identify --json`, gives an empty
-    defects list and the speed within 0.3 %."""
+    exactly, dz within 1 mm and inside three of its sigmas, the speed nearer the truth than the
+    report; the healthy line's trace (speed reported 1 % low), through `oclwarp identify --json`,
+    gives an empty defects list and the speed nearer the truth than the report."""
     model = load_model("en50318", line["spans"]).with_element_length(line["element_m"])
-    true = Defect(span, 6, -0.005)
+    true, v_true = Defect(span, 6, -0.005), 320 / 3.6
     _, (faulty, healthy) = synthetic(model, [(true,), ()], [0.01, -0.01], section=line["section"])
     got = ident.identify(faulty, model, device="cpu", workers=2, options=FAST)
     assert [(d.span, d.dropper) for d in got.defects] == [(span, 6)]
     d = got.defects[0]
     assert abs(d.dz_m - true.dz_m) <= 1e-3 and abs(d.dz_m - true.dz_m) <= 3 * d.dz_sigma_m
-    assert got.speed_m_s == pytest.approx(320 / 3.6, rel=3e-3)
+    # the speed nearer the truth than the report (1 % high): on a 55 m section the force pins the
+    # speed about as well as its prior, the report's accuracy (1 % rms), does
+    assert abs(got.speed_m_s / v_true - 1) < 0.5 * abs(faulty.speed_m_s / v_true - 1)
     assert got.chi2_final < 0.1 * got.chi2_healthy
     (tmp_path / "model.toml").write_text(model_to_toml(model))
     save_trace(healthy, tmp_path / "healthy.npz")
     assert main(["identify", str(tmp_path / "healthy.npz"), "--model", str(tmp_path / "model.toml"), "--device", "cpu",
                  "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
-    assert rep["defects"] == [] and rep["speed_kmh"] == pytest.approx(320, rel=3e-3)
+    assert rep["defects"] == [] and abs(rep["speed_kmh"] / 320 - 1) < 0.5 * abs(rep["reported_speed_kmh"] / 320 - 1)
     assert rep["reported_speed_kmh"] == pytest.approx(320 * 0.99) and len(rep["candidates"]) == 9
     assert rep["candidates"][0]["chi2_drop"] < ident.IdentifyOptions().threshold
 
