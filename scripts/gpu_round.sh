@@ -11,7 +11,8 @@
 # pantograph against the checkout in $HEAD, the cost of a second one); irregularity: the
 # irregularity study (default mesh); evaluate: identify's reported set on seed18; mismatch:
 # identify's reported set under every mismatch condition, 6-span en50318 on the default mesh
-# (CONDITIONS: which, default all).
+# (CONDITIONS: which, default all; each up to 200 s, the tension and combined ones the longest: their
+# refinement runs a batch for each tension it fits, so a call of 600 s takes two or three).
 # (BATCHES: the bench's batch sizes, BENCH_S its time limit, ONLY its layouts (bench_gpu.py --only); STUDY_RUNS: study2's runs, e.g. "w250 w1000" after the bench
 # has compiled the kernels)
 OUT=${1:?OUT_DIR}; BASE=${2:-}; shift; shift
@@ -65,7 +66,7 @@ has irregularity && T 240 python scripts/irregularity_study.py --model en50318 -
 has evaluate && T 330 python scripts/evaluate_identify.py --model seed18 --set reported --device cuda:0 --element-m 0.5 \
     --healthy 6 --dz-per-dropper 2 --workers 15 --out "$OUT" > "$OUT/evaluate.log" 2>&1
 for cond in ${CONDITIONS:-exact irregularity pantograph tension fine coloured combined beams}; do
-  has mismatch && T 150 python scripts/evaluate_identify.py --model en50318 --spans 6 --set reported --condition "$cond" \
+  has mismatch && T 200 python scripts/evaluate_identify.py --model en50318 --spans 6 --set reported --condition "$cond" \
       --device cuda:0 --healthy 20 --dz-mm -7 -5 -4 -3 3 4 5 7 --dz-per-dropper 4 --workers 15 --out "$TMP/mismatch" \
       > "$TMP/mismatch_$cond.log" 2>&1
 done

@@ -267,7 +267,8 @@ def _identify_row(name, r):
     byz = s.get("found_pct by |dz| mm", {})
     lim = s.get("detection_limit_mm")
     return (name, f"{h['false_defects']} of {h['traces']}", f"{five.get('found_pct', '-')} % of {five.get('traces', 0)}",
-            five.get("dz_error_mm_max_abs", "-"), "-" if lim is None else f"{lim:g} mm",
+            "-" if five.get("dz_error_mm_max_abs") is None else five["dz_error_mm_max_abs"],
+            "-" if lim is None else f"{lim:g} mm",
             ", ".join(f"{z}: {v:g} %" for z, v in byz.items()),
             f"{sig.get('within_1_sigma_pct', '-')} % / {sig.get('within_3_sigma_pct', '-')} %")
 
@@ -315,6 +316,17 @@ def identify_section(meas) -> list:
         md += [_table(IDENTIFY_HEAD, [_identify_row(f"{c}: {CONDITION_TEXT[c]}", r) for c, r in cpu]), ""]
         md += ["Cost: " + "; ".join(f"{c} {r['identify_s']:.0f} s for {r['traces']} sections ({r['lines_simulated']} lines)"
                                     for c, r in cpu) + ".", ""]
+        band = {c: [k["band_sigma_N"] for k in r["cases"]] for c, r in cpu}
+        md += ["The band's noise as the fits judge it from their residuals (N rms, over the traces; 5 N of white "
+               "noise at 1 kHz is about 1 N in the band): " + "; ".join(f"{c} {min(v):.1f}-{max(v):.1f}"
+                                                                        for c, v in band.items()) + ".", ""]
+        if ("combined" in band or "fine" in band) and mm and "fine" in mm:
+            fine = mm["fine"]["summary"].get("|dz| >= 5 mm", {})
+            md += ["At 0.5 m the largest mismatch is the identifier's own mesh: a truth on 0.25 m elements leaves "
+                   "the residual above, which no 5-7 mm defect stands out of. On the default mesh (0.22 m, the "
+                   f"truth on 0.11 m) the same condition found {fine.get('found_pct', '-')} % of "
+                   f"{fine.get('traces', 0)} exactly on the H200 (the table above, e82e0f4); that evaluation of "
+                   "the code as it is needs the GPU and has not run.", ""]
     same = [(f, _load(d / f)) for f in ("same_en50318_reported_05_h200.json", "same_seed18_reported_05_h200.json",
                                          "same_en50318_reported_05_prior0_cpu.json")]
     same = [(f, r) for f, r in same if r]
