@@ -18,16 +18,17 @@ C. the joint fit, without the engine: every probed dropper's dz at once, with th
    free nuisance, the speed about the reported one with a prior of `speed_prior`, the pantograph's
    parameters and the tensions as nuisances with priors of `pantograph_prior` and
    `tension_prior` (fractions): a wire's tension and the speed move the force alike (through the
-   ratio of the speed to the wire's wave speed), and only the speed's prior tells them apart. A defect is a dropper whose dz departs from that prior: a free
-   dz of its own on top of the irregularity. Defects are added one at a time (the one that lowers
-   the objective most) while the drop exceeds `threshold`, each decision an F-test: the noise is
-   judged from the residual of the fuller fit.
+   ratio of the speed to the wire's wave speed), and only the speed's prior tells them apart. A
+   defect is a dropper whose dz departs from that prior: a free dz of its own on top of the
+   irregularity. Defects are added one at a time (the one that lowers the objective most) while
+   the drop exceeds `threshold`, each decision an F-test: the noise is judged from the residual
+   of the fuller fit.
 D. refinement: the identified line (every dropper at its fitted dz, the speed, the pantograph and
    the tensions as fitted, rounded to SPEED_QUANTUM_M_S, PANTOGRAPH_QUANTUM and TENSION_QUANTUM)
-   simulated as it is, and
-   the fit of C repeated about it (linear in dz with a secant correction, the nuisances' columns
-   about the line's own values), `refine_lines` times: a wire's tension moves the force far from
-   linearly over its prior's +-3 %, which the columns of B alone leave as model error.
+   simulated as it is, and the fit of C repeated about it (linear in dz with a secant correction,
+   the nuisances' columns about the line's own values), `refine_lines` times: a wire's tension
+   moves the force far from linearly over its prior's +-3 %, which the columns of B alone leave
+   as model error.
 
 The noise of the comparison is the residual's own, in the band: its variance per grid sample and
 its correlation length (the integrated autocorrelation, at least the band's own), so a model error
@@ -92,8 +93,9 @@ def tensioned(model: Model, wire: str, factor: float) -> Model:
 
 # the refinement's lines run at the nuisances fitted so far, rounded to these (fractions) so that
 # traces that fit alike share a line and each tension a preparation (a TCUD shape and a batch of
-# its own); what is left is within the columns' linear range: a wire's tension moves the force
-# far from linearly over +-3 % (its shape changes), about linearly over +-0.5 %
+# its own); what is left is within the columns' nearly linear range: a wire's tension moves the
+# force far from linearly over +-3 % (en50318: the -3 % change is not the +3 % one's negative),
+# its shape over +-1 % and +-0.3 % correlated 0.85-0.93 with the 3 % one's
 PANTOGRAPH_QUANTUM = 0.01
 TENSION_QUANTUM = 0.01
 
