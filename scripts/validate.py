@@ -316,6 +316,11 @@ def identify_section(meas) -> list:
         md += [_table(IDENTIFY_HEAD, [_identify_row(f"{c}: {CONDITION_TEXT[c]}", r) for c, r in cpu]), ""]
         md += ["Cost: " + "; ".join(f"{c} {r['identify_s']:.0f} s for {r['traces']} sections ({r['lines_simulated']} lines)"
                                     for c, r in cpu) + ".", ""]
+        before = [(c, _load(d / f"mismatch_en50318_4spans_05_cpu_{c}_50b8a2a.json")) for c in CONDITION_TEXT]
+        before = [(c, r) for c, r in before if r]
+        if before:
+            md += ["The same at 50b8a2a, before the speed's prior and the refinement at the fitted nuisances:", "",
+                   _table(IDENTIFY_HEAD, [_identify_row(f"{c}: {CONDITION_TEXT[c]}", r) for c, r in before]), ""]
         band = {c: [k["band_sigma_N"] for k in r["cases"]] for c, r in cpu}
         md += ["The band's noise as the fits judge it from their residuals (N rms, over the traces; 5 N of white "
                "noise at 1 kHz is about 1 N in the band): " + "; ".join(f"{c} {min(v):.1f}-{max(v):.1f}"
