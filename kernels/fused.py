@@ -62,7 +62,7 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
     node_update = p["node_update"]
     one_thread = node_sums(block_dim, parts, owned)
     cable_end_forces, dropper_end_forces, flexibility = p["cable_end_forces"], p["dropper_end_forces"], p["flexibility"]
-    bending_shear, bending_chord = p["bending_shear"], p["bending_chord"]
+    bending_shear, bending_chord, cable_update = p["bending_shear"], p["bending_chord"], p["cable_update"]
     contact_loads, leapfrog, train_size, train_step = p["contact_loads"], p["leapfrog"], p["train_size"], p["train_step"]
     runaway = p["runaway"]
     write_sample, write_uplift = p["write_sample"], p["write_uplift"]
@@ -202,17 +202,7 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
                         if en == e + 1:
                             ahead = 1
                         sb = bending_shear(w.cable_bending[e], qp, q, l_next + num.beta * dv_next)
-                    f = s.cable_force[b, e]
-                    c = flex_t()
-                    if wp.static(cached):
-                        c = s.cable_flex[b, e]
-                    else:
-                        c = flexibility(f, w.cable_l0[b, e], w.cable_EA[e], w.cable_w[e])
-                    f, c, fi, fj = cable_end_forces(f, c, l, dv, sb, w.cable_l0[b, e], w.cable_EA[e], w.cable_w[e],
-                                                    num.beta, num.newton_iters, num.axial_damping)
-                    s.cable_force[b, e] = f
-                    if wp.static(cached):
-                        s.cable_flex[b, e] = c
+                    fi, fj = cable_update(b, e, l, dv, sb, w, num, s, s, wp.static(int(cached)))
                     sc.node_force[b, i] = sc.node_force[b, i] + fi
                     sc.node_force[b, j] = sc.node_force[b, j] + fj
                     q_prev = q

@@ -252,6 +252,25 @@ def make(dtype):
         return u + dt * vn, vn
 
     @wp.func
+    def cable_update(b: int, e: int, l: vec3, dv: vec3, sb: vec3, w: Wire, num: Numerics, s: State, o: State,
+                     cached: int):
+        """Cable e of instance b at chord l, end-velocity difference dv and bending shear sb: its
+        new end force (and flexibility, where the state carries it: cached) from s to o, and the
+        forces on its nodes I and J."""
+        f = s.cable_force[b, e]
+        c = flex_t()
+        if cached != 0:
+            c = s.cable_flex[b, e]
+        else:
+            c = flexibility(f, w.cable_l0[b, e], w.cable_EA[e], w.cable_w[e])
+        f, c, fi, fj = cable_end_forces(f, c, l, dv, sb, w.cable_l0[b, e], w.cable_EA[e], w.cable_w[e], num.beta,
+                                        num.newton_iters, num.axial_damping)
+        o.cable_force[b, e] = f
+        if cached != 0:
+            o.cable_flex[b, e] = c
+        return fi, fj
+
+    @wp.func
     def element_force(b: int, e: int, w: Wire, num: Numerics, s: State, o: State, cached: int):
         """Nodes I, J of element e (cables 0 .. mc-1, then the droppers) of instance b and its
         forces on them, from state s; the cable's new end force goes to o. cached: the state
@@ -265,20 +284,10 @@ def make(dtype):
         if e < mc:
             i = w.cable_nodes[e, 0]
             j = w.cable_nodes[e, 1]
-            f0 = s.cable_force[b, e]
-            c = flex_t()
-            if cached != 0:
-                c = s.cable_flex[b, e]
-            else:
-                c = flexibility(f0, w.cable_l0[b, e], w.cable_EA[e], w.cable_w[e])
             l = w.cable_chord[b, e] + (s.u[b, j] - s.u[b, i])
             dv = s.v[b, j] - s.v[b, i]
-            f, c, fi, fj = cable_end_forces(f0, c, l, dv, bending_force(b, e, i, j, l + num.beta * dv, w, num, s),
-                                            w.cable_l0[b, e], w.cable_EA[e], w.cable_w[e], num.beta,
-                                            num.newton_iters, num.axial_damping)
-            o.cable_force[b, e] = f
-            if cached != 0:
-                o.cable_flex[b, e] = c
+            fi, fj = cable_update(b, e, l, dv, bending_force(b, e, i, j, l + num.beta * dv, w, num, s), w, num, s, o,
+                                  cached)
         else:
             d = e - mc
             i = w.dropper_nodes[d, 0]
@@ -346,7 +355,7 @@ def make(dtype):
 
     return dict(api, flexibility=flexibility, cable_step=cable_step, cable_weight=cable_weight,
                 cable_end_forces=cable_end_forces, bending_shear=bending_shear, bending_chord=bending_chord,
-                bending_force=bending_force,
+                bending_force=bending_force, cable_update=cable_update,
                 dropper_end_forces=dropper_end_forces, dropper_tension=dropper_tension, dropper_weight=dropper_weight,
                 slot_force=slot_force, cable_damping=cable_damping, contact_load=contact_load, train_size=train_size, contact_loads=contact_loads, leapfrog=leapfrog, runaway=runaway, element_force=element_force, store_end_forces=store_end_forces, gathered_force=gathered_force,
                 node_update=node_update,
