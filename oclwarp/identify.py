@@ -28,7 +28,12 @@ D. refinement: the identified line (every dropper at its fitted dz, the speed, t
    simulated as it is, and the fit of C repeated about it (linear in dz with a secant correction,
    the nuisances' columns about the line's own values), `refine_lines` times: a wire's tension
    moves the force far from linearly over its prior's +-3 %, which the columns of B alone leave
-   as model error.
+   as model error. Where the fit about the design leaves a band noise over `reprobe_ratio` times
+   the white noise's (in variance: the model errs), every fitted dropper is probed again about
+   the first identified line (each its two lines, at its fitted dz less and more `probe_dz_m`)
+   and its quadratic taken about its dz there: a dropper lowered towards slack, or a line whose
+   irregularity has left some droppers carrying little, no longer acts as the design's quadratic
+   says, and the secant's one direction a line does not mend that.
 
 The noise of the comparison is the residual's own, in the band: its variance per grid sample and
 its correlation length (the integrated autocorrelation, at least the band's own), so a model error
@@ -124,6 +129,10 @@ class IdentifyOptions:
     tension_prior: float = _field(0.03, 0.0, 0.2, "uncertainty of each wire's tension, fraction rms (0: exact)")
     tension_probe: float = _field(0.03, 0.005, 0.2, "step of the tension sensitivity lines, fraction")
     refine_lines: int = _field(3, 0, 6, "identified lines simulated, the fit repeated about each")
+    # near slack a dropper's effect is not the design's quadratic; the probes again about the line
+    # identified cost two lines a dropper, spent where the band's residual shows the model erring
+    reprobe_ratio: float = _field(2.0, 0.0, 1e6, "the droppers probed again about the first identified line where "
+                                  "the band's noise variance exceeds this many times the white noise's (0: always)")
     model_error_N: float = _field(0.5, 0.0, 100.0, "floor of the band's noise (judged from the residual), N rms")
     grid_m: float = _field(0.1, 0.01, 1.0, "position grid of the comparison, m")
     cutoff_hz: float = _field(20.0, 1.0, 200.0, "low-pass of the comparison, Hz at the reported speed")
@@ -372,6 +381,15 @@ def _parabola_min(z, m):
     return float(z[i]), float(m[i]), float("nan")
 
 
+def _quadratic(dlo, dhi, z_lo, z_hi):
+    """(a, c) of the Lagrange quadratic g(z) - g(0) = a z + c z^2 through (z_lo, dlo), (0, 0), (z_hi, dhi)."""
+    c = (dhi / z_hi - dlo / z_lo) / (z_hi - z_lo)
+    return dhi / z_hi - c * z_hi, c
+
+
+MIN_PROBE_M = 0.5e-3  # a dropper this close to pushing is not probed again below its dz
+
+
 @dataclass
 class _Probe:
     """A probed dropper's quadratic model in dz, from its lines at z_lo < 0 < z_hi."""
@@ -400,7 +418,8 @@ class _Fit:
 
 class _JointModel:
     """The band as a function of every probed dropper's dz y and the nuisances theta:
-    b(y, theta) = base + sum_i [g_i(y_i) - g_i(y0_i)] + N (theta - theta0), g_i(y) = a_i y + c_i y^2
+    b(y, theta) = base + sum_i [g_i(y_i) - g_i(y0_i)] + N (theta - theta0), g_i(y) = a_i u + c_i u^2
+    with u = y - center_i (0: the design's probes; a dropper probed again, its dz there)
     (theta0: the nuisances the base line ran at), and the priors: y minus the defects ~ N(0, K),
     theta ~ N(theta_mean, P^-1) (the speed's mean the reported one, the others' the design)."""
 
@@ -417,14 +436,23 @@ class _JointModel:
         self.theta_precision = theta_precision
         self.theta0 = np.zeros(len(N))
         self.theta_mean = np.zeros(len(N))  # the nuisances' prior mean
+        self.center = np.zeros(len(x))  # the dz each dropper's quadratic is about
 
     def g(self, y):
-        yc = np.clip(y, self.z_lo, self.z_hi)
-        return yc @ self.A + (yc * yc) @ self.C + (y - yc) @ self.slope(y)
+        u = y - self.center
+        uc = np.clip(u, self.z_lo, self.z_hi)
+        return uc @ self.A + (uc * uc) @ self.C + (u - uc) @ self.slope(y)
 
     def slope(self, y):
         """d g_i / d y_i, (m, k)."""
-        return self.A + 2.0 * np.clip(y, self.z_lo, self.z_hi)[:, None] * self.C
+        return self.A + 2.0 * np.clip(y - self.center, self.z_lo, self.z_hi)[:, None] * self.C
+
+    def about(self, A, C, z_lo, z_hi, center, theta0) -> "_JointModel":
+        """The same priors and bounds with each dropper's quadratic about its dz in `center`
+        (between z_lo and z_hi of it), about a line run at the nuisances theta0."""
+        q = copy.copy(self)
+        q.A, q.C, q.z_lo, q.z_hi, q.center, q.theta0 = A, C, z_lo, z_hi, center, theta0
+        return q
 
     def linear(self, J, theta0) -> "_JointModel":
         """The same priors and bounds with the band linear in y, of slopes J (m, k), about a line
@@ -581,10 +609,8 @@ class _Target:
             blo, bhi = self.bands([klo, khi])
             if blo is None or bhi is None:
                 continue
-            # Lagrange quadratic through (z_lo, blo), (0, b0), (z_hi, bhi): g(z) - b0 = a z + c z^2
-            dlo, dhi = blo - b0, bhi - b0
-            cq = (dhi / p.z_hi - dlo / p.z_lo) / (p.z_hi - p.z_lo)
-            A.append(dhi / p.z_hi - cq * p.z_hi)
+            a, cq = _quadratic(blo - b0, bhi - b0, p.z_lo, p.z_hi)
+            A.append(a)
             C.append(cq)
             kept.append(p)
         self.probes = kept
@@ -600,7 +626,7 @@ class _Target:
         healthy = self._healthy(joint, self.measured - b0)
         chosen, ranked, fit, w = self._select(joint, self.measured - b0, y0)
         model = joint
-        for _ in range(o.refine_lines):
+        for it in range(o.refine_lines):
             line = self._defects(fit.y)
             theta1, panto, tension = self._nuisance_line(v, fit.theta)
             key = _key(v + theta1[0], f_set, line, panto, tension)
@@ -616,10 +642,13 @@ class _Target:
             # the refinement converges where the quadratic of the probes runs out; the nuisances'
             # columns act about the line's own values, where the fit finds them far off the design
             y1 = fit.y.copy()
-            J, dy = model.slope(y1), y1 - y0
-            if dy @ dy > 0:
-                J = J + np.outer(dy, (b - base) - dy @ J - (theta1 - model.theta0) @ joint.N) / float(dy @ dy)
-            model = joint.linear(J, theta1)
+            if it == 0 and self._model_errs(fit, w):
+                model = yield from self._reprobe(joint, y1, b, key, theta1)
+            else:
+                J, dy = model.slope(y1), y1 - y0
+                if dy @ dy > 0:
+                    J = J + np.outer(dy, (b - base) - dy @ J - (theta1 - model.theta0) @ joint.N) / float(dy @ dy)
+                model = joint.linear(J, theta1)
             y0, base_key, base = y1, key, b
             chosen, _, fit, w = self._select(model, self.measured - base, y0)
         fitted = self.measured - fit.residual
@@ -708,6 +737,37 @@ class _Target:
                  if np.any(tp != 0) else None)
         tension = tuple((w, 1 + float(t)) for w, t in zip(self.tensions, tt))
         return np.concatenate([[dv, 0.0], tp, tt]), panto, tension
+
+    def _model_errs(self, fit, w) -> bool:
+        """Whether the band's noise judged from a fit's residual exceeds the white noise's by
+        `reprobe_ratio` (in variance): what is left is the model's error."""
+        s2 = 1.0 / (w * self._samples(fit.residual))
+        return s2 > self.o.reprobe_ratio * max(self.noise ** 2 * self.gain, self.floor2)
+
+    def _reprobe(self, joint, y1, b1, key, theta1):
+        """Every fitted dropper probed again about the identified line y1 (simulated: band b1, its
+        cache key, run at the nuisances theta1): each dropper's quadratic through its two new lines
+        and b1, about its dz there. A dropper whose new probes cannot be built (it would push)
+        keeps its quadratic of the design's probes. Yields the lines; returns the model."""
+        o = self.o
+        v, f_set, _, panto, variant = key
+        A, C, z_lo, z_hi, center = (a.copy() for a in (joint.A, joint.C, joint.z_lo, joint.z_hi, joint.center))
+        todo = []
+        for i, p in enumerate(self.probes):
+            room = y1[i] - p.dz_min  # how far it may be lowered before it would push
+            if room >= MIN_PROBE_M:
+                todo.append((i, -min(o.probe_dz_m, 0.8 * room), o.probe_dz_m))
+        lines = [self._defects(np.where(np.arange(len(y1)) == i, y1 + dz, y1)) for i, lo, hi in todo for dz in (lo, hi)]
+        ok = [s is not None for s in self.lines.shapes_of(lines, variant)]
+        keys = [_key(v, f_set, line, panto, variant or ()) for line in lines]
+        todo = [(t, keys[2 * k:2 * k + 2]) for k, t in enumerate(todo) if ok[2 * k] and ok[2 * k + 1]]
+        yield [k for _, pair in todo for k in pair]
+        for (i, lo, hi), pair in todo:
+            blo, bhi = self.bands(pair)
+            if blo is None or bhi is None:
+                continue
+            (A[i], C[i]), z_lo[i], z_hi[i], center[i] = _quadratic(blo - b1, bhi - b1, lo, hi), lo, hi, y1[i]
+        return joint.about(A, C, z_lo, z_hi, center, theta1)
 
     def _defects(self, y) -> tuple:
         """Every fitted dropper at its dz, as the line's defects (TCUD builds them as it builds one)."""

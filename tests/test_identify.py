@@ -91,6 +91,30 @@ def test_a_fit_about_a_line_run_at_other_nuisances_gives_the_same_answer_where_t
         assert fit.objective == pytest.approx(ref.objective, rel=1e-9)
 
 
+def test_a_dropper_probed_again_about_its_dz_keeps_the_band_where_its_quadratic_is_the_same():
+    """A dropper's quadratic through probes about its fitted dz (the refinement's probes again) is
+    the same function as the design's where the band is that quadratic: re-expressed about y1
+    (slope there, the same curvature) the model gives the same band differences, dropper by dropper,
+    those left about the design included; and the quadratic goes through its three lines."""
+    rng = np.random.default_rng(3)
+    joint, A, N, xs, _ = _linear_joint(seed=2)
+    C = rng.normal(0, 4e5, A.shape)  # N per m^2: a strongly bent effect, as near slack
+    lo, hi = np.full(len(xs), -0.004), np.full(len(xs), 0.004)
+    quad = joint.about(A, C, lo, hi, np.zeros(len(xs)), np.zeros(len(N)))
+    y1 = rng.uniform(-0.003, 0.003, len(xs))
+    again = np.arange(len(xs)) % 2 == 0  # every other dropper probed again about y1
+    Ag = np.where(again[:, None], A + 2 * y1[:, None] * C, A)
+    moved = quad.about(Ag, C, np.where(again, lo - y1, lo), np.where(again, hi - y1, hi), np.where(again, y1, 0.0),
+                       np.zeros(len(N)))
+    for _ in range(5):
+        y, y0 = rng.uniform(-0.004, 0.004, len(xs)), rng.uniform(-0.004, 0.004, len(xs))
+        assert moved.g(y) - moved.g(y0) == pytest.approx(quad.g(y) - quad.g(y0), rel=1e-9, abs=1e-9)
+        assert moved.slope(y) == pytest.approx(quad.slope(y), rel=1e-9, abs=1e-6)
+    a, c = ident._quadratic(np.array([-1.0]), np.array([3.0]), -0.002, 0.004)
+    for z, d in ((-0.002, -1.0), (0.004, 3.0)):
+        assert a * z + c * z * z == pytest.approx(np.array([d]))
+
+
 def test_a_defect_on_an_irregular_line_is_told_apart_and_its_sigma_holds():
     """Lines drawn from the fit's own prior (irregularity at every dropper) with one dropper off by
     5 mm on top: the defect's hypothesis lowers the objective far more than any healthy dropper's
