@@ -220,7 +220,11 @@ IDENTIFY_METHOD = (
     "the fit with the new defect. (D) The identified line (every dropper at its fitted height, the speed, the "
     "pantograph's data and the tensions as fitted, rounded to 0.25 km/h, 1 % and 1 %) is simulated and the fit "
     "repeated about it, three times: a wire's tension moves the force far from linearly over +-3 %, which "
-    "the columns of (B) alone would leave as model error. The comparison: both forces on one 0.1 m grid of position, "
+    "the columns of (B) alone would leave as model error. Where the fit about the design leaves a band noise "
+    "over twice the white noise's (in variance: the model errs), every fitted dropper is probed again about the "
+    "first identified line (4 mm either side of its fitted dz) and its quadratic taken there: a dropper "
+    "lowered towards slack, or one an irregular line leaves carrying little, does not act as the design's "
+    "quadratic says, and one identified line mends only one direction of it. The comparison: both forces on one 0.1 m grid of position, "
     "low-passed at 20 Hz of the reported speed, over the section, one dropper interval before it and half of "
     "one after it. The noise of the band is the residual's own: its variance per grid sample and its "
     "correlation length (the integrated autocorrelation, at least the band's own for white noise), floored at "
@@ -278,49 +282,64 @@ IDENTIFY_HEAD = ("condition", "healthy traces with a false defect", "abs(dz) >= 
                  "dz within 1 / 3 sigma")
 
 
+def _conditions(d, name):
+    """(condition, file's record) for each condition whose file (name with {c}) exists."""
+    rows = [(c, _load(d / name.format(c=c))) for c in CONDITION_TEXT]
+    return [(c, r) for c, r in rows if r]
+
+
+def _cost(rows) -> str:
+    return "; ".join(f"{c} {r['identify_s']:.0f} s for {r['traces']} sections ({r['lines_simulated']} lines)"
+                     for c, r in rows)
+
+
 def identify_section(meas) -> list:
     """`oclwarp identify` on synthetic traces (scripts/evaluate_identify.py)."""
     md = ["## Defect identification from a trace (scripts/evaluate_identify.py)", "", IDENTIFY_METHOD, "",
           "The H200 table and the same-model sets below ran on pure-cable wires, before the wires' bending "
           "stiffness (en50318's default now), the speed's prior and the refinement at the fitted nuisances; the "
-          "CPU table runs the code as it is, on the default wires (beams). `evaluate_identify.py --condition "
+          "H100 and CPU tables run on the default wires (beams). `evaluate_identify.py --condition "
           "beams` puts the truth on beams and the identifier on cables.", "",
           IDENTIFY_TRACES, "", IDENTIFY_ASSUMES, ""]
     d = meas / "identify"
+    latest = _conditions(d, "mismatch_en50318_6spans_default_h100_{c}.json")
+    if latest:
+        md += ["### Under mismatch on the default mesh (H100)", "",
+               "Each condition: 6-span `en50318`, the default mesh (0.22 m) for the identifier, the reported set "
+               "(span 4, its droppers at dz -7, -5, -4, -3, +3, +4, +5, +7 mm, four per dropper, and 20 healthy "
+               "traces), the code as it is (the probes again where the model errs), on the H100 of 2026-12-22 "
+               "(`sh scripts/gpu_round.sh OUT '' mismatch`, the irregularity condition with its own limit of "
+               "330 s); the other conditions did not fit that session's device time.", "",
+               _table(IDENTIFY_HEAD, [_identify_row(f"{c}: {CONDITION_TEXT[c]}", r) for c, r in latest]), "",
+               "Cost: " + _cost(latest) + " (every trace of a condition identified together, lines shared where their speed is).", ""]
     mm = _load(d / "mismatch_en50318_6spans_default_h200.json")
     if mm:
         any_c = next(iter(mm.values()))
-        md += ["### Under mismatch: the true line differs from the identifier's", "",
-               "Each condition: 6-span `en50318`, the default mesh (0.22 m) for the identifier, the reported set "
-               "(span 4, its droppers at dz -7, -5, -4, -3, +3, +4, +5, +7 mm, four per dropper, and 20 healthy "
-               "traces), "
-               f"measured on an {'H200' if 'cuda' in any_c['device'] else any_c['device']} at commit e82e0f4 "
-               "(`sh scripts/gpu_round.sh OUT '' mismatch`): before the tension nuisances, the straight line "
-               "beyond the probes, the window's half interval after the section, the third refinement, the "
-               "speed's prior and the refinement at the fitted nuisances, which the CPU check below measures.", ""]
+        md += ["### Under mismatch, earlier code (H200)", "",
+               "The same sets on the default mesh, "
+               f"measured on an {'H200' if 'cuda' in any_c['device'] else any_c['device']} at commit e82e0f4: "
+               "before the tension nuisances, the straight line beyond the probes, the window's half interval "
+               "after the section, the third refinement, the speed's prior, the refinement at the fitted "
+               "nuisances and the probes again.", ""]
         rows = [_identify_row(f"{c}: {CONDITION_TEXT.get(c, c)}", mm[c]) for c in CONDITION_TEXT if c in mm]
         md += [_table(IDENTIFY_HEAD, rows), ""]
-        cost = [(c, v["identify_s"], v["traces"], v["lines_simulated"]) for c, v in mm.items()]
-        md += ["Cost: " + "; ".join(f"{c} {t:.0f} s for {n} sections ({k} lines)" for c, t, n, k in cost)
-               + " (H200, every trace of a condition identified together, lines shared where their speed is).", ""]
-    cpu = [(c, _load(d / f"mismatch_en50318_4spans_05_cpu_{c}.json")) for c in CONDITION_TEXT]
-    cpu = [(c, r) for c, r in cpu if r]
+        md += ["Cost: " + _cost(mm.items()) + " (H200).", ""]
+    cpu = _conditions(d, "mismatch_en50318_4spans_05_cpu_{c}.json")
     if cpu:
-        r0 = cpu[0][1]
-        md += ["### The code as it is, on this CPU (0.5 m elements)", "",
-               f"4-span `en50318` (its wires as beams), 0.5 m elements for truth and identifier, span 3 at dz -7, "
-               f"-5, +5, +7 mm (two a dropper) and 10 healthy traces, commit {r0.get('commit') or '?'}, this 2-core "
-               "CPU, one core "
+        md += ["### On this CPU (0.5 m elements)", "",
+               "4-span `en50318` (its wires as beams), 0.5 m elements for truth and identifier, span 3 at dz -7, "
+               "-5, +5, +7 mm (two a dropper) and 10 healthy traces, this 2-core CPU, one core, the commit each "
+               "row ran named in it "
                "(`scripts/evaluate_identify.py --model en50318 --spans 4 --element-m 0.5 --condition C --healthy 10 "
                "--dz-mm -7 -5 5 7 --dz-per-dropper 2 --device cpu --workers 1`):", ""]
-        md += [_table(IDENTIFY_HEAD, [_identify_row(f"{c}: {CONDITION_TEXT[c]}", r) for c, r in cpu]), ""]
-        md += ["Cost: " + "; ".join(f"{c} {r['identify_s']:.0f} s for {r['traces']} sections ({r['lines_simulated']} lines)"
-                                    for c, r in cpu) + ".", ""]
-        before = [(c, _load(d / f"mismatch_en50318_4spans_05_cpu_{c}_50b8a2a.json")) for c in CONDITION_TEXT]
-        before = [(c, r) for c, r in before if r]
+        md += [_table(IDENTIFY_HEAD, [_identify_row(f"{c}: {CONDITION_TEXT[c]} ({r.get('commit') or '?'})", r)
+                                      for c, r in cpu]), ""]
+        md += ["Cost: " + _cost(cpu) + ".", ""]
+        before = _conditions(d, "mismatch_en50318_4spans_05_cpu_{c}_b321f08.json")
         if before:
-            md += ["The same at 50b8a2a, before the speed's prior and the refinement at the fitted nuisances:", "",
-                   _table(IDENTIFY_HEAD, [_identify_row(f"{c}: {CONDITION_TEXT[c]}", r) for c, r in before]), ""]
+            md += ["The same at b321f08, before the probes again:", "",
+                   _table(IDENTIFY_HEAD, [_identify_row(f"{c}: {CONDITION_TEXT[c]}", r) for c, r in before]), "",
+                   "Cost: " + _cost(before) + ".", ""]
         band = {c: [k["band_sigma_N"] for k in r["cases"]] for c, r in cpu}
         md += ["The band's noise as the fits judge it from their residuals (N rms, over the traces; 5 N of white "
                "noise at 1 kHz is about 1 N in the band): " + "; ".join(f"{c} {min(v):.1f}-{max(v):.1f}"
@@ -330,8 +349,7 @@ def identify_section(meas) -> list:
             md += ["At 0.5 m the largest mismatch is the identifier's own mesh: a truth on 0.25 m elements leaves "
                    "the residual above, which no 5-7 mm defect stands out of. On the default mesh (0.22 m, the "
                    f"truth on 0.11 m) the same condition found {fine.get('found_pct', '-')} % of "
-                   f"{fine.get('traces', 0)} exactly on the H200 (the table above, e82e0f4); that evaluation of "
-                   "the code as it is needs the GPU and has not run.", ""]
+                   f"{fine.get('traces', 0)} exactly on the H200 (e82e0f4, above).", ""]
     same = [(f, _load(d / f)) for f in ("same_en50318_reported_05_h200.json", "same_seed18_reported_05_h200.json",
                                          "same_en50318_reported_05_prior0_cpu.json")]
     same = [(f, r) for f, r in same if r]
@@ -360,7 +378,7 @@ def identify_section(meas) -> list:
                "*A worked example: the trace's band, the healthy line at the estimated speed and the identified "
                "line (top); how much each candidate as the one defect lowers the fit's objective, the true defect "
                "dashed (bottom).*", ""]
-    if not (mm or cpu or same):
+    if not (latest or mm or cpu or same):
         md += ["(not run: `scripts/evaluate_identify.py`)", ""]
     return md
 
