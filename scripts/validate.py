@@ -309,7 +309,7 @@ def identify_section(meas) -> list:
                "(span 4, its droppers at dz -7, -5, -4, -3, +3, +4, +5, +7 mm, four per dropper, and 20 healthy "
                "traces), the code as it is (the probes again where the model errs), on the H100 of 2026-12-22 "
                "(`sh scripts/gpu_round.sh OUT '' mismatch`, the irregularity condition with its own limit of "
-               "330 s); the other conditions did not fit that session's device time.", "",
+               "330 s); the other conditions have no figure on this code yet.", "",
                _table(IDENTIFY_HEAD, [_identify_row(f"{c}: {CONDITION_TEXT[c]}", r) for c, r in latest]), "",
                "Cost: " + _cost(latest) + " (every trace of a condition identified together, lines shared where their speed is).", ""]
     mm = _load(d / "mismatch_en50318_6spans_default_h200.json")
