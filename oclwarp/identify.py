@@ -457,10 +457,8 @@ class _JointModel:
     def linear(self, J, theta0) -> "_JointModel":
         """The same priors and bounds with the band linear in y, of slopes J (m, k), about a line
         run at the nuisances theta0."""
-        lin = copy.copy(self)
-        lin.A, lin.C, lin.theta0 = J, np.zeros_like(J), theta0
-        lin.z_lo, lin.z_hi = np.full(len(J), -np.inf), np.full(len(J), np.inf)
-        return lin
+        unbounded = np.full(len(J), np.inf)
+        return self.about(J, np.zeros_like(J), -unbounded, unbounded, self.center, theta0)
 
     def fit(self, r, y0, defects, weight, iterations=12) -> _Fit:
         """Minimise weight ||r - [g(y) - g(y0)] - N theta||^2 + z K^-1 z + theta P theta, with
@@ -643,7 +641,7 @@ class _Target:
             # columns act about the line's own values, where the fit finds them far off the design
             y1 = fit.y.copy()
             if it == 0 and self._model_errs(fit, w):
-                model = yield from self._reprobe(joint, y1, b, key, theta1)
+                model = yield from self._reprobe(joint, y1, b, v + theta1[0], f_set, panto, tension, theta1)
             else:
                 J, dy = model.slope(y1), y1 - y0
                 if dy @ dy > 0:
@@ -652,8 +650,7 @@ class _Target:
             y0, base_key, base = y1, key, b
             chosen, _, fit, w = self._select(model, self.measured - base, y0)
         fitted = self.measured - fit.residual
-        tau = self._samples(fit.residual)
-        s2 = 1.0 / (w * tau)  # per grid sample
+        s2, tau = self._band_variance(fit, w)
         found = []
         for j, i in enumerate(chosen):
             p = kept[i]
@@ -738,28 +735,33 @@ class _Target:
         tension = tuple((w, 1 + float(t)) for w, t in zip(self.tensions, tt))
         return np.concatenate([[dv, 0.0], tp, tt]), panto, tension
 
+    def _band_variance(self, fit, w):
+        """The band's noise variance per grid sample as a fit of weight w judges it, and its
+        residual's grid samples per independent sample."""
+        tau = self._samples(fit.residual)
+        return 1.0 / (w * tau), tau
+
     def _model_errs(self, fit, w) -> bool:
         """Whether the band's noise judged from a fit's residual exceeds the white noise's by
         `reprobe_ratio` (in variance): what is left is the model's error."""
-        s2 = 1.0 / (w * self._samples(fit.residual))
-        return s2 > self.o.reprobe_ratio * max(self.noise ** 2 * self.gain, self.floor2)
+        return self._band_variance(fit, w)[0] > self.o.reprobe_ratio * max(self.noise ** 2 * self.gain, self.floor2)
 
-    def _reprobe(self, joint, y1, b1, key, theta1):
-        """Every fitted dropper probed again about the identified line y1 (simulated: band b1, its
-        cache key, run at the nuisances theta1): each dropper's quadratic through its two new lines
-        and b1, about its dz there. A dropper whose new probes cannot be built (it would push)
-        keeps its quadratic of the design's probes. Yields the lines; returns the model."""
+    def _reprobe(self, joint, y1, b1, speed, f_set, panto, tension, theta1):
+        """Every fitted dropper probed again about the identified line y1 (simulated: band b1, run
+        at speed, set force f_set, the pantograph panto and the tensions, the nuisances theta1):
+        each dropper's quadratic through its two new lines and b1, about its dz there. A dropper
+        whose new probes cannot be built (it would push) keeps its quadratic of the design's
+        probes. Yields the lines; returns the model."""
         o = self.o
-        v, f_set, _, panto, variant = key
         A, C, z_lo, z_hi, center = (a.copy() for a in (joint.A, joint.C, joint.z_lo, joint.z_hi, joint.center))
         todo = []
         for i, p in enumerate(self.probes):
             room = y1[i] - p.dz_min  # how far it may be lowered before it would push
             if room >= MIN_PROBE_M:
-                todo.append((i, -min(o.probe_dz_m, 0.8 * room), o.probe_dz_m))
+                todo.append((i, self._lower_probe(room), o.probe_dz_m))
         lines = [self._defects(np.where(np.arange(len(y1)) == i, y1 + dz, y1)) for i, lo, hi in todo for dz in (lo, hi)]
-        ok = [s is not None for s in self.lines.shapes_of(lines, variant)]
-        keys = [_key(v, f_set, line, panto, variant or ()) for line in lines]
+        ok = [s is not None for s in self.lines.shapes_of(lines, tension_variant(tension))]
+        keys = [_key(speed, f_set, line, panto, tension) for line in lines]
         todo = [(t, keys[2 * k:2 * k + 2]) for k, t in enumerate(todo) if ok[2 * k] and ok[2 * k + 1]]
         yield [k for _, pair in todo for k in pair]
         for (i, lo, hi), pair in todo:
@@ -768,6 +770,11 @@ class _Target:
                 continue
             (A[i], C[i]), z_lo[i], z_hi[i], center[i] = _quadratic(blo - b1, bhi - b1, lo, hi), lo, hi, y1[i]
         return joint.about(A, C, z_lo, z_hi, center, theta1)
+
+    def _lower_probe(self, room) -> float:
+        """The lower probe's step for a dropper that may be lowered by room before it would push:
+        `probe_dz_m`, or short of where the line says it goes slack."""
+        return -min(self.o.probe_dz_m, 0.8 * room)
 
     def _defects(self, y) -> tuple:
         """Every fitted dropper at its dz, as the line's defects (TCUD builds them as it builds one)."""
@@ -789,7 +796,7 @@ class _Target:
             # just short of where the line says it goes slack; a point past the true limit is
             # found infeasible by its TCUD and left out
             dz_min = max(-o.dz_max_m, 0.98 * (-t0 / slope if slope > 0 else -o.dz_max_m))
-            out.append(_Probe(s, d, x, round(max(-o.probe_dz_m, 0.8 * dz_min), 6), o.probe_dz_m, dz_min))
+            out.append(_Probe(s, d, x, round(self._lower_probe(-dz_min), 6), o.probe_dz_m, dz_min))
         los = lines.shapes_of([(Defect(p.span, p.dropper, p.z_lo),) for p in out])
         return [p for p, lo in zip(out, los) if lo is not None]
 
