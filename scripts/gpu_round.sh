@@ -2,7 +2,7 @@
 # Every GPU measurement in one call (GPU time is scarce; each part has its own
 # time limit and writes under $OUT as it goes, so a part cut short keeps what it did):
 #   sh scripts/gpu_round.sh OUT_DIR [BASE_CHECKOUT] [PART ...]   (parts: tests bench train prep study identify
-#   irregularity evaluate, and side fine study2 mismatch beams, not in the default;
+#   irregularity evaluate, and side fine study2 mismatch same beams, not in the default;
 #   default all; a call is limited to 600 s, so a round is usually split over two calls)
 # 1. the CUDA tests of the kernels (the layouts against the three-launch step, CPU-free ones);
 # 2. bench_gpu.py: throughput against batch size, every layout, old kernel side by side (BASE);
@@ -65,11 +65,24 @@ has irregularity && T 240 python scripts/irregularity_study.py --model en50318 -
     --corr-m 110 --pantographs 1 2 --spacing 100 --device cuda:0 --workers 15 --out "$OUT" > "$OUT/irregularity.log" 2>&1
 has evaluate && T 330 python scripts/evaluate_identify.py --model seed18 --set reported --device cuda:0 --element-m 0.5 \
     --healthy 6 --dz-per-dropper 2 --workers 15 --out "$OUT" > "$OUT/evaluate.log" 2>&1
-for cond in ${CONDITIONS:-exact irregularity pantograph tension fine coloured combined beams}; do
-  has mismatch && T 200 python scripts/evaluate_identify.py --model en50318 --spans 6 --set reported --condition "$cond" \
-      --device cuda:0 --healthy 20 --dz-mm -7 -5 -4 -3 3 4 5 7 --dz-per-dropper 4 --workers 15 --out "$TMP/mismatch" \
-      > "$TMP/mismatch_$cond.log" 2>&1
+# same: the same-model sets (the identifier's own line and mesh, 0.5 m), 10-span en50318 and seed18, both at once
+# and beside the mismatch conditions
+for m in en50318 seed18; do
+  has same && T ${SAME_S:-300} env OMP_NUM_THREADS=7 python scripts/evaluate_identify.py --model $m --set reported \
+      --element-m 0.5 --healthy 6 --dz-per-dropper 2 --device cuda:0 --workers 7 --out "$OUT/same" > "$TMP/same_$m.log" 2>&1 &
 done
+# (MISMATCH_S: each condition's limit, default 200 s; JOBS: conditions run at once, default 1, each with
+# 15 / JOBS workers: an identification is mostly host work, so three at once share the GPU well)
+J=${JOBS:-1}; W=$((15 / J)); n=0
+for cond in ${CONDITIONS:-exact irregularity pantograph tension fine coloured combined beams}; do
+  has mismatch || break
+  T ${MISMATCH_S:-200} env OMP_NUM_THREADS=$W python scripts/evaluate_identify.py --model en50318 --spans 6 --set reported \
+      --condition "$cond" --device cuda:0 --healthy 20 --dz-mm -7 -5 -4 -3 3 4 5 7 --dz-per-dropper 4 --workers $W \
+      --out "$TMP/mismatch" > "$TMP/mismatch_$cond.log" 2>&1 &
+  n=$((n + 1)); [ $((n % J)) -eq 0 ] && wait
+done
+wait
+tail -n 5 "$TMP"/*.log > "$OUT/tails.log" 2>/dev/null
 # the cases stay on the machine (at most 8 files come back): their summaries in one file
 has mismatch && python - "$TMP/mismatch" > "$OUT/mismatch.json" <<'PY'
 import json, pathlib, sys
