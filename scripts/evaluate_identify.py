@@ -27,7 +27,10 @@ noise of 5 N rms added to the 1 kHz samples, and a reported speed 1 % off (sign 
 identifier gets that speed and a time axis rebuilt from it (positions stay exact, as an
 inspection train registers them at the masts). Lines that cannot be built (the dropper would
 have to push) are listed and left out. Found exactly: the set of defects found is exactly the
-true one (span and dropper); dz error: found minus true.
+true one (span and dropper); dz error: found minus true. Height error: the found dropper's whole
+fitted height (height_dz) minus its true departure from the design (the defect and, on an irregular
+line, that dropper's irregularity), which separates measuring the dropper from splitting its
+departure between defect and irregularity.
 
 Writes DIR/identify_<model>_<set>_<condition>.json (every case, then a summary by |dz| band and dropper) as
 it goes, and prints the summary.
@@ -85,6 +88,18 @@ def cases(model, which, droppers, dz_mm, healthy, per_dropper=None):
     return sec, out
 
 
+def irregularity(c, case) -> tuple:
+    """The trace's own irregular line (seeded by the case): every dropper's height off."""
+    return random_line(c, IRREGULARITY_MM / 1e3, IRREGULARITY_CORR_M, case["seed"] + 7)
+
+
+def departures(c, case, irregular: bool) -> list:
+    """Each true defect's dropper as it is in the truth: the defect's dz and, on an irregular line,
+    that dropper's irregularity, m (what a survey of the line would measure there)."""
+    off = {(d.span, d.dropper): d.dz_m for d in irregularity(c, case)} if irregular else {}
+    return [z + off.get((s, d), 0.0) for s, d, z in case["defects"]]
+
+
 def main():
     ap = argparse.ArgumentParser()
     add_model_options(ap, defects=False, default="en50318")
@@ -124,7 +139,7 @@ def main():
         case["speed_error"] = float(SPEED_ERROR * rng.choice((-1.0, 1.0)))
         defects = tuple(Defect(*d) for d in case["defects"])
         if on("irregularity"):
-            defects = combine(defects, random_line(c, IRREGULARITY_MM / 1e3, IRREGULARITY_CORR_M, case["seed"] + 7))
+            defects = combine(defects, irregularity(c, case))
         panto = None
         if on("pantograph"):
             p = model.pantograph
@@ -184,6 +199,10 @@ def main():
                    exact=set(got) == set(true),
                    dz_error_mm=[round(1e3 * (got[k].dz_m - z), 3) for k, z in true.items() if k in got],
                    dz_error_sigmas=[round((got[k].dz_m - z) / got[k].dz_sigma_m, 3) for k, z in true.items() if k in got],
+                   departure_true_mm=[round(1e3 * h, 3) for h in departures(c, case, on("irregularity"))],
+                   height_error_mm=[round(1e3 * (got[(s, d)].height_m - h), 3)
+                                    for (s, d, _), h in zip(case["defects"], departures(c, case, on("irregularity")))
+                                    if (s, d) in got],
                    top_candidate=[res.candidates[0]["span"], res.candidates[0]["dropper"]] if res.candidates else None)
         rows.append(row)
     summary = summarise(rows)
@@ -244,8 +263,13 @@ def summarise(rows):
     five = [r for r in single if abs(r["defects_true"][0][2]) >= 5]
     if five:
         err = [e for r in five if r["exact"] for e in r["dz_error_mm"]]
+        height = [e for r in five if r["exact"] for e in r.get("height_error_mm", ())]
         out["|dz| >= 5 mm"] = {"traces": len(five), "found_pct": round(100 * np.mean([r["exact"] for r in five]), 1),
-                               "dz_error_mm_max_abs": round(float(np.max(np.abs(err))), 3) if err else None}
+                               "dz_error_mm_max_abs": round(float(np.max(np.abs(err))), 3) if err else None,
+                               # the found dropper's whole fitted height against its true departure (defect
+                               # and irregularity): how well the dropper is measured, apart from how the
+                               # departure is split between defect and irregularity
+                               "height_error_mm_max_abs": round(float(np.max(np.abs(height))), 3) if height else None}
     if big:
         err = [e for r in big if r["exact"] for e in r["dz_error_mm"]]
         out["|dz| >= 3 mm"] = {"traces": len(big), "found_pct": round(100 * np.mean([r["exact"] for r in big]), 1),

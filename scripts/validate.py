@@ -288,6 +288,32 @@ def _conditions(d, name):
     return [(c, r) for c, r in rows if r]
 
 
+def _unmeasured(rows) -> str:
+    left = [c for c in CONDITION_TEXT if c not in dict(rows)]
+    return ("conditions " + ", ".join(left) + ": not measured on the default mesh at this code") if left else \
+        "every condition measured"
+
+
+def _height_error(r):
+    v = r["summary"].get("|dz| >= 5 mm", {}).get("height_error_mm_max_abs")
+    return "-" if v is None else v
+
+
+def _combined_misses(r) -> str:
+    """Where the combined condition misses: each |dz| >= 5 mm defect not found exactly, and the
+    largest dz errors, with the dropper's true departure beside them."""
+    big = [k for k in r["cases"] if len(k["defects_true"]) == 1 and abs(k["defects_true"][0][2]) >= 5]
+    miss = [k for k in big if not k["exact"]]
+    worst = sorted((k for k in big if k["exact"]), key=lambda k: -abs(k["dz_error_mm"][0]))[:3]
+    fmt = lambda k: (f"span {k['defects_true'][0][0]} dropper {k['defects_true'][0][1]} at "  # noqa: E731
+                     f"{k['defects_true'][0][2]:+g} mm (its true departure {k['departure_true_mm'][0]:+.1f} mm)")
+    return ("Combined, where it falls short: not found exactly " + "; ".join(
+        fmt(k) + (", found " + ", ".join(f"{f['span']}/{f['dropper']}" for f in k["found"]) if k["found"] else ", nothing found")
+        for k in miss) + ". Largest dz errors: " + "; ".join(
+        fmt(k) + f" found at {k['found'][0]['dz_mm']:+.2f} mm, its height at {k['found'][0]['height_dz_mm']:+.2f} mm"
+        for k in worst) + ".")
+
+
 def _cost(rows) -> str:
     return "; ".join(f"{c} {r['identify_s']:.0f} s for {r['traces']} sections ({r['lines_simulated']} lines)"
                      for c, r in rows)
@@ -307,11 +333,21 @@ def identify_section(meas) -> list:
         md += ["### Under mismatch on the default mesh (H100)", "",
                "Each condition: 6-span `en50318`, the default mesh (0.22 m) for the identifier, the reported set "
                "(span 4, its droppers at dz -7, -5, -4, -3, +3, +4, +5, +7 mm, four per dropper, and 20 healthy "
-               "traces), the code as it is (the probes again where the model errs), on the H100 of 2026-12-22 "
-               "(`sh scripts/gpu_round.sh OUT '' mismatch`, the irregularity condition with its own limit of "
-               "330 s); the other conditions have no figure on this code yet.", "",
-               _table(IDENTIFY_HEAD, [_identify_row(f"{c}: {CONDITION_TEXT[c]}", r) for c, r in latest]), "",
+               "traces), the code as it is (the probes again where the model errs; 4322911 and 2726d20 identify "
+               "alike), on the H100 of 2026-12-22 (`sh scripts/gpu_round.sh OUT '' mismatch`; exact and "
+               "irregularity one condition at a time with 15 workers, combined and fine two at once with 7 "
+               "each, `JOBS=2`); " + _unmeasured(latest) + ". Height error: the found dropper's whole fitted "
+               "height against its true departure (defect and irregularity). It is larger than the dz error, "
+               "on the identifier's own line too: the contact force tells a dropper's departure from its "
+               "neighbours well and an offset shared by several neighbouring droppers hardly at all, so the fit's "
+               "absolute height at a dropper is less sure than its dz (the departure from the irregularity fitted "
+               "about it), the figure to act on.", "",
+               _table(IDENTIFY_HEAD + ("its height error max (mm)",),
+                      [_identify_row(f"{c}: {CONDITION_TEXT[c]} ({r.get('commit') or '?'})", r)
+                       + (_height_error(r),) for c, r in latest]), "",
                "Cost: " + _cost(latest) + " (every trace of a condition identified together, lines shared where their speed is).", ""]
+        if "combined" in dict(latest):
+            md += [_combined_misses(dict(latest)["combined"]), ""]
     mm = _load(d / "mismatch_en50318_6spans_default_h200.json")
     if mm:
         any_c = next(iter(mm.values()))
