@@ -83,7 +83,9 @@ for cond in ${CONDITIONS:-exact irregularity pantograph tension fine coloured co
 done
 wait
 tail -n 5 "$TMP"/*.log > "$OUT/tails.log" 2>/dev/null
-# the cases stay on the machine (at most 8 files come back): their summaries in one file
+# every condition's whole record (each case's seed, errors and fit) in one archive (at most 8 files
+# come back), and their summaries in one file to read at once
+has mismatch && [ -d "$TMP/mismatch" ] && tar -cJf "$OUT/mismatch_cases.tar.xz" -C "$TMP" mismatch
 has mismatch && python - "$TMP/mismatch" > "$OUT/mismatch.json" <<'PY'
 import json, pathlib, sys
 out = {}
