@@ -387,7 +387,8 @@ def identify_section(meas) -> list:
                    f"truth on 0.11 m) the same condition found {fine.get('found_pct', '-')} % of "
                    f"{fine.get('traces', 0)} exactly on the H200 (e82e0f4, above).", ""]
     same = [(f, _load(d / f)) for f in ("same_en50318_reported_05_h200.json", "same_seed18_reported_05_h200.json",
-                                         "same_en50318_reported_05_prior0_cpu.json")]
+                                         "same_en50318_reported_05_prior0_cpu.json", "same_en50318_reported_05_cpu.json",
+                                         "same_seed18_reported_05_cpu.json")]
     same = [(f, r) for f, r in same if r]
     if same:
         md += ["### The same-model sets", "",
@@ -409,6 +410,15 @@ def identify_section(meas) -> list:
                "on a line whose droppers may each be 1.5 mm off, a 3 mm one is not told apart from them. A line "
                "known to be as designed is identified with `--irregularity-mm 0`, where the prior is each "
                "dropper's 0.5 mm alone.", ""]
+        now = dict(same).get("same_en50318_reported_05_cpu.json")
+        if now:
+            five = now["summary"].get("|dz| >= 5 mm", {})
+            md += [f"The code as it is ({now.get('commit') or '?'}: the refinements at the fitted nuisances, the "
+                   f"probes again where the model errs) keeps {five.get('found_pct', '-')} % of the en50318 set's "
+                   f"{five.get('traces', 0)} defects of 5 mm and more with their dz within "
+                   f"{five.get('dz_error_mm_max_abs', '-')} mm ({now['identify_s']:.0f} s for {now['traces']} "
+                   f"sections, {now['lines_simulated']} lines, one core of this CPU); seed18's set has no figure "
+                   "on this code.", ""]
     if Path("docs/figures/identify_example.png").exists():
         md += ["![identify worked example](figures/identify_example.png)", "",
                "*A worked example: the trace's band, the healthy line at the estimated speed and the identified "
