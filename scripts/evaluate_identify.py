@@ -93,10 +93,10 @@ def irregularity(c, case) -> tuple:
     return random_line(c, IRREGULARITY_MM / 1e3, IRREGULARITY_CORR_M, case["seed"] + 7)
 
 
-def departures(c, case, irregular: bool) -> list:
-    """Each true defect's dropper as it is in the truth: the defect's dz and, on an irregular line,
-    that dropper's irregularity, m (what a survey of the line would measure there)."""
-    off = {(d.span, d.dropper): d.dz_m for d in irregularity(c, case)} if irregular else {}
+def departures(case, irregular_line=()) -> list:
+    """Each true defect's dropper as it is in the truth: the defect's dz and that dropper's dz on the
+    irregular line (`irregularity`, none on a regular one), m: what a survey would measure there."""
+    off = {(d.span, d.dropper): d.dz_m for d in irregular_line}
     return [z + off.get((s, d), 0.0) for s, d, z in case["defects"]]
 
 
@@ -138,8 +138,10 @@ def main():
         case["force_error"] = float(rng.uniform(-FORCE_ERROR, FORCE_ERROR))
         case["speed_error"] = float(SPEED_ERROR * rng.choice((-1.0, 1.0)))
         defects = tuple(Defect(*d) for d in case["defects"])
-        if on("irregularity"):
-            defects = combine(defects, irregularity(c, case))
+        irregular_line = irregularity(c, case) if on("irregularity") else ()
+        if irregular_line:
+            defects = combine(defects, irregular_line)
+        case["departure_m"] = departures(case, irregular_line)
         panto = None
         if on("pantograph"):
             p = model.pantograph
@@ -199,10 +201,9 @@ def main():
                    exact=set(got) == set(true),
                    dz_error_mm=[round(1e3 * (got[k].dz_m - z), 3) for k, z in true.items() if k in got],
                    dz_error_sigmas=[round((got[k].dz_m - z) / got[k].dz_sigma_m, 3) for k, z in true.items() if k in got],
-                   departure_true_mm=[round(1e3 * h, 3) for h in departures(c, case, on("irregularity"))],
+                   departure_true_mm=[round(1e3 * h, 3) for h in case["departure_m"]],
                    height_error_mm=[round(1e3 * (got[(s, d)].height_m - h), 3)
-                                    for (s, d, _), h in zip(case["defects"], departures(c, case, on("irregularity")))
-                                    if (s, d) in got],
+                                    for (s, d, _), h in zip(case["defects"], case["departure_m"]) if (s, d) in got],
                    top_candidate=[res.candidates[0]["span"], res.candidates[0]["dropper"]] if res.candidates else None)
         rows.append(row)
     summary = summarise(rows)

@@ -307,9 +307,11 @@ def _combined_misses(r) -> str:
     worst = sorted((k for k in big if k["exact"]), key=lambda k: -abs(k["dz_error_mm"][0]))[:3]
     fmt = lambda k: (f"span {k['defects_true'][0][0]} dropper {k['defects_true'][0][1]} at "  # noqa: E731
                      f"{k['defects_true'][0][2]:+g} mm (its true departure {k['departure_true_mm'][0]:+.1f} mm)")
-    return ("Combined, where it falls short: not found exactly " + "; ".join(
+    missed = "; ".join(
         fmt(k) + (", found " + ", ".join(f"{f['span']}/{f['dropper']}" for f in k["found"]) if k["found"] else ", nothing found")
-        for k in miss) + ". Largest dz errors: " + "; ".join(
+        for k in miss)
+    return ("Combined: " + (f"not found exactly {missed}" if miss else "every one found exactly")
+            + ". Largest dz errors: " + "; ".join(
         fmt(k) + f" found at {k['found'][0]['dz_mm']:+.2f} mm, its height at {k['found'][0]['height_dz_mm']:+.2f} mm"
         for k in worst) + ".")
 
