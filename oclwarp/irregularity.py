@@ -20,7 +20,7 @@ import numpy as np
 from .errors import InputFileError, ModelError, OptionError
 from .model import Catenary, Defect
 
-__all__ = ["parse", "from_csv", "random_line", "random_lines", "combine", "dropper_points"]
+__all__ = ["parse", "from_csv", "random_line", "random_lines", "combine", "dropper_points", "given_the_others"]
 
 MAX_STD_MM = 50.0
 MAX_CORR_M = 10_000.0
@@ -88,6 +88,21 @@ def random_line(c: Catenary, std_m: float, corr_m: float, seed: int) -> tuple:
     L = np.linalg.cholesky(cov + 1e-12 * np.eye(len(x)))
     z = np.random.default_rng(seed).standard_normal(len(x))
     return _defects(c, np.round(std_m * (L @ z), 9))
+
+
+def given_the_others(x_m, dz_m, std_m: float, corr_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each dropper's deviation as every other dropper's tells it, on the Gaussian line of
+    `random_line` (std_m, correlation corr_m) with deviations dz_m at positions x_m: the
+    conditional mean and standard deviation at each, m. A dropper's deviation less that mean is
+    the part of its irregularity that even a survey of every other dropper does not tell from a
+    defect there (the exponential correlation is Markov: its two neighbours say all the others do)."""
+    x, dz = np.asarray(x_m, float), np.asarray(dz_m, float)
+    if not (std_m > 0.0 and corr_m > 0.0) or x.shape != dz.shape or x.size < 2:
+        raise OptionError(f"given_the_others needs std_m > 0, corr_m > 0 and two or more droppers "
+                          f"(std_m {std_m:g}, corr_m {corr_m:g}, {x.size} droppers)", field="irregularity")
+    P = np.linalg.inv(std_m ** 2 * np.exp(-np.abs(x[:, None] - x[None, :]) / corr_m))
+    d = np.diag(P)
+    return dz - (P @ dz) / d, 1.0 / np.sqrt(d)
 
 
 def random_lines(c: Catenary, std_m: float, corr_m: float, seed: int, n: int) -> list[tuple]:

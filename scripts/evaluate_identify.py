@@ -30,7 +30,11 @@ have to push) are listed and left out. Found exactly: the set of defects found i
 true one (span and dropper); dz error: found minus true. Height error: the found dropper's whole
 fitted height (height_dz) minus its true departure from the design (the defect and, on an irregular
 line, that dropper's irregularity), which separates measuring the dropper from splitting its
-departure between defect and irregularity.
+departure between defect and irregularity. Known neighbours (dz_known_neighbours_mm, on an
+irregular line): the defect's dz as one told every other dropper's true height would give it (its
+departure less the irregularity those tell at its dropper); its error against the defect is the
+part of the dropper's own irregularity that no trace tells from a defect (0.79 mm rms on en50318's
+droppers at 1.5 mm and 20 m), the floor under every identifier's dz error there.
 
 Writes DIR/identify_<model>_<set>_<condition>.json (every case, then a summary by |dz| band and dropper) as
 it goes, and prints the summary.
@@ -53,7 +57,7 @@ from oclwarp.analysis import central_section  # noqa: E402
 from oclwarp.analysis.trace import Trace  # noqa: E402
 from oclwarp.analysis import lowpass  # noqa: E402
 from oclwarp.identify import PANTOGRAPH_NUISANCES, IdentifyOptions, identify_many, tensioned  # noqa: E402
-from oclwarp.irregularity import combine, random_line  # noqa: E402
+from oclwarp.irregularity import combine, dropper_points, given_the_others, random_line  # noqa: E402
 from oclwarp.mesh import build_mesh  # noqa: E402
 from oclwarp.model import Defect  # noqa: E402
 from oclwarp.prepare import Preparation  # noqa: E402
@@ -100,6 +104,22 @@ def departures(case, irregular_line=()) -> list:
     return [z + off.get((s, d), 0.0) for s, d, z in case["defects"]]
 
 
+def known_neighbours(c, case, irregular_line=()) -> list:
+    """Each true defect's dz as a survey of every other dropper would give it: its dropper's whole
+    departure less the irregularity the others' true heights tell there (`given_the_others` on the
+    trace's own Gaussian line), m; on a regular line the defect itself. What it differs from the
+    defect by is its dropper's own irregularity that no trace tells from a defect, the floor of any
+    identifier's dz error on an irregular line."""
+    if not irregular_line:
+        return [z for _, _, z in case["defects"]]
+    pts = dropper_points(c)
+    off = {(d.span, d.dropper): d.dz_m for d in irregular_line}
+    told, _ = given_the_others([x for _, _, x in pts], [off.get((s, d), 0.0) for s, d, _ in pts],
+                               IRREGULARITY_MM / 1e3, IRREGULARITY_CORR_M)
+    at = dict(zip(((s, d) for s, d, _ in pts), told))
+    return [h - at[(s, d)] for (s, d, _), h in zip(case["defects"], departures(case, irregular_line))]
+
+
 def main():
     ap = argparse.ArgumentParser()
     add_model_options(ap, defects=False, default="en50318")
@@ -142,6 +162,7 @@ def main():
         if irregular_line:
             defects = combine(defects, irregular_line)
         case["departure_m"] = departures(case, irregular_line)
+        case["known_neighbours_m"] = known_neighbours(c, case, irregular_line)
         panto = None
         if on("pantograph"):
             p = model.pantograph
@@ -202,6 +223,7 @@ def main():
                    dz_error_mm=[round(1e3 * (got[k].dz_m - z), 3) for k, z in true.items() if k in got],
                    dz_error_sigmas=[round((got[k].dz_m - z) / got[k].dz_sigma_m, 3) for k, z in true.items() if k in got],
                    departure_true_mm=[round(1e3 * h, 3) for h in case["departure_m"]],
+                   dz_known_neighbours_mm=[round(1e3 * h, 3) for h in case["known_neighbours_m"]],
                    height_error_mm=[round(1e3 * (got[(s, d)].height_m - h), 3)
                                     for (s, d, _), h in zip(case["defects"], case["departure_m"]) if (s, d) in got],
                    top_candidate=[res.candidates[0]["span"], res.candidates[0]["dropper"]] if res.candidates else None)
@@ -265,12 +287,16 @@ def summarise(rows):
     if five:
         err = [e for r in five if r["exact"] for e in r["dz_error_mm"]]
         height = [e for r in five if r["exact"] for e in r.get("height_error_mm", ())]
+        # the floor: the dz error of one told every other dropper's true height, found or not
+        floor = [k - r["defects_true"][0][2] for r in five for k in r.get("dz_known_neighbours_mm", ())]
         out["|dz| >= 5 mm"] = {"traces": len(five), "found_pct": round(100 * np.mean([r["exact"] for r in five]), 1),
                                "dz_error_mm_max_abs": round(float(np.max(np.abs(err))), 3) if err else None,
                                # the found dropper's whole fitted height against its true departure (defect
                                # and irregularity): how well the dropper is measured, apart from how the
                                # departure is split between defect and irregularity
                                "height_error_mm_max_abs": round(float(np.max(np.abs(height))), 3) if height else None}
+        if floor and np.any(np.abs(floor) > 0):
+            out["|dz| >= 5 mm"]["dz_error_known_neighbours_mm_max_abs"] = round(float(np.max(np.abs(floor))), 3)
     if big:
         err = [e for r in big if r["exact"] for e in r["dz_error_mm"]]
         out["|dz| >= 3 mm"] = {"traces": len(big), "found_pct": round(100 * np.mean([r["exact"] for r in big]), 1),

@@ -15,6 +15,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from oclwarp.analysis import STAT_KEYS  # noqa: E402
@@ -240,9 +242,11 @@ IDENTIFY_ASSUMES = (
     "than its prior says raises false alarms, and a defect smaller than about three times the prior's "
     "conditional spread at one dropper (about 1 mm for the default) is taken for irregularity; the "
     "pantograph's data are right to about 10 % and the tensions to about 3 %; the model error left after "
-    "those nuisances is stationary along the section (it sets the noise the decisions stand on); positions "
-    "are exact (registered at the masts), the speed is constant over the section and the reported speed "
-    "right to about 1 %.")
+    "those nuisances is stationary along the section (it sets the noise the decisions stand on); the droppers "
+    "more than one interval outside the window are at the design (their irregularity is model error to the "
+    "fit, below); the wires bend as the identifier's model says (the `beams` condition: a cable identifier "
+    "on a line of beams); positions are exact (registered at the masts), the speed is constant over the "
+    "section and the reported speed right to about 1 %.")
 
 IDENTIFY_TRACES = (
     "The synthetic traces (`scripts/evaluate_identify.py`): the engine's run of the true line at 320 km/h "
@@ -260,6 +264,7 @@ CONDITION_TEXT = {
     "fine": "the truth on half the identifier's element length",
     "coloured": "3 N rms of 0-20 Hz noise besides the white",
     "combined": "all of the above at once",
+    "beams": "the true wires as beams (EI 195 and 131.7 N m^2), the identifier's pure cables (not in combined)",
 }
 
 
@@ -306,7 +311,9 @@ def _combined_misses(r) -> str:
     miss = [k for k in big if not k["exact"]]
     worst = sorted((k for k in big if k["exact"]), key=lambda k: -abs(k["dz_error_mm"][0]))[:3]
     fmt = lambda k: (f"span {k['defects_true'][0][0]} dropper {k['defects_true'][0][1]} at "  # noqa: E731
-                     f"{k['defects_true'][0][2]:+g} mm (its true departure {k['departure_true_mm'][0]:+.1f} mm)")
+                     f"{k['defects_true'][0][2]:+g} mm (its true departure {k['departure_true_mm'][0]:+.1f} mm"
+                     + (f", {k['dz_known_neighbours_mm'][0]:+.1f} mm from what its neighbours tell"
+                        if k.get("dz_known_neighbours_mm") else "") + ")")
     missed = "; ".join(
         fmt(k) + (", found " + ", ".join(f"{f['span']}/{f['dropper']}" for f in k["found"]) if k["found"] else ", nothing found")
         for k in miss)
@@ -314,6 +321,53 @@ def _combined_misses(r) -> str:
             + ". Largest dz errors: " + "; ".join(
         fmt(k) + f" found at {k['found'][0]['dz_mm']:+.2f} mm, its height at {k['found'][0]['height_dz_mm']:+.2f} mm"
         for k in worst) + ".")
+
+
+def _floor(rows) -> list:
+    """The dz error's floor on the irregular conditions: one told every other dropper's true height."""
+    from scipy.stats import norm
+
+    floor = [(c, r["summary"]["|dz| >= 5 mm"]) for c, r in rows
+             if "dz_error_known_neighbours_mm_max_abs" in r["summary"].get("|dz| >= 5 mm", {})]
+    if not floor:
+        return []
+    n = max(f["traces"] for _, f in floor)
+    from oclwarp.irregularity import dropper_points, given_the_others
+
+    x = [p[2] for p in dropper_points(load_model("en50318", 6).catenary)]
+    # the conditional spread at one dropper of evaluate_identify's line (1.5 mm rms, 20 m), mm
+    spread = round(1e3 * float(np.median(given_the_others(x, np.zeros(len(x)), 1.5e-3, 20.0)[1])), 2)
+    median_max = spread * norm.ppf((1 + 0.5 ** (1 / n)) / 2)
+    return ["The floor under the dz error on an irregular line: a dropper's own irregularity is told from a "
+            "defect there only as far as its neighbours' heights tell it (`irregularity.given_the_others`: "
+            f"{spread} mm rms at one en50318 dropper, whatever measures them). One told every other dropper's "
+            "true height would have been off by up to "
+            + ", ".join(f"{f['dz_error_known_neighbours_mm_max_abs']} mm ({c})" for c, f in floor)
+            + f" on these sets' defects of 5 mm and more; the largest of {n} such errors is {median_max:.2f} mm "
+            "or more in half of all sets. A dz within 1.5 mm of the defect in every case is under that floor: "
+            "the reported dz_sigma, which carries the prior's spread, is the bound that holds (within 1 / 3 "
+            "sigma in the table).", ""]
+
+
+def _reach(d) -> list:
+    """What the droppers beyond the fitted ones leave (scripts/irregularity_reach.py)."""
+    runs = [(f, _load(d / f"irregularity_reach_{f}_cpu.json")) for f in ("default", "05")]
+    runs = [(f, r) for f, r in runs if r]
+    if not runs:
+        return []
+    part = lambda r, k: f"{min(x[k] for x in r['rows']):.1f}-{max(x[k] for x in r['rows']):.1f} N"  # noqa: E731
+    return ["Why the irregular conditions leave a band noise of 2-5 N where the identifier's own line leaves 1-3: "
+            "identify fits the droppers whose effect reaches its window (the window and one interval either "
+            "side) and takes the others at the design. On the irregularity condition's healthy lines "
+            "(`scripts/irregularity_reach.py`, this CPU, the reported section, seeds "
+            + ", ".join(str(x["seed"]) for x in runs[0][1]["rows"]) + ") the irregularity moves the band by "
+            + "; ".join(f"{part(r, 'effect_N')} rms at {r['element_m']:g} m elements, of which the droppers beyond "
+                        f"the fitted ones leave {part(r, 'beyond_fitted_N')} (up to "
+                        f"{max(max(x['beyond_fitted_by_5m_N']) for x in r['rows']):.1f} N over 5 m at the window's start, "
+                        f"where the droppers before it still act), and {part(r, 'beyond_one_more_N')} with one interval "
+                        "more fitted" for _, r in runs)
+            + ": a wider reach takes little of it up (the far droppers act together, not as single droppers), and "
+            "the fit judges what is left as noise, which shrinks every defect's drop against the fixed threshold.", ""]
 
 
 def _cost(rows) -> str:
@@ -335,10 +389,11 @@ def identify_section(meas) -> list:
         md += ["### Under mismatch on the default mesh (H100)", "",
                "Each condition: 6-span `en50318`, the default mesh (0.22 m) for the identifier, the reported set "
                "(span 4, its droppers at dz -7, -5, -4, -3, +3, +4, +5, +7 mm, four per dropper, and 20 healthy "
-               "traces), the code as it is (the probes again where the model errs; 4322911 and 2726d20 identify "
-               "alike), on the H100 of 2026-12-22 (`sh scripts/gpu_round.sh OUT '' mismatch`; exact and "
+               "traces), the code as it is (the probes again where the model errs; 4322911, 2726d20 and 0cb44d0 "
+               "identify alike), on the H100 of 2026-12-22 (`sh scripts/gpu_round.sh OUT '' mismatch`; exact and "
                "irregularity one condition at a time with 15 workers, combined and fine two at once with 7 "
-               "each, `JOBS=2`); " + _unmeasured(latest) + ". Height error: the found dropper's whole fitted "
+               "each (`JOBS=2`), pantograph, tension and coloured three at once with 5 each (`JOBS=3`), beams "
+               "beside the two same-model sets with 7); " + _unmeasured(latest) + ". Height error: the found dropper's whole fitted "
                "height against its true departure (defect and irregularity). It is larger than the dz error, "
                "on the identifier's own line too: the contact force tells a dropper's departure from its "
                "neighbours well and an offset shared by several neighbouring droppers hardly at all, so the fit's "
@@ -350,6 +405,7 @@ def identify_section(meas) -> list:
                "Cost: " + _cost(latest) + " (every trace of a condition identified together, lines shared where their speed is).", ""]
         if "combined" in dict(latest):
             md += [_combined_misses(dict(latest)["combined"]), ""]
+        md += _floor(latest) + _reach(d)
     mm = _load(d / "mismatch_en50318_6spans_default_h200.json")
     if mm:
         any_c = next(iter(mm.values()))
@@ -390,7 +446,7 @@ def identify_section(meas) -> list:
                    f"{fine.get('traces', 0)} exactly on the H200 (e82e0f4, above).", ""]
     same = [(f, _load(d / f)) for f in ("same_en50318_reported_05_h200.json", "same_seed18_reported_05_h200.json",
                                          "same_en50318_reported_05_prior0_cpu.json", "same_en50318_reported_05_cpu.json",
-                                         "same_seed18_reported_05_cpu.json")]
+                                         "same_en50318_reported_05_h100.json", "same_seed18_reported_05_h100.json")]
     same = [(f, r) for f, r in same if r]
     if same:
         md += ["### The same-model sets", "",
@@ -401,7 +457,8 @@ def identify_section(meas) -> list:
         rows = []
         for f, r in same:
             prior = r.get("irregularity_prior_mm", 1.5)
-            where = "H200, e82e0f4" if "h200" in f else f"this CPU, {r.get('commit') or '?'}"
+            where = ("H200, e82e0f4" if "h200" in f else f"H100, {r.get('commit') or '?'}" if "h100" in f
+                     else f"this CPU, {r.get('commit') or '?'}")
             rows.append(_identify_row(f"{r['model']}, prior {prior:g} mm ({where})", r))
         md += [_table(IDENTIFY_HEAD, rows), "",
                "With the prior at 0 every defect of 3 mm and more is found exactly, as with the former search that "
@@ -412,15 +469,17 @@ def identify_section(meas) -> list:
                "on a line whose droppers may each be 1.5 mm off, a 3 mm one is not told apart from them. A line "
                "known to be as designed is identified with `--irregularity-mm 0`, where the prior is each "
                "dropper's 0.5 mm alone.", ""]
-        now = dict(same).get("same_en50318_reported_05_cpu.json")
+        now = [(f, dict(same).get(f)) for f in ("same_en50318_reported_05_cpu.json", "same_en50318_reported_05_h100.json",
+                                                 "same_seed18_reported_05_h100.json")]
+        now = [(f, r) for f, r in now if r]
         if now:
-            five = now["summary"].get("|dz| >= 5 mm", {})
-            md += [f"The code as it is ({now.get('commit') or '?'}: the refinements at the fitted nuisances, the "
-                   f"probes again where the model errs) keeps {five.get('found_pct', '-')} % of the en50318 set's "
-                   f"{five.get('traces', 0)} defects of 5 mm and more with their dz within "
-                   f"{five.get('dz_error_mm_max_abs', '-')} mm ({now['identify_s']:.0f} s for {now['traces']} "
-                   f"sections, {now['lines_simulated']} lines, one core of this CPU); seed18's set has no figure "
-                   "on this code.", ""]
+            md += ["The code as it is (the refinements at the fitted nuisances, the probes again where the model errs): "
+                   + "; ".join(f"{r['model']} ({'H100' if 'h100' in f else 'one core of this CPU'}, "
+                               f"{r.get('commit') or '?'}) {r['summary']['|dz| >= 5 mm']['found_pct']} % of its "
+                               f"{r['summary']['|dz| >= 5 mm']['traces']} defects of 5 mm and more found exactly, their dz "
+                               f"within {r['summary']['|dz| >= 5 mm']['dz_error_mm_max_abs']} mm, {r['identify_s']:.0f} s "
+                               f"for {r['traces']} sections ({r['lines_simulated']} lines)" for f, r in now)
+                   + ". The en50318 set's findings on the H100 are the CPU's, case for case.", ""]
     if Path("docs/figures/identify_example.png").exists():
         md += ["![identify worked example](figures/identify_example.png)", "",
                "*A worked example: the trace's band, the healthy line at the estimated speed and the identified "

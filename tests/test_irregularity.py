@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from oclwarp.cli import main
-from oclwarp.irregularity import combine, from_csv, random_line, random_lines
+from oclwarp.irregularity import combine, from_csv, given_the_others, random_line, random_lines
 from oclwarp.mesh import build_mesh
-from oclwarp.errors import InputFileError, ModelError
+from oclwarp.errors import InputFileError, ModelError, OptionError
 from oclwarp.model import Defect, load_model
 from oclwarp.tcud import ShapeError, solve_shape
 
@@ -78,3 +78,19 @@ def test_cli_shape_takes_an_irregularity(capsys):
     assert healthy == 0 and rep["droppers"] != base["droppers"]
     assert main(["shape", "--spans", "4", "--irregularity", "random:3"]) == 2
     assert "expected random:STD_MM:CORR_M" in capsys.readouterr().err
+
+
+def test_a_dropper_given_the_others_is_the_markov_closed_form():
+    """Equally spaced droppers of an exponentially correlated line: the conditional mean at an
+    interior dropper is rho (z[i-1] + z[i+1]) / (1 + rho^2) and its deviation
+    std sqrt((1 - rho^2) / (1 + rho^2)); at an end, rho z[1] and std sqrt(1 - rho^2)."""
+    std, corr, h = 1.5e-3, 20.0, 5.75
+    x = h * np.arange(12)
+    z = np.random.default_rng(3).normal(0.0, std, x.size)
+    mean, sd = given_the_others(x, z, std, corr)
+    rho = np.exp(-h / corr)
+    assert np.allclose(mean[1:-1], rho * (z[:-2] + z[2:]) / (1 + rho ** 2), rtol=1e-9, atol=1e-12)
+    assert np.allclose(sd[1:-1], std * np.sqrt((1 - rho ** 2) / (1 + rho ** 2)), rtol=1e-9)
+    assert np.isclose(mean[0], rho * z[1], rtol=1e-9) and np.isclose(sd[0], std * np.sqrt(1 - rho ** 2), rtol=1e-9)
+    with pytest.raises(OptionError, match="std_m"):
+        given_the_others(x, z, 0.0, corr)
