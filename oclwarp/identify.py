@@ -54,6 +54,7 @@ import copy
 import dataclasses
 import math
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -63,8 +64,8 @@ from .analysis import central_section, lowpass
 from .errors import OptionError, check_speed
 from .irregularity import dropper_points
 from .model import Defect, Model, Pantograph
-from .prepare import Preparation
-from .results import END_MARGIN_M, Scenario, defect_key
+from .prepare import POOL_FROM, Contact, Preparation
+from .results import END_MARGIN_M, Scenario, defect_key, run_plan
 
 __all__ = ["IdentifyOptions", "FoundDefect", "Identification", "identify", "identify_many", "identify_line",
            "inspection_sections", "suspects", "SUSPECT_COLUMNS", "PANTOGRAPH_NUISANCES", "TENSION_NUISANCES"]
@@ -191,6 +192,10 @@ class Identification:
     fitted_N: np.ndarray  # the identified line's band
     lines_simulated: int = 0
     wall_s: float = 0.0
+    # the call's wall time (every trace identified with it) split: the engine's time march, the
+    # host's preparation of the lines (TCUD shapes, static starts, the batches' build), the search
+    # (bands, fits, decisions)
+    seconds: dict = field(default_factory=dict)
 
     def report(self) -> dict:
         """The `oclwarp identify --json` payload (mm and km/h named in the keys)."""
@@ -207,7 +212,8 @@ class Identification:
                               "height_dz_mm": round(1e3 * c["dz_m"], 3)} for c in self.droppers],
                 "pantograph_off": {k: round(v, 4) for k, v in self.pantograph.items()},
                 "tension_off": {k: round(v, 4) for k, v in self.tension.items()},
-                "lines_simulated": self.lines_simulated, "wall_s": round(self.wall_s, 3)}
+                "lines_simulated": self.lines_simulated, "wall_s": round(self.wall_s, 3),
+                "seconds": {k: round(v, 3) for k, v in self.seconds.items()}}
 
 
 class _Lines:
@@ -222,6 +228,9 @@ class _Lines:
         self.preps = {None: (model, self.prep)}  # tension variant ((wire, factor), ...) -> (model, preparation)
         self.runs = {}
         self.simulated = 0
+        # where the time goes: the engine's time march; the rest of simulate (shapes, static
+        # starts, the batch's build); the shapes asked for outside it (which lines can be built)
+        self.seconds = {"engine": 0.0, "simulate": 0.0, "shapes": 0.0}
 
     def _variant(self, variant):
         if variant not in self.preps:
@@ -234,9 +243,32 @@ class _Lines:
     def shapes_of(self, defect_sets, variant=None) -> list:
         """The TCUD shape of each line (of the tension variant), None where it cannot be built (a
         dropper would push)."""
+        t0 = time.perf_counter()
         prep = self._variant(variant)[1]
         _ = prep.healthy
-        return [p.shape for p in prep.lines(defect_sets)]
+        out = [p.shape for p in prep.lines(defect_sets)]
+        self.seconds["shapes"] += time.perf_counter() - t0
+        return out
+
+    def _share_start(self, model, prep, scenarios) -> None:
+        """A batch of POOL_FROM or more lines whose starts are not all corrections of the
+        preparation's basis makes the healthy line's start at its most common contact the basis:
+        the probes' starts (one set force and pantograph, their defects spans away from where the
+        run starts), and the others' where `LineSolver.corrects` says so, are then corrections of
+        it (chord iterations on its factorised stiffness), not full static solves."""
+        x0 = run_plan(model.catenary, min(s.speed_m_s for s in scenarios), self.section,
+                      train_length_m=model.train_length_m)[1]
+        x_start = x0 - np.array(model.distances_m)
+        contacts = [Contact.of(x_start, s.set_forces_N(model), s.train(model)) for s in scenarios]
+        solver = prep.solver()
+        if len(contacts) < POOL_FROM or all(solver.corrects(c) for c in contacts):
+            return
+        contact = Counter(contacts).most_common(1)[0][0]
+        known = prep.starts.get(contact.key(()))
+        if known is None:
+            prep.basis_start(contact)
+        else:
+            prep.use_basis(contact, known)
 
     def simulate(self, keys) -> None:
         from .simulate import simulate  # the engine only when lines are simulated
@@ -247,9 +279,13 @@ class _Lines:
             mine = [k for k in todo if k[4] == variant]
             for lo in range(0, len(mine), 4096):
                 part = mine[lo:lo + 4096]
-                res = simulate(model, [Scenario(v, d, f, p) for v, f, d, p, _ in part], device=self.device,
-                               precision=self.precision, section_m=self.section, preparation=prep,
-                               engine=self.engine)
+                scenarios = [Scenario(v, d, f, p) for v, f, d, p, _ in part]
+                t0 = time.perf_counter()
+                self._share_start(model, prep, scenarios)
+                res = simulate(model, scenarios, device=self.device, precision=self.precision, section_m=self.section,
+                               preparation=prep, engine=self.engine)
+                self.seconds["simulate"] += time.perf_counter() - t0
+                self.seconds["engine"] += res.engine_wall_s
                 for k, run in zip(part, res.runs):
                     self.runs[k] = run
                 self.simulated += len(part)
@@ -859,8 +895,11 @@ def identify_many(traces, model: Model, *, section_m=None, sections_m=None, spee
                 results[i] = stop.value
         pending = nxt
     wall = time.perf_counter() - t0
+    sec = lines.seconds
+    split = {"engine": sec["engine"], "host_preparation": sec["simulate"] - sec["engine"] + sec["shapes"],
+             "search": wall - sec["simulate"] - sec["shapes"]}
     for r in results:
-        r.lines_simulated, r.wall_s = lines.simulated, wall
+        r.lines_simulated, r.wall_s, r.seconds = lines.simulated, wall, split
     return results
 
 

@@ -7,8 +7,9 @@ static start, or why it cannot be built. The rules:
   are; every line with defects is then a correction of it (`tcud.HealthyLine`, its TCUD
   Jacobian factorised once a process);
 - a static start at the contact of the basis (`Preparation.basis_start`: the healthy line's start
-  there, its stiffness factorised once a process) is a correction of that start; any other is
-  solved from the line's own TCUD configuration;
+  there, its stiffness factorised once a process), or with the heads where the basis's are where
+  every frame spring rests at the static contact (`LineSolver.corrects`), is a correction of that
+  start; any other is solved from the line's own TCUD configuration;
 - each distinct line, and each distinct start, is solved once (the cache);
 - lines are solved in a pool of forked processes where there are enough of them (`pool.host_pool`),
   and a study's batches ahead of the engine (`submit`, `take`).
@@ -119,9 +120,21 @@ class LineSolver:
             return Prepared(key, None, failure=exc, tcud_s=time.perf_counter() - t0)
         return Prepared(key, shape, tcud_s=time.perf_counter() - t0)
 
+    def corrects(self, contact: Contact) -> bool:
+        """Whether a start at contact is solved as a correction of the basis start: at the basis
+        contact; or, every frame spring at rest at the static contact (the start is then the
+        wire's equilibrium under the set forces, whatever the pantograph's data), with the heads
+        where the basis's are, at any set forces: chord iterations from the basis land on the
+        same equilibrium."""
+        if self.basis is None or self.healthy is None:
+            return False
+        b = self.basis[0]
+        return b == contact or (b.x_start_m == contact.x_start_m and all(
+            p.frame_spring_rest == "static_contact" for p in b.train + contact.train))
+
     def start(self, shape: Shape, contact: Contact) -> StaticStart:
         x, f = np.array(contact.x_start_m), np.array(contact.set_force_N)
-        if self.basis is not None and self.basis[0] == contact and self.healthy is not None:
+        if self.corrects(contact):
             return static_contact(shape, x, f, contact.train, self.basis[1], lu=self.basis_lu)
         return static_contact(shape, x, f, contact.train)
 

@@ -60,7 +60,7 @@ has beams && T 300 python scripts/beams_study.py --device cuda:0 --parts stats p
     > "$OUT/beams.log" 2>&1
 has beams && T 240 python scripts/convergence.py --device cuda:0 --levels 3 --out "$OUT/convergence_gpu.json" \
     > "$OUT/convergence.log" 2>&1
-has identify && T 120 python scripts/time_identify.py --device cuda:0 --out "$OUT/identify_h100.json" > "$OUT/identify.log" 2>&1
+has identify && T 120 python scripts/time_identify.py --device cuda:0 --profile 40 --out "$OUT/identify_h100.json" > "$OUT/identify.log" 2>&1
 has irregularity && T 240 python scripts/irregularity_study.py --model en50318 --std-mm 0 2 4 6 8 10 --lines 8 \
     --corr-m 110 --pantographs 1 2 --spacing 100 --device cuda:0 --workers 15 --out "$OUT" > "$OUT/irregularity.log" 2>&1
 has evaluate && T 330 python scripts/evaluate_identify.py --model seed18 --set reported --device cuda:0 --element-m 0.5 \

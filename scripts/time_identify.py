@@ -6,10 +6,14 @@ A synthetic trace (a dropper of span 6 lowered 5 mm, 5 N white noise, speed repo
 is identified from cold (no line simulated before; Warp's kernels compiled first on a short run,
 as a service that identifies section after section keeps them). Written: the wall time, this
 process's CPU time (with --workers 1 on the CPU the whole identification runs in it, on one
-core), the lines simulated and the answer.
+core), the lines simulated, where the time went (the engine's time march, the host's
+preparation of the lines, the search), the answer, and with --profile N the identification's N
+costliest functions.
 """
 import argparse
+import cProfile
 import json
+import pstats
 import sys
 import time
 from pathlib import Path
@@ -32,6 +36,8 @@ def main():
     ap.add_argument("--out", default=None)
     ap.add_argument("--png", default=None, help="draw the worked example (identify.png) into this folder")
     add_workers_option(ap, None)
+    ap.add_argument("--profile", type=int, default=0,
+                    help="also write the identification's N costliest functions (cProfile, cumulative s)")
     a = ap.parse_args()
     m = load_model("en50318")
     if a.element_m is not None:
@@ -43,14 +49,24 @@ def main():
     vr = v * 1.01
     f = run.contact_force_N + np.random.default_rng(0).normal(0, 5.0, run.contact_force_N.shape)
     trace = Trace((run.x_m - run.x_m[0]) / vr, run.x_m, f, 1000.0, vr, (220.0, 330.0))
+    prof = cProfile.Profile() if a.profile else None
     t0, c0 = time.perf_counter(), time.process_time()
+    if prof:
+        prof.enable()
     res = identify(trace, m, device=a.device, workers=a.workers)
+    if prof:
+        prof.disable()
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     # on the CPU with --workers 1 everything runs in this process on one core: its CPU time is
     # the section's cost on one core even where other work shares the machine
     rep = dict(device=a.device, element_m=m.catenary.max_element_length_m, wall_s=wall, process_cpu_s=cpu,
                lines_simulated=res.lines_simulated, true=[true.span, true.dropper, 1e3 * true.dz_m],
-               answer=res.report()["defects"], speed_kmh=3.6 * res.speed_m_s)
+               answer=res.report()["defects"], speed_kmh=3.6 * res.speed_m_s, seconds=res.report()["seconds"])
+    if prof:
+        st = pstats.Stats(prof).stats  # (file, line, name) -> (calls, primitive calls, own s, cumulative s, callers)
+        top = sorted(st.items(), key=lambda kv: -kv[1][3])[:a.profile]
+        rep["profile"] = [dict(function=f"{Path(k[0]).name}:{k[1]}({k[2]})", calls=v[0], own_s=round(v[2], 3),
+                               cumulative_s=round(v[3], 3)) for k, v in top]
     print(json.dumps(rep))
     if a.out:
         Path(a.out).write_text(json.dumps(dict(rep, report=res.report()), indent=1))

@@ -72,6 +72,38 @@ def test_static_start_warm_from_the_healthy_line_equals_a_cold_one(rest, x0):
     assert np.abs(b.residual.ravel()[mesh.free_dofs]).max() < 1e-3
 
 
+def test_starts_at_other_set_forces_and_pantographs_are_corrections_of_the_basis_with_the_same_answer():
+    """Identification runs a batch of lines that start where the basis does at other set forces
+    (its speed grid) and with other pantograph data (its nuisances): with every frame spring at
+    rest at the static contact the start is the wire's equilibrium under the set force alone, so
+    the basis corrects it (`LineSolver.corrects`) and must land where a cold solve does; with the
+    rest at the design height the pantograph enters the statics and only the basis contact is
+    corrected."""
+    from oclwarp.model import Defect, load_model
+    from oclwarp.prepare import Contact, LineSolver, Preparation
+    from oclwarp.statics import static_contact
+
+    m = load_model("en50318", 4)
+    p = m.pantograph
+    prep = Preparation(m, workers=1)
+    basis = Contact.of([20.0], [160.0], (p,))
+    prep.basis_start(basis)
+    solver = prep.solver()
+    stiff = dataclasses.replace(p, head_stiffness_N_per_m=1.1 * p.head_stiffness_N_per_m)
+    shape = prep.shapes_of([(Defect(3, 2, -0.004),)])[0]
+    for other in (Contact.of([20.0], [168.0], (p,)), Contact.of([20.0], [160.0], (stiff,))):
+        assert solver.corrects(other)
+        warm = solver.start(shape, other)
+        cold = static_contact(shape, np.array(other.x_start_m), np.array(other.set_force_N), other.train)
+        assert np.abs(warm.U - cold.U).max() < 1e-6 and np.abs(warm.y - cold.y).max() < 1e-6
+        assert np.allclose(warm.contact_force_N, cold.contact_force_N, atol=1e-9)
+    assert not solver.corrects(Contact.of([25.0], [160.0], (p,)))  # the heads elsewhere
+    design = dataclasses.replace(p, frame_spring_rest="design_height")
+    rested = LineSolver(m, prep.mesh, prep.healthy, (Contact.of([20.0], [160.0], (design,)), prep.basis[1]))
+    assert rested.corrects(Contact.of([20.0], [160.0], (design,)))
+    assert not rested.corrects(Contact.of([20.0], [168.0], (design,)))
+
+
 def test_elasticity_of_span_5_within_5_percent_of_the_benchmark(healthy):
     """The benchmark's published static elasticity (support, droppers 1-9, support of span 5,
     quoted in the paper's Tab. 2; symmetric about mid-span). EN 50318 asks for 10 %; we hold 5 %."""
