@@ -224,7 +224,7 @@ class _Lines:
     def __init__(self, model: Model, section, device, precision, workers, engine):
         self.model, self.section, self.device, self.precision = model, section, device, precision
         self.engine, self.workers = engine, workers
-        self.prep = Preparation(model, workers=workers)
+        self.prep = Preparation(model, workers=workers, keep_pool=True)
         self.preps = {None: (model, self.prep)}  # tension variant ((wire, factor), ...) -> (model, preparation)
         self.runs = {}
         self.simulated = 0
@@ -237,8 +237,13 @@ class _Lines:
             m = self.model
             for wire, factor in variant:
                 m = tensioned(m, wire, factor)
-            self.preps[variant] = (m, Preparation(m, workers=self.workers))
+            self.preps[variant] = (m, Preparation(m, workers=self.workers, keep_pool=True))
         return self.preps[variant]
+
+    def close(self) -> None:
+        """End every preparation's pool (kept open between the stages' batches)."""
+        for _, prep in self.preps.values():
+            prep.close()
 
     def shapes_of(self, defect_sets, variant=None) -> list:
         """The TCUD shape of each line (of the tension variant), None where it cannot be built (a
@@ -882,18 +887,21 @@ def identify_many(traces, model: Model, *, section_m=None, sections_m=None, spee
     lines = _Lines(model, (min(s[0] for s in sections), max(s[1] for s in sections)), device, precision, workers, engine)
     targets = [_Target(tr, model, lines, o, sec, v) for tr, sec, v in zip(traces, sections, speeds)]
     t0 = time.perf_counter()
-    gens = {i: t.steps() for i, t in enumerate(targets)}
-    pending = {i: next(g) for i, g in gens.items()}
-    results = [None] * len(targets)
-    while pending:
-        lines.simulate([k for keys in pending.values() for k in keys])
-        nxt = {}
-        for i, keys in pending.items():
-            try:
-                nxt[i] = gens[i].send(None)
-            except StopIteration as stop:
-                results[i] = stop.value
-        pending = nxt
+    try:
+        gens = {i: t.steps() for i, t in enumerate(targets)}
+        pending = {i: next(g) for i, g in gens.items()}
+        results = [None] * len(targets)
+        while pending:
+            lines.simulate([k for keys in pending.values() for k in keys])
+            nxt = {}
+            for i, keys in pending.items():
+                try:
+                    nxt[i] = gens[i].send(None)
+                except StopIteration as stop:
+                    results[i] = stop.value
+            pending = nxt
+    finally:
+        lines.close()
     wall = time.perf_counter() - t0
     sec = lines.seconds
     split = {"engine": sec["engine"], "host_preparation": sec["simulate"] - sec["engine"] + sec["shapes"],

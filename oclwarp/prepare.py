@@ -11,8 +11,9 @@ static start, or why it cannot be built. The rules:
   every frame spring rests at the static contact (`LineSolver.corrects`), is a correction of that
   start; any other is solved from the line's own TCUD configuration;
 - each distinct line, and each distinct start, is solved once (the cache);
-- lines are solved in a pool of forked processes where there are enough of them (`pool.host_pool`),
-  and a study's batches ahead of the engine (`submit`, `take`).
+- lines are solved in a pool of forked processes where there are enough of them (`pool.host_pool`):
+  one a call, or (keep_pool, identification's many small batches) one kept open while what its
+  workers know stays the same; and a study's batches ahead of the engine (`submit`, `take`).
 Each process solves with a `LineSolver`, which a Ray actor holds as well (`study.cluster`).
 """
 from __future__ import annotations
@@ -182,7 +183,7 @@ class Preparation:
     (kept and added to); workers: processes (default: all cores; 1 keeps the work here)."""
 
     def __init__(self, model: Model, *, mesh: Mesh | None = None, workers: int | None = None,
-                 shapes: dict | None = None, starts: dict | None = None):
+                 shapes: dict | None = None, starts: dict | None = None, keep_pool: bool = False):
         if workers is not None and not (isinstance(workers, int) and 1 <= workers <= 1024):
             raise OptionError(f"workers {workers!r} is out of range: allowed 1 .. 1024", field="workers")
         self.model = model
@@ -192,7 +193,12 @@ class Preparation:
         self.starts = {} if starts is None else starts
         self.failures = {}  # defects key -> why the line cannot be built
         self.basis = None  # (Contact, StaticStart) whose starts are corrections of the healthy one
+        # keep_pool: the synchronous calls' pool stays open between them while what its workers
+        # know (the healthy line, the basis) stays the same (close() ends it); else one a call
+        self.keep_pool = keep_pool
         self._pool = None
+        self._pool_solver = None  # the LineSolver the pool's workers hold
+        self._solver = None
         self._submitted = {}  # tag -> (keys, futures or None, contact)
 
     # -- the healthy line and the basis --------------------------------------------------------
@@ -217,8 +223,22 @@ class Preparation:
         self.starts[contact.key(())] = start
 
     def solver(self) -> LineSolver:
-        """A LineSolver with what is known here (the healthy line, the basis)."""
-        return LineSolver(self.model, self.mesh, self.shapes.get(()), self.basis)
+        """A LineSolver with what is known here (the healthy line, the basis), the same one while
+        they stay the same (its factorisations made once)."""
+        healthy = self.shapes.get(())
+        if self._solver is None or self._solver.healthy is not healthy or self._solver.basis is not self.basis:
+            self._solver = LineSolver(self.model, self.mesh, healthy, self.basis)
+        return self._solver
+
+    def _kept_pool(self, solver: LineSolver, workers: int):
+        """The open pool if its workers hold this solver, else a new one (the old one let go)."""
+        if self._pool is not None and self._pool_solver is not solver:
+            self._pool.shutdown(wait=False)
+            self._pool = None
+        if self._pool is None:
+            self._pool = host_pool(workers, initializer=_init_worker, initargs=(solver,))
+            self._pool_solver = solver
+        return self._pool
 
     # -- synchronous: shapes, then starts --------------------------------------------------------
     def lines(self, defect_sets) -> list[Prepared]:
@@ -255,13 +275,19 @@ class Preparation:
         if not jobs:
             return []
         solver = self.solver()
-        workers = min(self.workers or os.cpu_count() or 1, len(jobs))
-        pool = host_pool(workers, initializer=_init_worker, initargs=(solver,)) if len(jobs) >= POOL_FROM else None
+        workers = self.workers or os.cpu_count() or 1
+        chunk = max(1, len(jobs) // (4 * min(workers, len(jobs))))
+        pool = None
+        if len(jobs) >= POOL_FROM:
+            pool = self._kept_pool(solver, workers) if self.keep_pool else host_pool(
+                min(workers, len(jobs)), initializer=_init_worker, initargs=(solver,))
         if pool is None:
             out = [solver.run(j) for j in jobs]
+        elif self.keep_pool:
+            out = list(pool.map(_run_job, jobs, chunksize=chunk))
         else:
             with pool:
-                out = list(pool.map(_run_job, jobs, chunksize=max(1, len(jobs) // (4 * workers))))
+                out = list(pool.map(_run_job, jobs, chunksize=chunk))
         for p in out:
             if isinstance(p, Prepared) and p.shape is not None:
                 p.shape = dataclasses.replace(p.shape, mesh=self.mesh)
@@ -274,7 +300,8 @@ class Preparation:
         keys = list(dict.fromkeys(defect_key(d) for d in defect_sets))
         workers = (os.cpu_count() or 1) if self.workers is None else self.workers
         if self._pool is None and workers > 1:
-            self._pool = host_pool(workers, initializer=_init_worker, initargs=(self.solver(),))
+            self._pool_solver = self.solver()
+            self._pool = host_pool(workers, initializer=_init_worker, initargs=(self._pool_solver,))
         futures = None if self._pool is None else [self._pool.submit(_run_job, ("line", k, contact)) for k in keys]
         self._submitted[tag] = (keys, futures, contact)
 
@@ -297,7 +324,7 @@ class Preparation:
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
+            self._pool, self._pool_solver = None, None
 
     def __enter__(self):
         return self
