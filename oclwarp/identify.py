@@ -282,6 +282,11 @@ class _Lines:
         for variant in dict.fromkeys(k[4] for k in todo):
             model, prep = self._variant(variant)
             mine = [k for k in todo if k[4] == variant]
+            # the lines that cannot be built (a dropper would push) have no run: every trace's
+            # asked for at once, their shapes solved together
+            shapes = self.shapes_of([k[2] for k in mine], variant)
+            self.runs.update((k, None) for k, shape in zip(mine, shapes) if shape is None)
+            mine = [k for k, shape in zip(mine, shapes) if shape is not None]
             for lo in range(0, len(mine), 4096):
                 part = mine[lo:lo + 4096]
                 scenarios = [Scenario(v, d, f, p) for v, f, d, p, _ in part]
@@ -591,7 +596,9 @@ class _Target:
         return self.model.pantograph.set_force_N(v)
 
     def bands(self, keys):
-        return [self.band(self.lines.runs[k].x_m, self.lines.runs[k].contact_force_N) for k in keys]
+        """Each line's band, None where it cannot be built or its run diverged."""
+        runs = [self.lines.runs[k] for k in keys]
+        return [None if r is None else self.band(r.x_m, r.contact_force_N) for r in runs]
 
     def steps(self):
         o = self.o
@@ -669,7 +676,7 @@ class _Target:
             line = self._defects(fit.y)
             theta1, panto, tension = self._nuisance_line(v, fit.theta)
             key = _key(v + theta1[0], f_set, line, panto, tension)
-            if key == base_key or self.lines.shapes_of([line], tension_variant(tension))[0] is None:
+            if key == base_key:
                 break
             yield [key]
             b = self.bands([key])[0]
@@ -801,10 +808,9 @@ class _Target:
             if room >= MIN_PROBE_M:
                 todo.append((i, self._lower_probe(room), o.probe_dz_m))
         lines = [self._defects(np.where(np.arange(len(y1)) == i, y1 + dz, y1)) for i, lo, hi in todo for dz in (lo, hi)]
-        ok = [s is not None for s in self.lines.shapes_of(lines, tension_variant(tension))]
         keys = [_key(speed, f_set, line, panto, tension) for line in lines]
-        todo = [(t, keys[2 * k:2 * k + 2]) for k, t in enumerate(todo) if ok[2 * k] and ok[2 * k + 1]]
-        yield [k for _, pair in todo for k in pair]
+        todo = [(t, keys[2 * k:2 * k + 2]) for k, t in enumerate(todo)]
+        yield keys  # a pair of which one line cannot be built keeps the design's quadratic
         for (i, lo, hi), pair in todo:
             blo, bhi = self.bands(pair)
             if blo is None or bhi is None:
