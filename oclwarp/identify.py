@@ -54,7 +54,6 @@ import copy
 import dataclasses
 import math
 import time
-from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -64,8 +63,8 @@ from .analysis import central_section, lowpass
 from .errors import OptionError, check_speed
 from .irregularity import dropper_points
 from .model import Defect, Model, Pantograph
-from .prepare import POOL_FROM, Contact, Preparation
-from .results import END_MARGIN_M, Scenario, defect_key, run_plan
+from .prepare import Preparation
+from .results import END_MARGIN_M, Scenario, defect_key
 
 __all__ = ["IdentifyOptions", "FoundDefect", "Identification", "identify", "identify_many", "identify_line",
            "inspection_sections", "suspects", "SUSPECT_COLUMNS", "PANTOGRAPH_NUISANCES", "TENSION_NUISANCES"]
@@ -224,7 +223,7 @@ class _Lines:
     def __init__(self, model: Model, section, device, precision, workers, engine):
         self.model, self.section, self.device, self.precision = model, section, device, precision
         self.engine, self.workers = engine, workers
-        self.prep = Preparation(model, workers=workers, keep_pool=True)
+        self.prep = Preparation(model, workers=workers, keep_pool=True, share_starts=True)
         self.preps = {None: (model, self.prep)}  # tension variant ((wire, factor), ...) -> (model, preparation)
         self.runs = {}
         self.simulated = 0
@@ -237,7 +236,7 @@ class _Lines:
             m = self.model
             for wire, factor in variant:
                 m = tensioned(m, wire, factor)
-            self.preps[variant] = (m, Preparation(m, workers=self.workers, keep_pool=True))
+            self.preps[variant] = (m, Preparation(m, workers=self.workers, keep_pool=True, share_starts=True))
         return self.preps[variant]
 
     def close(self) -> None:
@@ -255,26 +254,6 @@ class _Lines:
         self.seconds["shapes"] += time.perf_counter() - t0
         return out
 
-    def _share_start(self, model, prep, scenarios) -> None:
-        """A batch of POOL_FROM or more lines whose starts are not all corrections of the
-        preparation's basis makes the healthy line's start at its most common contact the basis:
-        the probes' starts (one set force and pantograph, their defects spans away from where the
-        run starts), and the others' where `LineSolver.corrects` says so, are then corrections of
-        it (chord iterations on its factorised stiffness), not full static solves."""
-        x0 = run_plan(model.catenary, min(s.speed_m_s for s in scenarios), self.section,
-                      train_length_m=model.train_length_m)[1]
-        x_start = x0 - np.array(model.distances_m)
-        contacts = [Contact.of(x_start, s.set_forces_N(model), s.train(model)) for s in scenarios]
-        solver = prep.solver()
-        if len(contacts) < POOL_FROM or all(solver.corrects(c) for c in contacts):
-            return
-        contact = Counter(contacts).most_common(1)[0][0]
-        known = prep.starts.get(contact.key(()))
-        if known is None:
-            prep.basis_start(contact)
-        else:
-            prep.use_basis(contact, known)
-
     def simulate(self, keys) -> None:
         from .simulate import simulate  # the engine only when lines are simulated
 
@@ -291,7 +270,6 @@ class _Lines:
                 part = mine[lo:lo + 4096]
                 scenarios = [Scenario(v, d, f, p) for v, f, d, p, _ in part]
                 t0 = time.perf_counter()
-                self._share_start(model, prep, scenarios)
                 res = simulate(model, scenarios, device=self.device, precision=self.precision, section_m=self.section,
                                preparation=prep, engine=self.engine)
                 self.seconds["simulate"] += time.perf_counter() - t0

@@ -7,9 +7,10 @@ static start, or why it cannot be built. The rules:
   are; every line with defects is then a correction of it (`tcud.HealthyLine`, its TCUD
   Jacobian factorised once a process);
 - a static start at the contact of the basis (`Preparation.basis_start`: the healthy line's start
-  there, its stiffness factorised once a process), or with the heads where the basis's are where
-  every frame spring rests at the static contact (`LineSolver.corrects`), is a correction of that
-  start; any other is solved from the line's own TCUD configuration;
+  there, its stiffness factorised once a process; with share_starts, the healthy start at a
+  batch's most common contact), or with the heads where the basis's are where every frame spring
+  rests at the static contact (`LineSolver.corrects`), is a correction of that start; any other is
+  solved from the line's own TCUD configuration;
 - each distinct line, and each distinct start, is solved once (the cache);
 - lines are solved in a pool of forked processes where there are enough of them (`pool.host_pool`):
   one a call, or (keep_pool, identification's many small batches) one kept open while what its
@@ -21,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -183,7 +185,8 @@ class Preparation:
     (kept and added to); workers: processes (default: all cores; 1 keeps the work here)."""
 
     def __init__(self, model: Model, *, mesh: Mesh | None = None, workers: int | None = None,
-                 shapes: dict | None = None, starts: dict | None = None, keep_pool: bool = False):
+                 shapes: dict | None = None, starts: dict | None = None, keep_pool: bool = False,
+                 share_starts: bool = False):
         if workers is not None and not (isinstance(workers, int) and 1 <= workers <= 1024):
             raise OptionError(f"workers {workers!r} is out of range: allowed 1 .. 1024", field="workers")
         self.model = model
@@ -196,6 +199,8 @@ class Preparation:
         # keep_pool: the synchronous calls' pool stays open between them while what its workers
         # know (the healthy line, the basis) stays the same (close() ends it); else one a call
         self.keep_pool = keep_pool
+        # share_starts: a batch's starts become corrections of one basis start (`_share_start`)
+        self.share_starts = share_starts
         self._pool = None
         self._pool_solver = None  # the LineSolver the pool's workers hold
         self._solver = None
@@ -261,6 +266,8 @@ class Preparation:
 
     def starts_of(self, defect_sets, contacts) -> list[StaticStart]:
         """The static start of each line (its shape solved first) at its contact."""
+        if self.share_starts:
+            self._share_start(contacts)
         shapes = self.shapes_of(defect_sets)
         keys = [c.key(d) for d, c in zip(defect_sets, contacts)]
         todo = {}
@@ -269,6 +276,21 @@ class Preparation:
                 todo[k] = ("start", defect_key(d), dataclasses.replace(s, mesh=None), c)
         self.starts.update(zip(todo, self._map(list(todo.values()))))
         return [self.starts[k] for k in keys]
+
+    def _share_start(self, contacts) -> None:
+        """A batch of POOL_FROM or more starts not all corrections of the basis makes the healthy
+        line's start at its most common contact the basis: identification's probes (one set force
+        and pantograph, their defects spans away from where the run starts), and its other lines
+        where `LineSolver.corrects` says so, are then corrections of it, not full static solves."""
+        solver = self.solver()
+        if len(contacts) < POOL_FROM or all(solver.corrects(c) for c in contacts):
+            return
+        contact = Counter(contacts).most_common(1)[0][0]
+        known = self.starts.get(contact.key(()))
+        if known is None:
+            self.basis_start(contact)
+        else:
+            self.use_basis(contact, known)
 
     def _map(self, jobs) -> list:
         """The jobs in order: in a pool of processes where there are POOL_FROM or more, else here."""
