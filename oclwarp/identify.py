@@ -53,6 +53,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import os
 import time
 from dataclasses import dataclass, field
 
@@ -63,6 +64,7 @@ from .analysis import central_section, lowpass
 from .errors import OptionError, check_speed
 from .irregularity import dropper_points
 from .model import Defect, Model, Pantograph
+from .pool import RunnerPool
 from .prepare import Preparation
 from .results import END_MARGIN_M, Scenario, defect_key
 
@@ -223,7 +225,9 @@ class _Lines:
     def __init__(self, model: Model, section, device, precision, workers, engine):
         self.model, self.section, self.device, self.precision = model, section, device, precision
         self.engine, self.workers = engine, workers
-        self.prep = Preparation(model, workers=workers, keep_pool=True, share_starts=True)
+        # one pool of host processes for the design's preparation and every tension variant's
+        self.pool = RunnerPool.open(workers or os.cpu_count() or 1)
+        self.prep = Preparation(model, workers=workers, share_starts=True, pool=self.pool)
         self.preps = {None: (model, self.prep)}  # tension variant ((wire, factor), ...) -> (model, preparation)
         self.runs = {}
         self.simulated = 0
@@ -236,13 +240,13 @@ class _Lines:
             m = self.model
             for wire, factor in variant:
                 m = tensioned(m, wire, factor)
-            self.preps[variant] = (m, Preparation(m, workers=self.workers, keep_pool=True, share_starts=True))
+            self.preps[variant] = (m, Preparation(m, workers=self.workers, share_starts=True, pool=self.pool))
         return self.preps[variant]
 
     def close(self) -> None:
-        """End every preparation's pool (kept open between the stages' batches)."""
-        for _, prep in self.preps.values():
-            prep.close()
+        """End the preparations' pool (kept open between the stages' batches)."""
+        if self.pool is not None:
+            self.pool.close()
 
     def shapes_of(self, defect_sets, variant=None) -> list:
         """The TCUD shape of each line (of the tension variant), None where it cannot be built (a

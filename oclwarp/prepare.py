@@ -12,9 +12,10 @@ static start, or why it cannot be built. The rules:
   rests at the static contact (`LineSolver.corrects`), is a correction of that start; any other is
   solved from the line's own TCUD configuration;
 - each distinct line, and each distinct start, is solved once (the cache);
-- lines are solved in a pool of forked processes where there are enough of them (`pool.host_pool`):
-  one a call, or (keep_pool, identification's many small batches) one kept open while what its
-  workers know stays the same; and a study's batches ahead of the engine (`submit`, `take`).
+- lines are solved in a pool of forked processes where there are enough of them
+  (`pool.RunnerPool`, each job naming the `LineSolver` it needs): one a call; or one kept open
+  (keep_pool, or a study's batches solved ahead of the engine: `submit`, `take`); or one that
+  several preparations share (pool=: identification's design and its tension variants).
 Each process solves with a `LineSolver`, which a Ray actor holds as well (`study.cluster`).
 """
 from __future__ import annotations
@@ -30,7 +31,7 @@ import numpy as np
 from .errors import ModelError, OclwarpError, OptionError, ShapeError
 from .mesh import Mesh, build_mesh
 from .model import Model
-from .pool import host_pool
+from .pool import RunnerPool
 from .results import defect_key
 from .statics import StaticStart, contact_wire_point_load, start_key, static_contact, stiffness_lu
 from .tcud import HealthyLine, Shape, solve_shape
@@ -167,17 +168,6 @@ class LineSolver:
         return out
 
 
-_SOLVER: list = [None]  # the pool worker's LineSolver
-
-
-def _init_worker(solver: LineSolver) -> None:
-    _SOLVER[0] = solver
-
-
-def _run_job(job):
-    return _SOLVER[0].run(job)
-
-
 class Preparation:
     """The shapes and starts of one model's lines, solved once each (see the module).
 
@@ -186,7 +176,7 @@ class Preparation:
 
     def __init__(self, model: Model, *, mesh: Mesh | None = None, workers: int | None = None,
                  shapes: dict | None = None, starts: dict | None = None, keep_pool: bool = False,
-                 share_starts: bool = False):
+                 share_starts: bool = False, pool: RunnerPool | None = None):
         if workers is not None and not (isinstance(workers, int) and 1 <= workers <= 1024):
             raise OptionError(f"workers {workers!r} is out of range: allowed 1 .. 1024", field="workers")
         self.model = model
@@ -196,13 +186,12 @@ class Preparation:
         self.starts = {} if starts is None else starts
         self.failures = {}  # defects key -> why the line cannot be built
         self.basis = None  # (Contact, StaticStart) whose starts are corrections of the healthy one
-        # keep_pool: the synchronous calls' pool stays open between them while what its workers
-        # know (the healthy line, the basis) stays the same (close() ends it); else one a call
-        self.keep_pool = keep_pool
+        # keep_pool: the synchronous calls' pool stays open between them (close() ends it); else
+        # one a call. pool: one to use, that others share (close() leaves it open)
+        self.keep_pool = keep_pool or pool is not None
         # share_starts: a batch's starts become corrections of one basis start (`_share_start`)
         self.share_starts = share_starts
-        self._pool = None
-        self._pool_solver = None  # the LineSolver the pool's workers hold
+        self._pool, self._own_pool = pool, pool is None
         self._solver = None
         self._submitted = {}  # tag -> (keys, futures or None, contact)
 
@@ -235,14 +224,10 @@ class Preparation:
             self._solver = LineSolver(self.model, self.mesh, healthy, self.basis)
         return self._solver
 
-    def _kept_pool(self, solver: LineSolver, workers: int):
-        """The open pool if its workers hold this solver, else a new one (the old one let go)."""
-        if self._pool is not None and self._pool_solver is not solver:
-            self._pool.shutdown(wait=False)
-            self._pool = None
+    def _open_pool(self) -> RunnerPool | None:
+        """The pool kept open (made on first use), None where one worker is asked for."""
         if self._pool is None:
-            self._pool = host_pool(workers, initializer=_init_worker, initargs=(solver,))
-            self._pool_solver = solver
+            self._pool = RunnerPool.open(self.workers or os.cpu_count() or 1)
         return self._pool
 
     # -- synchronous: shapes, then starts --------------------------------------------------------
@@ -301,15 +286,16 @@ class Preparation:
         chunk = max(1, len(jobs) // (4 * min(workers, len(jobs))))
         pool = None
         if len(jobs) >= POOL_FROM:
-            pool = self._kept_pool(solver, workers) if self.keep_pool else host_pool(
-                min(workers, len(jobs)), initializer=_init_worker, initargs=(solver,))
+            pool = self._open_pool() if self.keep_pool or self._pool is not None else RunnerPool.open(
+                min(workers, len(jobs)))
         if pool is None:
             out = [solver.run(j) for j in jobs]
-        elif self.keep_pool:
-            out = list(pool.map(_run_job, jobs, chunksize=chunk))
         else:
-            with pool:
-                out = list(pool.map(_run_job, jobs, chunksize=chunk))
+            try:
+                out = pool.map(solver, jobs, chunksize=chunk)
+            finally:
+                if pool is not self._pool:
+                    pool.close()
         for p in out:
             if isinstance(p, Prepared) and p.shape is not None:
                 p.shape = dataclasses.replace(p.shape, mesh=self.mesh)
@@ -320,11 +306,8 @@ class Preparation:
         """Start solving these lines and their starts at contact in the pool (kept open across
         batches; `take(tag)` collects them). Without a pool the work waits for `take`."""
         keys = list(dict.fromkeys(defect_key(d) for d in defect_sets))
-        workers = (os.cpu_count() or 1) if self.workers is None else self.workers
-        if self._pool is None and workers > 1:
-            self._pool_solver = self.solver()
-            self._pool = host_pool(workers, initializer=_init_worker, initargs=(self._pool_solver,))
-        futures = None if self._pool is None else [self._pool.submit(_run_job, ("line", k, contact)) for k in keys]
+        pool, solver = self._open_pool(), self.solver()
+        futures = None if pool is None else [pool.submit(solver, ("line", k, contact)) for k in keys]
         self._submitted[tag] = (keys, futures, contact)
 
     def submitted(self, tag) -> bool:
@@ -344,9 +327,10 @@ class Preparation:
         return dict(zip(keys, out))
 
     def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool, self._pool_solver = None, None
+        """End the pool kept open (one given by pool= stays open: its owner closes it)."""
+        if self._pool is not None and self._own_pool:
+            self._pool.close()
+            self._pool = None
 
     def __enter__(self):
         return self

@@ -2,7 +2,7 @@
 # Every GPU measurement in one call (GPU time is scarce; each part has its own
 # time limit and writes under $OUT as it goes, so a part cut short keeps what it did):
 #   sh scripts/gpu_round.sh OUT_DIR [BASE_CHECKOUT] [PART ...]   (parts: tests bench train prep study identify
-#   irregularity evaluate, and side fine study2 mismatch same beams, not in the default;
+#   irregularity evaluate, and side fine study2 mismatch same beams idside, not in the default;
 #   default all; a call is limited to 600 s, so a round is usually split over two calls)
 # 1. the CUDA tests of the kernels (the layouts against the three-launch step, CPU-free ones);
 # 2. bench_gpu.py: throughput against batch size, every layout, old kernel side by side (BASE);
@@ -60,6 +60,25 @@ has beams && T 300 python scripts/beams_study.py --device cuda:0 --parts stats p
     > "$OUT/beams.log" 2>&1
 has beams && T 240 python scripts/convergence.py --device cuda:0 --levels 3 --out "$OUT/convergence_gpu.json" \
     > "$OUT/convergence.log" 2>&1
+# idside: identification side by side with BASE (a checkout with its scripts/): the exact
+# condition's 56 sections of 6-span en50318 on the default mesh (15 workers), then a lone section
+# twice, alternated (IDSIDE_S: each run's limit, default 240 s)
+if has idside; then
+  for tree in . ${BASE:+"$BASE"}; do
+    tag=$( [ "$tree" = . ] && echo head || echo base )
+    T ${IDSIDE_S:-240} python "$tree/scripts/evaluate_identify.py" --model en50318 --spans 6 --set reported --condition exact \
+        --device cuda:0 --healthy 20 --dz-mm -7 -5 -4 -3 3 4 5 7 --dz-per-dropper 4 --workers 15 \
+        --out "$TMP/idside_$tag" > "$OUT/idside_$tag.log" 2>&1
+    [ -d "$TMP/idside_$tag" ] && cp "$TMP/idside_$tag"/*.json "$OUT/idside_many_$tag.json"
+  done
+  for k in 1 2; do
+    for tree in . ${BASE:+"$BASE"}; do
+      tag=$( [ "$tree" = . ] && echo head || echo base )
+      T 120 python "$tree/scripts/time_identify.py" --device cuda:0 --out "$OUT/idside_one_${tag}_$k.json" \
+          >> "$OUT/idside_one.log" 2>&1
+    done
+  done
+fi
 has identify && T 120 python scripts/time_identify.py --device cuda:0 --profile 40 --out "$OUT/identify_h100.json" > "$OUT/identify.log" 2>&1
 has irregularity && T 240 python scripts/irregularity_study.py --model en50318 --std-mm 0 2 4 6 8 10 --lines 8 \
     --corr-m 110 --pantographs 1 2 --spacing 100 --device cuda:0 --workers 15 --out "$OUT" > "$OUT/irregularity.log" 2>&1

@@ -104,6 +104,50 @@ def test_starts_at_other_set_forces_and_pantographs_are_corrections_of_the_basis
     assert not rested.corrects(Contact.of([20.0], [168.0], (design,)))
 
 
+class _Pid:
+    """A runner that tells which worker ran the job."""
+
+    def run(self, job):
+        import os
+        return os.getpid()
+
+
+def test_one_pool_serves_a_design_and_its_tension_variant_with_the_answers_of_one_process():
+    """Identification's design and tension variants share one `pool.RunnerPool`, each job naming
+    its `LineSolver` (a new one where the basis changes): the pool's workers solve exactly what
+    one process does, forked once whatever the solvers; a preparation leaves a pool it was given
+    open; closing the pool removes its folder."""
+    import os
+    from oclwarp.identify import tensioned
+    from oclwarp.model import Defect, load_model
+    from oclwarp.pool import RunnerPool
+    from oclwarp.prepare import Contact, Preparation
+
+    m = load_model("en50318", 3)
+    variant = tensioned(m, "contact_wire", 1.03)
+    keys = [(Defect(2, d, dz),) for d in (2, 5, 8) for dz in (-0.004, 0.004)]
+    contacts = [Contact.of([20.0], [160.0 + 4 * k], (m.pantograph,)) for k in range(len(keys))]
+    pool = RunnerPool.open(2)
+    assert pool is not None
+    pids = set()
+    for model in (m, variant, m):
+        shared = Preparation(model, workers=2, pool=pool, share_starts=True)
+        alone = Preparation(model, workers=1, share_starts=True)
+        got, want = shared.starts_of(keys, contacts), alone.starts_of(keys, contacts)
+        assert shared.basis is not None  # the starts were corrections of a basis made on the way
+        for a, b in zip(shared.shapes_of(keys), alone.shapes_of(keys)):
+            assert np.array_equal(a.X, b.X)
+        for a, b in zip(got, want):
+            assert np.array_equal(a.U, b.U) and np.array_equal(a.contact_force_N, b.contact_force_N)
+        shared.close()
+        pids |= set(pool.map(_Pid(), range(8)))
+    assert len(pids) == 2 and os.getpid() not in pids
+    folder = pool._dir
+    assert os.listdir(folder)
+    pool.close()
+    assert not os.path.exists(folder)
+
+
 def test_elasticity_of_span_5_within_5_percent_of_the_benchmark(healthy):
     """The benchmark's published static elasticity (support, droppers 1-9, support of span 5,
     quoted in the paper's Tab. 2; symmetric about mid-span). EN 50318 asks for 10 %; we hold 5 %."""
