@@ -29,11 +29,13 @@ D. refinement: the identified line (every dropper at its fitted dz, the speed, t
    the nuisances' columns about the line's own values), `refine_lines` times: a wire's tension
    moves the force far from linearly over its prior's +-3 %, which the columns of B alone leave
    as model error. Where the fit about the design leaves a band noise over `reprobe_ratio` times
-   the white noise's (in variance: the model errs), every fitted dropper is probed again about
-   the first identified line (each its two lines, at its fitted dz less and more `probe_dz_m`)
-   and its quadratic taken about its dz there: a dropper lowered towards slack, or a line whose
-   irregularity has left some droppers carrying little, no longer acts as the design's quadratic
-   says, and the secant's one direction a line does not mend that.
+   the white noise's (in variance: the model errs), the droppers that the first identified line
+   moves are probed again about it (each its two lines, at its fitted dz less and more
+   `probe_dz_m`) and their quadratics taken about their dz there: a dropper lowered towards
+   slack, or a line whose irregularity has left some droppers carrying little, no longer acts as
+   the design's quadratic says, and the secant's one direction a line does not mend that. Moved:
+   a dz `reprobe_departure_m` or more off the design, or within a probe step of slack, and the
+   neighbours of such a dropper; the others act as the design's quadratics say.
 
 The noise of the comparison is the residual's own, in the band: its variance per grid sample and
 its correlation length (the integrated autocorrelation, at least the band's own), so a model error
@@ -135,6 +137,12 @@ class IdentifyOptions:
     # identified cost two lines a dropper, spent where the band's residual shows the model erring
     reprobe_ratio: float = _field(2.0, 0.0, 1e6, "the droppers probed again about the first identified line where "
                                   "the band's noise variance exceeds this many times the white noise's (0: always)")
+    # a dropper near its design height (within its probes) and away from slack acts as the
+    # design's quadratic says: probed again are those the line takes beyond that, and their
+    # neighbours, whose effect a moved dropper changes most
+    reprobe_departure_m: float = _field(0.002, 0.0, 0.1, "the droppers probed again: those whose identified dz is this "
+                                        "far from the design or within a probe step of slack, and their neighbours "
+                                        "(0: every fitted dropper)")
     model_error_N: float = _field(0.5, 0.0, 100.0, "floor of the band's noise (judged from the residual), N rms")
     grid_m: float = _field(0.1, 0.01, 1.0, "position grid of the comparison, m")
     cutoff_hz: float = _field(20.0, 1.0, 200.0, "low-pass of the comparison, Hz at the reported speed")
@@ -777,18 +785,20 @@ class _Target:
         return self._band_variance(fit, w)[0] > self.o.reprobe_ratio * max(self.noise ** 2 * self.gain, self.floor2)
 
     def _reprobe(self, joint, y1, b1, speed, f_set, panto, tension, theta1):
-        """Every fitted dropper probed again about the identified line y1 (simulated: band b1, run
-        at speed, set force f_set, the pantograph panto and the tensions, the nuisances theta1):
-        each dropper's quadratic through its two new lines and b1, about its dz there. A dropper
-        whose new probes cannot be built (it would push) keeps its quadratic of the design's
-        probes. Yields the lines; returns the model."""
+        """The fitted droppers that the identified line y1 moves (`reprobe_departure_m`) probed
+        again about it (simulated: band b1, run at speed, set force f_set, the pantograph panto
+        and the tensions, the nuisances theta1): each one's quadratic through its two new lines
+        and b1, about its dz there. A dropper not moved, or whose new probes cannot be built (it
+        would push), keeps its quadratic of the design's probes. Yields the lines; returns the
+        model."""
         o = self.o
         A, C, z_lo, z_hi, center = (a.copy() for a in (joint.A, joint.C, joint.z_lo, joint.z_hi, joint.center))
-        todo = []
-        for i, p in enumerate(self.probes):
-            room = y1[i] - p.dz_min  # how far it may be lowered before it would push
-            if room >= MIN_PROBE_M:
-                todo.append((i, self._lower_probe(room), o.probe_dz_m))
+        room = y1 - np.array([p.dz_min for p in self.probes])  # how far each may be lowered before it would push
+        moved = (np.abs(y1) >= o.reprobe_departure_m) | (room < o.probe_dz_m) | (o.reprobe_departure_m == 0)
+        near = moved.copy()  # and the droppers beside them (the probes run along the line)
+        near[1:] |= moved[:-1]
+        near[:-1] |= moved[1:]
+        todo = [(i, self._lower_probe(room[i]), o.probe_dz_m) for i in range(len(y1)) if near[i] and room[i] >= MIN_PROBE_M]
         lines = [self._defects(np.where(np.arange(len(y1)) == i, y1 + dz, y1)) for i, lo, hi in todo for dz in (lo, hi)]
         keys = [_key(speed, f_set, line, panto, tension) for line in lines]
         todo = [(t, keys[2 * k:2 * k + 2]) for k, t in enumerate(todo)]

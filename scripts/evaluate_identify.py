@@ -238,7 +238,9 @@ def main():
                irregularity_prior_mm=1e3 * opts.irregularity_std_m, section_m=list(sec), speed_kmh=SPEED_KMH,
                noise_N=NOISE_N, speed_error=SPEED_ERROR, force_error=FORCE_ERROR, device=truth.device,
                traces=len(rows), infeasible=infeasible, truth_s=round(t_truth, 1), identify_s=round(t_id, 1),
-               lines_simulated=found[0].lines_simulated if found else 0, summary=summary, cases=rows)
+               lines_simulated=found[0].lines_simulated if found else 0,
+               identify_seconds={k: round(v, 1) for k, v in found[0].seconds.items()} if found else {},
+               summary=summary, cases=rows)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     prior = "" if a.irregularity_mm is None else f"_prior{a.irregularity_mm:g}mm"
