@@ -86,9 +86,13 @@ has evaluate && T 330 python scripts/evaluate_identify.py --model seed18 --set r
     --healthy 6 --dz-per-dropper 2 --workers 15 --out "$OUT" > "$OUT/evaluate.log" 2>&1
 # same: the same-model sets (the identifier's own line and mesh, 0.5 m), 10-span en50318 and seed18, both at once
 # and beside the mismatch conditions
-for m in en50318 seed18; do
-  has same && T ${SAME_S:-300} env OMP_NUM_THREADS=7 python scripts/evaluate_identify.py --model $m --set reported \
-      --element-m 0.5 --healthy 6 --dz-per-dropper 2 --device cuda:0 --workers 7 --out "$OUT/same" > "$TMP/same_$m.log" 2>&1 &
+# (SAME_SETS: which sets, default reported; each model and set at once, SAME_WORKERS each, default 7)
+for set in ${SAME_SETS:-reported}; do
+  for m in en50318 seed18; do
+    has same && T ${SAME_S:-300} env OMP_NUM_THREADS=${SAME_WORKERS:-7} python scripts/evaluate_identify.py --model $m \
+        --set $set --element-m 0.5 --healthy 6 --dz-per-dropper 2 --device cuda:0 --workers ${SAME_WORKERS:-7} \
+        --out "$OUT/same" > "$TMP/same_${m}_$set.log" 2>&1 &
+  done
 done
 # (MISMATCH_S: each condition's limit, default 200 s; JOBS: conditions run at once, default 1, each with
 # 15 / JOBS workers: an identification is mostly host work, so three at once share the GPU well)
