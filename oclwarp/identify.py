@@ -6,9 +6,10 @@ search is a sequence of batches, each shared by every trace being identified (`i
 
 A. speed: the healthy line at a grid of speeds around the reported one (and one set force
    higher); the speed whose force fits the trace best, to a parabola's minimum.
-B. probes, at that speed: the healthy line; its sensitivities to speed, set force, each of the
-   pantograph's uncertain parameters (masses, stiffnesses, frame damping) and each wire's tension
-   (contact wire, messenger: its own TCUD shape); and every dropper of the comparison window and
+B. probes, at that speed (rounded to PROBE_SPEED_QUANTUM_M_S, so that traces share them): the
+   healthy line; its sensitivities to speed, set force, each of the pantograph's uncertain
+   parameters (masses, stiffnesses, frame damping) and each wire's tension (contact wire,
+   messenger: its own TCUD shape); and every dropper of the comparison window and
    one interval either side lowered and raised by `probe_dz_m`. Each dropper's effect on the
    force is a quadratic in its dz through its three lines (slack droppers make it far from
    linear), a straight line on beyond them.
@@ -295,6 +296,10 @@ class _Lines:
 # speed share their lines (the answer of a trace does not depend on which others are identified
 # with it); the speed column takes up the rest
 SPEED_QUANTUM_M_S = 0.25 / 3.6
+# the probes' speed (stage B) more coarsely: traces within a km/h share the lines of their probes
+# (two a dropper, most of a section's lines); the speed column (from lines 0.5 % either side) takes
+# up the 0.16 % left at most, and the refinement's lines run at the fitted speed
+PROBE_SPEED_QUANTUM_M_S = 1.0 / 3.6
 
 
 def _snap(value, quantum):
@@ -612,7 +617,7 @@ class _Target:
         p_star = _parabola_min(ps[i - 1:i + 2], m[i - 1:i + 2])[0] if len(m) >= 3 else float(ps[i])
         # the lines from here on run at the set-force law of the estimated speed; the set force
         # itself is a linear nuisance (the force column), so traces of one speed share them
-        v = float(_snap(self.v_rep * (1.0 + p_star), SPEED_QUANTUM_M_S))
+        v = float(_snap(self.v_rep * (1.0 + p_star), PROBE_SPEED_QUANTUM_M_S))
         f_set = self.law(v)
 
         # B: probes at the estimated speed and force
