@@ -431,6 +431,17 @@ def _quadratic(dlo, dhi, z_lo, z_hi):
 MIN_PROBE_M = 0.5e-3  # a dropper this close to pushing is not probed again below its dz
 
 
+def moved_droppers(y, room, probe_dz, departure):
+    """Which droppers (along the line) a line at dz y moves from where the design's quadratics
+    hold: departure or more off the design, or less than a probe step (room) above slack, and the
+    droppers beside them; every one where departure is 0."""
+    moved = (np.abs(y) >= departure) | (np.asarray(room) < probe_dz) | (departure == 0)
+    near = moved.copy()
+    near[1:] |= moved[:-1]
+    near[:-1] |= moved[1:]
+    return near
+
+
 @dataclass
 class _Probe:
     """A probed dropper's quadratic model in dz, from its lines at z_lo < 0 < z_hi."""
@@ -799,11 +810,8 @@ class _Target:
         o = self.o
         A, C, z_lo, z_hi, center = (a.copy() for a in (joint.A, joint.C, joint.z_lo, joint.z_hi, joint.center))
         room = y1 - np.array([p.dz_min for p in self.probes])  # how far each may be lowered before it would push
-        moved = (np.abs(y1) >= o.reprobe_departure_m) | (room < o.probe_dz_m) | (o.reprobe_departure_m == 0)
-        near = moved.copy()  # and the droppers beside them (the probes run along the line)
-        near[1:] |= moved[:-1]
-        near[:-1] |= moved[1:]
-        todo = [(i, self._lower_probe(room[i]), o.probe_dz_m) for i in range(len(y1)) if near[i] and room[i] >= MIN_PROBE_M]
+        again = moved_droppers(y1, room, o.probe_dz_m, o.reprobe_departure_m)
+        todo = [(i, self._lower_probe(room[i]), o.probe_dz_m) for i in range(len(y1)) if again[i] and room[i] >= MIN_PROBE_M]
         lines = [self._defects(np.where(np.arange(len(y1)) == i, y1 + dz, y1)) for i, lo, hi in todo for dz in (lo, hi)]
         keys = [_key(speed, f_set, line, panto, tension) for line in lines]
         todo = [(t, keys[2 * k:2 * k + 2]) for k, t in enumerate(todo)]

@@ -139,6 +139,11 @@ def main():
     add_workers_option(ap, None)
     ap.add_argument("--out", default=".")
     a = ap.parse_args()
+    try:  # the code this run loads (read now: the checkout may move on while it runs)
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                cwd=Path(__file__).parent).stdout.strip() or None
+    except OSError:
+        commit = None
     model = model_of(a)
     if a.condition == "beams":  # the identifier on cables, the truth below on beams
         model = model.with_bending(0.0, 0.0)
@@ -229,11 +234,6 @@ def main():
                    top_candidate=[res.candidates[0]["span"], res.candidates[0]["dropper"]] if res.candidates else None)
         rows.append(row)
     summary = summarise(rows)
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                cwd=Path(__file__).parent).stdout.strip() or None
-    except OSError:
-        commit = None
     rep = dict(model=a.model, set=a.set, condition=a.condition, commit=commit, element_m=c.max_element_length_m,
                irregularity_prior_mm=1e3 * opts.irregularity_std_m, section_m=list(sec), speed_kmh=SPEED_KMH,
                noise_N=NOISE_N, speed_error=SPEED_ERROR, force_error=FORCE_ERROR, device=truth.device,

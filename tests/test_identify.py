@@ -115,6 +115,20 @@ def test_a_dropper_probed_again_about_its_dz_keeps_the_band_where_its_quadratic_
         assert a * z + c * z * z == pytest.approx(np.array([d]))
 
 
+def test_the_droppers_probed_again_are_those_the_line_moves_and_their_neighbours():
+    """About an identified line the droppers probed again are those 2 mm or more off the design
+    or within a probe step of slack, and the droppers beside them; none where the line is the
+    design's far from slack; every one with departure 0."""
+    y = np.zeros(9)
+    room = np.full(9, 0.010)
+    assert not ident.moved_droppers(y, room, 0.004, 0.002).any()
+    y[4], room[8] = -0.006, 0.003  # a defect mid-span; the last dropper near slack
+    assert np.flatnonzero(ident.moved_droppers(y, room, 0.004, 0.002)).tolist() == [3, 4, 5, 7, 8]
+    y[0] = 0.0019  # under the departure: left to its design quadratic
+    assert not ident.moved_droppers(y, room, 0.004, 0.002)[0]
+    assert ident.moved_droppers(np.zeros(9), np.full(9, 0.01), 0.004, 0.0).all()
+
+
 def test_a_defect_on_an_irregular_line_is_told_apart_and_its_sigma_holds():
     """Lines drawn from the fit's own prior (irregularity at every dropper) with one dropper off by
     5 mm on top: the defect's hypothesis lowers the objective far more than any healthy dropper's
