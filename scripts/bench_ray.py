@@ -6,8 +6,9 @@
 The same distinct defects (seed 0, the study's default dz) run twice, each into a fresh table:
 in one process (`run_study`, host preparation in `--workers` processes ahead of the engine),
 then on a local Ray instance started here (`ray_address="local"`: one engine per GPU, or per
-CPU slot of `--ray-workers` on a CPU study). Reports both wall times, their ratio, and whether
-the two tables are equal.
+CPU slot of `--ray-workers` on a CPU study). Reports both wall times, their ratio, whether the
+two tables are equal, and where Ray's time went: connecting (starting the local instance), the
+reference run (the first engine's start-up in it), the batches and the engines' time in them.
 """
 import argparse
 import json
@@ -58,6 +59,9 @@ def main():
         rep["tables_equal"] = pq.read_table(Path(tmp) / "one.parquet").to_pydict() == \
             pq.read_table(Path(tmp) / "ray.parquet").to_pydict()
         rep["ok"] = (one["ok"], ray_["ok"])
+        # where Ray's time went (`cluster.RayRunner.summary`), beside the in-process study's engine
+        rep["ray_seconds"] = {k[4:-2]: v for k, v in ray_.items() if k.startswith("ray_") and k.endswith("_s")}
+        rep["ray_engine_s"] = ray_["engine_s"]
     print(json.dumps(rep, indent=1))
     if a.out:
         Path(a.out).write_text(json.dumps(rep, indent=1))

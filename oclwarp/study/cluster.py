@@ -8,6 +8,8 @@ Ray schedules, retries and moves the data; this module only says what runs where
 - on a GPU study, host-preparation actors (each holding a `prepare.LineSolver`: the healthy
   factorisations made once per actor) on the CPU slots left, running LOOKAHEAD_BATCHES batches
   ahead of the engines; on a CPU study each engine prepares its own;
+- the first engine runs the healthy line's reference (no process of its own, whose device,
+  context and kernels would come up again);
 - the driver (this process) alone writes the study's parts, atomically, as batches come back,
   so a resume, the table and the progress bar are those of a study in one process.
 Faults: every actor restarts when its process or node dies, and the batch it held is retried
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import time
 
 import ray
 
@@ -55,6 +58,7 @@ class Engine:
         """Batch k: (k, rows, timing). reference: the healthy trace; keys, prepared: the host
         actors' results (lists, one per actor) for these defect keys in this order, or nothing
         (prepared here)."""
+        t0 = time.perf_counter()
         self.ctx.reference = reference
         if keys is None:
             keys = list(dict.fromkeys(defect_key(defect_sets[i]) for i in idx))
@@ -63,7 +67,12 @@ class Engine:
             solved = dict(zip(keys, [r for part in prepared for r in part]))
         _attach(solved, self.ctx.healthy.mesh)
         rows, timing, _, _ = simulate_batch(self.ctx, defect_sets, idx, solved)
+        timing["in_engine_s"] = time.perf_counter() - t0
         return k, rows, timing
+
+    def reference(self):
+        """The healthy line's reference run, on this engine (its device and kernels already up)."""
+        return self.ctx.reference_run()
 
     def pid(self):
         import os
@@ -83,11 +92,6 @@ class HostPrepActor:
         return _prepare(self.solver, keys, self.contact)
 
 
-@ray.remote(max_retries=RETRIES)
-def _reference_task(spec: tuple):
-    return StudyContext.build(*spec).reference_run()
-
-
 def check_address(address: str) -> None:
     if not (address in ("local", "auto") or address.startswith("ray://") or ":" in address):
         raise ClusterError(f"ray_address {address!r} is out of range: allowed local (this machine), auto (the "
@@ -96,12 +100,15 @@ def check_address(address: str) -> None:
 
 class RayRunner:
     """The study's engines and host actors on the cluster at `address`: connected first (before
-    the study writes anything), the actors made when the batches start, so that they carry the
-    study's context (`ctx`, a copy for the cluster's devices) with its healthy reference."""
+    the study writes anything), the actors made as the study begins (`begin`), each building the
+    study's context from its spec; the reference goes to the engines with every batch."""
 
     def __init__(self, address: str, device: str | None, workers: int | None):
         check_address(address)
         self.engines, self.hosts = [], []
+        # where the time goes beside the engines' own (`summary`)
+        self.seconds = {"connect": 0.0, "reference": 0.0, "batches": 0.0, "in_engines": 0.0}
+        t0 = time.perf_counter()
         self.started_here = not ray.is_initialized()
         if self.started_here:
             kwargs = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
@@ -114,6 +121,7 @@ class RayRunner:
                 raise ClusterError(f"ray_address {address}: no Ray cluster to join there ({exc}); start one with "
                                    f"`ray start --head`, or use local for one on this machine",
                                    field="ray_address") from None
+        self.seconds["connect"] = time.perf_counter() - t0
         res = ray.cluster_resources()
         self.cpus, self.gpus = int(res.get("CPU", 0)), int(res.get("GPU", 0))
         self.on_gpu = device is None and self.gpus > 0 or (device or "").startswith("cuda")
@@ -129,13 +137,16 @@ class RayRunner:
         self.ctx = dataclasses.replace(ctx, device="cuda:0" if self.on_gpu else "cpu")
         self.spec = (ctx.model, ctx.speed_m_s, self.ctx.device, ctx.precision)  # what an actor builds it from
         self.defect_sets, self.todo, self.batch_idx = defect_sets, todo, batch_idx
+        # the actors start now (where there are batches to run): their processes, devices and
+        # contexts come up while the driver goes on, and the first engine runs the reference
+        if todo:
+            self._start()
 
     def _start(self) -> None:
         # each actor builds the study's context from its small spec (the healthy line, solved
         # the same way everywhere): constructor arguments inline, none in the object store that
         # a restart could lose
         ctx = self.spec
-        self._reference_ref = ray.put(self.ctx.reference)
         if self.on_gpu:
             self.engines = [Engine.options(num_gpus=1, num_cpus=1).remote(ctx, False) for _ in range(self.gpus)]
             n_host = max(1, self.cpus - self.gpus if self.workers is None else self.workers)
@@ -151,8 +162,12 @@ class RayRunner:
         return len(self.hosts) or len(self.engines)
 
     def reference_run(self):
-        opts = dict(num_gpus=1) if self.on_gpu else dict(num_cpus=1)
-        return ray.get(_reference_task.options(**opts).remote(self.spec))
+        t0 = time.perf_counter()
+        if not self.engines:
+            self._start()
+        out = ray.get(self.engines[0].reference.remote())
+        self.seconds["reference"] = time.perf_counter() - t0
+        return out
 
     def _prepare(self, idx):
         """The batch's distinct samples split over the host actors: a list of result refs."""
@@ -166,9 +181,10 @@ class RayRunner:
     def run(self, finish) -> None:
         """Every batch of `todo` on the engines, two in flight per engine, each finished (written)
         by `finish(k, rows, timing)` in the order they come back."""
+        t0 = time.perf_counter()
         if not self.engines:
             self._start()
-        sets = ray.put(self.defect_sets)
+        sets, reference = ray.put(self.defect_sets), ray.put(self.ctx.reference)
         queue = list(self.todo)
         prepared = {}  # batch -> (refs, chunks) of its host preparation, submitted ahead
         inflight = {}  # result ref -> (batch, engine)
@@ -184,10 +200,10 @@ class RayRunner:
             k = queue.pop(0)
             if self.hosts:
                 refs, chunks = prepared.pop(k)
-                ref = self.engines[e].run.remote(k, sets, self.batch_idx[k], self._reference_ref,
+                ref = self.engines[e].run.remote(k, sets, self.batch_idx[k], reference,
                                                  [key for c in chunks for key in c], *refs)
             else:
-                ref = self.engines[e].run.remote(k, sets, self.batch_idx[k], self._reference_ref)
+                ref = self.engines[e].run.remote(k, sets, self.batch_idx[k], reference)
             inflight[ref] = (k, e)
 
         prepare_ahead()
@@ -200,14 +216,21 @@ class RayRunner:
             ref = ray.wait(list(inflight), num_returns=1)[0][0]
             k, e = inflight.pop(ref)
             _, rows, t = ray.get(ref)
+            self.seconds["in_engines"] += t.pop("in_engine_s")
             finish(k, rows, t)
             if queue:
                 submit(e)
                 prepare_ahead()
+        self.seconds["batches"] = time.perf_counter() - t0
 
     def summary(self) -> dict:
+        """The engines, and where the time went: connecting to the cluster; the reference run
+        (the first engine's start-up in it); the batches from the first submitted to the last
+        back, and the engines' time in them (the rest: the engines idle, scheduling and moving
+        the data, less what one engine's overlap with another's hides)."""
         return {"ray_engines": len(self.engines), "ray_host_actors": len(self.hosts),
-                "ray_engine_kind": "GPU" if self.on_gpu else "CPU"}
+                "ray_engine_kind": "GPU" if self.on_gpu else "CPU",
+                **{f"ray_{k}_s": v for k, v in self.seconds.items()}}
 
     def engine_pids(self) -> list:
         return ray.get([e.pid.remote() for e in self.engines])
