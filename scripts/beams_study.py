@@ -13,6 +13,10 @@ Parts (default all; each adds its key to the output, which is rewritten after ea
   defective dropper against the healthy line's, with bending and without.
 - cost: the engine's seconds per step with bending and without on 3 spans, alternating, three
   times each, in this process.
+- band: what the bending does to the band identify compares (6-span en50318, default mesh, 320
+  km/h, the section 110-220 m): the change from pure cables at 0.5, 1 and 1.5 times the
+  benchmark's EI, rms; how far it is from proportional to EI and how alike its shapes are (why
+  a cable identifier cannot take the bending as one nuisance column).
 """
 import argparse
 import json
@@ -106,7 +110,31 @@ def part_cost(a):
     return out
 
 
-PARTS = {"elasticity": part_elasticity, "stats": part_stats, "paper": part_paper, "cost": part_cost}
+def part_band(a):
+    from oclwarp.identify import IdentifyOptions, _Band, comparison_window
+
+    cables = load_model("en50318", spans=6).with_bending(0.0, 0.0)
+    c, v, sec, o = cables.catenary, 320.0 / 3.6, (110.0, 220.0), IdentifyOptions()
+    band = _Band(comparison_window(sec, c.dropper_interval_m)[0] - 3 * c.dropper_interval_m, sec[1] + 10.0,
+                 comparison_window(sec, c.dropper_interval_m), o.grid_m, o.cutoff_hz / v)
+    bands = {}
+    for scale in (0.0, 0.5, 1.0, 1.5):
+        r = simulate(cables.with_bending(scale * EI[0], scale * EI[1]), [Scenario(v)], device=a.device,
+                     section_m=sec, workers=1).runs[0]
+        bands[scale] = band(r.x_m, r.contact_force_N)
+    d = {s: bands[s] - bands[0.0] for s in (0.5, 1.0, 1.5)}
+    rms = lambda x: float(np.sqrt(np.mean(x ** 2)))  # noqa: E731
+    out = {"change_rms_N": {str(s): rms(x) for s, x in d.items()},
+           "ratio_to_half": {str(s): rms(d[s]) / rms(d[0.5]) for s in (1.0, 1.5)},
+           "correlation": {f"{p}-{q}": float(d[p] @ d[q] / np.sqrt((d[p] @ d[p]) * (d[q] @ d[q])))
+                           for p, q in ((0.5, 1.0), (0.5, 1.5), (1.0, 1.5))},
+           "device": a.device}
+    print(json.dumps(out), flush=True)
+    return out
+
+
+PARTS = {"elasticity": part_elasticity, "stats": part_stats, "paper": part_paper, "cost": part_cost,
+         "band": part_band}
 
 
 def main():
