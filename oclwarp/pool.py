@@ -48,9 +48,9 @@ class RunnerPool:
     """A `host_pool` whose jobs each go to one of several runners (objects with `run(job)`: a
     `prepare.LineSolver` for each model and basis of an identification), made before or after the
     pool: each runner is pickled once to a file of the pool's own folder and loaded once a worker.
-    One pool serves them all, where a pool each would fork its workers again (0.19 s a fork on
-    the H100 machine beside the CUDA context), and pickling a runner with every job would send
-    its shapes (1.5 MB at the default mesh) again with every chunk."""
+    One pool's processes serve them all, where a pool each would fork as many again, and
+    pickling a runner with every job would send its shapes (1.5 MB at the default mesh) again
+    with every chunk."""
 
     def __init__(self, workers: int):
         self.workers = workers

@@ -14,8 +14,8 @@ static start, or why it cannot be built. The rules:
 - each distinct line, and each distinct start, is solved once (the cache);
 - lines are solved in a pool of forked processes where there are enough of them
   (`pool.RunnerPool`, each job naming the `LineSolver` it needs): one a call; or one kept open
-  (keep_pool, or a study's batches solved ahead of the engine: `submit`, `take`); or one that
-  several preparations share (pool=: identification's design and its tension variants).
+  (a study's batches solved ahead of the engine: `submit`, `take`); or one that several
+  preparations share (pool=: identification's design and its tension variants).
 Each process solves with a `LineSolver`, which a Ray actor holds as well (`study.cluster`).
 """
 from __future__ import annotations
@@ -175,8 +175,8 @@ class Preparation:
     (kept and added to); workers: processes (default: all cores; 1 keeps the work here)."""
 
     def __init__(self, model: Model, *, mesh: Mesh | None = None, workers: int | None = None,
-                 shapes: dict | None = None, starts: dict | None = None, keep_pool: bool = False,
-                 share_starts: bool = False, pool: RunnerPool | None = None):
+                 shapes: dict | None = None, starts: dict | None = None, share_starts: bool = False,
+                 pool: RunnerPool | None = None):
         if workers is not None and not (isinstance(workers, int) and 1 <= workers <= 1024):
             raise OptionError(f"workers {workers!r} is out of range: allowed 1 .. 1024", field="workers")
         self.model = model
@@ -186,11 +186,10 @@ class Preparation:
         self.starts = {} if starts is None else starts
         self.failures = {}  # defects key -> why the line cannot be built
         self.basis = None  # (Contact, StaticStart) whose starts are corrections of the healthy one
-        # keep_pool: the synchronous calls' pool stays open between them (close() ends it); else
-        # one a call. pool: one to use, that others share (close() leaves it open)
-        self.keep_pool = keep_pool or pool is not None
         # share_starts: a batch's starts become corrections of one basis start (`_share_start`)
         self.share_starts = share_starts
+        # pool: one to use, that others share (close() leaves it open); else one opened by submit
+        # and kept until close(), or one a synchronous call
         self._pool, self._own_pool = pool, pool is None
         self._solver = None
         self._submitted = {}  # tag -> (keys, futures or None, contact)
@@ -286,8 +285,7 @@ class Preparation:
         chunk = max(1, len(jobs) // (4 * min(workers, len(jobs))))
         pool = None
         if len(jobs) >= POOL_FROM:
-            pool = self._open_pool() if self.keep_pool or self._pool is not None else RunnerPool.open(
-                min(workers, len(jobs)))
+            pool = self._pool if self._pool is not None else RunnerPool.open(min(workers, len(jobs)))
         if pool is None:
             out = [solver.run(j) for j in jobs]
         else:
