@@ -1,14 +1,18 @@
 """A Monte Carlo study on Ray against the same study in one process, side by side.
 
     python scripts/bench_ray.py --device cpu --samples 16 --batch 4 --ray-workers 2 [--element-m 0.5] --out FILE.json
-    python scripts/bench_ray.py --device cuda:0 --samples 1000 --batch 1000 --out FILE.json   # one GPU
+    python scripts/bench_ray.py --device cuda:0 --samples 1000 --batch 1000 --repeat 3 --out FILE.json   # one GPU
 
-The same distinct defects (seed 0, the study's default dz) run twice, each into a fresh table:
-in one process (`run_study`, host preparation in `--workers` processes ahead of the engine),
-then on a local Ray instance started here (`ray_address="local"`: one engine per GPU, or per
-CPU slot of `--ray-workers` on a CPU study). Reports both wall times, their ratio, whether the
-two tables are equal, and where Ray's time went: connecting (starting the local instance), the
-reference run (the first engine's start-up in it), the batches and the engines' time in them.
+The same distinct defects (seed 0, the study's default dz) run --repeat times each way, alternated,
+each into a fresh table: in one process (`run_study`, host preparation in `--workers` processes
+ahead of the engine), then on a local Ray instance started here (`ray_address="local"`: one
+engine per GPU, or per CPU slot of `--ray-workers` on a CPU study). The first of each way is cold
+(one process: its device and kernels come up; Ray: the instance started, the actors made); the
+later ones warm (one process: its device and kernels up; Ray: this driver's actors kept from the
+study before). Reports every wall time, the ratios cold and warm, whether the tables are equal,
+and where Ray's time went (`cluster.RayRunner.summary`): connecting, the actors, the reference run
+(a new engine's start-up in it), and in the batches the engines' own time, their waits for the
+host actors, the rest of their gaps (Ray's scheduling, the samples moved in) and the rows back.
 """
 import argparse
 import json
@@ -37,6 +41,7 @@ def main():
     add_workers_option(ap, None, help="host processes of the in-process study")
     ap.add_argument("--ray-workers", type=int, default=None, help="Ray's CPU slots (default: all cores)")
     add_speed_option(ap, 320.0)
+    ap.add_argument("--repeat", type=int, default=2, help="studies each way: the first cold, the others warm")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     m = load_model(a.model)
@@ -47,21 +52,28 @@ def main():
                batch=a.batch)
     with tempfile.TemporaryDirectory() as tmp:
         common = dict(speed_m_s=a.speed / 3.6, batch=a.batch, device=a.device, precision=prec, progress=False)
-        t = time.perf_counter()
-        one = run_study(m, sets, Path(tmp) / "one.parquet", StudySettings(workers=a.workers, **common))
-        rep["in_process_s"] = time.perf_counter() - t
-        t = time.perf_counter()
-        ray_ = run_study(m, sets, Path(tmp) / "ray.parquet",
-                         StudySettings(workers=a.ray_workers, ray_address="local", **common))
-        rep["ray_s"] = time.perf_counter() - t  # Ray's start-up included
-        rep["ray_over_in_process"] = rep["ray_s"] / rep["in_process_s"]
-        rep["in_process_engine_s"], rep["ray_engines"] = one["engine_s"], ray_["ray_engines"]
-        rep["tables_equal"] = pq.read_table(Path(tmp) / "one.parquet").to_pydict() == \
-            pq.read_table(Path(tmp) / "ray.parquet").to_pydict()
-        rep["ok"] = (one["ok"], ray_["ok"])
-        # where Ray's time went (`cluster.RayRunner.summary`), beside the in-process study's engine
-        rep["ray_seconds"] = {k[4:-2]: v for k, v in ray_.items() if k.startswith("ray_") and k.endswith("_s")}
-        rep["ray_engine_s"] = ray_["engine_s"]
+        runs = []
+        for r in range(a.repeat):
+            row = {}
+            for way, settings in (("in_process", StudySettings(workers=a.workers, **common)),
+                                  ("ray", StudySettings(workers=a.ray_workers, ray_address="local", **common))):
+                out = Path(tmp) / f"{way}_{r}.parquet"
+                t = time.perf_counter()
+                s = run_study(m, sets, out, settings)
+                row[f"{way}_s"] = time.perf_counter() - t  # Ray's start-up included
+                row[f"{way}_summary"] = {k: v for k, v in s.items() if k.endswith("_s") or k.startswith("ray_")}
+                row[f"{way}_table"] = pq.read_table(out).to_pydict()
+            row["ray_over_in_process"] = row["ray_s"] / row["in_process_s"]
+            row["tables_equal"] = row.pop("in_process_table") == row.pop("ray_table")
+            runs.append(row)
+            print(f"run {r} ({'cold' if r == 0 else 'warm'}): in one process {row['in_process_s']:.2f} s, on Ray "
+                  f"{row['ray_s']:.2f} s ({row['ray_over_in_process']:.3f} times), tables equal {row['tables_equal']}",
+                  file=sys.stderr)
+        rep["runs"] = runs
+        rep["cold_ratio"] = runs[0]["ray_over_in_process"]
+        if len(runs) > 1:
+            rep["warm_ratios"] = [r["ray_over_in_process"] for r in runs[1:]]
+        rep["tables_equal"] = all(r["tables_equal"] for r in runs)
     print(json.dumps(rep, indent=1))
     if a.out:
         Path(a.out).write_text(json.dumps(rep, indent=1))

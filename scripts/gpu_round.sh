@@ -2,7 +2,7 @@
 # Every GPU measurement in one call (GPU time is scarce; each part has its own
 # time limit and writes under $OUT as it goes, so a part cut short keeps what it did):
 #   sh scripts/gpu_round.sh OUT_DIR [BASE_CHECKOUT] [PART ...]   (parts: tests bench train prep study identify
-#   irregularity evaluate, and side fine study2 mismatch same beams idside, not in the default;
+#   irregularity evaluate, and side fine study2 studyfine ray mismatch same beams idside, not in the default;
 #   default all; a call is limited to 600 s, so a round is usually split over two calls)
 # 1. the CUDA tests of the kernels (the layouts against the three-launch step, CPU-free ones);
 # 2. bench_gpu.py: throughput against batch size, every layout, old kernel side by side (BASE);
@@ -54,6 +54,16 @@ for run in ${STUDY_RUNS:-c250 w250 w1000}; do  # c: cold, w: warm; then the batc
   has study2 && T 60 python -m oclwarp montecarlo --model "$TMP/model05.toml" --samples 1000 --speed 320 --device cuda:0 \
       --batch "${run#?}" --workers 15 --json --out "$TMP/mc_$run.parquet" > "$OUT/mc_$run.json" 2> "$OUT/mc_$run.log"
 done
+# studyfine: the same study on the default mesh (0.22 m), cold then warm in batches of 250 and 1000
+for run in ${STUDY_RUNS:-c250 w250 w1000}; do
+  has studyfine && T 120 python -m oclwarp montecarlo --model en50318 --samples 1000 --speed 320 --device cuda:0 \
+      --batch "${run#?}" --workers 15 --json --out "$TMP/mcf_$run.parquet" > "$OUT/mcfine_$run.json" 2> "$OUT/mcfine_$run.log"
+done
+# ray: the 0.5 m study on Ray with the GPU's one engine against the same study in one process, cold
+# then warm (RAY_REPEAT studies each way, alternated; Ray's actors kept between them); needs ray
+# importable (a wheel carried, unpacked on PYTHONPATH)
+has ray && T ${RAY_S:-300} python scripts/bench_ray.py --device cuda:0 --element-m 0.5 --samples 1000 \
+    --batch ${RAY_BATCH:-250} --repeat ${RAY_REPEAT:-3} --workers 15 --out "$OUT/ray_gpu.json" > "$OUT/ray.log" 2>&1
 # beams: the wires with and without bending, the stitched line, the paper study's baseline with
 # bending (scripts/beams_study.py), and the default mesh's convergence with bending
 has beams && T 300 python scripts/beams_study.py --device cuda:0 --parts stats paper --out "$OUT/beams_gpu.json" \

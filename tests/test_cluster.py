@@ -34,8 +34,9 @@ def small():
 
 def study(small, sets, out, **kw):
     hook = kw.pop("on_record", None)
-    return run_study(small, sets, out, StudySettings(speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False,
-                                                     **kw), on_record=hook)
+    kw.setdefault("speed_m_s", 80.0)
+    return run_study(small, sets, out, StudySettings(batch=2, device="cpu", precision=64, progress=False, **kw),
+                     on_record=hook)
 
 
 def test_ray_study_writes_the_in_process_table(small, tmp_path, cluster, capfd):
@@ -58,9 +59,25 @@ def test_ray_study_writes_the_in_process_table(small, tmp_path, cluster, capfd):
     assert any(st != "ok" for st in on_ray["status"])
     cut = tmp_path / "cut.parquet"
     assert not study(small, sets, cut, workers=2, ray_address="local", stop_after_batches=2)["complete"]
+    # the next study finds this driver's engines kept, with their processes (and their last
+    # study's context, which a study of another spec replaces): the same rows
+    pids = _kept_engine_pids()
     s = study(small, sets, cut, workers=2, ray_address="local")
-    assert s["complete"] and s["batches_run_now"] == 2
-    assert pq.read_table(cut).to_pydict() == one
+    assert s["complete"] and s["batches_run_now"] == 2 and s["ray_actors_kept"]
+    assert pq.read_table(cut).to_pydict() == one and _kept_engine_pids() == pids
+    other = study(small, sets[:4], tmp_path / "faster.parquet", workers=2, ray_address="local", speed_m_s=85.0)
+    assert other["ray_actors_kept"] and _kept_engine_pids() == pids
+    assert pq.read_table(tmp_path / "faster.parquet").to_pydict()["local_peak_N"] != one["local_peak_N"][:4]
+    # another shape of engines (one, not two) ends the kept ones and makes its own
+    s = study(small, sets[:2], tmp_path / "one_engine.parquet", workers=1, ray_address="local")
+    assert not s["ray_actors_kept"] and s["ray_engines"] == 1 and not set(_kept_engine_pids()) & set(pids)
+
+
+def _kept_engine_pids():
+    from oclwarp.study.cluster import _KEPT
+
+    (engines, _), = _KEPT.values()
+    return sorted(ray.get([e.pid.remote() for e in engines]))
 
 
 def test_a_killed_worker_is_survived_with_the_same_table(small, tmp_path, cluster):

@@ -15,7 +15,9 @@ from ..statics import StaticStart
 from ..tcud import Shape
 from .metrics import sample_row
 
-TIMING_KEYS = ("tcud_s", "static_s", "shapes", "engine_s", "gpu_call_s")
+# a batch's time: the host's shapes and starts (summed over its processes), the engine's own time,
+# the simulate call around it (the instances' set-up, the traces' filtering) and the rows' analysis
+TIMING_KEYS = ("tcud_s", "static_s", "shapes", "engine_s", "gpu_call_s", "analysis_s")
 
 
 @dataclass
@@ -77,7 +79,7 @@ def simulate_batch(ctx: StudyContext, defect_sets, idx, solved: dict, record_sam
     prepare.Prepared}) on the engine. Returns (rows {sample: row}, timing, the SimulationResult
     or None, the samples in its instance order)."""
     timing = {"tcud_s": sum(r.tcud_s for r in solved.values()), "static_s": sum(r.static_s for r in solved.values()),
-              "shapes": len(solved), "engine_s": 0.0, "gpu_call_s": 0.0}
+              "shapes": len(solved), "engine_s": 0.0, "gpu_call_s": 0.0, "analysis_s": 0.0}
     rows = {i: {"status": solved[defect_key(defect_sets[i])].error or "ok"} for i in idx}
     ok = [i for i in idx if rows[i]["status"] == "ok"]
     if not ok:
@@ -91,7 +93,9 @@ def simulate_batch(ctx: StudyContext, defect_sets, idx, solved: dict, record_sam
     timing["gpu_call_s"] = time.perf_counter() - tg
     timing["engine_s"] = res.engine_wall_s
     # each run's leading trace was filtered by simulate (in one call for the batch), the reference once a study
+    ta = time.perf_counter()
     for i, run in zip(ok, res.runs):
         rows[i].update(sample_row(run, res.rate_hz, defect_sets[i], ctx.filtered_reference(res.rate_hz),
                                   ctx.model.catenary, run.filtered))
+    timing["analysis_s"] = time.perf_counter() - ta
     return rows, timing, res, ok

@@ -4,7 +4,10 @@
 Ray schedules, retries and moves the data; this module only says what runs where:
 - one engine actor per GPU of the cluster (`num_gpus=1`: Ray gives each its own card, which it
   sees as cuda:0), or, for a study on the CPU, one per CPU slot asked for (`workers`); each
-  keeps its Warp kernels compiled across batches;
+  keeps its Warp kernels compiled across batches and, with the host actors, stays for the
+  driver's next study on the cluster (`_KEPT`): a study that finds them pays none of their
+  start-up (process, device, kernels), only its own context (the healthy line), which each actor
+  builds from the study's spec that every call carries;
 - on a GPU study, host-preparation actors (each holding a `prepare.LineSolver`: the healthy
   factorisations made once per actor) on the CPU slots left, running LOOKAHEAD_BATCHES batches
   ahead of the engines; on a CPU study each engine prepares its own;
@@ -19,7 +22,9 @@ The cluster's nodes need oclwarp installed (the same version). Imported only for
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import logging
+import pickle
 import time
 
 import ray
@@ -46,33 +51,55 @@ def _prepare(solver, keys, contact) -> list:
     return [solver.run(("line", key, contact)) for key in keys]
 
 
+class _Contexts:
+    """An actor's study context, built from the study's spec (model, speed, device, precision) the
+    first time a call names it and kept while the calls name the same (its digest): an actor serves
+    one study after another, and a restarted one builds it again from the call it retries."""
+
+    def __init__(self, prepares: bool):
+        self.prepares, self.digest, self.ctx, self.solver = prepares, None, None, None
+
+    def __call__(self, spec: tuple):
+        digest, spec = spec
+        if digest != self.digest:
+            self.ctx = StudyContext.build(*spec)
+            self.solver = self.ctx.solver() if self.prepares else None
+            self.digest = digest
+        return self.ctx
+
+
 @ray.remote(max_restarts=RETRIES, max_task_retries=RETRIES)
 class Engine:
-    """One GPU's (or one CPU slot's) batches: the study's engine with its kernels kept compiled."""
+    """One GPU's (or one CPU slot's) batches: the engine with its kernels kept compiled from one
+    study to the next."""
 
-    def __init__(self, spec: tuple, prepares: bool):
-        self.ctx = StudyContext.build(*spec)
-        self.solver = self.ctx.solver() if prepares else None
+    def __init__(self, prepares: bool):
+        self.context = _Contexts(prepares)
 
-    def run(self, k, defect_sets, idx, reference, keys=None, *prepared):
-        """Batch k: (k, rows, timing). reference: the healthy trace; keys, prepared: the host
-        actors' results (lists, one per actor) for these defect keys in this order, or nothing
-        (prepared here)."""
-        t0 = time.perf_counter()
-        self.ctx.reference = reference
+    def run(self, spec, k, defect_sets, idx, reference, keys=None, *prepared):
+        """Batch k of the study `spec`: (k, rows, timing). reference: the healthy trace; keys,
+        prepared: the host actors' results (lists, one per actor) for these defect keys in this
+        order, or nothing (prepared here)."""
+        start, t0 = time.time(), time.perf_counter()
+        ctx = self.context(spec)
+        ctx.reference = reference
         if keys is None:
             keys = list(dict.fromkeys(defect_key(defect_sets[i]) for i in idx))
-            solved = dict(zip(keys, _prepare(self.solver, keys, self.ctx.contact)))
+            solved = dict(zip(keys, _prepare(self.context.solver, keys, ctx.contact)))
+            prepared_at = start
         else:
-            solved = dict(zip(keys, [r for part in prepared for r in part]))
-        _attach(solved, self.ctx.healthy.mesh)
-        rows, timing, _, _ = simulate_batch(self.ctx, defect_sets, idx, solved)
+            solved = dict(zip(keys, [r for part, _ in prepared for r in part]))
+            prepared_at = max(t for _, t in prepared)
+        _attach(solved, ctx.healthy.mesh)
+        rows, timing, _, _ = simulate_batch(ctx, defect_sets, idx, solved)
         timing["in_engine_s"] = time.perf_counter() - t0
+        # the wall clock's (time.time) start and end of this call and when its host preparation was done
+        timing["walls"] = (start, start + timing["in_engine_s"], prepared_at)
         return k, rows, timing
 
-    def reference(self):
+    def reference(self, spec):
         """The healthy line's reference run, on this engine (its device and kernels already up)."""
-        return self.ctx.reference_run()
+        return self.context(spec).reference_run()
 
     def pid(self):
         import os
@@ -84,12 +111,24 @@ class Engine:
 class HostPrepActor:
     """TCUD shapes and static starts of samples (a CPU slot)."""
 
-    def __init__(self, spec: tuple):
-        ctx = StudyContext.build(*spec)
-        self.solver, self.contact = ctx.solver(), ctx.contact
+    def __init__(self):
+        self.context = _Contexts(True)
 
-    def prepare(self, keys):
-        return _prepare(self.solver, keys, self.contact)
+    def prepare(self, spec, keys):
+        """These samples' shapes and starts, and when they were done (the wall clock's time.time:
+        one clock for the actors of a machine)."""
+        ctx = self.context(spec)
+        return _prepare(self.context.solver, keys, ctx.contact), time.time()
+
+
+# this driver's actors, kept from one study to the next on the same cluster (their processes,
+# devices and compiled kernels stay up, as one process's do between its studies):
+# {(Ray job, on GPU, engines, host actors): (engines, host actors)}; Ray ends them with the driver
+_KEPT: dict = {}
+
+
+def _spec_digest(spec: tuple) -> str:
+    return hashlib.sha1(pickle.dumps(spec)).hexdigest()
 
 
 def check_address(address: str) -> None:
@@ -107,7 +146,9 @@ class RayRunner:
         check_address(address)
         self.engines, self.hosts = [], []
         # where the time goes beside the engines' own (`summary`)
-        self.seconds = {"connect": 0.0, "reference": 0.0, "batches": 0.0, "in_engines": 0.0}
+        self.seconds = dict.fromkeys(("connect", "actors", "reference", "batches", "in_engines", "host_wait",
+                                      "dispatch", "results"), 0.0)
+        self.kept = False  # the actors were this driver's last study's
         t0 = time.perf_counter()
         self.started_here = not ray.is_initialized()
         if self.started_here:
@@ -126,36 +167,47 @@ class RayRunner:
         self.cpus, self.gpus = int(res.get("CPU", 0)), int(res.get("GPU", 0))
         self.on_gpu = device is None and self.gpus > 0 or (device or "").startswith("cuda")
         if self.on_gpu and self.gpus == 0:
-            self.close()
+            if self.started_here:
+                ray.shutdown()
             raise ClusterError("the Ray cluster has no GPU; run the study on the CPU (device cpu)", field="device")
-        self.ctx = None
         self.workers = workers
-        self.defect_sets = self.todo = self.batch_idx = None
+        self.spec = self.defect_sets = self.todo = self.batch_idx = None
 
-    def begin(self, ctx: StudyContext, defect_sets, todo, batch_idx) -> None:
+    def begin(self, spec: tuple, defect_sets, todo, batch_idx) -> None:
+        """The study's spec (model, speed, device, precision), from which each actor builds its
+        context; the actors made (or this driver's kept ones taken up) where there are batches
+        to run."""
+        model, speed_m_s, _, precision = spec
         # each GPU engine sees its own card as cuda:0
-        self.ctx = dataclasses.replace(ctx, device="cuda:0" if self.on_gpu else "cpu")
-        self.spec = (ctx.model, ctx.speed_m_s, self.ctx.device, ctx.precision)  # what an actor builds it from
+        spec = (model, speed_m_s, "cuda:0" if self.on_gpu else "cpu", precision)
+        # sent inline with every call (a couple of kB), none in the object store that a restart could lose
+        self.spec = (_spec_digest(spec), spec)
         self.defect_sets, self.todo, self.batch_idx = defect_sets, todo, batch_idx
-        # the actors start now (where there are batches to run): their processes, devices and
-        # contexts come up while the driver goes on, and the first engine runs the reference
         if todo:
             self._start()
 
     def _start(self) -> None:
-        # each actor builds the study's context from its small spec (the healthy line, solved
-        # the same way everywhere): constructor arguments inline, none in the object store that
-        # a restart could lose
-        ctx = self.spec
+        t0 = time.perf_counter()
         if self.on_gpu:
-            self.engines = [Engine.options(num_gpus=1, num_cpus=1).remote(ctx, False) for _ in range(self.gpus)]
-            n_host = max(1, self.cpus - self.gpus if self.workers is None else self.workers)
-            self.hosts = [HostPrepActor.options(num_cpus=1).remote(ctx) for _ in range(n_host)]
-        else:
-            n = max(1, self.cpus if self.workers is None else min(self.workers, self.cpus))
-            self.engines = [Engine.options(num_cpus=1).remote(ctx, True) for _ in range(n)]
-        log.info("Ray: %d engine(s) on %s, %d host actor(s)", len(self.engines), "GPU" if self.on_gpu else "CPU",
-                 len(self.hosts))
+            n_engines = self.gpus
+            n_hosts = max(1, self.cpus - self.gpus if self.workers is None else self.workers)
+        else:  # each CPU engine prepares its own batches
+            n_engines, n_hosts = max(1, self.cpus if self.workers is None else min(self.workers, self.cpus)), 0
+        key = (ray.get_runtime_context().get_job_id(), self.on_gpu, n_engines, n_hosts)
+        self.kept = key in _KEPT
+        if not self.kept:
+            for (job, *_), (engines, hosts) in _KEPT.items():  # another shape of actors on this cluster
+                if job == key[0]:  # (those of a cluster this driver has left went with it)
+                    for a in engines + hosts:
+                        ray.kill(a, no_restart=True)
+            _KEPT.clear()
+            gpu = dict(num_gpus=1) if self.on_gpu else {}
+            _KEPT[key] = ([Engine.options(num_cpus=1, **gpu).remote(not self.on_gpu) for _ in range(n_engines)],
+                          [HostPrepActor.options(num_cpus=1).remote() for _ in range(n_hosts)])
+        self.engines, self.hosts = _KEPT[key]
+        self.seconds["actors"] = time.perf_counter() - t0
+        log.info("Ray: %d engine(s) on %s, %d host actor(s)%s", len(self.engines), "GPU" if self.on_gpu else "CPU",
+                 len(self.hosts), ", kept from this driver's last study" if self.kept else "")
 
     @property
     def host_processes(self) -> int:
@@ -165,7 +217,7 @@ class RayRunner:
         t0 = time.perf_counter()
         if not self.engines:
             self._start()
-        out = ray.get(self.engines[0].reference.remote())
+        out = ray.get(self.engines[0].reference.remote(self.spec))
         self.seconds["reference"] = time.perf_counter() - t0
         return out
 
@@ -175,16 +227,17 @@ class RayRunner:
         n = len(self.hosts)
         chunks = [keys[j::n] for j in range(n)]
         # interleaved chunks; the engine rebuilds the keys' order from them
-        refs = [h.prepare.remote(c) for h, c in zip(self.hosts, chunks) if c]
+        refs = [h.prepare.remote(self.spec, c) for h, c in zip(self.hosts, chunks) if c]
         return refs, [c for c in chunks if c]
 
-    def run(self, finish) -> None:
-        """Every batch of `todo` on the engines, two in flight per engine, each finished (written)
-        by `finish(k, rows, timing)` in the order they come back."""
+    def run(self, finish, reference) -> None:
+        """Every batch of `todo` against the healthy `reference` trace on the engines, two in
+        flight per engine, each finished (written) by `finish(k, rows, timing)` in the order they
+        come back."""
         t0 = time.perf_counter()
         if not self.engines:
             self._start()
-        sets, reference = ray.put(self.defect_sets), ray.put(self.ctx.reference)
+        sets, reference = ray.put(self.defect_sets), ray.put(reference)
         queue = list(self.todo)
         prepared = {}  # batch -> (refs, chunks) of its host preparation, submitted ahead
         inflight = {}  # result ref -> (batch, engine)
@@ -200,10 +253,10 @@ class RayRunner:
             k = queue.pop(0)
             if self.hosts:
                 refs, chunks = prepared.pop(k)
-                ref = self.engines[e].run.remote(k, sets, self.batch_idx[k], reference,
+                ref = self.engines[e].run.remote(self.spec, k, sets, self.batch_idx[k], reference,
                                                  [key for c in chunks for key in c], *refs)
             else:
-                ref = self.engines[e].run.remote(k, sets, self.batch_idx[k], reference)
+                ref = self.engines[e].run.remote(self.spec, k, sets, self.batch_idx[k], reference)
             inflight[ref] = (k, e)
 
         prepare_ahead()
@@ -212,11 +265,22 @@ class RayRunner:
                 if queue:
                     submit(e)
         prepare_ahead()
+        # each engine's gaps between its calls: waiting for the host actors' preparation, and the
+        # rest (Ray's scheduling, moving the prepared samples in)
+        last_end = [time.time()] * len(self.engines)
         while inflight:
             ref = ray.wait(list(inflight), num_returns=1)[0][0]
             k, e = inflight.pop(ref)
+            tg = time.perf_counter()
             _, rows, t = ray.get(ref)
+            self.seconds["results"] += time.perf_counter() - tg
             self.seconds["in_engines"] += t.pop("in_engine_s")
+            start, end, prepared_at = t.pop("walls")
+            idle = max(0.0, start - last_end[e])
+            wait = min(idle, max(0.0, prepared_at - last_end[e]))
+            self.seconds["host_wait"] += wait
+            self.seconds["dispatch"] += idle - wait
+            last_end[e] = end
             finish(k, rows, t)
             if queue:
                 submit(e)
@@ -224,19 +288,20 @@ class RayRunner:
         self.seconds["batches"] = time.perf_counter() - t0
 
     def summary(self) -> dict:
-        """The engines, and where the time went: connecting to the cluster; the reference run
-        (the first engine's start-up in it); the batches from the first submitted to the last
-        back, and the engines' time in them (the rest: the engines idle, scheduling and moving
-        the data, less what one engine's overlap with another's hides)."""
+        """The engines, whether they were kept from this driver's last study, and where the time
+        went: connecting to the cluster; asking for the actors; the reference run (a new engine's
+        start-up in it: its process, device, kernels, context); the batches from the first
+        submitted to the last back; in them, the engines' own time, their gaps between calls
+        waiting for the host actors (host_wait) and the rest of those gaps (dispatch: Ray's
+        scheduling, the prepared samples moved in), and the driver's taking the rows back
+        (results)."""
         return {"ray_engines": len(self.engines), "ray_host_actors": len(self.hosts),
-                "ray_engine_kind": "GPU" if self.on_gpu else "CPU",
+                "ray_engine_kind": "GPU" if self.on_gpu else "CPU", "ray_actors_kept": self.kept,
                 **{f"ray_{k}_s": v for k, v in self.seconds.items()}}
 
     def engine_pids(self) -> list:
         return ray.get([e.pid.remote() for e in self.engines])
 
     def close(self) -> None:
-        for a in self.engines + self.hosts:
-            ray.kill(a, no_restart=True)
-        if self.started_here:
-            ray.shutdown()
+        """Nothing to end: the actors stay for this driver's next study on the cluster, and Ray
+        ends them, and a Ray instance started here, when the driver exits."""

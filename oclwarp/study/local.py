@@ -24,9 +24,11 @@ class LocalRunner:
     def host_processes(self) -> int:
         return self.workers
 
-    def begin(self, ctx: StudyContext, defect_sets, todo, batch_idx) -> None:
-        """Start the host's work on the first batches (while the engine runs the reference)."""
-        self.ctx, self.defect_sets, self.todo, self.batch_idx = ctx, defect_sets, todo, batch_idx
+    def begin(self, spec: tuple, defect_sets, todo, batch_idx) -> None:
+        """The study's context from its spec (model, speed, device, precision), and the host's
+        work started on the first batches (while the engine runs the reference)."""
+        self.ctx = ctx = StudyContext.build(*spec)
+        self.defect_sets, self.todo, self.batch_idx = defect_sets, todo, batch_idx
         if todo:
             self.prep = Preparation(ctx.model, mesh=ctx.healthy.mesh, workers=self.workers,
                                     shapes={(): ctx.healthy})
@@ -41,8 +43,10 @@ class LocalRunner:
     def reference_run(self) -> tuple:
         return self.ctx.reference_run()
 
-    def run(self, finish) -> None:
-        """Every batch of `todo`, each finished (written) by finish(k, rows, timing) in order."""
+    def run(self, finish, reference) -> None:
+        """Every batch of `todo` against the healthy `reference` trace, each finished (written) by
+        finish(k, rows, timing) in order."""
+        self.ctx.reference = reference
         for j, k in enumerate(self.todo):
             self._submit_ahead(j)
             tw = time.perf_counter()

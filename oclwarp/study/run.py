@@ -10,7 +10,7 @@ from ..errors import ClusterError, OptionError, check_range, check_speed
 from ..model import Defect, Model
 from ..pool import progress_bar
 from ..results import Scenario
-from .batch import TIMING_KEYS, StudyContext
+from .batch import TIMING_KEYS
 from .local import LocalRunner
 from .metrics import batch_table
 from .reports import report_summary
@@ -94,7 +94,7 @@ def run_study(model: Model, defect_sets: list, out, settings: StudySettings, on_
 
 def _run(model, defect_sets, files: StudyFiles, settings: StudySettings, runner) -> dict:
     t0 = time.perf_counter()
-    ctx = StudyContext.build(model, settings.speed_m_s, settings.device, settings.precision)
+    spec = (model, settings.speed_m_s, settings.device, settings.precision)  # what a study's context is built from
     batch = settings.batch
     n_batches = (len(defect_sets) + batch - 1) // batch
     batch_idx = {k: list(range(k * batch, min(len(defect_sets), (k + 1) * batch))) for k in range(n_batches)}
@@ -103,13 +103,16 @@ def _run(model, defect_sets, files: StudyFiles, settings: StudySettings, runner)
     if settings.stop_after_batches is not None:
         todo = todo[:settings.stop_after_batches]
     timing = dict.fromkeys(TIMING_KEYS, 0.0)
+    seconds = dict.fromkeys(("start", "reference", "writing"), 0.0)  # the driver's own, beside the batches'
     ran, failed, bar = [], 0, None
 
     def finish(k, rows, t):
         """A batch's rows: its part written atomically (the driver alone writes), the bar moved."""
         nonlocal failed
         idx = batch_idx[k]
+        tw = time.perf_counter()
         files.write_part(k, batch_table(idx, defect_sets, rows, len(model.train)))
+        seconds["writing"] += time.perf_counter() - tw
         done.add(k)
         ran.append(k)
         for key in t:
@@ -120,24 +123,29 @@ def _run(model, defect_sets, files: StudyFiles, settings: StudySettings, runner)
             bar.update(len(idx))
 
     try:
-        runner.begin(ctx, defect_sets, todo, batch_idx)
+        ts = time.perf_counter()
+        runner.begin(spec, defect_sets, todo, batch_idx)
+        seconds["start"] = time.perf_counter() - ts
         reference = files.read_reference()
         if reference is None:
             log.info("the healthy line's reference run")
+            ts = time.perf_counter()
             reference = runner.reference_run()
             files.write_reference(reference)
-        runner.ctx.reference = reference
+            seconds["reference"] = time.perf_counter() - ts
         if settings.progress:
             bar = progress_bar(total=len(defect_sets), unit="sample", desc="montecarlo",
                                initial=sum(min(batch, len(defect_sets) - k * batch) for k in done))
         if todo:
-            runner.run(finish)
+            runner.run(finish, reference)
     finally:
         if bar:
             bar.close()
     complete = len(done) == n_batches
     if complete:
+        tw = time.perf_counter()
         files.write_table(n_batches)
+        seconds["writing"] += time.perf_counter() - tw
     n = timing["shapes"]
     wall = time.perf_counter() - t0
     run_now = sum(len(batch_idx[k]) for k in ran)
@@ -147,8 +155,13 @@ def _run(model, defect_sets, files: StudyFiles, settings: StudySettings, runner)
                # one process's rate; the host's is about host_processes times it
                "shapes_per_s_per_process": n / timing["tcud_s"] if timing["tcud_s"] > 0 else None,
                "static_starts_per_s_per_process": n / timing["static_s"] if timing["static_s"] > 0 else None,
+               # where the wall went: the runner's start (in one process the healthy line and the host's
+               # pool), the reference run, then each batch's wait for the host, its simulate call (the
+               # engine's own time in it) and its rows' analysis, and writing the parts and the table
+               "start_s": seconds["start"], "reference_s": seconds["reference"],
                "gpu_wait_for_host_s": getattr(runner, "wait_s", 0.0), "engine_s": timing["engine_s"],
-               "simulate_calls_s": timing["gpu_call_s"], **runner.summary()}
+               "simulate_calls_s": timing["gpu_call_s"], "analysis_s": timing["analysis_s"],
+               "writing_s": seconds["writing"], **runner.summary()}
     if complete:
         summary.update(report_summary(files.out))
     return summary
