@@ -2,7 +2,7 @@
 # Every GPU measurement in one call (GPU time is scarce; each part has its own
 # time limit and writes under $OUT as it goes, so a part cut short keeps what it did):
 #   sh scripts/gpu_round.sh OUT_DIR [BASE_CHECKOUT] [PART ...]   (parts: tests bench train prep study identify
-#   irregularity evaluate, and side fine study2 studyfine ray mismatch same beams idside, not in the default;
+#   irregularity evaluate, and side fine study2 studyside studyfine ray mismatch same beams idside, not in the default;
 #   default all; a call is limited to 600 s, so a round is usually split over two calls)
 # 1. the CUDA tests of the kernels (the layouts against the three-launch step, CPU-free ones);
 # 2. bench_gpu.py: throughput against batch size, every layout, old kernel side by side (BASE);
@@ -33,7 +33,7 @@ has bench && T ${BENCH_S:-420} python scripts/bench_gpu.py --device cuda:0 --out
 has train && T 240 python scripts/bench_train.py --device cuda:0 ${HEAD:+--base "$HEAD"} --pairs 3 \
     --out "$OUT/bench_train_gpu.json" > "$OUT/bench_train.log" 2>&1
 has prep && T 60 python scripts/bench_host_prep.py --samples 400 --workers 15 --out "$OUT/host_prep.json" > "$OUT/host_prep.log" 2>&1
-{ has study || has study2; } && python - > "$TMP/model05.toml" <<'PY'
+{ has study || has study2 || has studyside; } && python - > "$TMP/model05.toml" <<'PY'
 import dataclasses
 from oclwarp.model import load_model, model_to_toml
 m = load_model("en50318")
@@ -54,6 +54,21 @@ for run in ${STUDY_RUNS:-c250 w250 w1000}; do  # c: cold, w: warm; then the batc
   has study2 && T 60 python -m oclwarp montecarlo --model "$TMP/model05.toml" --samples 1000 --speed 320 --device cuda:0 \
       --batch "${run#?}" --workers 15 --json --out "$TMP/mc_$run.parquet" > "$OUT/mc_$run.json" 2> "$OUT/mc_$run.log"
 done
+# studyside: the warm 0.5 m study in batches of 250, this tree and BASE (a checkout) alternated, each
+# in a fresh process (STUDYSIDE_PAIRS pairs, default 3), after a cold run that compiles the kernels
+if has studyside; then
+  T 120 python -m oclwarp montecarlo --model "$TMP/model05.toml" --samples 1000 --speed 320 --device cuda:0 \
+      --batch 250 --workers 15 --json --out "$TMP/ss_cold.parquet" > "$OUT/studyside_cold.json" 2>&1
+  for k in $(seq ${STUDYSIDE_PAIRS:-3}); do
+    for tree in . ${BASE:+"$BASE"}; do
+      tag=$( [ "$tree" = . ] && echo head || echo base )
+      # python -m puts the working folder first on the path: each tree's oclwarp from its own folder
+      (cd "$tree" && T 60 python -m oclwarp montecarlo --model "$TMP/model05.toml" --samples 1000 \
+          --speed 320 --device cuda:0 --batch 250 --workers 15 --json --out "$TMP/ss_${tag}_$k.parquet" \
+          > "$OUT/studyside_${tag}_$k.json" 2>&1)
+    done
+  done
+fi
 # studyfine: the same study on the default mesh (0.22 m), cold then warm in batches of 250 and 1000
 for run in ${STUDY_RUNS:-c250 w250 w1000}; do
   has studyfine && T 120 python -m oclwarp montecarlo --model en50318 --samples 1000 --speed 320 --device cuda:0 \

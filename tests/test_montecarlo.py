@@ -54,11 +54,13 @@ def test_interrupted_study_resumes_to_the_same_table(small, tmp_path):
     s2 = run_study(small, sets, cut, StudySettings(speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False,
                                                    workers=2))
     assert s2["complete"] and s2["batches_run_now"] == 2 and s2["host_processes"] == 2
-    # where the wall went: its parts, each timed apart, add up to no more than it, the engine's
-    # time within the simulate calls; no reference run on the resume (the first study wrote it)
-    parts = ("start_s", "reference_s", "gpu_wait_for_host_s", "simulate_calls_s", "analysis_s", "writing_s")
-    assert all(s2[k] >= 0 for k in parts) and s2["analysis_s"] > 0 and s2["writing_s"] > 0
-    assert sum(s2[k] for k in parts) <= s2["wall_s"] and 0 < s2["engine_s"] <= s2["simulate_calls_s"]
+    # where the wall went: the main thread's parts, each timed apart, add up to no more than it,
+    # the engine's time within the simulate calls; the rows and their writing, in a thread beside
+    # the engine, within it too; no reference run on the resume (the first study wrote it)
+    main = ("start_s", "reference_s", "gpu_wait_for_host_s", "simulate_calls_s")
+    assert all(s2[k] >= 0 for k in main) and s2["analysis_s"] > 0 and s2["writing_s"] > 0
+    assert sum(s2[k] for k in main) <= s2["wall_s"] and 0 < s2["engine_s"] <= s2["simulate_calls_s"]
+    assert s2["analysis_s"] + s2["writing_s"] <= s2["wall_s"]
     assert s2["reference_s"] == 0 and s1["reference_s"] > 0
     a, b = pq.read_table(full).to_pydict(), pq.read_table(cut).to_pydict()
     assert a == b and a["sample"] == list(range(6))

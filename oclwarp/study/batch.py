@@ -76,8 +76,16 @@ class StudyContext:
 
 def simulate_batch(ctx: StudyContext, defect_sets, idx, solved: dict, record_samples=()):
     """One batch: the samples `idx` whose shapes and starts are `solved` ({defects key:
-    prepare.Prepared}) on the engine. Returns (rows {sample: row}, timing, the SimulationResult
-    or None, the samples in its instance order)."""
+    prepare.Prepared}) on the engine, and their rows (`analyse_batch`). Returns (rows {sample:
+    row}, timing, the SimulationResult or None, the samples in its instance order)."""
+    rows, timing, res, ok = run_batch_on_engine(ctx, defect_sets, idx, solved, record_samples)
+    analyse_batch(ctx, defect_sets, rows, timing, res, ok)
+    return rows, timing, res, ok
+
+
+def run_batch_on_engine(ctx: StudyContext, defect_sets, idx, solved: dict, record_samples=()):
+    """The engine's part of `simulate_batch`: each sample's status row, the runs of those that
+    could be built; (rows, timing, the SimulationResult or None, the samples it ran)."""
     timing = {"tcud_s": sum(r.tcud_s for r in solved.values()), "static_s": sum(r.static_s for r in solved.values()),
               "shapes": len(solved), "engine_s": 0.0, "gpu_call_s": 0.0, "analysis_s": 0.0}
     rows = {i: {"status": solved[defect_key(defect_sets[i])].error or "ok"} for i in idx}
@@ -92,10 +100,16 @@ def simulate_batch(ctx: StudyContext, defect_sets, idx, solved: dict, record_sam
                    precision=ctx.precision, preparation=prep, record=record)
     timing["gpu_call_s"] = time.perf_counter() - tg
     timing["engine_s"] = res.engine_wall_s
+    return rows, timing, res, ok
+
+
+def analyse_batch(ctx: StudyContext, defect_sets, rows, timing, res, ok) -> None:
+    """The rows of the samples `ok` that `res` ran: statistics, local peak, detector (in place)."""
+    if res is None:
+        return
     # each run's leading trace was filtered by simulate (in one call for the batch), the reference once a study
     ta = time.perf_counter()
     for i, run in zip(ok, res.runs):
         rows[i].update(sample_row(run, res.rate_hz, defect_sets[i], ctx.filtered_reference(res.rate_hz),
                                   ctx.model.catenary, run.filtered))
     timing["analysis_s"] = time.perf_counter() - ta
-    return rows, timing, res, ok

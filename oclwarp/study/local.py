@@ -1,11 +1,13 @@
 """A study's batches in this process: one after another on this process's engine, their host
-preparation in a pool of processes LOOKAHEAD_BATCHES ahead (`prepare.Preparation.submit`)."""
+preparation in a pool of processes LOOKAHEAD_BATCHES ahead (`prepare.Preparation.submit`), their
+rows and writing in a thread one batch behind."""
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 from ..prepare import Preparation
-from .batch import StudyContext, simulate_batch
+from .batch import StudyContext, analyse_batch, run_batch_on_engine
 
 LOOKAHEAD_BATCHES = 2  # batches whose host preparation runs ahead of the engine
 
@@ -45,20 +47,32 @@ class LocalRunner:
 
     def run(self, finish, reference) -> None:
         """Every batch of `todo` against the healthy `reference` trace, each finished (written) by
-        finish(k, rows, timing) in order."""
+        finish(k, rows, timing) in order. A batch's rows (its analysis) and their writing run in a
+        thread while the engine runs the next batch (one batch behind at most: its error is
+        raised before the batch after it runs)."""
         self.ctx.reference = reference
-        for j, k in enumerate(self.todo):
-            self._submit_ahead(j)
-            tw = time.perf_counter()
-            solved = self.prep.take(k)
-            self.wait_s += time.perf_counter() - tw
-            rows, t, res, ok = simulate_batch(self.ctx, self.defect_sets, self.batch_idx[k], solved,
-                                              self.record_samples)
-            if self.on_record is not None and res is not None:
-                for q, i in enumerate(ok):
-                    if i in self.record_samples:
-                        self.on_record(res, q, i)
-            finish(k, rows, t)
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="oclwarp-rows") as rows_thread:
+            behind = None
+            for j, k in enumerate(self.todo):
+                self._submit_ahead(j)
+                tw = time.perf_counter()
+                solved = self.prep.take(k)
+                self.wait_s += time.perf_counter() - tw
+                rows, t, res, ok = run_batch_on_engine(self.ctx, self.defect_sets, self.batch_idx[k], solved,
+                                                       self.record_samples)
+                if self.on_record is not None and res is not None:
+                    for q, i in enumerate(ok):
+                        if i in self.record_samples:
+                            self.on_record(res, q, i)
+                if behind is not None:
+                    behind.result()
+                behind = rows_thread.submit(self._finish, finish, k, rows, t, res, ok)
+            if behind is not None:
+                behind.result()
+
+    def _finish(self, finish, k, rows, t, res, ok) -> None:
+        analyse_batch(self.ctx, self.defect_sets, rows, t, res, ok)
+        finish(k, rows, t)
 
     def summary(self) -> dict:
         return {}

@@ -156,8 +156,9 @@ def _run(model, defect_sets, files: StudyFiles, settings: StudySettings, runner)
                "shapes_per_s_per_process": n / timing["tcud_s"] if timing["tcud_s"] > 0 else None,
                "static_starts_per_s_per_process": n / timing["static_s"] if timing["static_s"] > 0 else None,
                # where the wall went: the runner's start (in one process the healthy line and the host's
-               # pool), the reference run, then each batch's wait for the host, its simulate call (the
-               # engine's own time in it) and its rows' analysis, and writing the parts and the table
+               # pool), the reference run, then each batch's wait for the host and its simulate call (the
+               # engine's own time in it); its rows' analysis and the parts' writing (in one process in
+               # a thread beside the engine's next batch), and the table's
                "start_s": seconds["start"], "reference_s": seconds["reference"],
                "gpu_wait_for_host_s": getattr(runner, "wait_s", 0.0), "engine_s": timing["engine_s"],
                "simulate_calls_s": timing["gpu_call_s"], "analysis_s": timing["analysis_s"],
