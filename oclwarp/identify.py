@@ -56,7 +56,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-import os
 import time
 from dataclasses import dataclass, field
 
@@ -67,7 +66,7 @@ from .analysis import central_section, lowpass
 from .errors import OptionError, check_speed
 from .irregularity import dropper_points
 from .model import Defect, Model, Pantograph
-from .pool import RunnerPool
+from .pool import RunnerPool, host_workers
 from .prepare import Preparation
 from .results import END_MARGIN_M, Scenario, defect_key
 
@@ -235,7 +234,7 @@ class _Lines:
         self.model, self.section, self.device, self.precision = model, section, device, precision
         self.engine, self.workers = engine, workers
         # one pool of host processes for the design's preparation and every tension variant's
-        self.pool = RunnerPool.open(workers or os.cpu_count() or 1)
+        self.pool = RunnerPool.open(host_workers(workers))
         self.prep = Preparation(model, workers=workers, share_starts=True, pool=self.pool)
         self.preps = {None: (model, self.prep)}  # tension variant ((wire, factor), ...) -> (model, preparation)
         self.runs = {}

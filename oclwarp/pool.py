@@ -12,6 +12,11 @@ import tempfile
 import weakref
 
 
+def host_workers(workers: int | None) -> int:
+    """The host processes asked for, or every core where none was."""
+    return workers or os.cpu_count() or 1
+
+
 def forks(workers: int) -> bool:
     """Whether `host_pool` gives a pool of this many workers."""
     return workers > 1 and "fork" in multiprocessing.get_all_start_methods()
@@ -93,7 +98,7 @@ class RunnerPool:
 def map_in_pool(fn, items, workers):
     """fn over independent items, in a `host_pool` where there are enough of them."""
     items = list(items)
-    workers = min(workers or os.cpu_count() or 1, len(items))
+    workers = min(host_workers(workers), len(items))
     pool = host_pool(workers) if len(items) >= 4 else None
     if pool is None:
         return [fn(x) for x in items]

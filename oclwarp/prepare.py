@@ -21,7 +21,6 @@ Each process solves with a `LineSolver`, which a Ray actor holds as well (`study
 from __future__ import annotations
 
 import dataclasses
-import os
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -31,7 +30,7 @@ import numpy as np
 from .errors import ModelError, OclwarpError, OptionError, ShapeError
 from .mesh import Mesh, build_mesh
 from .model import Model
-from .pool import RunnerPool
+from .pool import RunnerPool, host_workers
 from .results import defect_key
 from .statics import StaticStart, contact_wire_point_load, start_key, static_contact, stiffness_lu
 from .tcud import HealthyLine, Shape, solve_shape
@@ -226,7 +225,7 @@ class Preparation:
     def _open_pool(self) -> RunnerPool | None:
         """The pool kept open (made on first use), None where one worker is asked for."""
         if self._pool is None:
-            self._pool = RunnerPool.open(self.workers or os.cpu_count() or 1)
+            self._pool = RunnerPool.open(host_workers(self.workers))
         return self._pool
 
     # -- synchronous: shapes, then starts --------------------------------------------------------
@@ -281,7 +280,7 @@ class Preparation:
         if not jobs:
             return []
         solver = self.solver()
-        workers = self.workers or os.cpu_count() or 1
+        workers = host_workers(self.workers)
         chunk = max(1, len(jobs) // (4 * min(workers, len(jobs))))
         pool = None
         if len(jobs) >= POOL_FROM:

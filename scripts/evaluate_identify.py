@@ -104,12 +104,12 @@ def departures(case, irregular_line=()) -> list:
     return [z + off.get((s, d), 0.0) for s, d, z in case["defects"]]
 
 
-def known_neighbours(c, case, irregular_line=()) -> list:
+def known_neighbours(c, case, departure, irregular_line=()) -> list:
     """Each true defect's dz as a survey of every other dropper would give it: its dropper's whole
     departure less the irregularity the others' true heights tell there (`given_the_others` on the
     trace's own Gaussian line), m; on a regular line the defect itself. What it differs from the
     defect by is its dropper's own irregularity that no trace tells from a defect, the floor of any
-    identifier's dz error on an irregular line."""
+    identifier's dz error on an irregular line. departure: the defects' (`departures`)."""
     if not irregular_line:
         return [z for _, _, z in case["defects"]]
     pts = dropper_points(c)
@@ -117,7 +117,7 @@ def known_neighbours(c, case, irregular_line=()) -> list:
     told, _ = given_the_others([x for _, _, x in pts], [off.get((s, d), 0.0) for s, d, _ in pts],
                                IRREGULARITY_MM / 1e3, IRREGULARITY_CORR_M)
     at = dict(zip(((s, d) for s, d, _ in pts), told))
-    return [h - at[(s, d)] for (s, d, _), h in zip(case["defects"], departures(case, irregular_line))]
+    return [h - at[(s, d)] for (s, d, _), h in zip(case["defects"], departure)]
 
 
 def main():
@@ -167,7 +167,7 @@ def main():
         if irregular_line:
             defects = combine(defects, irregular_line)
         case["departure_m"] = departures(case, irregular_line)
-        case["known_neighbours_m"] = known_neighbours(c, case, irregular_line)
+        case["known_neighbours_m"] = known_neighbours(c, case, case["departure_m"], irregular_line)
         panto = None
         if on("pantograph"):
             p = model.pantograph
