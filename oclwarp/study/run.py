@@ -26,10 +26,11 @@ class StudySettings:
     """How a study runs. speed_m_s: the train's; batch: instances per engine launch; device None:
     CUDA where present; workers: host-preparation processes (default: all cores but one, which
     drives the engine); ray_address: run the batches on Ray ("local" for a Ray instance on this
-    machine, "auto" or "ray://host:port" for a running cluster; the same table either way);
-    record_samples: samples whose node positions are kept (for recordings); draw: how the defect
-    sets were drawn (seed, distribution, ...), kept in the manifest; progress: a bar on stderr;
-    stop_after_batches: stop early (a test hook that stands for an interrupted run)."""
+    machine, "auto" or "ray://host:port" for a running cluster; the same table either way; the
+    actors stay for this process's next study on the cluster); record_samples: samples whose node
+    positions are kept (for recordings); draw: how the defect sets were drawn (seed, distribution,
+    ...), kept in the manifest; progress: a bar on stderr; stop_after_batches: stop early (a test
+    hook that stands for an interrupted run)."""
 
     speed_m_s: float
     batch: int = 256
