@@ -33,7 +33,7 @@ has bench && T ${BENCH_S:-420} python scripts/bench_gpu.py --device cuda:0 --out
 has train && T 240 python scripts/bench_train.py --device cuda:0 ${HEAD:+--base "$HEAD"} --pairs 3 \
     --out "$OUT/bench_train_gpu.json" > "$OUT/bench_train.log" 2>&1
 has prep && T 60 python scripts/bench_host_prep.py --samples 400 --workers 15 --out "$OUT/host_prep.json" > "$OUT/host_prep.log" 2>&1
-{ has study || has study2 || has studyside; } && python - > "$TMP/model05.toml" <<'PY'
+{ has study || has study2 || has studyside || has ray; } && python - > "$TMP/model05.toml" <<'PY'
 import dataclasses
 from oclwarp.model import load_model, model_to_toml
 m = load_model("en50318")
@@ -74,10 +74,13 @@ for run in ${STUDY_RUNS:-c250 w250 w1000}; do
   has studyfine && T 120 python -m oclwarp montecarlo --model en50318 --samples 1000 --speed 320 --device cuda:0 \
       --batch "${run#?}" --workers 15 --json --out "$TMP/mcf_$run.parquet" > "$OUT/mcfine_$run.json" 2> "$OUT/mcfine_$run.log"
 done
-# ray: the 0.5 m study on Ray with the GPU's one engine against the same study in one process, cold
-# then warm (RAY_REPEAT studies each way, alternated; Ray's actors kept between them); needs ray
-# importable (a wheel carried, unpacked on PYTHONPATH)
-has ray && T ${RAY_S:-300} python scripts/bench_ray.py --device cuda:0 --element-m 0.5 --samples 1000 \
+# ray: the 0.5 m study (RAY_SAMPLES, default 1000) on Ray with the GPU's one engine against the
+# same study in one process, cold then warm (RAY_REPEAT studies each way, alternated; Ray's actors
+# kept between them), after a small study that compiles the kernels (so that neither way's first
+# study pays it); needs ray importable (a wheel carried, unpacked on PYTHONPATH)
+has ray && T 120 python -m oclwarp montecarlo --model "$TMP/model05.toml" --samples 250 --speed 320 --device cuda:0 \
+    --batch ${RAY_BATCH:-250} --workers 15 --json --out "$TMP/ray_compile.parquet" > "$OUT/ray_compile.json" 2>&1
+has ray && T ${RAY_S:-300} python scripts/bench_ray.py --device cuda:0 --element-m 0.5 --samples ${RAY_SAMPLES:-1000} \
     --batch ${RAY_BATCH:-250} --repeat ${RAY_REPEAT:-3} --workers 15 --out "$OUT/ray_gpu.json" > "$OUT/ray.log" 2>&1
 # beams: the wires with and without bending, the stitched line, the paper study's baseline with
 # bending (scripts/beams_study.py), and the default mesh's convergence with bending

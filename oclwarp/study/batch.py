@@ -74,18 +74,11 @@ class StudyContext:
         return r.runs[0].x_m, r.runs[0].contact_force_N
 
 
-def simulate_batch(ctx: StudyContext, defect_sets, idx, solved: dict, record_samples=()):
-    """One batch: the samples `idx` whose shapes and starts are `solved` ({defects key:
-    prepare.Prepared}) on the engine, and their rows (`analyse_batch`). Returns (rows {sample:
-    row}, timing, the SimulationResult or None, the samples in its instance order)."""
-    rows, timing, res, ok = run_batch_on_engine(ctx, defect_sets, idx, solved, record_samples)
-    analyse_batch(ctx, defect_sets, rows, timing, res, ok)
-    return rows, timing, res, ok
-
-
 def run_batch_on_engine(ctx: StudyContext, defect_sets, idx, solved: dict, record_samples=()):
-    """The engine's part of `simulate_batch`: each sample's status row, the runs of those that
-    could be built; (rows, timing, the SimulationResult or None, the samples it ran)."""
+    """One batch on the engine: the samples `idx` whose shapes and starts are `solved` ({defects
+    key: prepare.Prepared}), each sample's status row; returns (rows {sample: row}, timing, the
+    SimulationResult or None, the samples it ran in its instance order). Their rows' statistics
+    follow in `analyse_batch`, which a runner may run beside the engine's next batch."""
     timing = {"tcud_s": sum(r.tcud_s for r in solved.values()), "static_s": sum(r.static_s for r in solved.values()),
               "shapes": len(solved), "engine_s": 0.0, "gpu_call_s": 0.0, "analysis_s": 0.0}
     rows = {i: {"status": solved[defect_key(defect_sets[i])].error or "ok"} for i in idx}

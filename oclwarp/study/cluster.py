@@ -7,7 +7,9 @@ Ray schedules, retries and moves the data; this module only says what runs where
   keeps its Warp kernels compiled across batches and, with the host actors, stays for the
   driver's next study on the cluster (`_KEPT`): a study that finds them pays none of their
   start-up (process, device, kernels), only its own context (the healthy line), which each actor
-  builds from the study's spec that every call carries;
+  builds from the study's spec that every call carries; an engine takes two calls at once, so
+  that the next batch's prepared samples arrive while one runs and a batch's rows are analysed
+  beside the next, the device itself one batch at a time;
 - on a GPU study, host-preparation actors (each holding a `prepare.LineSolver`: the healthy
   factorisations made once per actor) on the CPU slots left, running LOOKAHEAD_BATCHES batches
   ahead of the engines; on a CPU study each engine prepares its own;
@@ -25,13 +27,14 @@ import dataclasses
 import hashlib
 import logging
 import pickle
+import threading
 import time
 
 import ray
 
 from ..errors import ClusterError
 from ..results import defect_key
-from .batch import StudyContext, simulate_batch
+from .batch import StudyContext, analyse_batch, run_batch_on_engine
 from .local import LOOKAHEAD_BATCHES
 
 log = logging.getLogger("oclwarp.study.cluster")
@@ -68,38 +71,46 @@ class _Contexts:
         return self.ctx
 
 
-@ray.remote(max_restarts=RETRIES, max_task_retries=RETRIES)
+# two calls at once: the next batch's arguments (its prepared samples) arrive and unpack while
+# this one runs on the device, and a batch's rows are analysed while the next one runs; the
+# device itself takes one batch at a time (Engine.device)
+@ray.remote(max_restarts=RETRIES, max_task_retries=RETRIES, max_concurrency=2)
 class Engine:
     """One GPU's (or one CPU slot's) batches: the engine with its kernels kept compiled from one
     study to the next."""
 
     def __init__(self, prepares: bool):
         self.context = _Contexts(prepares)
+        self.device = threading.Lock()  # held while a batch is prepared (CPU) and runs on the engine
 
     def run(self, spec, k, defect_sets, idx, reference, keys=None, *prepared):
         """Batch k of the study `spec`: (k, rows, timing). reference: the healthy trace; keys,
         prepared: the host actors' results (lists, one per actor) for these defect keys in this
         order, or nothing (prepared here)."""
-        start, t0 = time.time(), time.perf_counter()
-        ctx = self.context(spec)
-        ctx.reference = reference
-        if keys is None:
-            keys = list(dict.fromkeys(defect_key(defect_sets[i]) for i in idx))
-            solved = dict(zip(keys, _prepare(self.context.solver, keys, ctx.contact)))
-            prepared_at = start
-        else:
-            solved = dict(zip(keys, [r for part, _ in prepared for r in part]))
-            prepared_at = max(t for _, t in prepared)
-        _attach(solved, ctx.healthy.mesh)
-        rows, timing, _, _ = simulate_batch(ctx, defect_sets, idx, solved)
-        timing["in_engine_s"] = time.perf_counter() - t0
-        # the wall clock's (time.time) start and end of this call and when its host preparation was done
+        with self.device:
+            start, t0 = time.time(), time.perf_counter()
+            ctx = self.context(spec)
+            ctx.reference = reference
+            if keys is None:
+                keys = list(dict.fromkeys(defect_key(defect_sets[i]) for i in idx))
+                solved = dict(zip(keys, _prepare(self.context.solver, keys, ctx.contact)))
+                prepared_at = start
+            else:
+                solved = dict(zip(keys, [r for part, _ in prepared for r in part]))
+                prepared_at = max(t for _, t in prepared)
+            _attach(solved, ctx.healthy.mesh)
+            rows, timing, res, ok = run_batch_on_engine(ctx, defect_sets, idx, solved)
+            timing["in_engine_s"] = time.perf_counter() - t0
+        analyse_batch(ctx, defect_sets, rows, timing, res, ok)
+        # the wall clock's (time.time) start and end of this batch's hold on the engine, and when
+        # its host preparation was done
         timing["walls"] = (start, start + timing["in_engine_s"], prepared_at)
         return k, rows, timing
 
     def reference(self, spec):
         """The healthy line's reference run, on this engine (its device and kernels already up)."""
-        return self.context(spec).reference_run()
+        with self.device:
+            return self.context(spec).reference_run()
 
     def pid(self):
         import os
@@ -291,7 +302,8 @@ class RayRunner:
         """The engines, whether they were kept from this driver's last study, and where the time
         went: connecting to the cluster; asking for the actors; the reference run (a new engine's
         start-up in it: its process, device, kernels, context); the batches from the first
-        submitted to the last back; in them, the engines' own time, their gaps between calls
+        submitted to the last back; in them, the engines' own time (each batch's hold on the device,
+        its rows' analysis beside the next batch left out), their gaps between batches
         waiting for the host actors (host_wait) and the rest of those gaps (dispatch: Ray's
         scheduling, the prepared samples moved in), and the driver's taking the rows back
         (results)."""
