@@ -150,8 +150,9 @@ def check_address(address: str) -> None:
 
 class RayRunner:
     """The study's engines and host actors on the cluster at `address`: connected first (before
-    the study writes anything), the actors made as the study begins (`begin`), each building the
-    study's context from its spec; the reference goes to the engines with every batch."""
+    the study writes anything), the actors made, or this driver's kept ones taken up, as the study
+    begins (`begin`); every call carries the study's spec, from which an actor builds its context
+    once, and the engines' calls the reference trace."""
 
     def __init__(self, address: str, device: str | None, workers: int | None):
         check_address(address)
