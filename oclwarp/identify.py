@@ -74,6 +74,10 @@ __all__ = ["IdentifyOptions", "FoundDefect", "Identification", "identify", "iden
            "inspection_sections", "suspects", "SUSPECT_COLUMNS", "PANTOGRAPH_NUISANCES", "TENSION_NUISANCES"]
 
 
+def _mm_or_none(v_m: float):
+    return round(1e3 * v_m, 3) if math.isfinite(v_m) else None
+
+
 def _field(default, lo, hi, doc):
     return field(default=default, metadata={"range": (lo, hi), "doc": doc})
 
@@ -190,7 +194,9 @@ class Identification:
     chi2_healthy: float  # the design line, speed, force and pantograph fitted
     chi2_final: float
     samples: float  # independent samples in the comparison window
-    candidates: list  # round 1: dicts span, dropper, x_m, dz_m, chi2_drop (what it as a defect lowers the objective by), ranked
+    # round 1: dicts span, dropper, x_m, dz_m, chi2_drop (what it as a defect lowers the objective by),
+    # dz_sigma_m, detectable_dz_m (the smallest defect there that would be found), ranked
+    candidates: list
     droppers: list  # every fitted dropper: dicts span, dropper, x_m, dz_m (the whole fitted height dz)
     pantograph: dict  # the pantograph's fitted parameters, fractions off its data
     tension: dict  # each wire's fitted tension, fraction off the design
@@ -199,6 +205,9 @@ class Identification:
     measured_N: np.ndarray  # the trace's band
     healthy_N: np.ndarray  # the design line's band at the estimated speed and force
     fitted_N: np.ndarray  # the identified line's band
+    # the searched droppers where no defect up to the search's dz_max_m would be found (their
+    # detectable_dz_m beyond it): the trace does not see them; candidates' dicts, by position
+    unseen: list = field(default_factory=list)
     lines_simulated: int = 0
     wall_s: float = 0.0
     # the call's wall time (every trace identified with it) split: the engine's time march, the
@@ -215,8 +224,11 @@ class Identification:
                 "chi2_healthy": round(self.chi2_healthy, 2), "chi2_final": round(self.chi2_final, 2),
                 "independent_samples": round(self.samples, 1), "section_m": list(self.section_m),
                 "candidates": [{"span": c["span"], "dropper": c["dropper"], "x_m": round(c["x_m"], 3),
-                                "dz_mm": round(1e3 * c["dz_m"], 3), "chi2_drop": round(c["chi2_drop"], 2)}
+                                "dz_mm": round(1e3 * c["dz_m"], 3), "chi2_drop": round(c["chi2_drop"], 2),
+                                "detectable_dz_mm": _mm_or_none(c["detectable_dz_m"])}
                                for c in self.candidates],
+                "unseen": [{"span": c["span"], "dropper": c["dropper"], "x_m": round(c["x_m"], 3)}
+                           for c in self.unseen],
                 "droppers": [{"span": c["span"], "dropper": c["dropper"], "x_m": round(c["x_m"], 3),
                               "height_dz_mm": round(1e3 * c["dz_m"], 3)} for c in self.droppers],
                 "pantograph_off": {k: round(v, 4) for k, v in self.pantograph.items()},
@@ -712,13 +724,18 @@ class _Target:
             confidence = 1.0 - min(1.0, len(self.searched) * float(chi2_dist.sf(max(drop, 0.0), 1)))
             found.append(FoundDefect(p.span, p.dropper, p.x_m, round(float(fit.delta[j]), 6), float(fit.delta_sigma[j]),
                                      drop, confidence, round(float(fit.y[i]), 6)))
-        cands = [{"span": kept[i].span, "dropper": kept[i].dropper, "x_m": kept[i].x_m, "dz_m": dz, "chi2_drop": drop}
-                 for i, dz, drop in ranked]
+        # the smallest defect at each searched dropper whose drop would pass the threshold, to first
+        # order (drop ~ (dz / dz_sigma)^2): where it exceeds dz_max_m the trace cannot tell a defect
+        # there (a dropper on a wire out of running, over an overlap)
+        cands = [{"span": kept[i].span, "dropper": kept[i].dropper, "x_m": kept[i].x_m, "dz_m": dz, "chi2_drop": drop,
+                  "dz_sigma_m": sig, "detectable_dz_m": math.sqrt(o.threshold) * sig if math.isfinite(sig) else math.inf}
+                 for i, dz, drop, sig in ranked]
         return Identification(
             defects=found, speed_m_s=float(v + fit.theta[0]), reported_speed_m_s=self.v_rep,
             set_force_N=float(f_set + fit.theta[1]), noise_N=self.noise, band_sigma_N=math.sqrt(s2),
             correlation_m=tau * o.grid_m, chi2_healthy=healthy * w,
             chi2_final=fit.chi2, samples=len(self.measured) / tau, candidates=cands,
+            unseen=sorted((c for c in cands if not c["detectable_dz_m"] <= o.dz_max_m), key=lambda c: c["x_m"]),
             droppers=[{"span": p.span, "dropper": p.dropper, "x_m": p.x_m, "dz_m": float(y)} for p, y in zip(kept, fit.y)],
             pantograph={n: float(t) for n, t in zip(self.nuisances, fit.theta[2:])},
             tension={w: float(t) for w, t in zip(self.tensions, fit.theta[2 + len(self.nuisances):])},
@@ -762,7 +779,8 @@ class _Target:
                 break
             trials.sort(key=lambda t: t[1].objective)
             if ranked is None:
-                ranked = [(i, float(f.delta[-1]), base.objective - f.objective) for i, f in trials]
+                ranked = [(i, float(f.delta[-1]), base.objective - f.objective, float(f.delta_sigma[-1]))
+                          for i, f in trials]
             i, best = trials[0]
             w1 = self._weight(best.residual, best.hat)  # the F-test: the noise of the fuller fit
             b1 = joint.fit(r, y0, chosen, w1)

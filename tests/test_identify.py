@@ -253,6 +253,15 @@ def test_identifies_a_lowered_dropper_and_clears_a_healthy_line(tmp_path, capsys
     assert rep["defects"] == [] and abs(rep["speed_kmh"] / 320 - 1) < 0.5 * abs(rep["reported_speed_kmh"] / 320 - 1)
     assert rep["reported_speed_kmh"] == pytest.approx(320 * 0.99) and len(rep["candidates"]) == 9
     assert rep["candidates"][0]["chi2_drop"] < ident.IdentifyOptions().threshold
+    # on a plain line the trace sees every searched dropper: the smallest defect each would show
+    # (to first order sqrt(threshold) dz_sigma) is within the search, and the found one's above its own
+    thr = ident.IdentifyOptions().threshold
+    assert rep["unseen"] == [] and got.unseen == []
+    for c in got.candidates:
+        assert c["detectable_dz_m"] == pytest.approx(thr ** 0.5 * c["dz_sigma_m"]) and c["detectable_dz_m"] < 0.012
+    own = next(c for c in got.candidates if (c["span"], c["dropper"]) == (span, 6))
+    assert abs(true.dz_m) > own["detectable_dz_m"]
+    assert all(0 < c["detectable_dz_mm"] < 12 for c in rep["candidates"])
 
 
 @pytest.mark.slow
@@ -264,6 +273,37 @@ def test_identifies_two_defects_far_apart():
     assert {(d.span, d.dropper) for d in got.defects} == set(true)
     for d in got.defects:
         assert abs(d.dz_m - true[(d.span, d.dropper)]) <= 1e-3
+
+
+@pytest.mark.slow
+def test_over_an_overlap_the_wire_out_of_running_is_unseen():
+    """10-span en50318 as two tension sections of 6 spans joined by a 2-span overlap (220-330 m),
+    1.0 m elements: a dropper of the wire in running raised 7 mm is found alone (within 1 mm);
+    the droppers of each wire where it rises out of running (the outer halves of the overlap) are
+    listed unseen, no defect within the search's 12 mm there would show, while every dropper of a
+    wire in running would show one of 5 mm."""
+    import dataclasses
+
+    from oclwarp.model import Overlap
+
+    m = load_model("en50318").with_element_length(1.0)
+    m = dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, tension_sections=(6, 6), overlap=Overlap(spans=2)))
+    sec = tuple(m.catenary.overlaps_m[0])
+    v = 320 / 3.6
+    truth = simulate(m, [Scenario(v, (Defect(5, 4, 0.007),))], device="cpu", section_m=sec, workers=2)
+    run = truth.runs[0]
+    f = run.contact_force_N + np.random.default_rng(1).normal(0.0, 5.0, run.contact_force_N.shape)
+    vr = 1.005 * v
+    got = ident.identify(Trace((run.x_m - run.x_m[0]) / vr, run.x_m.copy(), f, truth.rate_hz, vr, sec), m,
+                         device="cpu", workers=2)
+    assert [(d.span, d.dropper) for d in got.defects] == [(5, 4)] and abs(got.defects[0].dz_m - 0.007) <= 1e-3
+    unseen = {(u["span"], u["dropper"]) for u in got.unseen}
+    # span 5: section 1's wire (droppers 10-18) comes down to the overlap's middle; span 6: section
+    # 0's wire (droppers 1-9) rises from it
+    assert {(5, d) for d in range(10, 15)} | {(6, d) for d in range(4, 10)} <= unseen
+    assert unseen <= {(5, d) for d in range(10, 19)} | {(6, d) for d in range(1, 10)}
+    running = [c for c in got.candidates if (c["span"] == 5) == (c["dropper"] <= 9)]
+    assert len(running) == 18 and all(c["detectable_dz_m"] < 0.005 for c in running)
 
 
 def test_cli_reads_a_run_and_refuses_what_it_cannot_use(tmp_path, capsys):

@@ -4,6 +4,18 @@ from __future__ import annotations
 from .common import add_device_option, add_output_options, add_precision_option, emit, engine_device, speed_kmh, writable
 
 
+def _unseen(unseen) -> str:
+    """The droppers the trace does not see, span by span: '' where it sees every one searched."""
+    by_span = {}
+    for u in unseen:
+        by_span.setdefault(u["span"], []).append(u["dropper"])
+    if not by_span:
+        return ""
+    spans = "; ".join(f"span {k} dropper{'s' if len(v) > 1 else ''} {', '.join(map(str, sorted(v)))}"
+                      for k, v in sorted(by_span.items()))
+    return f"droppers the contact force does not see (no defect there within the search's range would be found: a wire out of running over an overlap, say): {spans}"
+
+
 def _text(rep) -> str:
     found = "; ".join(f"span {d['span']} (supports {d['supports'][0]}-{d['supports'][1]}) dropper {d['dropper']} "
                       f"({d['x_m']:.1f} m): dz {d['dz_mm']:+.1f} +- {d['dz_sigma_mm']:.1f} mm, confidence "
@@ -12,7 +24,7 @@ def _text(rep) -> str:
             + f" (speed {rep['speed_kmh']:.1f} km/h, reported {rep['reported_speed_kmh']:.1f}; set force "
               f"{rep['set_force_N']:.1f} N; chi-square {rep['chi2_healthy']:.0f} healthy, {rep['chi2_final']:.0f} "
               f"identified, on {rep['independent_samples']:.0f} samples; {rep['lines_simulated']} lines simulated "
-              f"in {rep['wall_s']:.1f} s)")
+              f"in {rep['wall_s']:.1f} s)") + (f"\n{_unseen(rep['unseen'])}" if rep["unseen"] else "")
 
 
 def _csv(rows, columns) -> str:
@@ -69,6 +81,9 @@ def run(args):
     lines += [f"  span {row['span']} dropper {row['dropper']} at {row['x_m']:.1f} m (supports {row['support_before']}-"
               f"{row['support_after']}): dz {row['dz_mm']:+.1f} +- {row['dz_sigma_mm']:.1f} mm, confidence "
               f"{100 * row['confidence']:.1f} %" for row in table]
+    unseen = list({(u["span"], u["dropper"]): u for rep in reps for u in rep["unseen"]}.values())
+    if unseen:
+        lines.append(_unseen(unseen))
     emit(args, {"suspects": table, "sections": reps}, "\n".join(lines))
 
 
