@@ -237,7 +237,7 @@ def test_pictures_state_their_numbers_as_measured():
 
 def test_identify_png_shows_each_suspect_and_every_candidate_evidence(tmp_path):
     """identify.png: each candidate's bar is what it as the one defect lowers the objective by,
-    the found one in red; the suspect is marked at its position with dz +- sigma and confidence."""
+    the found one in red, one the trace does not see in grey; the suspect is marked at its position with dz +- sigma and confidence."""
     pytest.importorskip("matplotlib", reason="the pictures need matplotlib")
     import matplotlib.axes
 
@@ -250,7 +250,7 @@ def test_identify_png_shows_each_suspect_and_every_candidate_evidence(tmp_path):
              for d, drop in ((2, 3.5), (5, 40.0), (7, 1.0))]
     found = FoundDefect(3, 5, 128.75, -0.005, 0.0011, 40.0, 0.9993, -0.0052)
     res = Identification([found], 88.9, 88.0, 170.0, 5.0, 1.5, 2.2, 500.0, 30.0, 27.0, cands, [], {}, {},
-                         (110.0, 165.0), x, band, band, band)
+                         (110.0, 165.0), x, band, band, band, unseen=[cands[2]])
     bars, notes = [], []
     real_bar, real_annotate = matplotlib.axes.Axes.bar, matplotlib.axes.Axes.annotate
     mp = pytest.MonkeyPatch()
@@ -264,5 +264,5 @@ def test_identify_png_shows_each_suspect_and_every_candidate_evidence(tmp_path):
         mp.undo()
     assert path.stat().st_size > 0
     (xs, heights, colors), = bars
-    assert heights == pytest.approx([3.5, 40.0, 1.0]) and colors == ["C0", "C3", "C0"]
+    assert heights == pytest.approx([3.5, 40.0, 1.0]) and colors == ["C0", "C3", "0.75"]  # grey: unseen
     assert notes == [("3:5\n-5.0 ± 1.1 mm\n99.9 %", 128.75)]

@@ -100,7 +100,7 @@ def _plus_minus(dz_m: float, sigma_m: float) -> str:
 def identification_png(out_dir, result, catenary, dpi=110, truth=(), name="identify.png") -> Path:
     """identify.png of an `identify.Identification`: the trace's band against the healthy and the
     identified line (top), and the round-1 ranking, how much each dropper as the one defect
-    lowers the fit's objective (bottom). truth: (span, dropper, dz_m) of a synthetic trace's defects, marked."""
+    lowers the fit's objective (bottom; the droppers the trace does not see in grey). truth: (span, dropper, dz_m) of a synthetic trace's defects, marked."""
     plt = pyplot()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -125,13 +125,17 @@ def identification_png(out_dir, result, catenary, dpi=110, truth=(), name="ident
     xs = np.array([c["x_m"] for c in cands])
     drop = np.array([c["chi2_drop"] for c in cands])
     found = {(d.span, d.dropper) for d in r.defects}
-    colors = ["C3" if (c["span"], c["dropper"]) in found else "C0" for c in cands]
+    unseen = {(u["span"], u["dropper"]) for u in r.unseen}
+    colors = ["C3" if (c["span"], c["dropper"]) in found else "0.75" if (c["span"], c["dropper"]) in unseen else "C0"
+              for c in cands]
     bx.bar(xs, np.maximum(drop, 0.1), width=1.5, color=colors)
     bx.set_yscale("log")
     for t in truth:
         bx.axvline(catenary.dropper_x(t[0], t[1]), color="k", ls="--", lw=0.8)
     bx.set_xlim(ax.get_xlim())
-    bx.set_xlabel("candidate dropper position (m); red: found" + ("; dashed: the true defect" if truth else ""))
+    bx.set_xlabel("candidate dropper position (m); red: found" + ("; grey: not seen (no defect within the search "
+                                                                   "would show)" if unseen else "")
+                  + ("; dashed: the true defect" if truth else ""))
     bx.set_ylabel("objective drop as a defect")
     fig.tight_layout()
     return save_png(fig, out / name, dpi)
