@@ -2,7 +2,7 @@
 
     python scripts/evaluate_identify.py --model en50318 --set reported --device cuda:0 --out DIR
         [--element-m 0.5] [--dz-mm -10 -7 -5 -3 3 5 7 10] [--healthy 20] [--droppers 1 .. 9]
-        [--dz-per-dropper 2] [--condition exact|irregularity|pantograph|tension|fine|coloured|combined|beams]
+        [--dz-per-dropper 2] [--condition exact|irregularity|pantograph|tension|fine|coloured|combined|beams|overlap]
 
 --condition: how the true line differs from the identifier's design (the evaluation under
 mismatch; `exact`, the default, is the same line and mesh):
@@ -16,7 +16,12 @@ mismatch; `exact`, the default, is the same line and mesh):
 - coloured: besides the white noise, COLOURED_N rms of noise low-passed at 20 Hz (in the band);
 - combined: all of them at once;
 - beams: the true wires have their bending stiffness (BEAMS_EI, the benchmark's), the
-  identifier's are pure cables (not part of `combined`).
+  identifier's are pure cables (not part of `combined`);
+- overlap: the line, truth and identifier alike, as two tension sections joined by an
+  OVERLAP_SPANS-span overlap over the central section (`overlap_line`); the droppers searched by
+  default those of the wire in running in the set's span (the incoming section's over the
+  overlap's second span, the outgoing one's over its first), the others' listed by identify as
+  unseen (not part of `combined`).
 
 Two sets, kept apart: `tuning` (the first span of the model's central section, and healthy
 traces of seeds 1000+) is what the identifier's threshold and model-error floor were set on;
@@ -59,7 +64,7 @@ from oclwarp.analysis import lowpass  # noqa: E402
 from oclwarp.identify import PANTOGRAPH_NUISANCES, IdentifyOptions, identify_many, tensioned  # noqa: E402
 from oclwarp.irregularity import combine, dropper_points, given_the_others, random_line  # noqa: E402
 from oclwarp.mesh import build_mesh  # noqa: E402
-from oclwarp.model import Defect  # noqa: E402
+from oclwarp.model import Defect, Overlap  # noqa: E402
 from oclwarp.prepare import Preparation  # noqa: E402
 from oclwarp.simulate import Scenario, simulate  # noqa: E402
 
@@ -73,7 +78,16 @@ PANTOGRAPH_ERROR = 0.10
 TENSION_ERROR = 0.03
 COLOURED_N = 3.0
 BEAMS_EI = (195.0, 131.7)  # N m^2, contact wire and messenger
-CONDITIONS = ("exact", "irregularity", "pantograph", "tension", "fine", "coloured", "combined", "beams")
+OVERLAP_SPANS = 2
+CONDITIONS = ("exact", "irregularity", "pantograph", "tension", "fine", "coloured", "combined", "beams", "overlap")
+
+
+def overlap_line(model):
+    """The model as two tension sections that overlap over its central section's two spans."""
+    n = model.catenary.spans
+    half = n // 2 + 1  # each section reaches one span past the middle: spans n/2 and n/2 + 1 shared
+    return dataclasses.replace(model, catenary=dataclasses.replace(
+        model.catenary, tension_sections=(half, n + OVERLAP_SPANS - half), overlap=Overlap(spans=OVERLAP_SPANS)))
 
 
 def cases(model, which, droppers, dz_mm, healthy, per_dropper=None):
@@ -127,8 +141,8 @@ def main():
     add_device_option(ap, None)
     add_element_option(ap)
     ap.add_argument("--dz-mm", type=float, nargs="+", default=[-10, -7, -5, -3, 3, 5, 7, 10])
-    ap.add_argument("--droppers", type=int, nargs="*", default=list(range(1, 10)),
-                    help="droppers of the span with a defect (none: healthy traces only)")
+    ap.add_argument("--droppers", type=int, nargs="*", default=None,
+                    help="droppers of the span with a defect (none: healthy traces only; default 1-9, the overlap condition's reported set 10-18: the wire in running)")
     ap.add_argument("--healthy", type=int, default=10)
     ap.add_argument("--dz-per-dropper", type=int, default=None,
                     help="K dz values per dropper, taken in turn from --dz-mm (default: every dz at every dropper)")
@@ -147,6 +161,10 @@ def main():
     model = model_of(a)
     if a.condition == "beams":  # the identifier on cables, the truth below on beams
         model = model.with_bending(0.0, 0.0)
+    if a.condition == "overlap":
+        model = overlap_line(model)
+    if a.droppers is None:  # over the overlap's second span the incoming section's wire runs (10-18)
+        a.droppers = list(range(10, 19)) if a.condition == "overlap" and a.set == "reported" else list(range(1, 10))
     c = model.catenary
     sec, todo = cases(model, a.set, a.droppers, a.dz_mm, a.healthy, a.dz_per_dropper)
     mesh = build_mesh(c)
@@ -231,7 +249,8 @@ def main():
                    dz_known_neighbours_mm=[round(1e3 * h, 3) for h in case["known_neighbours_m"]],
                    height_error_mm=[round(1e3 * (got[(s, d)].height_m - h), 3)
                                     for (s, d, _), h in zip(case["defects"], case["departure_m"]) if (s, d) in got],
-                   top_candidate=[res.candidates[0]["span"], res.candidates[0]["dropper"]] if res.candidates else None)
+                   top_candidate=[res.candidates[0]["span"], res.candidates[0]["dropper"]] if res.candidates else None,
+                   unseen=[[u["span"], u["dropper"]] for u in res.unseen])
         rows.append(row)
     summary = summarise(rows)
     rep = dict(model=a.model, set=a.set, condition=a.condition, commit=commit, element_m=c.max_element_length_m,
