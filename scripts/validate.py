@@ -203,37 +203,44 @@ def irregularity_section(meas) -> list:
 
 
 IDENTIFY_METHOD = (
-    "`oclwarp identify` answers which dropper is off and by how much from the contact force alone, on a line "
-    "the model does not know exactly (`oclwarp/identify.py`). The design line and its sensitivities are "
-    "simulated by the batch engine, each stage one batch shared by every trace: (A) the healthy line at speeds "
-    "0, +-1, +-2, +-3 % about the reported one and one set force 5 % higher, the speed that fits best to a "
-    "parabola's minimum; (B) at that speed, the healthy line and its sensitivities to speed (+-0.5 %), set force "
-    "(+5 %), each non-zero mass, stiffness and damping of the pantograph (+10 %) and each wire's tension (+3 %, "
-    "the line's own TCUD shape), and every dropper of the window and one interval either side lowered and "
-    "raised by 4 mm (the lower probe short of where it would go slack), each dropper's effect a quadratic in dz "
-    "between its probes and a straight line beyond them; (C) a joint fit without the engine: every probed "
+    '`oclwarp identify` answers which dropper is off and by how much from the contact force alone, on'
+    ' a line the model does not know exactly (`oclwarp/identify.py`). The design line and its '
+    'sensitivities are simulated by the batch engine, each stage one batch shared by every trace: (A)'
+    ' the healthy line at speeds 0, +-1, +-2, +-3 % about the reported one and one set force 5 % '
+    "higher, the speed that fits best to a parabola's minimum; (B) at that speed rounded to 1 km/h "
+    '(traces within a km/h share these lines; the speed column takes up the rest), the healthy line '
+    'and its sensitivities to speed (+-0.5 %), set force (+5 %), each non-zero mass, stiffness and '
+    "damping of the pantograph (+10 %) and each wire's tension (+3 %, the line's own TCUD shape), and"
+    ' every dropper of the window and one interval either side lowered and raised by 4 mm (the lower '
+    "probe short of where it would go slack), each dropper's effect a quadratic in dz between its "
+    'probes and a straight line beyond them; (C) a joint fit without the engine: every probed '
     "dropper's dz at once, with the line's normal irregularity as their prior (a Gaussian line of "
-    "`--irregularity-mm` 1.5 mm rms correlated as exp(-dx / 20 m), plus 0.5 mm at each dropper alone), the "
-    "set force free, the speed about the reported one (1 % rms), the pantograph's data (10 % rms) and the "
-    "tensions (3 % rms) as nuisances with priors (a wire's tension and the speed move the force alike, through "
-    "the ratio of the speed to the wire's wave speed: the speed's prior tells them apart). A defect is a dropper with a free dz of its own on top of the irregularity; defects are added one "
-    "at a time (the one that lowers the objective most) while the drop exceeds 12, about the 99 % point of "
-    "the largest of nine chi-square(1) drops; each decision is an F-test, the noise judged on the residual of "
-    "the fit with the new defect. (D) The identified line (every dropper at its fitted height, the speed, the "
-    "pantograph's data and the tensions as fitted, rounded to 0.25 km/h, 1 % and 1 %) is simulated and the fit "
-    "repeated about it, three times: a wire's tension moves the force far from linearly over +-3 %, which "
-    "the columns of (B) alone would leave as model error. Where the fit about the design leaves a band noise "
-    "over twice the white noise's (in variance: the model errs), every fitted dropper is probed again about the "
-    "first identified line (4 mm either side of its fitted dz) and its quadratic taken there: a dropper "
-    "lowered towards slack, or one an irregular line leaves carrying little, does not act as the design's "
-    "quadratic says, and one identified line mends only one direction of it. The comparison: both forces on one 0.1 m grid of position, "
-    "low-passed at 20 Hz of the reported speed, over the section, one dropper interval before it and half of "
-    "one after it. The noise of the band is the residual's own: its variance per grid sample and its "
-    "correlation length (the integrated autocorrelation, at least the band's own for white noise), floored at "
-    "0.5 N, so model error that is larger or more coloured than the white noise counts for what it is. dz is "
-    "the defect's departure from the irregularity the fit finds about it, dz_sigma from the fit's curvature "
-    "with the prior's uncertainty of that irregularity in it; confidence: one minus the chance (over the "
-    "section's candidates) that noise and irregularity alone lower the objective that much.")
+    '`--irregularity-mm` 1.5 mm rms correlated as exp(-dx / 20 m), plus 0.5 mm at each dropper '
+    "alone), the set force free, the speed about the reported one (1 % rms), the pantograph's data "
+    "(10 % rms) and the tensions (3 % rms) as nuisances with priors (a wire's tension and the speed "
+    "move the force alike, through the ratio of the speed to the wire's wave speed: the speed's prior"
+    ' tells them apart). A defect is a dropper with a free dz of its own on top of the irregularity; '
+    'defects are added one at a time (the one that lowers the objective most) while the drop exceeds '
+    '12, about the 99 % point of the largest of nine chi-square(1) drops; each decision is an F-test,'
+    ' the noise judged on the residual of the fit with the new defect. (D) The identified line (every'
+    " dropper at its fitted height, the speed, the pantograph's data and the tensions as fitted, "
+    'rounded to 0.25 km/h, 1 % and 1 %) is simulated and the fit repeated about it, three times: a '
+    "wire's tension moves the force far from linearly over +-3 %, which the columns of (B) alone "
+    'would leave as model error. Where the fit about the design leaves a band noise over twice the '
+    "white noise's (in variance: the model errs), the droppers that the first identified line moves "
+    '(2 mm or more off the design, or within a probe step of slack, and the droppers beside them) are'
+    ' probed again about it (4 mm either side of the fitted dz) and their quadratics taken there: a '
+    'dropper lowered towards slack, or one an irregular line leaves carrying little, does not act as '
+    "the design's quadratic says, and one identified line mends only one direction of it; a dropper "
+    'left near its design height acts as its design quadratic says. The comparison: both forces on '
+    'one 0.1 m grid of position, low-passed at 20 Hz of the reported speed, over the section, one '
+    "dropper interval before it and half of one after it. The noise of the band is the residual's "
+    'own: its variance per grid sample and its correlation length (the integrated autocorrelation, at'
+    " least the band's own for white noise), floored at 0.5 N, so model error that is larger or more "
+    "coloured than the white noise counts for what it is. dz is the defect's departure from the "
+    "irregularity the fit finds about it, dz_sigma from the fit's curvature with the prior's "
+    "uncertainty of that irregularity in it; confidence: one minus the chance (over the section's "
+    'candidates) that noise and irregularity alone lower the objective that much.')
 
 IDENTIFY_ASSUMES = (
     "What the method assumes about the line: its design (span, droppers, wires, heights) is known and the "
@@ -256,6 +263,86 @@ IDENTIFY_TRACES = (
     "found equals the true one (irregularity is no defect). dz error: found minus true. The threshold is a "
     "chi-square quantile and the prior an assumption about lines, neither fitted to these sets.")
 
+MISMATCH_INTRO = (
+    'Each condition: 6-span `en50318`, the default mesh (0.22 m) for the identifier, the reported set'
+    ' (span 4, its droppers at dz -7, -5, -4, -3, +3, +4, +5, +7 mm, four per dropper, and 20 healthy'
+    " traces), on the H100 of 2026-12-22 (`sh scripts/gpu_round.sh OUT '' mismatch`). Every row ran "
+    'the code as it is (the probes again only for the droppers the identified line moves, the probes '
+    'at the speed rounded to 1 km/h): exact, irregularity, pantograph, coloured and combined at '
+    'f8a5f18 (exact alone with 15 workers, irregularity and combined two at once with 7 each '
+    '(`JOBS=2`), pantograph and coloured two at once with 7 each), tension, fine and beams at '
+    "a38da6d, whose identification is f8a5f18's (three at once with 5 workers each, `JOBS=3`). "
+    'Against the code before those two changes (every fitted dropper probed again, the probes at the '
+    'speed rounded to 0.25 km/h; 0cb44d0, 2726d20 and 7e2e912, which identify alike) on the same '
+    'traces they find the same droppers in every case of exact, irregularity, pantograph and '
+    "coloured; in 53 of tension's 55 (now found exactly: span 4 dropper 5 at +3 mm and dropper 8 at "
+    "+4 mm), 55 of fine's 56 (now missed: dropper 5 at +3 mm), 55 of beams' 56 (now found exactly: "
+    "dropper 1 at -4 mm) and 50 of combined's 55 (now found exactly: span 4 dropper 2 at -5 mm and "
+    'dropper 9 at -4 mm, and nothing where dropper 1 at +3 mm had a false one at span 3 dropper 5; '
+    'now missed: dropper 6 at -5 mm and dropper 8 at +4 mm), with dz errors within about a sigma of '
+    'the earlier ones either way, at 18-27 % of the lines.')
+
+MISMATCH_EARLIER_LINES = (
+    'The same conditions on the earlier code: exact 1775 lines, irregularity 2972, pantograph 2292, '
+    'tension 3166, fine 2991, coloured 2875, combined 3445, beams 2987.')
+
+BEAMS_TEXT = (
+    'Beams: the misses are 5 mm defects whose drops stay under the threshold; the identifier on '
+    'cables leaves a band noise of 5.5-7.1 N on a line of beams, against 1.0-2.7 N on its own line. '
+    'The bending is no nuisance a cable identifier can fit as it fits a tension: on 6-span `en50318` '
+    '(default mesh, 320 km/h, the band identify compares over 110-220 m; `scripts/beams_study.py '
+    "--device cpu --parts band`, this CPU, `measurements/beams_band_cpu.json`) the wires' bending at "
+    "0.5, 1 and 1.5 times the benchmark's EI moves the band from the cables' by 4.46, 6.39 and 7.02 N"
+    " rms: 1.43 and 1.57 times the half's change, not 2 and 3, and of other shapes (correlations "
+    '0.67-0.91 between them), so one column scaled by a fitted factor leaves most of it. A line of '
+    "beams is identified with an identifier on beams (en50318's default).")
+
+OVERLAP_TEXT = (
+    '10-span `en50318` as two tension sections of 6 spans joined by a 2-span overlap (supports 4-6, '
+    "220-330 m), 1.0 m elements, the overlap's two spans searched, 5 N of white noise and the speed "
+    'reported 0.5 % high; 2026-12-22, this CPU, two processes. Over an overlap each span has two '
+    "contact wires, and a span's droppers are numbered by wire (1-9 the first section's, 10-18 the "
+    "second's). Three traces identified together (the healthy line, span 5 dropper 4 raised 7 mm, "
+    'span 6 dropper 5 lowered 7 mm; 401 s): the healthy line gave no defect; span 5 dropper 4 (the '
+    "first section's wire, in running) was found alone at +6.61 mm (sigma 1.01 mm); span 6 dropper 5 "
+    "gave nothing: it hangs on the first section's wire where that wire rises out of running, which "
+    'the pantograph does not touch. The identifier says so (the trace of span 5 dropper 4 alone '
+    'again, 391 s and 115 lines; '
+    '`tests/test_identify.py::test_over_an_overlap_the_wire_out_of_running_is_unseen`, marked slow): '
+    "each candidate's `detectable_dz_mm` (the smallest defect there that would be found, to first "
+    'order sqrt(threshold) times its dz_sigma) is 2.75-4.0 mm for every dropper of a wire in running '
+    "(4.85 mm at span 6 dropper 1, by the overlap's middle), and 37-534 mm for span 5 droppers 10-16 "
+    'and span 6 droppers 2-9, which `unseen` lists: a defect there passes unnoticed whatever its size'
+    " within the search's 12 mm.")
+
+OVERLAP_CHECK_TEXT = (
+    "`evaluate_identify.py --condition overlap` puts the central section of the evaluation's line on "
+    'such an overlap (truth and identifier alike, `overlap_line`; the reported set searches the wire '
+    "in running over the overlap's second span, droppers 10-18). It has run only as a check, not as "
+    'an evaluation: 6-span `en50318` at 1.0 m elements, one healthy trace and span 4 dropper 14 '
+    'raised 7 mm (this CPU, beside the test suite, 309 s, 108 lines; 5ff3dd4, '
+    '`measurements/identify/overlap_condition_check_cpu.json`): the healthy trace clean, the defect '
+    'found alone at +6.36 +- 0.96 mm, and span 3 droppers 10-16 and span 4 droppers 2-9 (the wires '
+    'out of running) unseen in both. The condition has no figure on the default mesh.')
+
+SAME_NOW_TEXT = (
+    'The code as it is (the refinements at the fitted nuisances, the probes again for the droppers '
+    'the identified line moves, the probes at the speed rounded to 1 km/h; f8a5f18, H100, '
+    "`SAME_SETS='reported tuning' SAME_WORKERS=4 sh scripts/gpu_round.sh OUT '' same`, the four sets "
+    'at once with 4 workers each): en50318 reported 100.0 % of its 10 defects of 5 mm and more found '
+    'exactly, their dz within 0.503 mm, 36.8 s for 21 sections (314 lines, 15.0 a section); en50318 '
+    'tuning 100.0 % of 10, 0.661 mm, 42.4 s (317 lines, 15.1 a section); seed18 reported 100.0 % of '
+    '10, 0.731 mm, 45.7 s (255 lines, 12.1 a section); seed18 tuning 100.0 % of 10, 0.671 mm, 46.6 s '
+    '(297 lines, 14.1 a section); no false defect on any healthy trace. On one core of this CPU each '
+    'en50318 set alike case for case, every dz to 0.001 mm and the same lines (reported 1604 s, '
+    'tuning 1632 s, `evaluate_identify.py --set SET --element-m 0.5 --healthy 6 --dz-per-dropper 2 '
+    '--device cpu --workers 1`, the two sets at once, one on each core; '
+    '`measurements/identify/same_en50318_{reported,tuning}_05_cpu_f8a5f18.json`). The code before the'
+    ' two changes (every fitted dropper probed again, the probes at the speed rounded to 0.25 km/h): '
+    'en50318 reported (one core of this CPU, df12081, and the H100, 0cb44d0, case for case alike) '
+    '100.0 % of 10, 0.655 mm, 1060 lines (50.5 a section); seed18 reported (H100, 0cb44d0) 100.0 % of'
+    ' 10, 1.068 mm, 893 lines (42.5 a section); the tuning sets were not run on that code.')
+
 CONDITION_TEXT = {
     "exact": "the identifier's own line and mesh",
     "irregularity": "every dropper's height off (1.5 mm rms, correlated over 20 m, each trace its own)",
@@ -265,6 +352,7 @@ CONDITION_TEXT = {
     "coloured": "3 N rms of 0-20 Hz noise besides the white",
     "combined": "all of the above at once",
     "beams": "the true wires as beams (EI 195 and 131.7 N m^2), the identifier's pure cables (not in combined)",
+    "overlap": "the central section on a 2-span overlap, truth and identifier alike (not in combined)",
 }
 
 
@@ -314,8 +402,11 @@ def _combined_misses(r) -> str:
                      f"{k['defects_true'][0][2]:+g} mm (its true departure {k['departure_true_mm'][0]:+.1f} mm"
                      + (f", {k['dz_known_neighbours_mm'][0]:+.1f} mm from what its neighbours tell"
                         if k.get("dz_known_neighbours_mm") else "") + ")")
+    drop = lambda k: (f"; its drop {k['top_drop']:g} against the threshold of 12"  # noqa: E731
+                      if k.get("top_candidate") == k["defects_true"][0][:2] and k.get("top_drop", 0) > 8 else "")
     missed = "; ".join(
-        fmt(k) + (", found " + ", ".join(f"{f['span']}/{f['dropper']}" for f in k["found"]) if k["found"] else ", nothing found")
+        fmt(k)[:-1] + drop(k) + ")" + (", found " + ", ".join(f"{f['span']}/{f['dropper']}" for f in k["found"])
+                                      if k["found"] else ", nothing found")
         for k in miss)
     return ("Combined: " + (f"not found exactly {missed}" if miss else "every one found exactly")
             + ". Largest dz errors: " + "; ".join(
@@ -347,6 +438,46 @@ def _floor(rows) -> list:
             "or more in half of all sets. A dz within 1.5 mm of the defect in every case is under that floor: "
             "the reported dz_sigma, which carries the prior's spread, is the bound that holds (within 1 / 3 "
             "sigma in the table).", ""]
+
+
+def _sigmas(rows) -> list:
+    """The found defects' dz_sigma against their dz errors (abs(dz) >= 5 mm), by condition."""
+    sig, rms = {}, {}
+    for c, r in rows:
+        e, s = [], []
+        for k in r["cases"]:
+            t = k["defects_true"]
+            if len(t) != 1 or abs(t[0][2]) < 5:
+                continue
+            for f in k["found"]:
+                if [f["span"], f["dropper"]] == t[0][:2]:
+                    e.append(f["dz_mm"] - t[0][2])
+                    s.append(f["dz_sigma_mm"])
+        if e:
+            sig[c], rms[c] = (float(np.mean(s)), float(np.min(s))), float(np.sqrt(np.mean(np.square(e))))
+    if not sig:
+        return []
+    by = sorted(rms, key=rms.get)
+    col = dict(rows).get("coloured")
+    out = (f"The dz errors against their sigmas (the found defects of 5 mm and more, the table's runs): dz_sigma "
+           f"{min(m for m, _ in sig.values()):.2f}-{max(m for m, _ in sig.values()):.2f} mm on average by condition and "
+           f"never under {min(lo for _, lo in sig.values()):.2f} mm (the prior's conditional spread at one dropper); the "
+           f"rms dz error {rms[by[0]]:.2f} mm ({by[0]}), " + ", ".join(f"{rms[c]:.2f} ({c})" for c in by[1:]) + ".")
+    if col and "coloured" in rms:
+        from scipy.stats import norm
+
+        n = sum(1 for k in col["cases"] for f in k["found"] if len(k["defects_true"]) == 1
+                and abs(k["defects_true"][0][2]) >= 5 and [f["span"], f["dropper"]] == k["defects_true"][0][:2])
+        # the expected largest of n Gaussian errors' magnitudes, in rms units (a quadrature of its density)
+        z = np.linspace(0.0, 8.0, 8001)
+        cdf = (2 * norm.cdf(z) - 1) ** n
+        e_max = float(np.trapezoid(1.0 - cdf, z))
+        out += (f" Coloured has no floor from the line: its errors are the in-band noise's own spread (3 N in the band, "
+                f"about three times the white noise's), and over {n} defects an rms of {rms['coloured']:.2f} mm puts the "
+                f"largest, in expectation, near {e_max * rms['coloured']:.1f} mm ({e_max:.2f} times the rms for {n} "
+                f"Gaussian errors); it is {col['summary']['|dz| >= 5 mm']['dz_error_mm_max_abs']} mm, within the sigma "
+                "that comes with it.")
+    return [out, ""]
 
 
 def _reach(d) -> list:
@@ -387,15 +518,7 @@ def identify_section(meas) -> list:
     latest = _conditions(d, "mismatch_en50318_6spans_default_h100_{c}.json")
     if latest:
         md += ["### Under mismatch on the default mesh (H100)", "",
-               "Each condition: 6-span `en50318`, the default mesh (0.22 m) for the identifier, the reported set "
-               "(span 4, its droppers at dz -7, -5, -4, -3, +3, +4, +5, +7 mm, four per dropper, and 20 healthy "
-               "traces), the code as it is (the probes again where the model errs; 4322911, 2726d20 and 0cb44d0 "
-               "identify alike; c395d37 and ea8478a, whose static starts are corrections of one basis, find every "
-               "case of the exact set and of the same-model sets alike: `measurements/identify/same_answers_c395d37_h100.json`, "
-               "`measurements/identify_time_default_h100_ea8478a.json`), on the H100 of 2026-12-22 (`sh scripts/gpu_round.sh OUT '' mismatch`; exact and "
-               "irregularity one condition at a time with 15 workers, combined and fine two at once with 7 "
-               "each (`JOBS=2`), pantograph, tension and coloured three at once with 5 each (`JOBS=3`), beams "
-               "beside the two same-model sets with 7); " + _unmeasured(latest) + ". Height error: the found dropper's whole fitted "
+               MISMATCH_INTRO + " " + _unmeasured(latest).capitalize() + ". Height error: the found dropper's whole fitted "
                "height against its true departure (defect and irregularity). It is larger than the dz error, "
                "on the identifier's own line too: the contact force tells a dropper's departure from its "
                "neighbours well and an offset shared by several neighbouring droppers hardly at all, so the fit's "
@@ -404,10 +527,16 @@ def identify_section(meas) -> list:
                _table(IDENTIFY_HEAD + ("its height error max (mm)",),
                       [_identify_row(f"{c}: {CONDITION_TEXT[c]} ({r.get('commit') or '?'})", r)
                        + (_height_error(r),) for c, r in latest]), "",
-               "Cost: " + _cost(latest) + " (every trace of a condition identified together, lines shared where their speed is).", ""]
+               "Cost (every trace of a condition identified together, lines shared where their speed is): "
+               + "; ".join(f"{c} {r['identify_s']:.1f} s for {r['traces']} sections ({r['lines_simulated']} lines, "
+                           f"{r['lines_simulated'] / r['traces']:.1f} a section)" for c, r in latest)
+               + ". " + MISMATCH_EARLIER_LINES, ""]
         if "combined" in dict(latest):
             md += [_combined_misses(dict(latest)["combined"]), ""]
-        md += _floor(latest) + _reach(d)
+        if "beams" in dict(latest):
+            md += [BEAMS_TEXT, ""]
+        md += _floor(latest) + _sigmas(latest) + _reach(d)
+    md += ["### On a line with an overlap (this CPU)", "", OVERLAP_TEXT, "", OVERLAP_CHECK_TEXT, ""]
     mm = _load(d / "mismatch_en50318_6spans_default_h200.json")
     if mm:
         any_c = next(iter(mm.values()))
@@ -448,7 +577,10 @@ def identify_section(meas) -> list:
                    f"{fine.get('traces', 0)} exactly on the H200 (e82e0f4, above).", ""]
     same = [(f, _load(d / f)) for f in ("same_en50318_reported_05_h200.json", "same_seed18_reported_05_h200.json",
                                          "same_en50318_reported_05_prior0_cpu.json", "same_en50318_reported_05_cpu.json",
-                                         "same_en50318_reported_05_h100.json", "same_seed18_reported_05_h100.json")]
+                                         "same_en50318_reported_05_h100_0cb44d0.json",
+                                         "same_seed18_reported_05_h100_0cb44d0.json",
+                                         "same_en50318_reported_05_h100.json", "same_en50318_tuning_05_h100.json",
+                                         "same_seed18_reported_05_h100.json", "same_seed18_tuning_05_h100.json")]
     same = [(f, r) for f, r in same if r]
     if same:
         md += ["### The same-model sets", "",
@@ -461,7 +593,8 @@ def identify_section(meas) -> list:
             prior = r.get("irregularity_prior_mm", 1.5)
             where = ("H200, e82e0f4" if "h200" in f else f"H100, {r.get('commit') or '?'}" if "h100" in f
                      else f"this CPU, {r.get('commit') or '?'}")
-            rows.append(_identify_row(f"{r['model']}, prior {prior:g} mm ({where})", r))
+            which = f", {r['set']} set" if r.get("commit") not in (None, "0cb44d0", "df12081", "e82e0f4") and "h100" in f else ""
+            rows.append(_identify_row(f"{r['model']}{which}, prior {prior:g} mm ({where})", r))
         md += [_table(IDENTIFY_HEAD, rows), "",
                "With the prior at 0 every defect of 3 mm and more is found exactly, as with the former search that "
                "simulated each candidate at its dz; its dz is not as close: a 10 mm defect comes out at 5.8-9.9 mm "
@@ -471,17 +604,7 @@ def identify_section(meas) -> list:
                "on a line whose droppers may each be 1.5 mm off, a 3 mm one is not told apart from them. A line "
                "known to be as designed is identified with `--irregularity-mm 0`, where the prior is each "
                "dropper's 0.5 mm alone.", ""]
-        now = [(f, dict(same).get(f)) for f in ("same_en50318_reported_05_cpu.json", "same_en50318_reported_05_h100.json",
-                                                 "same_seed18_reported_05_h100.json")]
-        now = [(f, r) for f, r in now if r]
-        if now:
-            md += ["The code as it is (the refinements at the fitted nuisances, the probes again where the model errs): "
-                   + "; ".join(f"{r['model']} ({'H100' if 'h100' in f else 'one core of this CPU'}, "
-                               f"{r.get('commit') or '?'}) {r['summary']['|dz| >= 5 mm']['found_pct']} % of its "
-                               f"{r['summary']['|dz| >= 5 mm']['traces']} defects of 5 mm and more found exactly, their dz "
-                               f"within {r['summary']['|dz| >= 5 mm']['dz_error_mm_max_abs']} mm, {r['identify_s']:.0f} s "
-                               f"for {r['traces']} sections ({r['lines_simulated']} lines)" for f, r in now)
-                   + ". The en50318 set's findings on the H100 are the CPU's, case for case.", ""]
+        md += [SAME_NOW_TEXT, ""]
     if Path("docs/figures/identify_example.png").exists():
         md += ["![identify worked example](figures/identify_example.png)", "",
                "*A worked example: the trace's band, the healthy line at the estimated speed and the identified "
