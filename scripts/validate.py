@@ -318,12 +318,12 @@ OVERLAP_TEXT = (
 OVERLAP_CHECK_TEXT = (
     "`evaluate_identify.py --condition overlap` puts the central section of the evaluation's line on "
     'such an overlap (truth and identifier alike, `overlap_line`; the reported set searches the wire '
-    "in running over the overlap's second span, droppers 10-18). It has run only as a check, not as "
-    'an evaluation: 6-span `en50318` at 1.0 m elements, one healthy trace and span 4 dropper 14 '
-    'raised 7 mm (this CPU, beside the test suite, 309 s, 108 lines; 5ff3dd4, '
-    '`measurements/identify/overlap_condition_check_cpu.json`): the healthy trace clean, the defect '
-    'found alone at +6.36 +- 0.96 mm, and span 3 droppers 10-16 and span 4 droppers 2-9 (the wires '
-    'out of running) unseen in both. The condition has no figure on the default mesh.')
+    "in running over the overlap's second span, droppers 10-18). A first check: 6-span `en50318` at "
+    '1.0 m elements, one healthy trace and span 4 dropper 14 raised 7 mm (this CPU, beside the test '
+    'suite, 309 s, 108 lines; 5ff3dd4, `measurements/identify/overlap_condition_check_cpu.json`): the'
+    ' healthy trace clean, the defect found alone at +6.36 +- 0.96 mm, and span 3 droppers 10-16 and '
+    'span 4 droppers 2-9 (the wires out of running) unseen in both. The condition has no figure on '
+    'the default mesh; the small evaluation below ran on the CPU.')
 
 SAME_NOW_TEXT = (
     'The code as it is (the refinements at the fitted nuisances, the probes again for the droppers '
@@ -537,6 +537,19 @@ def identify_section(meas) -> list:
             md += [BEAMS_TEXT, ""]
         md += _floor(latest) + _sigmas(latest) + _reach(d)
     md += ["### On a line with an overlap (this CPU)", "", OVERLAP_TEXT, "", OVERLAP_CHECK_TEXT, ""]
+    ov = _load(d / "overlap_en50318_6spans_10_cpu.json")
+    if ov:  # the overlap condition on the CPU at 1.0 m elements (a small set)
+        unseen = sorted(set.intersection(*({tuple(u) for u in k.get("unseen", [])} for k in ov["cases"])))
+        md += ["The overlap condition as a small evaluation on this CPU: 6-span `en50318`, 1.0 m elements, the "
+               "reported set's droppers 10-18 (the wire in running over span 4) at one dz each of -7, -5, +5, +7 mm "
+               f"in turn and {ov['summary']['healthy']['traces']} healthy traces, two processes "
+               f"({ov.get('commit') or '?'}; `evaluate_identify.py --model en50318 --spans 6 --element-m 1.0 --set "
+               "reported --condition overlap --healthy 5 --dz-mm -7 -5 5 7 --dz-per-dropper 1 --device cpu --workers "
+               f"2`; {ov['identify_s']:.0f} s for {ov['traces']} traces, {ov['lines_simulated']} lines):", "",
+               _table(IDENTIFY_HEAD, [_identify_row(f"overlap: {CONDITION_TEXT['overlap']}", ov)]), "",
+               "Unseen in every trace: " + "; ".join(
+                   f"span {sp} droppers " + ", ".join(str(dr) for s2, dr in unseen if s2 == sp)
+                   for sp in sorted({sp for sp, _ in unseen})) + " (the wires out of running).", ""]
     mm = _load(d / "mismatch_en50318_6spans_default_h200.json")
     if mm:
         any_c = next(iter(mm.values()))
