@@ -728,7 +728,8 @@ class _Target:
         # order (drop ~ (dz / dz_sigma)^2): where it exceeds dz_max_m the trace cannot tell a defect
         # there (a dropper on a wire out of running, over an overlap)
         cands = [{"span": kept[i].span, "dropper": kept[i].dropper, "x_m": kept[i].x_m, "dz_m": dz, "chi2_drop": drop,
-                  "dz_sigma_m": sig, "detectable_dz_m": math.sqrt(o.threshold) * sig if math.isfinite(sig) else math.inf}
+                  "dz_sigma_m": sig,
+                  "detectable_dz_m": math.sqrt(o.threshold) * sig if math.isfinite(sig) else math.inf}
                  for i, dz, drop, sig in ranked]
         return Identification(
             defects=found, speed_m_s=float(v + fit.theta[0]), reported_speed_m_s=self.v_rep,

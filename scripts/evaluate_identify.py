@@ -142,7 +142,8 @@ def main():
     add_element_option(ap)
     ap.add_argument("--dz-mm", type=float, nargs="+", default=[-10, -7, -5, -3, 3, 5, 7, 10])
     ap.add_argument("--droppers", type=int, nargs="*", default=None,
-                    help="droppers of the span with a defect (none: healthy traces only; default 1-9, the overlap condition's reported set 10-18: the wire in running)")
+                    help="droppers of the span with a defect (none: healthy traces only; default 1-9, the "
+                         "overlap condition's reported set 10-18: the wire in running)")
     ap.add_argument("--healthy", type=int, default=10)
     ap.add_argument("--dz-per-dropper", type=int, default=None,
                     help="K dz values per dropper, taken in turn from --dz-mm (default: every dz at every dropper)")

@@ -442,7 +442,7 @@ def _floor(rows) -> list:
 
 def _sigmas(rows) -> list:
     """The found defects' dz_sigma against their dz errors (abs(dz) >= 5 mm), by condition."""
-    sig, rms = {}, {}
+    sig, rms, count = {}, {}, {}
     for c, r in rows:
         e, s = [], []
         for k in r["cases"]:
@@ -455,25 +455,27 @@ def _sigmas(rows) -> list:
                     s.append(f["dz_sigma_mm"])
         if e:
             sig[c], rms[c] = (float(np.mean(s)), float(np.min(s))), float(np.sqrt(np.mean(np.square(e))))
+            count[c] = len(e)
     if not sig:
         return []
     by = sorted(rms, key=rms.get)
     col = dict(rows).get("coloured")
     out = (f"The dz errors against their sigmas (the found defects of 5 mm and more, the table's runs): dz_sigma "
-           f"{min(m for m, _ in sig.values()):.2f}-{max(m for m, _ in sig.values()):.2f} mm on average by condition and "
-           f"never under {min(lo for _, lo in sig.values()):.2f} mm (the prior's conditional spread at one dropper); the "
+           f"{min(m for m, _ in sig.values()):.2f}-{max(m for m, _ in sig.values()):.2f} mm on average by condition "
+           f"and never under {min(lo for _, lo in sig.values()):.2f} mm (the prior's conditional spread at one "
+           "dropper); the "
            f"rms dz error {rms[by[0]]:.2f} mm ({by[0]}), " + ", ".join(f"{rms[c]:.2f} ({c})" for c in by[1:]) + ".")
     if col and "coloured" in rms:
         from scipy.stats import norm
 
-        n = sum(1 for k in col["cases"] for f in k["found"] if len(k["defects_true"]) == 1
-                and abs(k["defects_true"][0][2]) >= 5 and [f["span"], f["dropper"]] == k["defects_true"][0][:2])
+        n = count["coloured"]
         # the expected largest of n Gaussian errors' magnitudes, in rms units (a quadrature of its density)
         z = np.linspace(0.0, 8.0, 8001)
         cdf = (2 * norm.cdf(z) - 1) ** n
         e_max = float(np.trapezoid(1.0 - cdf, z))
-        out += (f" Coloured has no floor from the line: its errors are the in-band noise's own spread (3 N in the band, "
-                f"about three times the white noise's), and over {n} defects an rms of {rms['coloured']:.2f} mm puts the "
+        out += (" Coloured has no floor from the line: its errors are the in-band noise's own spread (3 N in the "
+                f"band, about three times the white noise's), and over {n} defects an rms of {rms['coloured']:.2f} mm "
+                "puts the "
                 f"largest, in expectation, near {e_max * rms['coloured']:.1f} mm ({e_max:.2f} times the rms for {n} "
                 f"Gaussian errors); it is {col['summary']['|dz| >= 5 mm']['dz_error_mm_max_abs']} mm, within the sigma "
                 "that comes with it.")
@@ -518,7 +520,8 @@ def identify_section(meas) -> list:
     latest = _conditions(d, "mismatch_en50318_6spans_default_h100_{c}.json")
     if latest:
         md += ["### Under mismatch on the default mesh (H100)", "",
-               MISMATCH_INTRO + " " + _unmeasured(latest).capitalize() + ". Height error: the found dropper's whole fitted "
+               MISMATCH_INTRO + " " + _unmeasured(latest).capitalize()
+               + ". Height error: the found dropper's whole fitted "
                "height against its true departure (defect and irregularity). It is larger than the dz error, "
                "on the identifier's own line too: the contact force tells a dropper's departure from its "
                "neighbours well and an offset shared by several neighbouring droppers hardly at all, so the fit's "
@@ -606,7 +609,9 @@ def identify_section(meas) -> list:
             prior = r.get("irregularity_prior_mm", 1.5)
             where = ("H200, e82e0f4" if "h200" in f else f"H100, {r.get('commit') or '?'}" if "h100" in f
                      else f"this CPU, {r.get('commit') or '?'}")
-            which = f", {r['set']} set" if r.get("commit") not in (None, "0cb44d0", "df12081", "e82e0f4") and "h100" in f else ""
+            # the H100 files of f8a5f18 have a reported and a tuning set each; the earlier ones, one
+            current = r.get("commit") not in (None, "0cb44d0", "df12081", "e82e0f4") and "h100" in f
+            which = f", {r['set']} set" if current else ""
             rows.append(_identify_row(f"{r['model']}{which}, prior {prior:g} mm ({where})", r))
         md += [_table(IDENTIFY_HEAD, rows), "",
                "With the prior at 0 every defect of 3 mm and more is found exactly, as with the former search that "

@@ -287,7 +287,8 @@ def test_over_an_overlap_the_wire_out_of_running_is_unseen():
     from oclwarp.model import Overlap
 
     m = load_model("en50318").with_element_length(1.0)
-    m = dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, tension_sections=(6, 6), overlap=Overlap(spans=2)))
+    m = dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, tension_sections=(6, 6),
+                                                            overlap=Overlap(spans=2)))
     sec = tuple(m.catenary.overlaps_m[0])
     v = 320 / 3.6
     truth = simulate(m, [Scenario(v, (Defect(5, 4, 0.007),))], device="cpu", section_m=sec, workers=2)

@@ -237,7 +237,8 @@ def test_pictures_state_their_numbers_as_measured():
 
 def test_identify_png_shows_each_suspect_and_every_candidate_evidence(tmp_path):
     """identify.png: each candidate's bar is what it as the one defect lowers the objective by,
-    the found one in red, one the trace does not see in grey; the suspect is marked at its position with dz +- sigma and confidence."""
+    the found one in red, one the trace does not see in grey; the suspect is marked at its position
+    with dz +- sigma and confidence."""
     pytest.importorskip("matplotlib", reason="the pictures need matplotlib")
     import matplotlib.axes
 

@@ -100,7 +100,8 @@ def _plus_minus(dz_m: float, sigma_m: float) -> str:
 def identification_png(out_dir, result, catenary, dpi=110, truth=(), name="identify.png") -> Path:
     """identify.png of an `identify.Identification`: the trace's band against the healthy and the
     identified line (top), and the round-1 ranking, how much each dropper as the one defect
-    lowers the fit's objective (bottom; the droppers the trace does not see in grey). truth: (span, dropper, dz_m) of a synthetic trace's defects, marked."""
+    lowers the fit's objective (bottom; the droppers the trace does not see in grey). truth:
+    (span, dropper, dz_m) of a synthetic trace's defects, marked."""
     plt = pyplot()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -13,7 +13,8 @@ def _unseen(unseen) -> str:
         return ""
     spans = "; ".join(f"span {k} dropper{'s' if len(v) > 1 else ''} {', '.join(map(str, sorted(v)))}"
                       for k, v in sorted(by_span.items()))
-    return f"droppers the contact force does not see (no defect there within the search's range would be found: a wire out of running over an overlap, say): {spans}"
+    return ("droppers the contact force does not see (no defect there within the search's range would be found: "
+            f"a wire out of running over an overlap, say): {spans}")
 
 
 def _text(rep) -> str:
