@@ -23,7 +23,10 @@ C. the joint fit, without the engine: every probed dropper's dz at once, with th
    defect is a dropper whose dz departs from that prior: a free dz of its own on top of the
    irregularity. Defects are added one at a time (the one that lowers the objective most) while
    the drop exceeds `threshold`, each decision an F-test: the noise is judged from the residual
-   of the fuller fit.
+   of the fuller fit. A dropper the trace cannot see is never chosen: where a defect up to
+   `dz_max_m` would not pass the threshold (`detectable_dz`, from its dz_sigma; the wire out of
+   running over an overlap), a fitted "defect" is model error taken up by the fit's weakest
+   direction, at a dz near the search's limit; such droppers are reported `unseen`.
 D. refinement: the identified line (every dropper at its fitted dz, the speed, the pantograph and
    the tensions as fitted, rounded to SPEED_QUANTUM_M_S, PANTOGRAPH_QUANTUM and TENSION_QUANTUM)
    simulated as it is, and the fit of C repeated about it (linear in dz with a secant correction,
@@ -206,7 +209,8 @@ class Identification:
     healthy_N: np.ndarray  # the design line's band at the estimated speed and force
     fitted_N: np.ndarray  # the identified line's band
     # the searched droppers where no defect up to the search's dz_max_m would be found (their
-    # detectable_dz_m beyond it): the trace does not see them; candidates' dicts, by position
+    # detectable_dz_m beyond it): the trace does not see them and the search never chooses one;
+    # candidates' dicts, by position
     unseen: list = field(default_factory=list)
     lines_simulated: int = 0
     wall_s: float = 0.0
@@ -440,6 +444,13 @@ def _quadratic(dlo, dhi, z_lo, z_hi):
 
 
 MIN_PROBE_M = 0.5e-3  # a dropper this close to pushing is not probed again below its dz
+
+
+def detectable_dz(dz_sigma: float, opts) -> float:
+    """The smallest defect at a dropper whose drop would pass the threshold, to first order (the
+    drop about (dz / dz_sigma)^2), m; infinite where the trace gives the dropper no sigma. Beyond
+    the search's dz_max_m the trace cannot tell a defect there."""
+    return math.sqrt(opts.threshold) * dz_sigma if math.isfinite(dz_sigma) else math.inf
 
 
 def moved_droppers(y, room, probe_dz, departure):
@@ -687,7 +698,7 @@ class _Target:
         # C: the joint fit about the design line; D: about the identified line, simulated
         y0, base_key, base = np.zeros(len(kept)), k0, b0
         healthy = self._healthy(joint, self.measured - b0)
-        chosen, ranked, fit, w = self._select(joint, self.measured - b0, y0)
+        chosen, ranked, fit, w, blind = self._select(joint, self.measured - b0, y0)
         model = joint
         for it in range(o.refine_lines):
             line = self._defects(fit.y)
@@ -713,7 +724,7 @@ class _Target:
                     J = J + np.outer(dy, (b - base) - dy @ J - (theta1 - model.theta0) @ joint.N) / float(dy @ dy)
                 model = joint.linear(J, theta1)
             y0, base_key, base = y1, key, b
-            chosen, _, fit, w = self._select(model, self.measured - base, y0)
+            chosen, _, fit, w, _ = self._select(model, self.measured - base, y0, blind)
         fitted = self.measured - fit.residual
         s2, tau = self._band_variance(fit, w)
         found = []
@@ -724,19 +735,15 @@ class _Target:
             confidence = 1.0 - min(1.0, len(self.searched) * float(chi2_dist.sf(max(drop, 0.0), 1)))
             found.append(FoundDefect(p.span, p.dropper, p.x_m, round(float(fit.delta[j]), 6), float(fit.delta_sigma[j]),
                                      drop, confidence, round(float(fit.y[i]), 6)))
-        # the smallest defect at each searched dropper whose drop would pass the threshold, to first
-        # order (drop ~ (dz / dz_sigma)^2): where it exceeds dz_max_m the trace cannot tell a defect
-        # there (a dropper on a wire out of running, over an overlap)
         cands = [{"span": kept[i].span, "dropper": kept[i].dropper, "x_m": kept[i].x_m, "dz_m": dz, "chi2_drop": drop,
-                  "dz_sigma_m": sig,
-                  "detectable_dz_m": math.sqrt(o.threshold) * sig if math.isfinite(sig) else math.inf}
+                  "dz_sigma_m": sig, "detectable_dz_m": detectable_dz(sig, o)}
                  for i, dz, drop, sig in ranked]
         return Identification(
             defects=found, speed_m_s=float(v + fit.theta[0]), reported_speed_m_s=self.v_rep,
             set_force_N=float(f_set + fit.theta[1]), noise_N=self.noise, band_sigma_N=math.sqrt(s2),
             correlation_m=tau * o.grid_m, chi2_healthy=healthy * w,
             chi2_final=fit.chi2, samples=len(self.measured) / tau, candidates=cands,
-            unseen=sorted((c for c in cands if not c["detectable_dz_m"] <= o.dz_max_m), key=lambda c: c["x_m"]),
+            unseen=sorted((c for c, (i, *_) in zip(cands, ranked) if i in blind), key=lambda c: c["x_m"]),
             droppers=[{"span": p.span, "dropper": p.dropper, "x_m": p.x_m, "dz_m": float(y)} for p, y in zip(kept, fit.y)],
             pantograph={n: float(t) for n, t in zip(self.nuisances, fit.theta[2:])},
             tension={w: float(t) for w, t in zip(self.tensions, fit.theta[2 + len(self.nuisances):])},
@@ -763,9 +770,13 @@ class _Target:
         e = r - joint.N.T @ coef
         return float(e @ e)
 
-    def _select(self, joint, r, y0):
+    def _select(self, joint, r, y0, blind=None):
         """Defects added one at a time while the objective drops by more than the threshold (each
-        drop judged on the noise of the fit with the new defect); the round-1 ranking."""
+        drop judged on the noise of the fit with the new defect); the round-1 ranking, and the
+        droppers never chosen: those the trace cannot see (`detectable_dz`: a defect there up to
+        dz_max_m would not pass the threshold; a wire out of running over an overlap), where the
+        fit's weak direction would take up model error as a defect near the search's limit.
+        blind: those droppers (None: judged from this fit's round 1)."""
         o = self.o
         white2 = max(self.noise ** 2 * self.gain, self.floor2)  # a first weight, before any residual
         f0 = joint.fit(r, y0, [], 1.0 / (white2 * self.white_samples))
@@ -776,12 +787,15 @@ class _Target:
         chosen, ranked = [], None
         while len(chosen) < o.max_defects:
             trials = [(i, joint.fit(r, y0, chosen + [i], w)) for i in self.searched if i not in chosen]
-            if not trials:
-                break
             trials.sort(key=lambda t: t[1].objective)
             if ranked is None:
                 ranked = [(i, float(f.delta[-1]), base.objective - f.objective, float(f.delta_sigma[-1]))
                           for i, f in trials]
+                if blind is None:
+                    blind = {i for i, _, _, sig in ranked if not detectable_dz(sig, o) <= o.dz_max_m}
+            trials = [t for t in trials if t[0] not in blind]
+            if not trials:
+                break
             i, best = trials[0]
             w1 = self._weight(best.residual, best.hat)  # the F-test: the noise of the fuller fit
             b1 = joint.fit(r, y0, chosen, w1)
@@ -790,7 +804,7 @@ class _Target:
                 break
             chosen.append(i)
             base, w = best, w1
-        return chosen, ranked or [], base, w
+        return chosen, ranked or [], base, w, blind or set()
 
     def _nuisance_line(self, v, theta):
         """The nuisances a refinement's line runs at: the fitted speed, pantograph and tensions,

@@ -264,6 +264,32 @@ def test_identifies_a_lowered_dropper_and_clears_a_healthy_line(tmp_path, capsys
     assert all(0 < c["detectable_dz_mm"] < 12 for c in rep["candidates"])
 
 
+def test_a_dropper_the_trace_cannot_see_is_never_chosen():
+    """The search's decisions on a joint fit with known answers: dropper 0's drop (50) is the
+    largest, but its dz_sigma of 5 mm makes the smallest defect that would show there
+    sqrt(12) * 5 = 17 mm, beyond the search's 12 mm: it is blind, and dropper 1 (drop 20, sigma
+    1 mm) is chosen alone; a blind set passed in is used as it is, and with none blind both pass."""
+    from types import SimpleNamespace
+
+    drop = {0: 50.0, 1: 20.0, 2: 5.0}
+    sigma = {0: 0.005, 1: 0.001, 2: 0.001}
+
+    class Joint:
+        def fit(self, r, y0, chosen, w):
+            return SimpleNamespace(objective=100.0 - sum(drop[i] for i in chosen),
+                                   delta=np.array([0.004 for _ in chosen]),
+                                   delta_sigma=np.array([sigma[i] for i in chosen]), residual=None, hat=0.0)
+
+    t = object.__new__(ident._Target)
+    t.o, t.noise, t.gain, t.floor2, t.white_samples, t.searched = ident.IdentifyOptions(), 5.0, 1.0, 0.0, 1.0, [0, 1, 2]
+    t._weight = lambda residual, hat: 1.0
+    chosen, ranked, _, _, blind = t._select(Joint(), None, None)
+    assert chosen == [1] and blind == {0} and [i for i, *_ in ranked] == [0, 1, 2]
+    assert ident.detectable_dz(0.005, t.o) == pytest.approx(12 ** 0.5 * 0.005) and 12 ** 0.5 * 0.005 > t.o.dz_max_m
+    assert t._select(Joint(), None, None, {1})[0] == [0]
+    assert t._select(Joint(), None, None, set())[0] == [0, 1]
+
+
 @pytest.mark.slow
 def test_identifies_two_defects_far_apart():
     model = short_line()
