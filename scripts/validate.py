@@ -356,6 +356,41 @@ CONDITION_TEXT = {
 }
 
 
+def _found_text(found) -> str:
+    return ", ".join(f"span {f['span']} dropper {f['dropper']} at {f['dz_mm']:+.2f} +- {f['dz_sigma_mm']:.2f} mm"
+                     for f in found) or "nothing"
+
+
+def _overlap_full(d) -> list:
+    """The overlap condition on the CPU at 1.0 m with the evaluation's full set (20 healthy traces,
+    four dz a dropper), and the same traces before blind droppers were left out of the search."""
+    ov, old = (_load(d / f"overlap_en50318_6spans_10_cpu_20healthy{tag}.json") for tag in ("", "_b01461d"))
+    if not ov:
+        return []
+    md = ["The overlap condition with the evaluation's whole set, still at 1.0 m elements on this CPU (its droppers "
+          "10-18 at dz -7, -5, -4, -3, +3, +4, +5, +7 mm, four a dropper, and 20 healthy traces, two processes; "
+          f"{ov.get('commit') or '?'}; `evaluate_identify.py --model en50318 --spans 6 --element-m 1.0 --set reported "
+          "--condition overlap --healthy 20 --dz-mm -7 -5 -4 -3 3 4 5 7 --dz-per-dropper 4 --device cpu --workers 2`; "
+          f"{ov['identify_s']:.0f} s for {ov['traces']} traces, {ov['lines_simulated']} lines):", "",
+          _table(IDENTIFY_HEAD, [_identify_row(f"overlap: {CONDITION_TEXT['overlap']}", ov)]), ""]
+    if old:
+        pairs = [(a, b) for a, b in zip(old["cases"], ov["cases"])
+                 if [(f["span"], f["dropper"]) for f in a["found"]] != [(f["span"], f["dropper"]) for f in b["found"]]]
+        diff = [(a["defects_true"], a["found"], b["found"]) for a, b in pairs]
+        dropped_unseen = all((f["span"], f["dropper"]) in {tuple(u) for u in b.get("unseen", [])}
+                             for a, b in pairs for f in a["found"]
+                             if (f["span"], f["dropper"]) not in {(g["span"], g["dropper"]) for g in b["found"]})
+        md += [f"The same traces at {old.get('commit')}, before the search left out the droppers it cannot see: "
+               + f"{old['summary']['healthy']['false_defects']} of {old['summary']['healthy']['traces']} healthy traces "
+               f"with a false defect, {old['summary']['|dz| >= 5 mm']['found_pct']} % of abs(dz) >= 5 mm found exactly. "
+               "The cases that differ: " + "; ".join(
+                   f"{'healthy' if not t else ', '.join(f'span {x[0]} dropper {x[1]} at {x[2]:+g} mm' for x in t)}: "
+                   f"{_found_text(fa)}, now {_found_text(fb)}" for t, fa, fb in diff)
+               + (". Each dropped finding was at a dropper the trace cannot see (listed unseen)." if dropped_unseen
+                  else "."), ""]
+    return md
+
+
 def _identify_row(name, r):
     s = r["summary"]
     h = s["healthy"]
@@ -553,6 +588,7 @@ def identify_section(meas) -> list:
                "Unseen in every trace: " + "; ".join(
                    f"span {sp} droppers " + ", ".join(str(dr) for s2, dr in unseen if s2 == sp)
                    for sp in sorted({sp for sp, _ in unseen})) + " (the wires out of running).", ""]
+    md += _overlap_full(d)
     mm = _load(d / "mismatch_en50318_6spans_default_h200.json")
     if mm:
         any_c = next(iter(mm.values()))
