@@ -15,6 +15,10 @@ so it loads their topology and constants once, keeps the element's Newton warm s
 node's state in registers, and per step only reads its neighbours' displacements and the end
 forces. Otherwise the threads stride over elements and nodes, reading all of it every step.
 
+On the CPU one run can take several cores: `threaded`, the instance's elements and nodes split
+in ranges among host threads that meet at a spin barrier (a batch of several instances is shared
+out whole instances a thread instead, with no barrier: engine.FusedKernel).
+
 Order within a step (the same as the three-launch step): phase A evaluates the elements from
 u_n and, on the instance's last thread, the contact at u_n and the pantograph's step under it;
 phase B updates the nodes with that contact force. Launch with `wp.launch_tiled(dim=[B parts],
@@ -27,7 +31,7 @@ import warp as wp
 
 from . import pantograph
 from .interface import OPTIONS
-from .native import cluster_barrier
+from .native import cluster_barrier, thread_barrier
 
 MAX_INCIDENCE = 4  # end forces on one node that an owning thread keeps in registers
 
@@ -38,12 +42,16 @@ def node_sums(block_dim: int, parts: int, owned: bool) -> bool:
 
 
 @functools.lru_cache(maxsize=None)
-def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: bool = False):
+def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: bool = False, threaded: bool = False):
     """block_dim: the launch's threads per block, a bound the CUDA compiler fits registers to
     (the kernel is large; unbounded, 1024 threads would ask for more registers than an SM has).
     parts: blocks per instance, one cluster. owned: see the module's docstring. cached: the
     strided threads carry each cable's flexibility in State.cable_flex (owning threads keep
-    theirs in registers).
+    theirs in registers). threaded: on the CPU, `parts` host threads share one instance, each
+    launched alone on its `part` (block_dim 1): the elements and then the nodes in contiguous
+    ranges (no two threads write one cache line), the end forces gathered at the nodes as the
+    strided layout does, a spin barrier between the phases and after the sample's closing
+    (`native.thread_barrier`), so that each thread may launch the next sample at once.
 
     Where one thread carries the instance (the CPU), each element adds its end forces to its
     nodes' Scratch.node_force as it goes, and each node takes its sum and leaves its dead load
@@ -69,15 +77,18 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
 
     @wp.kernel(module="unique", module_options=OPTIONS, launch_bounds=block_dim, enable_backward=False,
                cluster_dim=parts)
-    def advance_sample(n_steps: int, dt: dtype, parts: int, w: Wire, num: Numerics,
-                       train: wp.array(dtype=Pantograph), s: State, sc: Scratch, out: Samples):
-        # parts: thread blocks per instance, one cluster; the state s advances in place
+    def advance_sample(n_steps: int, dt: dtype, parts: int, first: int, part: int, yield_fn: wp.uint64, w: Wire,
+                       num: Numerics, train: wp.array(dtype=Pantograph), s: State, sc: Scratch, out: Samples):
+        # parts: thread blocks per instance, one cluster (threaded: host threads); first: this
+        # launch's first instance; part: the host thread's (threaded); the state s advances in place
         block, lane = wp.tid()
-        b = block / parts
+        b = first + block / parts
+        t = (block % parts) * wp.block_dim() + lane
+        if wp.static(threaded):
+            t = part
         if s.active[b] == 0:  # uniform over the instance: no thread is left waiting at a barrier
             return
         nt = parts * wp.block_dim()  # threads of the instance
-        t = (block % parts) * wp.block_dim() + lane
         mc = w.cable_nodes.shape[0]
         n_elem = mc + w.dropper_nodes.shape[0]
         n_nodes = w.moving.shape[0]
@@ -211,12 +222,18 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
                     i, j, fi, fj = element_force(b, e, w, num, s, s, wp.static(int(cached)))
                     sc.node_force[b, i] = sc.node_force[b, i] + fi
                     sc.node_force[b, j] = sc.node_force[b, j] + fj
+            elif wp.static(threaded):
+                for e in range(n_elem * t / nt, n_elem * (t + 1) / nt):
+                    store_end_forces(b, e, w, num, s, s, sc, wp.static(int(cached)))
             else:
                 for e in range(t, n_elem, nt):
                     store_end_forces(b, e, w, num, s, s, sc, wp.static(int(cached)))
             if t == nt - 1:  # the last thread has the fewest elements: it carries the pantographs
                 train_step(b, p, train, w, s.u, dt, s, s, sc)
-            cluster_barrier()
+            if wp.static(threaded):
+                thread_barrier(sc.barrier, b, nt, yield_fn)
+            else:
+                cluster_barrier()
             if wp.static(owned):
                 if own == 1:
                     F = load
@@ -233,14 +250,22 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
                     F = sc.node_force[b, i]
                     sc.node_force[b, i] = w.dead_load[i]
                     node_update(b, i, P, F, w, num, dt, s, s, sc)
+            elif wp.static(threaded):
+                for i in range(n_nodes * t / nt, n_nodes * (t + 1) / nt):
+                    node_update(b, i, P, gathered_force(b, i, w, sc), w, num, dt, s, s, sc)
             else:
                 for i in range(t, n_nodes, nt):
                     node_update(b, i, P, gathered_force(b, i, w, sc), w, num, dt, s, s, sc)
-            cluster_barrier()
+            if wp.static(threaded):
+                thread_barrier(sc.barrier, b, nt, yield_fn)
+            else:
+                cluster_barrier()
         if wp.static(owned):
             if kind == 1:
                 s.cable_force[b, t] = f
         if t == 0:
             write_uplift(b, write_sample(b, n_steps, num, train, dt, s, sc, out), w, s.u, out)
+        if wp.static(threaded):  # the sample closed before any thread starts the next one's launch
+            thread_barrier(sc.barrier, b, nt, yield_fn)
 
     return dict(advance_sample=advance_sample)

@@ -113,6 +113,8 @@ def make(dtype):
         contact_element: wp.array(dtype=wp.int32)  # (B P 2,) contact-wire element (index into cw_x), -1: none
         contact_xi: wp.array(dtype=dtype)  # (B P 2,) xi of the contact point in it
         contact_force: wp.array(dtype=dtype)  # (B P 2,) N, upward on the wire
+        barrier: wp.array(dtype=wp.int32)  # (2 B,) count, generation of the host threads' barrier
+        # where an instance is shared by several threads on the CPU (kernels/fused.py), else empty
 
     @wp.struct
     class Samples:

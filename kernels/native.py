@@ -32,3 +32,38 @@ def shared_set(t: Any, i: int, v: Any):
     fibers) where threads store different numbers of elements; the kernels' barriers order
     these stores instead."""
     ...
+
+
+# a spin barrier of the host threads that share an instance on the CPU
+# (count at 2b, generation at 2b + 1): release and acquire order every store before it; after
+# a short spin the waiting thread yields (yield_fn: libc's sched_yield, which the kernels'
+# compiler has no header for; 0: spin only), so that a core shared with other work is not held
+_THREAD_BARRIER = """
+#if !defined(__CUDA_ARCH__)
+int* count = &counter.data[2 * b];
+int* generation = count + 1;
+const int g = __atomic_load_n(generation, __ATOMIC_ACQUIRE);
+if (__atomic_add_fetch(count, 1, __ATOMIC_ACQ_REL) == n) {
+    __atomic_store_n(count, 0, __ATOMIC_RELAXED);
+    __atomic_store_n(generation, g + 1, __ATOMIC_RELEASE);
+} else {
+    typedef int yield_t();
+    for (int spin = 0; __atomic_load_n(generation, __ATOMIC_ACQUIRE) == g; ++spin) {
+        if (spin >= 100 && yield_fn != 0) {
+            ((yield_t*)yield_fn)();
+        }
+#if defined(__x86_64__)
+        else {
+            __builtin_ia32_pause();
+        }
+#endif
+    }
+}
+#endif
+"""
+
+
+@wp.func_native(_THREAD_BARRIER)
+def thread_barrier(counter: wp.array(dtype=wp.int32), b: int, n: int, yield_fn: wp.uint64):
+    """Waits until all n host threads of instance b have arrived (the CPU's threaded kernels)."""
+    ...

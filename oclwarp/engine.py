@@ -12,8 +12,12 @@ reference chords, so float32 keeps sub-millimetre accuracy over a kilometre-long
 """
 from __future__ import annotations
 
+import ctypes
+import functools
 import logging
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -288,13 +292,59 @@ SAMPLE_KEYS = ("force", "x", "head", "frame", "uplift", "slot_force", "slot_wire
 @dataclass(frozen=True)
 class Layout:
     """How a kernel runs a batch: which kernel (`KERNELS`), its threads per instance's block
-    and blocks per instance (0 where the kernel has no such choice). `oclwarp.layouts` chooses
-    one; the solver takes it as it is."""
+    and blocks per instance (0 where the kernel has no such choice), and the host threads that
+    share the batch on the CPU (the fused kernel of one thread a block; 1 elsewhere).
+    `oclwarp.layouts` chooses one; the solver takes it as it is."""
 
     kernel: str
     block_dim: int = 0
     parts: int = 0
+    threads: int = 1
     measured_ms_per_sample: dict | None = field(default=None, compare=False)
+
+
+# the host threads a CPU batch takes where none are asked for; None: every core this process may
+# use. A process that is one of several already sharing the cores (a test suite's workers) sets 1.
+DEFAULT_THREADS: int | None = None
+
+
+def cpu_threads(threads: int | None = None) -> int:
+    """The host threads a CPU batch runs on: those asked for, else DEFAULT_THREADS, else every core
+    this process may use."""
+    if threads is None:
+        threads = DEFAULT_THREADS
+    if threads is not None:
+        return int(threads)
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+_HOST_POOLS: dict = {}  # threads -> this process's pool of host threads for the CPU's launches
+
+
+def _host_threads(n: int) -> ThreadPoolExecutor:
+    """The process's pool of n host threads (one a size, kept; ended before the process forks,
+    whose child would hold it without its threads, and made again after)."""
+    if n not in _HOST_POOLS:
+        _HOST_POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="oclwarp-engine")
+    return _HOST_POOLS[n]
+
+
+def _end_host_threads() -> None:
+    while _HOST_POOLS:
+        _HOST_POOLS.popitem()[1].shutdown(wait=True)
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(before=_end_host_threads)
+
+
+@functools.lru_cache(maxsize=None)
+def _sched_yield() -> int:
+    """libc's sched_yield, for the threaded kernels' barrier (kernels/native.py); 0 where none."""
+    try:
+        return int(ctypes.cast(ctypes.CDLL(None).sched_yield, ctypes.c_void_p).value or 0)
+    except (OSError, AttributeError):
+        return 0
 
 
 CPU_TILE_ARENA_BYTES = 256 * 1024  # Warp's CPU shared-tile arena per block
@@ -327,6 +377,14 @@ def max_parts(device) -> int:
     return 16 if device.is_cuda and device.arch >= 90 else 1
 
 
+def _repeated(one_sample):
+    """The runner of `ExplicitSolver.sample_runner`: `samples` output samples, one after another."""
+    def run(samples: int = 1):
+        for _ in range(samples):
+            one_sample()
+    return run
+
+
 class StepKernel:
     """Three launches a step (elements, nodes, pantograph), then the sampling kernel; on CUDA
     a sample's steps are captured as one graph."""
@@ -343,38 +401,75 @@ class StepKernel:
             solver.sample(state, dt, n_sub, buf)
 
         if not wp.get_device(solver.bm.device).is_cuda:
-            return steps
+            return _repeated(steps)
         with wp.ScopedCapture(device=solver.bm.device) as cap:
             steps()
         graph = cap.graph
-        return lambda: wp.capture_launch(graph)
+        return _repeated(lambda: wp.capture_launch(graph))
 
 
 class FusedKernel:
     """A sample's steps and its closing in one launch (kernels/fused.py), `parts` blocks per
-    instance in a cluster: no per-step launches, which bound a single run."""
+    instance in a cluster: no per-step launches, which bound a single run.
+
+    On the CPU with several host threads (`Layout.threads`): a batch of several instances is
+    shared out in whole instances, each thread launching the one-thread kernel on its own range
+    of them (`first`); a single instance is split among the threads (the `threaded` kernel, each
+    thread launched on its `part`). Either way each thread's launch runs at once with the others'
+    (Warp's CPU launch leaves Python's lock while it runs), and every result is the one thread's,
+    bit for bit."""
 
     name = "fused"
 
     def bind(self, solver: "ExplicitSolver") -> dict:
         bm, mesh, lay = solver.bm, solver.bm.mesh, solver.layout
         device = wp.get_device(bm.device)
-        owned = (lay.parts * lay.block_dim >= max(mesh.n_cables + mesh.n_droppers, mesh.n_nodes)
+        threads = 1 if device.is_cuda else min(lay.threads, bm.B) if bm.B > 1 else lay.threads
+        self.split = threads > 1 and bm.B == 1  # one instance among the threads
+        self.threads = threads
+        owned = (not self.split and lay.parts * lay.block_dim >= max(mesh.n_cables + mesh.n_droppers, mesh.n_nodes)
                  and bm.max_incidence <= fused.MAX_INCIDENCE)
         # on the CPU the strided threads carry each cable's flexibility (one evaluation a step
         # instead of two); on CUDA the extra traffic would cost more than the arithmetic saved
         solver.cached = not owned and not device.is_cuda
         # the fused kernel of one thread per instance adds the end forces to the nodes as it goes
-        solver.node_sums = fused.node_sums(lay.block_dim, lay.parts, owned)
-        self.kernel = fused.make(bm.dtype, lay.block_dim, lay.parts, owned, solver.cached)["advance_sample"]
-        return {"owned": owned}
+        solver.node_sums = not self.split and fused.node_sums(lay.block_dim, lay.parts, owned)
+        solver.split_threads = threads if self.split else 1
+        if self.split and (lay.block_dim, lay.parts) != (1, 1):
+            raise OptionError(f"threads {lay.threads} share an instance only with block_dim 1 and parts 1, not "
+                              f"{lay.block_dim} and {lay.parts}", field="threads")
+        parts = threads if self.split else lay.parts
+        self.kernel = fused.make(bm.dtype, lay.block_dim, parts, owned, solver.cached, self.split)["advance_sample"]
+        return {"owned": owned, "threads": threads}
 
     def sample_runner(self, solver, state, dt, n_sub, buf):
         bm, lay, k = solver.bm, solver.layout, self.kernel
-        args = [int(n_sub), bm.dtype(dt), lay.parts, bm.wire, solver.numerics, bm.train, state.struct,
-                solver.scratch, buf.struct]
-        return lambda: wp.launch_tiled(k, dim=[bm.B * lay.parts], block_dim=lay.block_dim, device=bm.device,
-                                       inputs=args)
+        yield_fn = _sched_yield() if self.split else 0
+
+        def launch(n, parts, first, part, record=False):
+            args = [int(n_sub), bm.dtype(dt), parts, first, part, yield_fn, bm.wire, solver.numerics, bm.train,
+                    state.struct, solver.scratch, buf.struct]
+            return lambda: wp.launch_tiled(k, dim=[n if self.split else n * parts], block_dim=lay.block_dim,
+                                           device=bm.device, inputs=args, record_cmd=record)
+
+        if self.threads == 1:
+            return _repeated(launch(bm.B, lay.parts, 0, 0))
+        # each thread's launch recorded once (its arguments packed with the arrays as they are now):
+        # packing them again a sample would hold Python's lock while the other threads wait
+        if self.split:
+            calls = [_repeated(launch(1, self.threads, 0, p, True)().launch) for p in range(self.threads)]
+        else:
+            edges = np.linspace(0, bm.B, self.threads + 1).round().astype(int)
+            calls = [_repeated(launch(int(hi - lo), 1, int(lo), 0, True)().launch)
+                     for lo, hi in zip(edges[:-1], edges[1:])]
+
+        def run(samples: int = 1):
+            # each thread launches its samples one after another; a split instance's threads keep
+            # step within the kernel (its barriers), with no round trip through Python a sample
+            pool = _host_threads(self.threads)
+            for f in [pool.submit(c, samples) for c in calls]:
+                f.result()
+        return run
 
 
 class ResidentKernel:
@@ -399,7 +494,8 @@ class ResidentKernel:
         bm, lay, k = solver.bm, solver.layout, self.kernel
         args = [int(n_sub), bm.dtype(dt), bm.wire, solver.numerics, bm.train, state.struct, solver.scratch,
                 buf.struct]
-        return lambda: wp.launch_tiled(k, dim=[bm.B], block_dim=lay.block_dim, device=bm.device, inputs=args)
+        return _repeated(lambda: wp.launch_tiled(k, dim=[bm.B], block_dim=lay.block_dim, device=bm.device,
+                                                 inputs=args))
 
 
 KERNELS = {k.name: k for k in (StepKernel, FusedKernel, ResidentKernel)}  # the registry of layouts' kernels
@@ -408,7 +504,7 @@ KERNELS = {k.name: k for k in (StepKernel, FusedKernel, ResidentKernel)}  # the 
 class ExplicitSolver:
     """Central differences with lumped masses, by the kernel of `layout` (`KERNELS`), which does
     the same arithmetic in the same order as every other: `step` is one step in three launches,
-    `sample_runner` a function that advances a batch by one output sample."""
+    `sample_runner` a function that advances a batch by output samples."""
 
     def __init__(self, bm: BatchModel, layout: Layout, newton_iters: int | None = None):
         if layout.kernel not in KERNELS:
@@ -428,6 +524,7 @@ class ExplicitSolver:
                                   f"{max_parts(device)} on {bm.device}", field="parts")
         self.cached = False  # the kernel carries State.cable_flex
         self.node_sums = False  # the kernel adds the end forces to Scratch.node_force
+        self.split_threads = 1  # host threads that share each instance (the CPU's threaded kernel)
         self.impl = KERNELS[layout.kernel]()
         self.numerics = bm.numerics(self.newton_iters)
         self.report = {"kernel": layout.kernel, "block_dim": layout.block_dim, "parts": layout.parts,
@@ -441,6 +538,7 @@ class ExplicitSolver:
         sc.contact_xi = wp.zeros(slots, dtype=bm.dtype, device=dev)
         sc.contact_force = wp.zeros(slots, dtype=bm.dtype, device=dev)
         sc.node_force = wp.zeros((B, mesh.n_nodes if self.node_sums else 0), dtype=bm.vec3, device=dev)
+        sc.barrier = wp.zeros(2 * B if self.split_threads > 1 else 0, dtype=wp.int32, device=dev)
         self.scratch = sc
 
     def prepare(self, state: BatchState, dt: float) -> None:
@@ -479,8 +577,8 @@ class ExplicitSolver:
                           self.scratch, buffers.struct])
 
     def sample_runner(self, state: BatchState, dt: float, n_sub: int, buffers: SampleBuffers):
-        """A function that advances the batch by one output sample of n_sub steps into buffers
-        (`prepare` called here, on the start state)."""
+        """A function run(samples=1) that advances the batch by that many output samples of n_sub
+        steps each into buffers (`prepare` called here, on the start state)."""
         self.prepare(state, dt)
         return self.impl.sample_runner(self, state, dt, n_sub, buffers)
 
@@ -490,7 +588,8 @@ class EngineOptions:
     """How the engine runs a batch: numerical and layout knobs that leave the model alone, and
     test hooks. newton_iters None: `default_newton_iters`; kernel ("steps", "fused",
     "resident"), block_dim, parts: the layout (`layouts.resolve_layout`); all None: measured on
-    CUDA (`layouts.choose_layout`, unless measure is False), the fused kernel on the CPU; poison:
+    CUDA (`layouts.choose_layout`, unless measure is False), the fused kernel on the CPU; threads:
+    the CPU's host threads (None: every core this process may use; `cpu_threads`); poison:
     instances whose start is set to NaN (divergence isolation); start_state: (U, V) (B, n, 3)
     to start from."""
 
@@ -498,6 +597,7 @@ class EngineOptions:
     kernel: str | None = None
     block_dim: int | None = None
     parts: int | None = None
+    threads: int | None = None
     measure: bool = True
     poison: tuple = ()
     start_state: tuple | None = None
@@ -547,14 +647,13 @@ def run_batch(solver: ExplicitSolver, state: BatchState, dt: float, n_sub: int, 
             positions[b].append(u[b].astype(np.float64))
         position_t.append(t)
 
-    one_sample = solver.sample_runner(state, dt, n_sub, buf)
+    advance = solver.sample_runner(state, dt, n_sub, buf)
     if record:  # the start configuration is the first snapshot
         snapshot(0.0)
     done = 0
     while done < n_samples:
         n = min(chunk, n_samples - done)
-        for _ in range(n):
-            one_sample()
+        advance(n)
         for k, v in buf.host(n).items():
             host[k].append(v)
         done += n

@@ -12,6 +12,7 @@ The engine's solver takes a resolved `engine.Layout` as it is; this module holds
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -19,7 +20,7 @@ import time
 import numpy as np
 import warp as wp
 
-from .engine import KERNELS, BatchModel, BatchState, ExplicitSolver, Layout, max_parts, resident_fits
+from .engine import KERNELS, BatchModel, BatchState, ExplicitSolver, Layout, cpu_threads, max_parts, resident_fits
 from .errors import OptionError
 from .mesh import Mesh
 
@@ -66,11 +67,22 @@ def default_layout(mesh: Mesh, B: int, precision: int, device) -> Layout:
     return cands[0]
 
 
-def resolve_layout(mesh: Mesh, B: int, precision: int, device, kernel=None, block_dim=None, parts=None) -> Layout:
+def resolve_layout(mesh: Mesh, B: int, precision: int, device, kernel=None, block_dim=None, parts=None,
+                   threads=None) -> Layout:
     """The layout of the options given: none, the default; block_dim or parts alone, the fused
     kernel; a kernel alone, its usual block (the fused kernel's first cluster size on CUDA, one
-    thread on the CPU; the resident kernel's smallest block)."""
+    thread on the CPU; the resident kernel's smallest block). On the CPU the fused kernel of one
+    thread a block runs on `threads` host threads (None: every core, `engine.cpu_threads`)."""
     device = wp.get_device(device)
+    if threads is not None and not 1 <= threads <= 1024:
+        raise OptionError(f"threads {threads} is out of range: allowed 1 .. 1024", field="threads")
+    layout = _resolve(mesh, B, precision, device, kernel, block_dim, parts)
+    if not device.is_cuda and layout.kernel == "fused" and (layout.block_dim, layout.parts) == (1, 1):
+        layout = dataclasses.replace(layout, threads=cpu_threads(threads))
+    return layout
+
+
+def _resolve(mesh: Mesh, B: int, precision: int, device, kernel, block_dim, parts) -> Layout:
     if kernel is not None and kernel not in KERNELS:
         raise OptionError(f"kernel {kernel!r} is out of range: allowed {', '.join(KERNELS)}", field="kernel")
     if kernel is None and block_dim is None and parts is None:
@@ -130,5 +142,5 @@ def choose_layout(bm: BatchModel, state: BatchState, dt: float, n_sub: int, newt
         log.info("layout %s: %.3f ms a sample", c, 1e3 * times[-1] / trial_samples)
     best = cands[int(np.argmin(times))]
     _MEASURED[key] = Layout(best.kernel, best.block_dim, best.parts,
-                            {str(i): 1e3 * t / trial_samples for i, t in enumerate(times)})
+                            measured_ms_per_sample={str(i): 1e3 * t / trial_samples for i, t in enumerate(times)})
     return _MEASURED[key]

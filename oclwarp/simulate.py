@@ -250,7 +250,7 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
     if opt.kernel is None and opt.block_dim is None and opt.parts is None and opt.measure and wp.get_device(device).is_cuda:
         layout = choose_layout(bm, state, dt_s, n_sub, opt.newton_iters)
     else:
-        layout = resolve_layout(mesh, B, precision, device, opt.kernel, opt.block_dim, opt.parts)
+        layout = resolve_layout(mesh, B, precision, device, opt.kernel, opt.block_dim, opt.parts, opt.threads)
     solver = ExplicitSolver(bm, layout, opt.newton_iters)
 
     record = record or {}

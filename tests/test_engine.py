@@ -208,6 +208,40 @@ def test_sample_kernels_equal_three_launch_steps(cpu_blocks, device, pantographs
         assert np.abs(steps.final_y_m - one.final_y_m).max() <= (1e-12 if cuda else 0.0)
 
 
+@pytest.mark.parametrize("pantographs", [1, 2])
+def test_cpu_threads_give_the_one_thread_run_bit_for_bit(pantographs):
+    """The CPU's host threads: one run split among 2 and 3 threads (more threads than this
+    machine's cores: the barrier yields), and a batch of three shared out in whole instances,
+    give the one thread's forces, uplifts and final state bit for bit; a run that diverges
+    while split is flagged and ends (no thread left at the barrier)."""
+    m = load_model("en50318", 3).with_train(pantographs, 15.0)
+    prep = Preparation(m)
+
+    def run(sc, **engine):  # 0.1 s: the suite runs it beside another worker, the threads on one core
+        return simulate(m, sc, device=CPU, duration_s=0.1, section_m=(27.5, 137.5), preparation=prep,
+                        engine=EngineOptions(**engine))
+
+    one = [Scenario(320 / 3.6, (Defect(2, 3, -0.005),))]
+    three = one + [Scenario(250 / 3.6), Scenario(280 / 3.6, (), 150.0)]
+    for sc, counts in ((one, (2, 3)), (three, (2,))):
+        base = run(sc, threads=1)
+        assert base.kernel["threads"] == 1 and base.runs[0].contact_force_N.size == 100
+        assert base.runs[0].contact_force_N.min() > 50.0  # in contact throughout
+        for n in counts:
+            got = run(sc, threads=n)
+            assert got.kernel["threads"] == n
+            for a, b in zip(base.runs, got.runs):
+                for pa, pb in zip(a.pantographs, b.pantographs):
+                    assert np.array_equal(pa.contact_force_N, pb.contact_force_N), (len(sc), n)
+                assert np.array_equal(a.uplift_support_m, b.uplift_support_m)
+            for field in ("final_u_m", "final_v_m_s", "final_y_m"):
+                assert np.array_equal(getattr(base, field), getattr(got, field)), (len(sc), n, field)
+    bad = run(one, threads=2, poison=(0,))
+    assert bad.runs[0].diverged_at_s is not None
+    with pytest.raises(OptionError, match="threads 0 is out of range"):
+        run(one, threads=0)
+
+
 def test_resident_instance_fits_two_blocks_an_sm_at_half_metre_elements():
     """The resident kernel's shared memory (one vector and a weight an element, u and v a node):
     two blocks of en50318 at 0.5 m in float32 share an H100's SM (228 kB; 145 kB a block before,

@@ -105,10 +105,12 @@ def test_starts_at_other_set_forces_and_pantographs_are_corrections_of_the_basis
 
 
 class _Pid:
-    """A runner that tells which worker ran the job."""
+    """A runner that tells which worker ran the job (each job 20 ms: both workers take some)."""
 
     def run(self, job):
         import os
+        import time
+        time.sleep(0.02)
         return os.getpid()
 
 
