@@ -446,21 +446,21 @@ class FusedKernel:
         bm, lay, k = solver.bm, solver.layout, self.kernel
         yield_fn = _sched_yield() if self.split else 0
 
-        def launch(n, parts, first, part, record=False):
+        def launch(n, parts, first, part, record_cmd=False):
             args = [int(n_sub), bm.dtype(dt), parts, first, part, yield_fn, bm.wire, solver.numerics, bm.train,
                     state.struct, solver.scratch, buf.struct]
-            return lambda: wp.launch_tiled(k, dim=[n if self.split else n * parts], block_dim=lay.block_dim,
-                                           device=bm.device, inputs=args, record_cmd=record)
+            return wp.launch_tiled(k, dim=[n if self.split else n * parts], block_dim=lay.block_dim,
+                                   device=bm.device, inputs=args, record_cmd=record_cmd)
 
         if self.threads == 1:
-            return _repeated(launch(bm.B, lay.parts, 0, 0))
+            return _repeated(lambda: launch(bm.B, lay.parts, 0, 0))
         # each thread's launch recorded once (its arguments packed with the arrays as they are now):
         # packing them again a sample would hold Python's lock while the other threads wait
         if self.split:
-            calls = [_repeated(launch(1, self.threads, 0, p, True)().launch) for p in range(self.threads)]
+            calls = [_repeated(launch(1, self.threads, 0, p, record_cmd=True).launch) for p in range(self.threads)]
         else:
             edges = np.linspace(0, bm.B, self.threads + 1).round().astype(int)
-            calls = [_repeated(launch(int(hi - lo), 1, int(lo), 0, True)().launch)
+            calls = [_repeated(launch(int(hi - lo), 1, int(lo), 0, record_cmd=True).launch)
                      for lo, hi in zip(edges[:-1], edges[1:])]
 
         def run(samples: int = 1):

@@ -9,8 +9,8 @@ checkout, then one from this one, each in a fresh process pinned to one core (`t
 the two share the machine's state of the moment; the ratio of their engine seconds is a pair's
 speed-up. `--threads N`: this checkout's run takes N host threads (`EngineOptions(threads=N)`),
 pinned to cores 0 .. N-1; the older one's as --core says. `--batch B`: B copies of the run in one
-batch. Absolute CPU times differ between
-machines and from hour to hour on a shared one: compare only the pairs.
+batch. Absolute CPU times differ between machines and from hour to hour on a shared one: compare
+only the pairs.
 """
 import argparse
 import json

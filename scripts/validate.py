@@ -361,6 +361,10 @@ def _found_text(found) -> str:
                      for f in found) or "nothing"
 
 
+def _true_text(defects) -> str:
+    return ", ".join(f"span {s} dropper {d} at {dz:+g} mm" for s, d, dz in defects) or "healthy"
+
+
 def _overlap_full(d) -> list:
     """The overlap condition on the CPU at 1.0 m with the evaluation's full set (20 healthy traces,
     four dz a dropper), and the same traces before blind droppers were left out of the search."""
@@ -376,7 +380,6 @@ def _overlap_full(d) -> list:
     if old:
         pairs = [(a, b) for a, b in zip(old["cases"], ov["cases"])
                  if [(f["span"], f["dropper"]) for f in a["found"]] != [(f["span"], f["dropper"]) for f in b["found"]]]
-        diff = [(a["defects_true"], a["found"], b["found"]) for a, b in pairs]
         dropped_unseen = all((f["span"], f["dropper"]) in {tuple(u) for u in b.get("unseen", [])}
                              for a, b in pairs for f in a["found"]
                              if (f["span"], f["dropper"]) not in {(g["span"], g["dropper"]) for g in b["found"]})
@@ -384,8 +387,8 @@ def _overlap_full(d) -> list:
                + f"{old['summary']['healthy']['false_defects']} of {old['summary']['healthy']['traces']} healthy traces "
                f"with a false defect, {old['summary']['|dz| >= 5 mm']['found_pct']} % of abs(dz) >= 5 mm found exactly. "
                "The cases that differ: " + "; ".join(
-                   f"{'healthy' if not t else ', '.join(f'span {x[0]} dropper {x[1]} at {x[2]:+g} mm' for x in t)}: "
-                   f"{_found_text(fa)}, now {_found_text(fb)}" for t, fa, fb in diff)
+                   f"{_true_text(a['defects_true'])}: {_found_text(a['found'])}, now {_found_text(b['found'])}"
+                   for a, b in pairs)
                + (". Each dropped finding was at a dropper the trace cannot see (listed unseen)." if dropped_unseen
                   else "."), ""]
     return md
