@@ -35,10 +35,11 @@ from .native import cluster_barrier, thread_barrier
 
 MAX_INCIDENCE = 4  # end forces on one node that an owning thread keeps in registers
 
-def node_sums(block_dim: int, parts: int, owned: bool) -> bool:
-    """Whether the kernel of this layout adds the end forces to Scratch.node_force (see `make`):
-    where one thread carries the instance."""
-    return parts * block_dim == 1 and not owned
+def cpu_sums(block_dim: int, parts: int, owned: bool, threaded: bool) -> bool:
+    """Whether the kernel of this layout is the CPU's (one thread an instance, or `threaded`),
+    which adds the end forces to Scratch.node_force as it goes and evaluates the chords that the
+    bending law reads in a pass of their own, into Scratch.bending_chord (see `make`)."""
+    return threaded or (parts * block_dim == 1 and not owned)
 
 
 @functools.lru_cache(maxsize=None)
@@ -49,17 +50,25 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
     strided threads carry each cable's flexibility in State.cable_flex (owning threads keep
     theirs in registers). threaded: on the CPU, `parts` host threads share one instance, each
     launched alone on its `part` (block_dim 1): the elements and then the nodes in contiguous
-    ranges (no two threads write one cache line), the end forces gathered at the nodes as the
-    strided layout does, a spin barrier between the phases and after the sample's closing
-    (`native.thread_barrier`), so that each thread may launch the next sample at once.
+    ranges (no two threads write one cache line), a spin barrier between the phases and after
+    the sample's closing (`native.thread_barrier`), so that each thread may launch the next
+    sample at once.
 
-    Where one thread carries the instance (the CPU), each element adds its end forces to its
-    nodes' Scratch.node_force as it goes, and each node takes its sum and leaves its dead load
-    for the next step: no gather through the incidence (30 % of such a step was the node
-    update). The slots are in element order at every node (engine._incidence), so the sums
-    are those of the gather, bit for bit. The cables go in order along their wires, each chord
-    that the bending law reads evaluated once and carried to the next element (a cable's next
-    neighbour starts at its node J: the mesh's order), where the other layouts read three."""
+    On the CPU each element adds its end forces to its nodes' Scratch.node_force as it goes,
+    and each node takes its sum and leaves its dead load for the next step: no gather through
+    the incidence (30 % of a one-thread step was the node update). The slots are in element
+    order at every node (engine._incidence), so the sums are those of the gather, bit for bit.
+    Threaded, a node on which the elements of two threads act (Scratch.shared_node: the ends
+    of the ranges and the droppers' nodes, `engine.shared_nodes`) has its end forces kept in
+    their slots and gathered instead, in the same order; every result is the one thread's.
+
+    On the CPU the bending law's inputs, every cable's chord with beta times its end-velocity
+    difference, are evaluated in a pass of their own before the elements (`cpu_sums`;
+    Scratch.bending_chord), each once, where the other layouts evaluate three a cable; threaded,
+    each thread its own cables, a neighbour in another thread's range evaluated where it is
+    read (no barrier). A pass that carried the neighbours' chords from one cable to the next
+    kept more values live than the CPU's registers hold: a step 1.3 times the cables' alone,
+    against about 1.1 times with the pass (docs/performance.md)."""
     p = pantograph.make(dtype)
     vec3, Wire, Numerics, Pantograph = p["vec3"], p["Wire"], p["Numerics"], p["Pantograph"]
     State, Scratch, Samples = p["State"], p["Scratch"], p["Samples"]
@@ -68,12 +77,58 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
     zero = dtype(0.0)
     element_force, store_end_forces, gathered_force = p["element_force"], p["store_end_forces"], p["gathered_force"]
     node_update = p["node_update"]
-    one_thread = node_sums(block_dim, parts, owned)
+    cpu = cpu_sums(block_dim, parts, owned, threaded)
     cable_end_forces, dropper_end_forces, flexibility = p["cable_end_forces"], p["dropper_end_forces"], p["flexibility"]
     bending_shear, bending_chord, cable_update = p["bending_shear"], p["bending_chord"], p["cable_update"]
     contact_loads, leapfrog, train_size, train_step = p["contact_loads"], p["leapfrog"], p["train_size"], p["train_step"]
     runaway = p["runaway"]
     write_sample, write_uplift = p["write_sample"], p["write_uplift"]
+
+    @wp.func
+    def store_bending_chords(b: int, lo: int, hi: int, w: Wire, num: Numerics, s: State, sc: Scratch):
+        """Cables lo .. hi-1 of instance b: the chord with beta times the end-velocity difference
+        (`bending_chord`) that the bending law of each cable's neighbours reads."""
+        for e in range(lo, hi):
+            i = w.cable_nodes[e, 0]
+            j = w.cable_nodes[e, 1]
+            sc.bending_chord[b, e] = bending_chord(w.cable_chord[b, e], s.u[b, j] - s.u[b, i], s.v[b, j] - s.v[b, i],
+                                                   num.beta)
+
+    @wp.func
+    def add_end_force(b: int, slot: int, i: int, f: vec3, sc: Scratch):
+        """A threaded layout's end force f of slot `slot` on node i: added to the node's running
+        sum where one thread's elements alone act on it, else kept in its slot for the node's
+        gather (Scratch.shared_node)."""
+        if sc.shared_node[i] != 0:
+            sc.end_force[b, slot] = f
+        else:
+            sc.node_force[b, i] = sc.node_force[b, i] + f
+
+    @wp.func
+    def neighbour_chord(b: int, e: int, lo: int, hi: int, w: Wire, num: Numerics, s: State, sc: Scratch):
+        """Cable e's `bending_chord`: stored where e is in lo .. hi-1 (`store_bending_chords`),
+        else evaluated here."""
+        if e >= lo and e < hi:
+            return sc.bending_chord[b, e]
+        i = w.cable_nodes[e, 0]
+        j = w.cable_nodes[e, 1]
+        return bending_chord(w.cable_chord[b, e], s.u[b, j] - s.u[b, i], s.v[b, j] - s.v[b, i], num.beta)
+
+    @wp.func
+    def cable_force(b: int, e: int, lo: int, hi: int, w: Wire, num: Numerics, s: State, sc: Scratch, cached: int):
+        """`element_force` of cable e, its neighbours' chords for the bending law from
+        Scratch.bending_chord where they are cables lo .. hi-1 (`neighbour_chord`): the same
+        arithmetic bit for bit."""
+        i = w.cable_nodes[e, 0]
+        j = w.cable_nodes[e, 1]
+        l = w.cable_chord[b, e] + (s.u[b, j] - s.u[b, i])
+        dv = s.v[b, j] - s.v[b, i]
+        sb = vec3()
+        if num.bending != 0:
+            sb = bending_shear(w.cable_bending[e], neighbour_chord(b, w.cable_neighbours[e, 0], lo, hi, w, num, s, sc),
+                               l + num.beta * dv, neighbour_chord(b, w.cable_neighbours[e, 1], lo, hi, w, num, s, sc))
+        fi, fj = cable_update(b, e, l, dv, sb, w, num, s, s, cached)
+        return i, j, fi, fj
 
     @wp.kernel(module="unique", module_options=OPTIONS, launch_bounds=block_dim, enable_backward=False,
                cluster_dim=parts)
@@ -178,53 +233,26 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
                                                 num.beta, num.bilateral)
                     sc.end_force[b, 2 * t] = fi
                     sc.end_force[b, 2 * t + 1] = fj
-            elif wp.static(one_thread):
-                # the cables in order along each wire: an element's chord (with beta times its
-                # velocity difference) is the next one's previous neighbour, and the next one's
-                # chord, read for this one's bending, is that one's own: each evaluated once, not
-                # three times (the same arithmetic as element_force's, bit for bit)
-                prev = int(-1)
-                q_prev = vec3()
-                ahead = int(0)
-                l_next = vec3()
-                dv_next = vec3()
-                for e in range(mc):
-                    i = w.cable_nodes[e, 0]
-                    j = w.cable_nodes[e, 1]
-                    l = l_next
-                    dv = dv_next
-                    if ahead == 0:
-                        l = w.cable_chord[b, e] + (s.u[b, j] - s.u[b, i])
-                        dv = s.v[b, j] - s.v[b, i]
-                    q = l + num.beta * dv
-                    ahead = 0
-                    sb = vec3()
-                    if num.bending != 0:
-                        ep = w.cable_neighbours[e, 0]
-                        en = w.cable_neighbours[e, 1]
-                        qp = q_prev
-                        if ep != prev:
-                            ip = w.cable_nodes[ep, 0]
-                            qp = bending_chord(w.cable_chord[b, ep], s.u[b, i] - s.u[b, ip], s.v[b, i] - s.v[b, ip],
-                                               num.beta)
-                        jn = w.cable_nodes[en, 1]
-                        l_next = w.cable_chord[b, en] + (s.u[b, jn] - s.u[b, j])
-                        dv_next = s.v[b, jn] - s.v[b, j]
-                        if en == e + 1:
-                            ahead = 1
-                        sb = bending_shear(w.cable_bending[e], qp, q, l_next + num.beta * dv_next)
-                    fi, fj = cable_update(b, e, l, dv, sb, w, num, s, s, wp.static(int(cached)))
-                    sc.node_force[b, i] = sc.node_force[b, i] + fi
-                    sc.node_force[b, j] = sc.node_force[b, j] + fj
-                    q_prev = q
-                    prev = e
-                for e in range(mc, n_elem):  # the droppers
-                    i, j, fi, fj = element_force(b, e, w, num, s, s, wp.static(int(cached)))
-                    sc.node_force[b, i] = sc.node_force[b, i] + fi
-                    sc.node_force[b, j] = sc.node_force[b, j] + fj
-            elif wp.static(threaded):
-                for e in range(n_elem * t / nt, n_elem * (t + 1) / nt):
-                    store_end_forces(b, e, w, num, s, s, sc, wp.static(int(cached)))
+            elif wp.static(cpu):
+                # this thread's cables' chords for the bending law; threaded, a neighbour in another
+                # thread's range is evaluated where it is read (no barrier between the passes)
+                e0 = n_elem * t / nt
+                e1 = n_elem * (t + 1) / nt
+                c0 = wp.min(e0, mc)
+                c1 = wp.min(e1, mc)
+                if num.bending != 0:
+                    store_bending_chords(b, c0, c1, w, num, s, sc)
+                for e in range(e0, e1):
+                    i = int(0)
+                    j = int(0)
+                    fi = vec3()
+                    fj = vec3()
+                    if e < mc:
+                        i, j, fi, fj = cable_force(b, e, c0, c1, w, num, s, sc, wp.static(int(cached)))
+                    else:
+                        i, j, fi, fj = element_force(b, e, w, num, s, s, wp.static(int(cached)))
+                    add_end_force(b, 2 * e, i, fi, sc)
+                    add_end_force(b, 2 * e + 1, j, fj, sc)
             else:
                 for e in range(t, n_elem, nt):
                     store_end_forces(b, e, w, num, s, s, sc, wp.static(int(cached)))
@@ -245,14 +273,13 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
                     s.v[b, t] = vn
                     if runaway(un, num):
                         s.blown[b] = 1
-            elif wp.static(one_thread):
-                for i in range(n_nodes):
+            elif wp.static(cpu):
+                for i in range(n_nodes * t / nt, n_nodes * (t + 1) / nt):
                     F = sc.node_force[b, i]
+                    if sc.shared_node[i] != 0:
+                        F = gathered_force(b, i, w, sc)
                     sc.node_force[b, i] = w.dead_load[i]
                     node_update(b, i, P, F, w, num, dt, s, s, sc)
-            elif wp.static(threaded):
-                for i in range(n_nodes * t / nt, n_nodes * (t + 1) / nt):
-                    node_update(b, i, P, gathered_force(b, i, w, sc), w, num, dt, s, s, sc)
             else:
                 for i in range(t, n_nodes, nt):
                     node_update(b, i, P, gathered_force(b, i, w, sc), w, num, dt, s, s, sc)

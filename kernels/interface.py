@@ -106,13 +106,18 @@ def make(dtype):
 
         end_force: wp.array2d(dtype=vec3)  # (B, 2 m) force of element e on its node I (2e), J (2e+1)
         node_force: wp.array2d(dtype=vec3)  # (B, n) dead load plus the end forces added so far, where
-        # one thread carries an instance and adds them as it goes (kernels/fused.py), else empty
+        # the CPU's fused kernel adds them as it goes (kernels/fused.py, cpu_sums), else empty
+        bending_chord: wp.array2d(dtype=vec3)  # (B, m cables) chord plus beta times the end-velocity
+        # difference, the bending law's input, where the CPU's fused kernel evaluates it in a pass
+        # of its own (kernels/fused.py, cpu_sums), else empty
         # a pantograph's two contact slots, row (b P + q) 2 + j: slot j on the contact wire of
         # tension section contact_wire[b P + q] + j (over an overlap both wires are under the head)
         contact_wire: wp.array(dtype=wp.int32)  # (B P,) the lowest section whose contact wire spans the head
         contact_element: wp.array(dtype=wp.int32)  # (B P 2,) contact-wire element (index into cw_x), -1: none
         contact_xi: wp.array(dtype=dtype)  # (B P 2,) xi of the contact point in it
         contact_force: wp.array(dtype=dtype)  # (B P 2,) N, upward on the wire
+        shared_node: wp.array(dtype=wp.int32)  # (n,) 1 where the elements of several host threads act
+        # on the node, which then gathers its end forces from end_force; with node_force, else empty
         barrier: wp.array(dtype=wp.int32)  # (2 B,) count, generation of the host threads' barrier
         # where an instance is shared by several threads on the CPU (kernels/fused.py), else empty
 

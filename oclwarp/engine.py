@@ -118,6 +118,21 @@ def _incidence(mesh: Mesh):
     return np.cumsum(start).astype(np.int32), order.astype(np.int32)
 
 
+def shared_nodes(mesh: Mesh, threads: int) -> np.ndarray:
+    """(n,) int32: 1 at each node on which the elements of more than one of `threads` host threads
+    act, the elements in contiguous ranges of e n_elem t / threads .. (as kernels/fused.py splits
+    them); such a node gathers its end forces in slot order, every other one keeps a running sum."""
+    ends = np.concatenate([mesh.cable_nodes, mesh.dropper_nodes])
+    n_elem = len(ends)
+    edges = np.arange(threads + 1) * n_elem // threads
+    owner = np.repeat(np.searchsorted(edges, np.arange(n_elem), side="right") - 1, 2)
+    lo = np.full(mesh.n_nodes, threads)
+    hi = np.full(mesh.n_nodes, -1)
+    np.minimum.at(lo, ends.ravel(), owner)
+    np.maximum.at(hi, ends.ravel(), owner)
+    return (hi > lo).astype(np.int32)
+
+
 @dataclass
 class BatchModel:
     """Device arrays of B catenary instances that share one mesh, as the kernels' structs
@@ -432,8 +447,9 @@ class FusedKernel:
         # on the CPU the strided threads carry each cable's flexibility (one evaluation a step
         # instead of two); on CUDA the extra traffic would cost more than the arithmetic saved
         solver.cached = not owned and not device.is_cuda
-        # the fused kernel of one thread per instance adds the end forces to the nodes as it goes
-        solver.node_sums = not self.split and fused.node_sums(lay.block_dim, lay.parts, owned)
+        # the fused kernel on the CPU (one thread an instance, or threaded) adds the end forces to
+        # the nodes as it goes and evaluates the bending law's chords in a pass of their own
+        solver.node_sums = fused.cpu_sums(lay.block_dim, lay.parts, owned, self.split)
         solver.split_threads = threads if self.split else 1
         if self.split and (lay.block_dim, lay.parts) != (1, 1):
             raise OptionError(f"threads {lay.threads} share an instance only with block_dim 1 and parts 1, not "
@@ -523,7 +539,7 @@ class ExplicitSolver:
                 raise OptionError(f"parts (blocks per instance) {layout.parts} is out of range: allowed 1 .. "
                                   f"{max_parts(device)} on {bm.device}", field="parts")
         self.cached = False  # the kernel carries State.cable_flex
-        self.node_sums = False  # the kernel adds the end forces to Scratch.node_force
+        self.node_sums = False  # the CPU's kernel: Scratch.node_force, bending_chord, shared_node
         self.split_threads = 1  # host threads that share each instance (the CPU's threaded kernel)
         self.impl = KERNELS[layout.kernel]()
         self.numerics = bm.numerics(self.newton_iters)
@@ -538,6 +554,10 @@ class ExplicitSolver:
         sc.contact_xi = wp.zeros(slots, dtype=bm.dtype, device=dev)
         sc.contact_force = wp.zeros(slots, dtype=bm.dtype, device=dev)
         sc.node_force = wp.zeros((B, mesh.n_nodes if self.node_sums else 0), dtype=bm.vec3, device=dev)
+        sc.bending_chord = wp.zeros((B, mesh.n_cables if self.node_sums and mesh.has_bending else 0), dtype=bm.vec3,
+                                    device=dev)
+        shared = shared_nodes(mesh, self.split_threads) if self.node_sums else np.zeros(0, np.int32)
+        sc.shared_node = wp.array(shared, dtype=wp.int32, device=dev)
         sc.barrier = wp.zeros(2 * B if self.split_threads > 1 else 0, dtype=wp.int32, device=dev)
         self.scratch = sc
 

@@ -242,6 +242,27 @@ def test_cpu_threads_give_the_one_thread_run_bit_for_bit(pantographs):
         run(one, threads=0)
 
 
+def test_shared_nodes_are_those_two_threads_act_on():
+    """engine.shared_nodes, against a walk over the elements: a node is shared exactly where
+    elements of two threads' ranges (contiguous, as the kernel splits them) act on it; one
+    thread shares none, and fewer than one node in ten is shared (the running sums do the most)."""
+    from oclwarp.engine import shared_nodes
+
+    mesh = Preparation(load_model("en50318", 3), workers=1).mesh
+    ends = np.concatenate([mesh.cable_nodes, mesh.dropper_nodes])
+    assert not shared_nodes(mesh, 1).any()
+    for threads in (2, 3):
+        owners = [set() for _ in range(mesh.n_nodes)]
+        for e, (i, j) in enumerate(ends):
+            t = next(t for t in range(threads) if len(ends) * t // threads <= e < len(ends) * (t + 1) // threads)
+            owners[i].add(t)
+            owners[j].add(t)
+        want = np.array([len(o) > 1 for o in owners])
+        got = shared_nodes(mesh, threads)
+        assert got.dtype == np.int32 and np.array_equal(got.astype(bool), want), threads
+        assert 0 < want.sum() < mesh.n_nodes // 10
+
+
 def test_resident_instance_fits_two_blocks_an_sm_at_half_metre_elements():
     """The resident kernel's shared memory (one vector and a weight an element, u and v a node):
     two blocks of en50318 at 0.5 m in float32 share an H100's SM (228 kB; 145 kB a block before,
