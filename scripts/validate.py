@@ -271,7 +271,9 @@ MISMATCH_INTRO = (
     'at the speed rounded to 1 km/h): exact, irregularity, pantograph, coloured and combined at '
     'f8a5f18 (exact alone with 15 workers, irregularity and combined two at once with 7 each '
     '(`JOBS=2`), pantograph and coloured two at once with 7 each), tension, fine and beams at '
-    "a38da6d, whose identification is f8a5f18's (three at once with 5 workers each, `JOBS=3`). "
+    "a38da6d, whose identification is f8a5f18's (three at once with 5 workers each, `JOBS=3`); overlap "
+    "on an H200 of 2026-12-24 at 4e45a0f's identification, alone with 15 workers (`CONDITIONS=overlap "
+    "sh scripts/gpu_round.sh OUT '' mismatch`). "
     'Against the code before those two changes (every fitted dropper probed again, the probes at the '
     'speed rounded to 0.25 km/h; 0cb44d0, 2726d20 and 7e2e912, which identify alike) on the same '
     'traces they find the same droppers in every case of exact, irregularity, pantograph and '
@@ -322,8 +324,8 @@ OVERLAP_CHECK_TEXT = (
     '1.0 m elements, one healthy trace and span 4 dropper 14 raised 7 mm (this CPU, beside the test '
     'suite, 309 s, 108 lines; 5ff3dd4, `measurements/identify/overlap_condition_check_cpu.json`): the'
     ' healthy trace clean, the defect found alone at +6.36 +- 0.96 mm, and span 3 droppers 10-16 and '
-    'span 4 droppers 2-9 (the wires out of running) unseen in both. The condition has no figure on '
-    'the default mesh; the small evaluation below ran on the CPU.')
+    'span 4 droppers 2-9 (the wires out of running) unseen in both. The condition on the default mesh '
+    'is a row of the table above (the H200); the evaluations below ran on this CPU at 1.0 m.')
 
 SAME_NOW_TEXT = (
     'The code as it is (the refinements at the fitted nuisances, the probes again for the droppers '
@@ -419,6 +421,19 @@ def _conditions(d, name):
     return [(c, r) for c, r in rows if r]
 
 
+def _default_mesh_conditions(d) -> list:
+    """The mismatch conditions on the default mesh: each condition's H100 file, else its H200 file,
+    the card in the record's "card"."""
+    rows = []
+    for c in CONDITION_TEXT:
+        for card in ("H100", "H200"):
+            r = _load(d / f"mismatch_en50318_6spans_default_{card.lower()}_{c}.json")
+            if r:
+                rows.append((c, dict(r, card=card)))
+                break
+    return rows
+
+
 def _unmeasured(rows) -> str:
     left = [c for c in CONDITION_TEXT if c not in dict(rows)]
     return ("conditions " + ", ".join(left) + ": not measured on the default mesh at this code") if left else \
@@ -500,8 +515,11 @@ def _sigmas(rows) -> list:
     col = dict(rows).get("coloured")
     out = (f"The dz errors against their sigmas (the found defects of 5 mm and more, the table's runs): dz_sigma "
            f"{min(m for m, _ in sig.values()):.2f}-{max(m for m, _ in sig.values()):.2f} mm on average by condition "
-           f"and never under {min(lo for _, lo in sig.values()):.2f} mm (the prior's conditional spread at one "
-           "dropper); the "
+           f"and never under {min(lo for c, lo in ((c, v[1]) for c, v in sig.items()) if c != 'overlap'):.2f} mm "
+           "(the prior's conditional spread at one dropper"
+           + (f"; over the overlap down to {sig['overlap'][1]:.2f} mm: its spans carry the droppers of both wires, "
+              "and the prior, a line along x, ties each to more neighbours" if "overlap" in sig else "")
+           + "); the "
            f"rms dz error {rms[by[0]]:.2f} mm ({by[0]}), " + ", ".join(f"{rms[c]:.2f} ({c})" for c in by[1:]) + ".")
     if col and "coloured" in rms:
         from scipy.stats import norm
@@ -555,9 +573,9 @@ def identify_section(meas) -> list:
           "beams` puts the truth on beams and the identifier on cables.", "",
           IDENTIFY_TRACES, "", IDENTIFY_ASSUMES, ""]
     d = meas / "identify"
-    latest = _conditions(d, "mismatch_en50318_6spans_default_h100_{c}.json")
+    latest = _default_mesh_conditions(d)
     if latest:
-        md += ["### Under mismatch on the default mesh (H100)", "",
+        md += ["### Under mismatch on the default mesh (H100, H200)", "",
                MISMATCH_INTRO + " " + _unmeasured(latest).capitalize()
                + ". Height error: the found dropper's whole fitted "
                "height against its true departure (defect and irregularity). It is larger than the dz error, "
@@ -566,7 +584,7 @@ def identify_section(meas) -> list:
                "absolute height at a dropper is less sure than its dz (the departure from the irregularity fitted "
                "about it), the figure to act on.", "",
                _table(IDENTIFY_HEAD + ("its height error max (mm)",),
-                      [_identify_row(f"{c}: {CONDITION_TEXT[c]} ({r.get('commit') or '?'})", r)
+                      [_identify_row(f"{c}: {CONDITION_TEXT[c]} ({r['card']}, {r.get('commit') or '?'})", r)
                        + (_height_error(r),) for c, r in latest]), "",
                "Cost (every trace of a condition identified together, lines shared where their speed is): "
                + "; ".join(f"{c} {r['identify_s']:.1f} s for {r['traces']} sections ({r['lines_simulated']} lines, "
