@@ -68,7 +68,7 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
     each thread its own cables, a neighbour in another thread's range evaluated where it is
     read (no barrier). A pass that carried the neighbours' chords from one cable to the next
     kept more values live than the CPU's registers hold: a step 1.3 times the cables' alone,
-    against about 1.1 times with the pass (docs/performance.md)."""
+    against 1.1 times with the pass (docs/performance.md)."""
     p = pantograph.make(dtype)
     vec3, Wire, Numerics, Pantograph = p["vec3"], p["Wire"], p["Numerics"], p["Pantograph"]
     State, Scratch, Samples = p["State"], p["Scratch"], p["Samples"]
