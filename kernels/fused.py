@@ -96,9 +96,9 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
 
     @wp.func
     def add_end_force(b: int, slot: int, i: int, f: vec3, sc: Scratch):
-        """A threaded layout's end force f of slot `slot` on node i: added to the node's running
-        sum where one thread's elements alone act on it, else kept in its slot for the node's
-        gather (Scratch.shared_node)."""
+        """A CPU layout's end force f of slot `slot` on node i: added to the node's running sum
+        where one thread's elements alone act on it, else kept in its slot for the node's gather
+        (Scratch.shared_node)."""
         if sc.shared_node[i] != 0:
             sc.end_force[b, slot] = f
         else:

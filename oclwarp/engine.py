@@ -120,8 +120,9 @@ def _incidence(mesh: Mesh):
 
 def shared_nodes(mesh: Mesh, threads: int) -> np.ndarray:
     """(n,) int32: 1 at each node on which the elements of more than one of `threads` host threads
-    act, the elements in contiguous ranges of e n_elem t / threads .. (as kernels/fused.py splits
-    them); such a node gathers its end forces in slot order, every other one keeps a running sum."""
+    act, thread t taking elements n_elem t / threads .. n_elem (t + 1) / threads - 1 (cables, then
+    droppers; as kernels/fused.py splits them); such a node gathers its end forces in slot order,
+    every other one keeps a running sum."""
     ends = np.concatenate([mesh.cable_nodes, mesh.dropper_nodes])
     n_elem = len(ends)
     edges = np.arange(threads + 1) * n_elem // threads
