@@ -30,6 +30,7 @@ from .equilibrium import dead_load, node_masses
 from .mesh import Mesh
 from .errors import OptionError
 from .model import Pantograph
+from .pool import usable_cores
 
 log = logging.getLogger("oclwarp.engine")
 
@@ -331,7 +332,7 @@ def cpu_threads(threads: int | None = None) -> int:
         threads = DEFAULT_THREADS
     if threads is not None:
         return int(threads)
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return usable_cores()
 
 
 _HOST_POOLS: dict = {}  # threads -> this process's pool of host threads for the CPU's launches

@@ -12,9 +12,15 @@ import tempfile
 import weakref
 
 
+def usable_cores() -> int:
+    """The cores this process may run on (its affinity, where the OS keeps one; a process pinned
+    with taskset has fewer than the machine)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
 def host_workers(workers: int | None) -> int:
-    """The host processes asked for, or every core where none was."""
-    return workers or os.cpu_count() or 1
+    """The host processes asked for, or one a usable core where none was."""
+    return workers or usable_cores()
 
 
 def forks(workers: int) -> bool:

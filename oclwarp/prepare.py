@@ -171,7 +171,7 @@ class Preparation:
     """The shapes and starts of one model's lines, solved once each (see the module).
 
     shapes: {defects key: Shape} and starts: {`statics.start_key`: StaticStart} already solved
-    (kept and added to); workers: processes (default: all cores; 1 keeps the work here)."""
+    (kept and added to); workers: processes (default: every core this process may use; 1 keeps the work here)."""
 
     def __init__(self, model: Model, *, mesh: Mesh | None = None, workers: int | None = None,
                  shapes: dict | None = None, starts: dict | None = None, share_starts: bool = False,

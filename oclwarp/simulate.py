@@ -194,7 +194,7 @@ def simulate(model: Model, scenarios, *, device: str | None = None, precision: i
     record: {instance: True} to keep node positions of those instances at `position_rate_hz`.
     preparation: the shapes and starts already solved, kept and added to across calls
     (`prepare.Preparation`, of this model); workers: its processes where none is given
-    (default: all cores; 1 keeps the host preparation in this process).
+    (default: every core this process may use; 1 keeps the host preparation in this process).
     engine: the engine's knobs and test hooks (EngineOptions). progress: a bar on stderr of the
     simulated seconds, their rate and the time left (where stderr is a terminal)."""
     t_wall = time.perf_counter()

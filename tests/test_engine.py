@@ -1,6 +1,9 @@
 """The Warp engine: rest, energy, momentum balance, quasi-static uplift, precision, batching,
 divergence isolation, stability limit. Small models keep each run to seconds on the CPU."""
 import dataclasses
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -240,6 +243,19 @@ def test_cpu_threads_give_the_one_thread_run_bit_for_bit(pantographs):
     assert bad.runs[0].diverged_at_s is not None
     with pytest.raises(OptionError, match="threads 0 is out of range"):
         run(one, threads=0)
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="needs a process affinity (Linux)")
+def test_a_process_pinned_to_one_core_starts_one_worker_and_one_thread():
+    """The host workers (pool.host_workers), a study's (all but one, at least one) and the CPU
+    engine's threads (engine.cpu_threads) count the cores the process may use, not the
+    machine's: a process pinned to one core asks for one of each."""
+    code = ("import os; os.sched_setaffinity(0, {min(os.sched_getaffinity(0))}); "
+            "from oclwarp.pool import host_workers, usable_cores; from oclwarp import engine; "
+            "from oclwarp.study.run import StudySettings; "
+            "print(usable_cores(), host_workers(None), engine.cpu_threads(), StudySettings(88.9).host_workers())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["1", "1", "1", "1"]
 
 
 def test_shared_nodes_are_those_two_threads_act_on():

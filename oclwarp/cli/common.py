@@ -77,7 +77,7 @@ def add_precision_option(p: argparse.ArgumentParser, default: int | None = 64, h
 
 def add_workers_option(p: argparse.ArgumentParser, default: int | None = None, help: str | None = None) -> None:
     p.add_argument("--workers", type=int, default=default,
-                   help=help or "processes for the TCUD shapes and static starts (default: all cores)")
+                   help=help or "processes for the TCUD shapes and static starts (default: every core this process may use)")
 
 
 def add_speed_option(p: argparse.ArgumentParser, default: float | None = 320.0, required: bool = False) -> None:

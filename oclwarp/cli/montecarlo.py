@@ -108,7 +108,7 @@ def register(sub) -> None:
     p.add_argument("--batch", type=int, default=256, help="instances per launch")
     add_device_option(p)
     add_precision_option(p, 32)
-    add_workers_option(p, help="processes for the TCUD shapes and static starts (default: all cores but one)")
+    add_workers_option(p, help="processes for the TCUD shapes and static starts (default: every core this process may use but one)")
     p.add_argument("--out", default="results.parquet",
                    help="the study's Parquet table; its parts, manifest and lock lie beside it (resumable)")
     p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",

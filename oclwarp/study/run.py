@@ -2,13 +2,12 @@
 from __future__ import annotations
 
 import logging
-import os
 import time
 from dataclasses import dataclass, field
 
 from ..errors import ClusterError, OptionError, check_range, check_speed
 from ..model import Defect, Model
-from ..pool import progress_bar
+from ..pool import progress_bar, usable_cores
 from ..results import Scenario
 from .batch import TIMING_KEYS
 from .local import LocalRunner
@@ -24,13 +23,13 @@ MAX_BATCH = 65536
 @dataclass(frozen=True)
 class StudySettings:
     """How a study runs. speed_m_s: the train's; batch: instances per engine launch; device None:
-    CUDA where present; workers: host-preparation processes (default: all cores but one, which
-    drives the engine); ray_address: run the batches on Ray ("local" for a Ray instance on this
-    machine, "auto" or "ray://host:port" for a running cluster; the same table either way; the
-    actors stay for this process's next study on the cluster); record_samples: samples whose node
-    positions are kept (for recordings); draw: how the defect sets were drawn (seed, distribution,
-    ...), kept in the manifest; progress: a bar on stderr; stop_after_batches: stop early (a test
-    hook that stands for an interrupted run)."""
+    CUDA where present; workers: host-preparation processes (default: every core this process
+    may use but one, which drives the engine); ray_address: run the batches on Ray ("local" for a
+    Ray instance on this machine, "auto" or "ray://host:port" for a running cluster; the same
+    table either way; the actors stay for this process's next study on the cluster);
+    record_samples: samples whose node positions are kept (for recordings); draw: how the defect
+    sets were drawn (seed, distribution, ...), kept in the manifest; progress: a bar on stderr;
+    stop_after_batches: stop early (a test hook that stands for an interrupted run)."""
 
     speed_m_s: float
     batch: int = 256
@@ -56,7 +55,7 @@ class StudySettings:
         Scenario(self.speed_m_s).check(model)
 
     def host_workers(self) -> int:
-        return max(1, (os.cpu_count() or 2) - 1) if self.workers is None else self.workers
+        return max(1, usable_cores() - 1) if self.workers is None else self.workers
 
 
 def _ray_runner(settings: StudySettings):
