@@ -85,14 +85,18 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
     write_sample, write_uplift = p["write_sample"], p["write_uplift"]
 
     @wp.func
+    def damped_chord(b: int, e: int, w: Wire, num: Numerics, s: State):
+        """Cable e of instance b: its chord with beta times its end-velocity difference
+        (`bending_chord`), what the bending law of its neighbours reads."""
+        i = w.cable_nodes[e, 0]
+        j = w.cable_nodes[e, 1]
+        return bending_chord(w.cable_chord[b, e], s.u[b, j] - s.u[b, i], s.v[b, j] - s.v[b, i], num.beta)
+
+    @wp.func
     def store_bending_chords(b: int, lo: int, hi: int, w: Wire, num: Numerics, s: State, sc: Scratch):
-        """Cables lo .. hi-1 of instance b: the chord with beta times the end-velocity difference
-        (`bending_chord`) that the bending law of each cable's neighbours reads."""
+        """`damped_chord` of cables lo .. hi-1 of instance b, into Scratch.bending_chord."""
         for e in range(lo, hi):
-            i = w.cable_nodes[e, 0]
-            j = w.cable_nodes[e, 1]
-            sc.bending_chord[b, e] = bending_chord(w.cable_chord[b, e], s.u[b, j] - s.u[b, i], s.v[b, j] - s.v[b, i],
-                                                   num.beta)
+            sc.bending_chord[b, e] = damped_chord(b, e, w, num, s)
 
     @wp.func
     def add_end_force(b: int, slot: int, i: int, f: vec3, sc: Scratch):
@@ -106,13 +110,11 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
 
     @wp.func
     def neighbour_chord(b: int, e: int, lo: int, hi: int, w: Wire, num: Numerics, s: State, sc: Scratch):
-        """Cable e's `bending_chord`: stored where e is in lo .. hi-1 (`store_bending_chords`),
+        """Cable e's `damped_chord`: stored where e is in lo .. hi-1 (`store_bending_chords`),
         else evaluated here."""
         if e >= lo and e < hi:
             return sc.bending_chord[b, e]
-        i = w.cable_nodes[e, 0]
-        j = w.cable_nodes[e, 1]
-        return bending_chord(w.cable_chord[b, e], s.u[b, j] - s.u[b, i], s.v[b, j] - s.v[b, i], num.beta)
+        return damped_chord(b, e, w, num, s)
 
     @wp.func
     def cable_force(b: int, e: int, lo: int, hi: int, w: Wire, num: Numerics, s: State, sc: Scratch, cached: int):

@@ -515,7 +515,7 @@ def _sigmas(rows) -> list:
     col = dict(rows).get("coloured")
     out = (f"The dz errors against their sigmas (the found defects of 5 mm and more, the table's runs): dz_sigma "
            f"{min(m for m, _ in sig.values()):.2f}-{max(m for m, _ in sig.values()):.2f} mm on average by condition "
-           f"and never under {min(lo for c, lo in ((c, v[1]) for c, v in sig.items()) if c != 'overlap'):.2f} mm "
+           f"and never under {min(lo for c, (_, lo) in sig.items() if c != 'overlap'):.2f} mm "
            "(the prior's conditional spread at one dropper"
            + (f"; over the overlap down to {sig['overlap'][1]:.2f} mm: its spans carry the droppers of both wires, "
               "and the prior, a line along x, ties each to more neighbours" if "overlap" in sig else "")
