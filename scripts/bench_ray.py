@@ -2,6 +2,7 @@
 
     python scripts/bench_ray.py --device cpu --samples 16 --batch 4 --ray-workers 2 [--element-m 0.5] --out FILE.json
     python scripts/bench_ray.py --device cuda:0 --samples 1000 --batch 1000 --repeat 3 --out FILE.json   # one GPU
+    python scripts/bench_ray.py --device cuda:0 --samples 1000 --batch 250 --drivers 3 --out FILE.json
 
 The same distinct defects (seed 0, the study's default dz) run --repeat times each way, alternated,
 each into a fresh table: in one process (`run_study`, host preparation in `--workers` processes
@@ -13,9 +14,20 @@ study before). Reports every wall time, the ratios cold and warm, whether the ta
 and where Ray's time went (`cluster.RayRunner.summary`): connecting, the actors, the reference run
 (a new engine's start-up in it), and in the batches the engines' own time, their waits for the
 host actors, the rest of their gaps (Ray's scheduling, the samples moved in) and the rows back.
+
+--drivers N: each study a driver of its own, as one command after another runs them: a Ray head
+is started here (`ray start --head`), then N pairs alternate, each way a fresh process: the study
+in one process, then a Ray driver joining the head with its actors kept (`ray_keep`), so the first
+Ray driver makes the actors and each later one takes them up. Reports each study's own wall
+(`run_study`, in its process; the interpreter's start and imports, the same both ways, left out)
+and each process's wall.
 """
 import argparse
 import json
+import os
+import shutil
+import signal
+import subprocess
 import sys
 import tempfile
 import time
@@ -30,6 +42,69 @@ from oclwarp.model import load_model  # noqa: E402
 from oclwarp.study import DzDistribution, StudySettings, run_study, sample_defects  # noqa: E402
 
 
+DRIVER = """
+import json, sys, time
+from oclwarp.model import load_model
+from oclwarp.study import DzDistribution, StudySettings, run_study, sample_defects
+a = json.loads(sys.argv[1])
+m = load_model(a["model"]).with_element_length(a["element_m"])
+sets = sample_defects(m, a["samples"], 0, DzDistribution.parse("uniform:-10:5"))
+t = time.perf_counter()
+s = run_study(m, sets, a["out"], StudySettings(**a["settings"]))
+print("RESULT", json.dumps(dict(study_s=time.perf_counter() - t,
+                                summary={k: v for k, v in s.items() if k.endswith("_s") or k.startswith("ray_")})))
+"""
+
+
+def drivers(a, m, common, tmp) -> dict:
+    """--drivers: fresh processes alternated against a Ray head started here (see the module)."""
+    port = 6400 + os.getpid() % 1000
+    address = f"127.0.0.1:{port}"
+    temp = f"/tmp/oclwarp-ray-{port}"  # the head's files apart from any other Ray on this machine
+    cpus = ["--num-cpus", str(a.ray_workers)] if a.ray_workers else []
+    head = subprocess.Popen(["ray", "start", "--head", "--block", f"--port={port}", "--include-dashboard=false",
+                             *cpus], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+                            env=dict(os.environ, RAY_TMPDIR=temp))
+    try:
+        for _ in range(60):
+            if subprocess.run(["ray", "status", f"--address={address}"], capture_output=True).returncode == 0:
+                break
+            time.sleep(1)
+        runs = []
+        for r in range(a.drivers):
+            row = {}
+            for way, extra in (("in_process", dict(workers=a.workers)),
+                               ("ray", dict(workers=a.ray_workers, ray_address=address, ray_keep=True))):
+                out = str(Path(tmp) / f"{way}_{r}.parquet")
+                args = dict(model=a.model, element_m=a.element_m, samples=a.samples, out=out,
+                            settings=dict(common, **extra))
+                t = time.perf_counter()
+                p = subprocess.run([sys.executable, "-c", DRIVER, json.dumps(args)], capture_output=True, text=True,
+                                   env=dict(os.environ, PYTHONPATH=os.pathsep.join(
+                                       [str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")])))
+                if p.returncode:
+                    raise SystemExit(p.stderr[-3000:])
+                res = json.loads(next(x for x in p.stdout.splitlines() if x.startswith("RESULT"))[7:])
+                row[f"{way}_process_s"] = time.perf_counter() - t
+                row[f"{way}_s"], row[f"{way}_summary"] = res["study_s"], res["summary"]
+                row[f"{way}_table"] = pq.read_table(out).to_pydict()
+            row["ray_over_in_process"] = row["ray_s"] / row["in_process_s"]
+            row["tables_equal"] = row.pop("in_process_table") == row.pop("ray_table")
+            runs.append(row)
+            print(f"driver pair {r}: in one process {row['in_process_s']:.2f} s, on Ray {row['ray_s']:.2f} s "
+                  f"({row['ray_over_in_process']:.3f} times; actors kept {row['ray_summary']['ray_actors_kept']}), "
+                  f"tables equal {row['tables_equal']}", file=sys.stderr)
+        subprocess.run([sys.executable, "-m", "oclwarp", "montecarlo", "--ray", address, "--ray-release"],
+                       capture_output=True)
+    finally:
+        os.killpg(head.pid, signal.SIGKILL)
+        head.wait()
+        shutil.rmtree(temp, ignore_errors=True)
+    return dict(address="a head started here", runs=runs, first_ratio=runs[0]["ray_over_in_process"],
+                kept_ratios=[r["ray_over_in_process"] for r in runs[1:]],
+                tables_equal=all(r["tables_equal"] for r in runs))
+
+
 def main():
     ap = argparse.ArgumentParser()
     add_model_options(ap, defects=False, default="en50318")
@@ -42,6 +117,8 @@ def main():
     ap.add_argument("--ray-workers", type=int, default=None, help="Ray's CPU slots (default: all cores)")
     add_speed_option(ap, 320.0)
     ap.add_argument("--repeat", type=int, default=2, help="studies each way: the first cold, the others warm")
+    ap.add_argument("--drivers", type=int, default=0,
+                    help="instead: N pairs of fresh processes against a Ray head started here, the actors kept")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     m = load_model(a.model)
@@ -52,6 +129,12 @@ def main():
                batch=a.batch)
     with tempfile.TemporaryDirectory() as tmp:
         common = dict(speed_m_s=a.speed / 3.6, batch=a.batch, device=a.device, precision=prec, progress=False)
+        if a.drivers:
+            rep.update(drivers(a, m, common, tmp))
+            print(json.dumps(rep, indent=1))
+            if a.out:
+                Path(a.out).write_text(json.dumps(rep, indent=1))
+            return
         runs = []
         for r in range(a.repeat):
             row = {}

@@ -21,7 +21,7 @@ ray = pytest.importorskip("ray")
 @pytest.fixture(scope="module")
 def cluster():
     """A local Ray instance of two CPU slots, with the dashboard its state API needs."""
-    ray.init(num_cpus=2, include_dashboard=True, log_to_driver=False, configure_logging=False)
+    ray.init(address="local", num_cpus=2, include_dashboard=True, log_to_driver=False, configure_logging=False)
     yield
     ray.shutdown()
 
@@ -111,12 +111,91 @@ def test_a_killed_worker_is_survived_with_the_same_table(small, tmp_path, cluste
     assert table == pq.read_table(tmp_path / "one.parquet").to_pydict() and table["sample"] == list(range(24))
 
 
+# a driver of its own (a fresh process) running a small study on the cluster at argv[2] with its
+# actors kept; prints its summary's ray_ keys and the kept engines' processes
+KEEPING_DRIVER = """
+import json, sys
+import ray
+from oclwarp.model import load_model
+from oclwarp.study import DzDistribution, StudySettings, run_study, sample_defects
+from oclwarp.study.cluster import NAMESPACE, _named_actors
+m = load_model("en50318", 3).with_element_length(1.0)
+sets = sample_defects(m, 4, seed=2, dz=DzDistribution.parse("choice:-3,-6"))
+s = run_study(m, sets, sys.argv[1], StudySettings(speed_m_s=80.0, batch=2, device="cpu", precision=64, progress=False,
+                                                  workers=1, ray_address=sys.argv[2], ray_keep=True))
+engines = [n for n in _named_actors() if "-engine-" in n]
+pids = ray.get([ray.get_actor(n, namespace=NAMESPACE).pid.remote() for n in engines])
+print("RESULT", json.dumps(dict(kept=s["ray_actors_kept"], reference_s=s["ray_reference_s"], pids=pids)))
+"""
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as so:
+        so.bind(("127.0.0.1", 0))
+        return so.getsockname()[1]
+
+
+def test_kept_actors_serve_the_next_driver_until_released(small, tmp_path):
+    """On a running cluster (`ray start`), a driver's study with ray_keep leaves its engine up:
+    the next driver, a process of its own, takes it up (the same process, its device and kernels,
+    no start-up) and writes the same table; --ray-release ends it, and the driver after that
+    starts its own."""
+    import shutil
+
+    port = _free_port()
+    # the head's files (its address for `ray.init()` on this machine among them) in a folder of its
+    # own, not the one the module's local instance and its state API read; short: Ray's sockets are there
+    temp = f"/tmp/oclwarp-ray-{port}"
+    head = subprocess.Popen(["ray", "start", "--head", "--block", f"--port={port}", "--num-cpus=2",
+                             "--include-dashboard=false"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True, env=dict(os.environ, RAY_TMPDIR=temp))
+    address = f"127.0.0.1:{port}"
+    try:
+        def driver(name):
+            r = subprocess.run([sys.executable, "-c", KEEPING_DRIVER, str(tmp_path / name), address],
+                               capture_output=True, text=True, timeout=240)
+            assert r.returncode == 0, r.stderr[-3000:]
+            return __import__("json").loads(next(line for line in r.stdout.splitlines()
+                                                 if line.startswith("RESULT"))[7:])
+
+        t0 = time.monotonic()
+        while True:  # the head is up once a driver can join it
+            first_try = subprocess.run(["ray", "status", f"--address={address}"], capture_output=True)
+            if first_try.returncode == 0 or time.monotonic() - t0 > 60:
+                break
+            time.sleep(1)
+        first, second = driver("a.parquet"), driver("b.parquet")
+        assert not first["kept"] and second["kept"] and second["pids"] == first["pids"] and len(first["pids"]) == 1
+        assert pq.read_table(tmp_path / "a.parquet").to_pydict() == pq.read_table(tmp_path / "b.parquet").to_pydict()
+
+        def release():  # a process of its own: this one may have joined the module's local instance
+            r = subprocess.run([sys.executable, "-m", "oclwarp", "montecarlo", "--ray", address, "--ray-release",
+                                "--json"], capture_output=True, text=True, timeout=120)
+            assert r.returncode == 0, r.stderr[-3000:]
+            return __import__("json").loads(r.stdout)["released"]
+
+        assert [n.rsplit("-", 2)[1:] for n in release()] == [["engine", "0"]]
+        third = driver("c.parquet")
+        assert not third["kept"] and third["pids"] != first["pids"]
+        assert len(release()) == 1 and release() == []
+    finally:
+        os.killpg(head.pid, signal.SIGKILL)  # the head's processes are its session's: ended at once
+        head.wait(timeout=60)
+        shutil.rmtree(temp, ignore_errors=True)
+
+
 def test_bad_addresses_and_missing_ray_are_clear_errors(small, tmp_path):
     sets = sample_defects(small, 2, seed=1, dz=DzDistribution.parse("choice:-3"))
     with pytest.raises(ClusterError, match="ray_address 'nowhere' is out of range"):
         study(small, sets, tmp_path / "x.parquet", ray_address="nowhere")
     with pytest.raises(OptionError, match="record_samples with ray_address"):
         study(small, sets, tmp_path / "x.parquet", ray_address="local", record_samples=(0,))
+    with pytest.raises(OptionError, match="ray_keep without ray_address"):
+        study(small, sets, tmp_path / "x.parquet", ray_keep=True)
+    with pytest.raises(ClusterError, match="ray_keep with ray_address local"):
+        study(small, sets, tmp_path / "x.parquet", ray_address="local", ray_keep=True)
     assert not any(tmp_path.iterdir())
     # the engine and the plain command line import and run where Ray is missing
     code = ("import sys; sys.modules['ray'] = None\n"

@@ -17,7 +17,8 @@ FLAGS = {"model": "--model", "spans": "--spans", "defect": "--defect", "irregula
          "set_force_N": "--set-force", "dt_s": "--dt", "rate_hz": "--rate", "section_m": "--section",
          "shape": "--shape", "span": "--span", "force_N": "--force", "precision": "--precision",
          "dz_distribution": "--dz-mm", "defects_per_line": "--defects-per-line", "grid": "--grid",
-         "batch": "--batch", "workers": "--workers", "ray_address": "--ray", "record_samples": "--rerun-samples",
+         "batch": "--batch", "workers": "--workers", "ray_address": "--ray", "ray_keep": "--ray-keep",
+         "record_samples": "--rerun-samples",
          "out": "--out", "device": "--device", "max_defects": "--max-defects", "reference": "--reference"}
 
 

@@ -34,8 +34,26 @@ def _grid(model, text):
     return grid_defects(model, spans, drops, dzs)
 
 
+def _release(args) -> None:
+    if args.ray is None or args.ray == "local":
+        raise OptionError("--ray-release needs --ray auto or --ray HOST:PORT: the running cluster whose kept "
+                          "actors to end")
+    try:
+        from ..study.cluster import release_kept_actors
+    except ModuleNotFoundError as exc:
+        if exc.name != "ray":
+            raise
+        raise OptionError("--ray-release needs Ray, which is not installed here: pip install 'oclwarp[cluster]'") \
+            from None
+    names = release_kept_actors(args.ray)
+    emit(args, {"released": names}, f"ended {len(names)} kept actor(s) on {args.ray}")
+
+
 def run(args):
     from ..study import DzDistribution, StudySettings, run_study, sample_defects
+
+    if args.ray_release:
+        return _release(args)
 
     args.interrupt_hint = (f"; the study keeps the batches it finished: run the same command again to resume "
                            f"{args.out}")
@@ -76,7 +94,7 @@ def run(args):
 
     settings = StudySettings(speed_m_s=speed, batch=args.batch, device=engine_device(args.device),
                              precision=args.precision, workers=args.workers, ray_address=args.ray,
-                             record_samples=recorded, draw=study, progress=not args.json)
+                             ray_keep=args.ray_keep, record_samples=recorded, draw=study, progress=not args.json)
     summary = run_study(model, defect_sets, args.out, settings, on_record=on_record)
     if summary["complete"]:
         fails = ", ".join(f"{n} {why}" for why, n in summary["failures"].items())
@@ -116,6 +134,12 @@ def register(sub) -> None:
                         "node belongs to (after `ray start`); ray://HOST:PORT, a remote one. Every GPU gets an "
                         "engine; --workers: host-preparation slots (CPU study: engines). Needs pip install "
                         "'oclwarp[cluster]'")
+    p.add_argument("--ray-keep", action="store_true",
+                   help="on a running cluster (--ray auto or HOST:PORT): the engines and host actors stay after "
+                        "this command, and the next command's study takes them up with their devices and kernels "
+                        "(no start-up); they hold their GPUs until --ray-release or `ray stop`")
+    p.add_argument("--ray-release", action="store_true",
+                   help="end the actors that --ray-keep left on the cluster at --ray, and run no study")
     p.add_argument("--rerun-samples", default="", metavar="N,N,...", help="samples to record for the viewer")
     p.add_argument("--rerun-dir", default="recordings", help="where their .rrd files go")
     p.set_defaults(func=run)

@@ -9,7 +9,9 @@ Ray schedules, retries and moves the data; this module only says what runs where
   start-up (process, device, kernels), only its own context (the healthy line), which each actor
   builds from the study's spec that every call carries; an engine takes two calls at once, so
   that the next batch's prepared samples arrive while one runs and a batch's rows are analysed
-  beside the next, the device itself one batch at a time;
+  beside the next, the device itself one batch at a time; with `keep`, on a running cluster,
+  the actors outlive the driver (detached, named by the code's digest) for the next driver's
+  study, until `release_kept_actors`;
 - on a GPU study, host-preparation actors (each holding a `prepare.LineSolver`: the healthy
   factorisations made once per actor) on the CPU slots left, running LOOKAHEAD_BATCHES batches
   ahead of the engines; on a CPU study each engine prepares its own;
@@ -24,11 +26,13 @@ The cluster's nodes need oclwarp installed (the same version). Imported only for
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import logging
 import pickle
 import threading
 import time
+from pathlib import Path
 
 import ray
 
@@ -137,9 +141,73 @@ class HostPrepActor:
 # {(Ray job, on GPU, engines, host actors): (engines, host actors)}; Ray ends them with the driver
 _KEPT: dict = {}
 
+# actors that outlive their driver (`keep`): detached, named in this namespace, their names
+# prefixed with KEPT_PREFIX and the code's digest (a driver takes up only actors running its own code)
+NAMESPACE = "oclwarp"
+KEPT_PREFIX = "oclwarp-"
+
 
 def _spec_digest(spec: tuple) -> str:
     return hashlib.sha1(pickle.dumps(spec)).hexdigest()
+
+
+@functools.lru_cache(maxsize=None)
+def code_digest() -> str:
+    """A digest of this installation's oclwarp source (the package and its kernels): actors
+    started by another version's driver are not taken up."""
+    from .. import __version__, kernels
+
+    h = hashlib.sha1(__version__.encode())
+    for root in sorted({Path(__file__).resolve().parents[1], Path(kernels.__file__).resolve().parent}):
+        for f in sorted(root.rglob("*.py")):
+            h.update(f.read_bytes())
+    return h.hexdigest()[:12]
+
+
+def _kept_names(on_gpu: bool, n_engines: int, n_hosts: int) -> tuple:
+    base = f"{KEPT_PREFIX}{code_digest()}-{'gpu' if on_gpu else 'cpu'}"
+    return [f"{base}-engine-{i}" for i in range(n_engines)], [f"{base}-host-{i}" for i in range(n_hosts)]
+
+
+def _named_actors() -> list:
+    """The names of the actors that drivers kept on this cluster (any code's)."""
+    return sorted(a["name"] for a in ray.util.list_named_actors(all_namespaces=True)
+                  if a["namespace"] == NAMESPACE and a["name"].startswith(KEPT_PREFIX))
+
+
+def release_kept_actors(address: str) -> list:
+    """End every actor that a study with `keep` left on the cluster at `address`; their names."""
+    check_address(address)
+    if address == "local":
+        raise ClusterError("ray_address local: a Ray instance started here has no actors of an earlier driver; "
+                           "name the running cluster (auto or HOST:PORT)", field="ray_address")
+    started = _connect(address, None)
+    try:
+        names = _named_actors()
+        for name in names:
+            ray.kill(ray.get_actor(name, namespace=NAMESPACE), no_restart=True)
+        return names
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _connect(address: str, workers: int | None) -> bool:
+    """Join the cluster at `address` (start a Ray instance here for local) unless this process
+    already has; whether it joined here."""
+    if ray.is_initialized():
+        return False
+    kwargs = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
+    try:
+        if address == "local":  # a new instance, even where `ray start` left one on this machine
+            ray.init(address="local", num_cpus=workers, **kwargs)
+        else:
+            ray.init(address=address, **kwargs)
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        raise ClusterError(f"ray_address {address}: no Ray cluster to join there ({exc}); start one with "
+                           f"`ray start --head`, or use local for one on this machine",
+                           field="ray_address") from None
+    return True
 
 
 def check_address(address: str) -> None:
@@ -154,26 +222,20 @@ class RayRunner:
     begins (`begin`); every call carries the study's spec, from which an actor builds its context
     once, and the engines' calls the reference trace."""
 
-    def __init__(self, address: str, device: str | None, workers: int | None):
+    def __init__(self, address: str, device: str | None, workers: int | None, keep: bool = False):
         check_address(address)
+        if keep and address == "local":
+            raise ClusterError("ray_keep with ray_address local: a Ray instance started here ends with this "
+                               "process; keep the actors on a running cluster (auto or HOST:PORT)",
+                               field="ray_keep")
+        self.keep = keep
         self.engines, self.hosts = [], []
         # where the time goes beside the engines' own (`summary`)
         self.seconds = dict.fromkeys(("connect", "actors", "reference", "batches", "in_engines", "host_wait",
                                       "dispatch", "results"), 0.0)
-        self.kept = False  # the actors were this driver's last study's
+        self.kept = False  # the actors were this driver's last study's, or (keep) an earlier driver's
         t0 = time.perf_counter()
-        self.started_here = not ray.is_initialized()
-        if self.started_here:
-            kwargs = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
-            try:
-                if address == "local":
-                    ray.init(num_cpus=workers, **kwargs)
-                else:
-                    ray.init(address=address, **kwargs)
-            except (ConnectionError, RuntimeError, ValueError) as exc:
-                raise ClusterError(f"ray_address {address}: no Ray cluster to join there ({exc}); start one with "
-                                   f"`ray start --head`, or use local for one on this machine",
-                                   field="ray_address") from None
+        self.started_here = _connect(address, workers)
         self.seconds["connect"] = time.perf_counter() - t0
         res = ray.cluster_resources()
         self.cpus, self.gpus = int(res.get("CPU", 0)), int(res.get("GPU", 0))
@@ -205,6 +267,30 @@ class RayRunner:
             n_hosts = max(1, self.cpus - self.gpus if self.workers is None else self.workers)
         else:  # each CPU engine prepares its own batches
             n_engines, n_hosts = max(1, self.cpus if self.workers is None else min(self.workers, self.cpus)), 0
+        if self.keep:
+            self._take_up_kept(n_engines, n_hosts)
+        else:
+            self._this_drivers(n_engines, n_hosts)
+        self.seconds["actors"] = time.perf_counter() - t0
+        log.info("Ray: %d engine(s) on %s, %d host actor(s)%s", len(self.engines), "GPU" if self.on_gpu else "CPU",
+                 len(self.hosts), ", kept from an earlier study" if self.kept else "")
+
+    def _take_up_kept(self, n_engines: int, n_hosts: int) -> None:
+        """The actors that an earlier driver of this code kept on the cluster, or new ones that
+        outlive this driver (detached, named); kept actors of another shape or code are ended (a
+        cluster keeps one set: drivers of one code and shape share it, each batch on an engine
+        in turn)."""
+        engines, hosts = _kept_names(self.on_gpu, n_engines, n_hosts)
+        names = set(_named_actors())
+        for stale in names - set(engines) - set(hosts):
+            ray.kill(ray.get_actor(stale, namespace=NAMESPACE), no_restart=True)
+        self.kept = bool(names) and set(engines + hosts) <= names
+        kept = dict(namespace=NAMESPACE, lifetime="detached", get_if_exists=True, num_cpus=1)
+        gpu = dict(num_gpus=1) if self.on_gpu else {}
+        self.engines = [Engine.options(name=n, **kept, **gpu).remote(not self.on_gpu) for n in engines]
+        self.hosts = [HostPrepActor.options(name=n, **kept).remote() for n in hosts]
+
+    def _this_drivers(self, n_engines: int, n_hosts: int) -> None:
         key = (ray.get_runtime_context().get_job_id(), self.on_gpu, n_engines, n_hosts)
         self.kept = key in _KEPT
         if not self.kept:
@@ -217,9 +303,6 @@ class RayRunner:
             _KEPT[key] = ([Engine.options(num_cpus=1, **gpu).remote(not self.on_gpu) for _ in range(n_engines)],
                           [HostPrepActor.options(num_cpus=1).remote() for _ in range(n_hosts)])
         self.engines, self.hosts = _KEPT[key]
-        self.seconds["actors"] = time.perf_counter() - t0
-        log.info("Ray: %d engine(s) on %s, %d host actor(s)%s", len(self.engines), "GPU" if self.on_gpu else "CPU",
-                 len(self.hosts), ", kept from this driver's last study" if self.kept else "")
 
     @property
     def host_processes(self) -> int:
@@ -317,4 +400,5 @@ class RayRunner:
 
     def close(self) -> None:
         """Nothing to end: the actors stay for this driver's next study on the cluster, and Ray
-        ends them, and a Ray instance started here, when the driver exits."""
+        ends them, and a Ray instance started here, when the driver exits; kept ones (keep) stay
+        on the cluster for the next driver, until `release_kept_actors` or `ray stop`."""

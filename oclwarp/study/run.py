@@ -26,7 +26,9 @@ class StudySettings:
     CUDA where present; workers: host-preparation processes (default: every core this process
     may use but one, which drives the engine); ray_address: run the batches on Ray ("local" for a
     Ray instance on this machine, "auto" or "ray://host:port" for a running cluster; the same
-    table either way; the actors stay for this process's next study on the cluster);
+    table either way; the actors stay for this process's next study on the cluster); ray_keep:
+    on a running cluster, the actors also stay after this process ends, for the next driver's
+    study (`cluster.release_kept_actors` ends them);
     record_samples: samples whose node positions are kept (for recordings); draw: how the defect
     sets were drawn (seed, distribution, ...), kept in the manifest; progress: a bar on stderr;
     stop_after_batches: stop early (a test hook that stands for an interrupted run)."""
@@ -37,6 +39,7 @@ class StudySettings:
     precision: int = 32
     workers: int | None = None
     ray_address: str | None = None
+    ray_keep: bool = False
     record_samples: tuple = ()
     draw: dict = field(default_factory=dict)
     progress: bool = True
@@ -49,6 +52,9 @@ class StudySettings:
             raise OptionError(f"precision {self.precision!r} is out of range: allowed 32 or 64", field="precision")
         if self.workers is not None:
             check_range("workers", self.workers, 1, 1024, integer=True)
+        if self.ray_keep and self.ray_address is None:
+            raise OptionError("ray_keep without ray_address: only actors on a Ray cluster can be kept",
+                              field="ray_keep")
         if self.ray_address is not None and self.record_samples:
             raise OptionError("record_samples with ray_address: record those samples in one process (without Ray)",
                               field="record_samples")
@@ -66,7 +72,7 @@ def _ray_runner(settings: StudySettings):
             raise
         raise ClusterError("a study on Ray needs Ray, which is not installed here: pip install 'oclwarp[cluster]'",
                            field="ray_address") from None
-    return RayRunner(settings.ray_address, settings.device, settings.workers)
+    return RayRunner(settings.ray_address, settings.device, settings.workers, settings.ray_keep)
 
 
 def run_study(model: Model, defect_sets: list, out, settings: StudySettings, on_record=None) -> dict:
