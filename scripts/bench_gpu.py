@@ -162,16 +162,22 @@ def row_of(r, mesh, B, element_m, peak, copy_bw, part, **extra):
 
 
 BASE_SNIPPET = r"""
-import dataclasses, json, sys, time
+import dataclasses, inspect, json, sys, time
 import oclwarp
 from oclwarp.model import load_model
 from oclwarp.simulate import Scenario, simulate
 m = load_model("en50318")
 m = dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, max_element_length_m=float(sys.argv[1])))
-shapes, starts = {}, {}
-simulate(m, [Scenario(80.0)], device="cuda:0", duration_s=0.01, precision=32, shapes=shapes)
+# the line's shapes and static starts prepared once: a Preparation where the checkout has one,
+# else the dicts that older checkouts' simulate filled
+if "preparation" in inspect.signature(simulate).parameters:
+    from oclwarp.prepare import Preparation
+    kept = dict(preparation=Preparation(m))
+else:
+    kept = dict(shapes={}, starts={})
+simulate(m, [Scenario(80.0)], device="cuda:0", duration_s=0.01, precision=32, **kept)
 for B in map(int, sys.argv[2].split(",")):
-    r = simulate(m, [Scenario(320 / 3.6)] * B, device="cuda:0", precision=32, shapes=shapes, starts=starts)
+    r = simulate(m, [Scenario(320 / 3.6)] * B, device="cuda:0", precision=32, **kept)
     print(json.dumps(dict(B=B, kernel=r.kernel, steps=r.steps, engine_s=r.engine_wall_s,
                           runs_per_hour=3600 * B / r.engine_wall_s, realtime_factor=r.runs[0].t_s[-1] / r.engine_wall_s,
                           mean_N=r.runs[0].stats["mean_N"], std_N=r.runs[0].stats["std_N"], src=oclwarp.__file__)), flush=True)
