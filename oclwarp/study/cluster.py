@@ -175,8 +175,17 @@ def _named_actors() -> list:
                   if a["namespace"] == NAMESPACE and a["name"].startswith(KEPT_PREFIX))
 
 
+def _end(name: str) -> None:
+    """End the kept actor of this name (gone already: nothing to do)."""
+    try:
+        ray.kill(ray.get_actor(name, namespace=NAMESPACE), no_restart=True)
+    except ValueError:
+        pass
+
+
 def release_kept_actors(address: str) -> list:
-    """End every actor that a study with `keep` left on the cluster at `address`; their names."""
+    """End every actor that a study with `keep` left on the cluster at `address` (this process's
+    cluster where it has joined one already); their names."""
     check_address(address)
     if address == "local":
         raise ClusterError("ray_address local: a Ray instance started here has no actors of an earlier driver; "
@@ -185,7 +194,7 @@ def release_kept_actors(address: str) -> list:
     try:
         names = _named_actors()
         for name in names:
-            ray.kill(ray.get_actor(name, namespace=NAMESPACE), no_restart=True)
+            _end(name)
         return names
     finally:
         if started:
@@ -283,7 +292,7 @@ class RayRunner:
         engines, hosts = _kept_names(self.on_gpu, n_engines, n_hosts)
         names = set(_named_actors())
         for stale in names - set(engines) - set(hosts):
-            ray.kill(ray.get_actor(stale, namespace=NAMESPACE), no_restart=True)
+            _end(stale)
         self.kept = bool(names) and set(engines + hosts) <= names
         kept = dict(namespace=NAMESPACE, lifetime="detached", get_if_exists=True, num_cpus=1)
         gpu = dict(num_gpus=1) if self.on_gpu else {}
