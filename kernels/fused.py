@@ -15,9 +15,10 @@ so it loads their topology and constants once, keeps the element's Newton warm s
 node's state in registers, and per step only reads its neighbours' displacements and the end
 forces. Otherwise the threads stride over elements and nodes, reading all of it every step.
 
-On the CPU one run can take several cores: `threaded`, the instance's elements and nodes split
-in ranges among host threads that meet at a spin barrier (a batch of several instances is shared
-out whole instances a thread instead, with no barrier: engine.FusedKernel).
+On the CPU one run can take several cores: `threaded`, the instance cut along the line among
+host threads (each a stretch, both wires and their droppers: engine.thread_shares) that meet at
+a spin barrier (a batch of several instances is shared out whole instances a thread instead,
+with no barrier: engine.FusedKernel).
 
 Order within a step (the same as the three-launch step): phase A evaluates the elements from
 u_n and, on the instance's last thread, the contact at u_n and the pantograph's step under it;
@@ -49,24 +50,27 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
     parts: blocks per instance, one cluster. owned: see the module's docstring. cached: the
     strided threads carry each cable's flexibility in State.cable_flex (owning threads keep
     theirs in registers). threaded: on the CPU, `parts` host threads share one instance, each
-    launched alone on its `part` (block_dim 1): the elements and then the nodes in contiguous
-    ranges (no two threads write one cache line), a spin barrier between the phases and after
-    the sample's closing (`native.thread_barrier`), so that each thread may launch the next
-    sample at once.
+    launched alone on its `part` (block_dim 1): the elements and then the nodes of its stretch of
+    the line, as runs of consecutive indices (Scratch.element_run, node_run: `engine.thread_shares`;
+    one thread, one run of each), a spin barrier between the phases and after the sample's
+    closing (`native.thread_barrier`), so that each thread may launch the next sample at once.
+    Cut along the line, a node's end forces come from its own thread's elements but at the cuts,
+    and a thread updates the nodes its elements touched: cut wire by wire, the contact wire's
+    dropper nodes took their droppers' forces from the other core at every step.
 
     On the CPU each element adds its end forces to its nodes' Scratch.node_force as it goes,
     and each node takes its sum and leaves its dead load for the next step: no gather through
     the incidence (30 % of a one-thread step was the node update). The slots are in element
     order at every node (engine._incidence), so the sums are those of the gather, bit for bit.
-    Threaded, a node on which the elements of two threads act (Scratch.shared_node: the ends
-    of the ranges and the droppers' nodes, `engine.shared_nodes`) has its end forces kept in
-    their slots and gathered instead, in the same order; every result is the one thread's.
+    Threaded, a node on which the elements of two threads act (Scratch.shared_node: the nodes
+    at the cuts, `engine.shared_nodes`) has its end forces kept in their slots and gathered
+    instead, in the same order; each thread takes its runs in index order, so every node's sum
+    is in element order and every result is the one thread's.
 
     On the CPU the bending law's inputs, every cable's chord with beta times its end-velocity
     difference, are evaluated in a pass of their own before the elements (`cpu_sums`;
     Scratch.bending_chord), each once, where the other layouts evaluate three a cable; threaded,
-    each thread its own cables, a neighbour in another thread's range evaluated where it is
-    read (no barrier). A pass that carried the neighbours' chords from one cable to the next
+    run by run, a neighbour outside the run evaluated where it is read (no barrier). A pass that carried the neighbours' chords from one cable to the next
     kept more values live than the CPU's registers hold: a step 1.3 times the cables' alone,
     against 1.1 times with the pass (docs/performance.md)."""
     p = pantograph.make(dtype)
@@ -236,25 +240,26 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
                     sc.end_force[b, 2 * t] = fi
                     sc.end_force[b, 2 * t + 1] = fj
             elif wp.static(cpu):
-                # this thread's cables' chords for the bending law; threaded, a neighbour in another
-                # thread's range is evaluated where it is read (no barrier between the passes)
-                e0 = n_elem * t / nt
-                e1 = n_elem * (t + 1) / nt
-                c0 = wp.min(e0, mc)
-                c1 = wp.min(e1, mc)
-                if num.bending != 0:
-                    store_bending_chords(b, c0, c1, w, num, s, sc)
-                for e in range(e0, e1):
-                    i = int(0)
-                    j = int(0)
-                    fi = vec3()
-                    fj = vec3()
-                    if e < mc:
-                        i, j, fi, fj = cable_force(b, e, c0, c1, w, num, s, sc, wp.static(int(cached)))
-                    else:
-                        i, j, fi, fj = element_force(b, e, w, num, s, s, wp.static(int(cached)))
-                    add_end_force(b, 2 * e, i, fi, sc)
-                    add_end_force(b, 2 * e + 1, j, fj, sc)
+                # this thread's runs of elements, each with its cables' chords for the bending law
+                # first; a neighbour outside the run is evaluated where it is read (no barrier)
+                for k in range(sc.element_run_start[t], sc.element_run_start[t + 1]):
+                    e0 = sc.element_run[k, 0]
+                    e1 = sc.element_run[k, 1]
+                    c0 = wp.min(e0, mc)
+                    c1 = wp.min(e1, mc)
+                    if num.bending != 0:
+                        store_bending_chords(b, c0, c1, w, num, s, sc)
+                    for e in range(e0, e1):
+                        i = int(0)
+                        j = int(0)
+                        fi = vec3()
+                        fj = vec3()
+                        if e < mc:
+                            i, j, fi, fj = cable_force(b, e, c0, c1, w, num, s, sc, wp.static(int(cached)))
+                        else:
+                            i, j, fi, fj = element_force(b, e, w, num, s, s, wp.static(int(cached)))
+                        add_end_force(b, 2 * e, i, fi, sc)
+                        add_end_force(b, 2 * e + 1, j, fj, sc)
             else:
                 for e in range(t, n_elem, nt):
                     store_end_forces(b, e, w, num, s, s, sc, wp.static(int(cached)))
@@ -276,12 +281,13 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
                     if runaway(un, num):
                         s.blown[b] = 1
             elif wp.static(cpu):
-                for i in range(n_nodes * t / nt, n_nodes * (t + 1) / nt):
-                    F = sc.node_force[b, i]
-                    if sc.shared_node[i] != 0:
-                        F = gathered_force(b, i, w, sc)
-                    sc.node_force[b, i] = w.dead_load[i]
-                    node_update(b, i, P, F, w, num, dt, s, s, sc)
+                for k in range(sc.node_run_start[t], sc.node_run_start[t + 1]):
+                    for i in range(sc.node_run[k, 0], sc.node_run[k, 1]):
+                        F = sc.node_force[b, i]
+                        if sc.shared_node[i] != 0:
+                            F = gathered_force(b, i, w, sc)
+                        sc.node_force[b, i] = w.dead_load[i]
+                        node_update(b, i, P, F, w, num, dt, s, s, sc)
             else:
                 for i in range(t, n_nodes, nt):
                     node_update(b, i, P, gathered_force(b, i, w, sc), w, num, dt, s, s, sc)

@@ -118,6 +118,12 @@ def make(dtype):
         contact_force: wp.array(dtype=dtype)  # (B P 2,) N, upward on the wire
         shared_node: wp.array(dtype=wp.int32)  # (n,) 1 where the elements of several host threads act
         # on the node, which then gathers its end forces from end_force; with node_force, else empty
+        # each host thread's share of an instance on the CPU (engine.thread_shares), with node_force,
+        # else empty: runs [lo, hi) of elements and of nodes, thread t's runs from run_start[t] on
+        element_run: wp.array2d(dtype=wp.int32)
+        element_run_start: wp.array(dtype=wp.int32)
+        node_run: wp.array2d(dtype=wp.int32)
+        node_run_start: wp.array(dtype=wp.int32)
         barrier: wp.array(dtype=wp.int32)  # (2 B,) count, generation of the host threads' barrier
         # where an instance is shared by several threads on the CPU (kernels/fused.py), else empty
 

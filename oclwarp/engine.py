@@ -119,15 +119,40 @@ def _incidence(mesh: Mesh):
     return np.cumsum(start).astype(np.int32), order.astype(np.int32)
 
 
+def _runs(owner: np.ndarray, threads: int) -> tuple:
+    """Runs of consecutive indices of one owner, listed thread by thread in index order: (k, 2)
+    int32 [lo, hi) and (threads + 1,) int32 each thread's first run."""
+    starts = np.r_[0, np.flatnonzero(np.diff(owner)) + 1]
+    stops = np.r_[starts[1:], len(owner)]
+    order = np.argsort(owner[starts], kind="stable")
+    runs = np.stack([starts[order], stops[order]], axis=1).astype(np.int32)
+    first = np.searchsorted(owner[starts][order], np.arange(threads + 1)).astype(np.int32)
+    return runs, first
+
+
+def thread_shares(mesh: Mesh, threads: int) -> dict:
+    """Each of `threads` host threads' share of one instance on the CPU (kernels/fused.py): a
+    stretch of the line, cut where each holds as many elements (cables, then droppers; an
+    element at its mid-point) as the others, with the nodes in it: both wires and their
+    droppers together, so that a node's end forces come from its own thread's elements but at
+    the cuts. As runs of consecutive elements and nodes (`_runs`): element_run, element_run_start,
+    node_run, node_run_start; and the element's owner (element_owner)."""
+    ends = np.concatenate([mesh.cable_nodes, mesh.dropper_nodes])
+    x = mesh.X_design[:, 0]
+    xe = 0.5 * (x[ends[:, 0]] + x[ends[:, 1]])
+    cuts = np.sort(xe)[(np.arange(1, threads) * len(xe)) // threads] if threads > 1 else np.zeros(0)
+    owner_e = np.searchsorted(cuts, xe, side="right")
+    owner_n = np.searchsorted(cuts, x, side="right")
+    (er, es), (nr, ns) = _runs(owner_e, threads), _runs(owner_n, threads)
+    return dict(element_run=er, element_run_start=es, node_run=nr, node_run_start=ns, element_owner=owner_e)
+
+
 def shared_nodes(mesh: Mesh, threads: int) -> np.ndarray:
     """(n,) int32: 1 at each node on which the elements of more than one of `threads` host threads
-    act, thread t taking elements n_elem t / threads .. n_elem (t + 1) / threads - 1 (cables, then
-    droppers; as kernels/fused.py splits them); such a node gathers its end forces in slot order,
-    every other one keeps a running sum."""
+    act (`thread_shares`); such a node gathers its end forces in slot order, every other one
+    keeps a running sum."""
     ends = np.concatenate([mesh.cable_nodes, mesh.dropper_nodes])
-    n_elem = len(ends)
-    edges = np.arange(threads + 1) * n_elem // threads
-    owner = np.repeat(np.searchsorted(edges, np.arange(n_elem), side="right") - 1, 2)
+    owner = np.repeat(thread_shares(mesh, threads)["element_owner"], 2)
     lo = np.full(mesh.n_nodes, threads)
     hi = np.full(mesh.n_nodes, -1)
     np.minimum.at(lo, ends.ravel(), owner)
@@ -560,6 +585,11 @@ class ExplicitSolver:
                                     device=dev)
         shared = shared_nodes(mesh, self.split_threads) if self.node_sums else np.zeros(0, np.int32)
         sc.shared_node = wp.array(shared, dtype=wp.int32, device=dev)
+        shares = thread_shares(mesh, self.split_threads) if self.node_sums else {}
+        for name in ("element_run", "node_run"):
+            sc.__setattr__(name, wp.array(shares.get(name, np.zeros((0, 2), np.int32)), dtype=wp.int32, device=dev))
+            sc.__setattr__(name + "_start", wp.array(shares.get(name + "_start", np.zeros(0, np.int32)),
+                                                     dtype=wp.int32, device=dev))
         sc.barrier = wp.zeros(2 * B if self.split_threads > 1 else 0, dtype=wp.int32, device=dev)
         self.scratch = sc
 

@@ -258,25 +258,48 @@ def test_a_process_pinned_to_one_core_starts_one_worker_and_one_thread():
     assert out == ["1", "1", "1", "1"]
 
 
-def test_shared_nodes_are_those_two_threads_act_on():
-    """engine.shared_nodes, against a walk over the elements: a node is shared exactly where
-    elements of two threads' ranges (contiguous, as the kernel splits them) act on it; one
-    thread shares none, and fewer than one node in ten is shared (the running sums do the most)."""
-    from oclwarp.engine import shared_nodes
+def test_thread_shares_cut_the_line_and_share_only_the_nodes_at_the_cuts():
+    """engine.thread_shares: each host thread a stretch of the line, both wires and their
+    droppers (every element and node in one run of one thread, a thread's runs in index order,
+    the threads' element counts within 2 % of each other, each thread's elements and nodes at x
+    within its stretch); engine.shared_nodes against a walk over the elements: a node is shared
+    exactly where elements of two threads act on it; one thread shares none, and a split line
+    only the few nodes at its cuts (the wires' and the dropper's there)."""
+    from oclwarp.engine import shared_nodes, thread_shares
 
     mesh = Preparation(load_model("en50318", 3), workers=1).mesh
     ends = np.concatenate([mesh.cable_nodes, mesh.dropper_nodes])
+    x = mesh.X_design[:, 0]
     assert not shared_nodes(mesh, 1).any()
     for threads in (2, 3):
-        owners = [set() for _ in range(mesh.n_nodes)]
+        sh = thread_shares(mesh, threads)
+        owner = {}
+        for kind, n in (("element", len(ends)), ("node", mesh.n_nodes)):
+            own = np.full(n, -1)
+            runs, first = sh[f"{kind}_run"], sh[f"{kind}_run_start"]
+            assert first[0] == 0 and first[-1] == len(runs)
+            for t in range(threads):
+                mine = runs[first[t]:first[t + 1]]
+                assert np.all(mine[1:, 0] >= mine[:-1, 1])
+                for lo, hi in mine:
+                    assert (own[lo:hi] == -1).all()
+                    own[lo:hi] = t
+            assert (own >= 0).all()
+            owner[kind] = own
+        counts = np.bincount(owner["element"], minlength=threads)
+        assert counts.max() - counts.min() <= 0.02 * len(ends), counts
+        xe = 0.5 * (x[ends[:, 0]] + x[ends[:, 1]])
+        for t in range(threads - 1):
+            assert xe[owner["element"] == t].max() <= xe[owner["element"] == t + 1].min()
+            assert x[owner["node"] == t].max() <= x[owner["node"] == t + 1].min()
+        touched = [set() for _ in range(mesh.n_nodes)]
         for e, (i, j) in enumerate(ends):
-            t = next(t for t in range(threads) if len(ends) * t // threads <= e < len(ends) * (t + 1) // threads)
-            owners[i].add(t)
-            owners[j].add(t)
-        want = np.array([len(o) > 1 for o in owners])
+            touched[i].add(owner["element"][e])
+            touched[j].add(owner["element"][e])
+        want = np.array([len(o) > 1 for o in touched])
         got = shared_nodes(mesh, threads)
         assert got.dtype == np.int32 and np.array_equal(got.astype(bool), want), threads
-        assert 0 < want.sum() < mesh.n_nodes // 10
+        assert 0 < want.sum() <= 3 * (threads - 1), want.sum()
 
 
 def test_resident_instance_fits_two_blocks_an_sm_at_half_metre_elements():

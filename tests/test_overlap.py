@@ -64,9 +64,9 @@ def test_a_run_reports_its_sections_and_overlap_apart():
     assert zones["overlap 1-2"]["stats"]["std_N"] != zones["section 2"]["stats"]["std_N"]
 
 
-def run_over(m, kernel=None, block_dim=None, **kw):
+def run_over(m, kernel=None, block_dim=None, threads=None, **kw):
     return simulate(m, [Scenario(300 / 3.6)], device="cpu", section_m=(70.0, 150.0), lead_spans=0.2,
-                    engine=EngineOptions(kernel=kernel, block_dim=block_dim), **kw)
+                    engine=EngineOptions(kernel=kernel, block_dim=block_dim, threads=threads), **kw)
 
 
 def test_a_run_passes_from_one_wire_to_the_other_in_every_layout():
@@ -78,10 +78,13 @@ def test_a_run_passes_from_one_wire_to_the_other_in_every_layout():
     assert wf.shape[0] == 2 and np.abs(wf.sum(axis=0) - q.contact_force_N).max() < 1e-9
     x = q.x_m
     assert wf[1, x < 90].max() == 0.0 and wf[0, x > 135].max() == 0.0  # A before, B after
-    for kernel, block_dim in (("fused", 1), ("fused", 8), ("resident", 1), ("resident", 8)):
-        one = run_over(m, kernel, block_dim, preparation=prep)
-        assert np.array_equal(one.runs[0].contact_force_N, q.contact_force_N), (kernel, block_dim)
-        assert np.array_equal(one.runs[0].wire_force_N, wf), (kernel, block_dim)
+    # the fused kernel's run cut along the line among 2 and 3 host threads too: over the overlap
+    # each thread's stretch holds runs of four wires and their droppers (engine.thread_shares)
+    for kernel, block_dim, threads in (("fused", 1, 1), ("fused", 1, 2), ("fused", 1, 3), ("fused", 8, 1),
+                                       ("resident", 1, 1), ("resident", 8, 1)):
+        one = run_over(m, kernel, block_dim, threads, preparation=prep)
+        assert np.array_equal(one.runs[0].contact_force_N, q.contact_force_N), (kernel, block_dim, threads)
+        assert np.array_equal(one.runs[0].wire_force_N, wf), (kernel, block_dim, threads)
 
 
 @pytest.mark.slow
