@@ -42,6 +42,8 @@ from oclwarp.model import load_model  # noqa: E402
 from oclwarp.study import DzDistribution, StudySettings, run_study, sample_defects  # noqa: E402
 
 
+RAY_CLI = [sys.executable, "-m", "ray.scripts.scripts"]  # `ray`, from this interpreter's Ray (no PATH needed)
+
 DRIVER = """
 import json, sys, time
 from oclwarp.model import load_model
@@ -62,12 +64,12 @@ def drivers(a, m, common, tmp) -> dict:
     address = f"127.0.0.1:{port}"
     temp = f"/tmp/oclwarp-ray-{port}"  # the head's files apart from any other Ray on this machine
     cpus = ["--num-cpus", str(a.ray_workers)] if a.ray_workers else []
-    head = subprocess.Popen(["ray", "start", "--head", "--block", f"--port={port}", "--include-dashboard=false",
+    head = subprocess.Popen([*RAY_CLI, "start", "--head", "--block", f"--port={port}", "--include-dashboard=false",
                              *cpus], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
                             env=dict(os.environ, RAY_TMPDIR=temp))
     try:
         for _ in range(60):
-            if subprocess.run(["ray", "status", f"--address={address}"], capture_output=True).returncode == 0:
+            if subprocess.run([*RAY_CLI, "status", f"--address={address}"], capture_output=True).returncode == 0:
                 break
             time.sleep(1)
         runs = []

@@ -129,6 +129,9 @@ print("RESULT", json.dumps(dict(kept=s["ray_actors_kept"], reference_s=s["ray_re
 """
 
 
+RAY_CLI = [sys.executable, "-m", "ray.scripts.scripts"]  # `ray`, from this interpreter's Ray (no PATH needed)
+
+
 def _free_port() -> int:
     import socket
 
@@ -148,7 +151,7 @@ def test_kept_actors_serve_the_next_driver_until_released(small, tmp_path):
     # the head's files (its address for `ray.init()` on this machine among them) in a folder of its
     # own, not the one the module's local instance and its state API read; short: Ray's sockets are there
     temp = f"/tmp/oclwarp-ray-{port}"
-    head = subprocess.Popen(["ray", "start", "--head", "--block", f"--port={port}", "--num-cpus=2",
+    head = subprocess.Popen([*RAY_CLI, "start", "--head", "--block", f"--port={port}", "--num-cpus=2",
                              "--include-dashboard=false"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True, env=dict(os.environ, RAY_TMPDIR=temp))
     address = f"127.0.0.1:{port}"
@@ -162,7 +165,7 @@ def test_kept_actors_serve_the_next_driver_until_released(small, tmp_path):
 
         t0 = time.monotonic()
         while True:  # the head is up once a driver can join it
-            first_try = subprocess.run(["ray", "status", f"--address={address}"], capture_output=True)
+            first_try = subprocess.run([*RAY_CLI, "status", f"--address={address}"], capture_output=True)
             if first_try.returncode == 0 or time.monotonic() - t0 > 60:
                 break
             time.sleep(1)
