@@ -55,8 +55,9 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
     one thread, one run of each), a spin barrier between the phases and after the sample's
     closing (`native.thread_barrier`), so that each thread may launch the next sample at once.
     Cut along the line, a node's end forces come from its own thread's elements but at the cuts,
-    and a thread updates the nodes its elements touched: cut wire by wire, the contact wire's
-    dropper nodes took their droppers' forces from the other core at every step.
+    and a thread updates the nodes its elements touched (a cut by the numbering, which goes wire
+    by wire, would leave the contact wire's dropper nodes taking their droppers' forces from the
+    other core at every step).
 
     On the CPU each element adds its end forces to its nodes' Scratch.node_force as it goes,
     and each node takes its sum and leaves its dead load for the next step: no gather through
@@ -69,10 +70,11 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
 
     On the CPU the bending law's inputs, every cable's chord with beta times its end-velocity
     difference, are evaluated in a pass of their own before the elements (`cpu_sums`;
-    Scratch.bending_chord), each once, where the other layouts evaluate three a cable; threaded,
-    run by run, a neighbour outside the run evaluated where it is read (no barrier). A pass that carried the neighbours' chords from one cable to the next
-    kept more values live than the CPU's registers hold: a step 1.3 times the cables' alone,
-    against 1.1 times with the pass (docs/performance.md)."""
+    Scratch.bending_chord), each once, where the other layouts evaluate three a cable; run by
+    run, a neighbour outside the run evaluated where it is read (no barrier). A pass that
+    carried the neighbours' chords from one cable to the next kept more values live than the
+    CPU's registers hold: a step 1.3 times the cables' alone, against 1.1 times with the pass
+    (docs/performance.md)."""
     p = pantograph.make(dtype)
     vec3, Wire, Numerics, Pantograph = p["vec3"], p["Wire"], p["Numerics"], p["Pantograph"]
     State, Scratch, Samples = p["State"], p["Scratch"], p["Samples"]
