@@ -64,7 +64,7 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
     the incidence (30 % of a one-thread step was the node update). The slots are in element
     order at every node (engine._incidence), so the sums are those of the gather, bit for bit.
     Threaded, a node on which the elements of two threads act (Scratch.shared_node: the nodes
-    at the cuts, `engine.shared_nodes`) has its end forces kept in their slots and gathered
+    at the cuts, `engine.thread_shares`) has its end forces kept in their slots and gathered
     instead, in the same order; each thread takes its runs in index order, so every node's sum
     is in element order and every result is the one thread's.
 

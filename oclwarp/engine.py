@@ -136,7 +136,9 @@ def thread_shares(mesh: Mesh, threads: int) -> dict:
     element at its mid-point) as the others, with the nodes in it: both wires and their
     droppers together, so that a node's end forces come from its own thread's elements but at
     the cuts. As runs of consecutive elements and nodes (`_runs`): element_run, element_run_start,
-    node_run, node_run_start; and the element's owner (element_owner)."""
+    node_run, node_run_start; and shared_node, (n,) int32: 1 at each node on which the elements
+    of more than one thread act (the nodes at the cuts), which gathers its end forces in slot
+    order where every other one keeps a running sum."""
     ends = np.concatenate([mesh.cable_nodes, mesh.dropper_nodes])
     x = mesh.X_design[:, 0]
     xe = 0.5 * (x[ends[:, 0]] + x[ends[:, 1]])
@@ -144,20 +146,12 @@ def thread_shares(mesh: Mesh, threads: int) -> dict:
     owner_e = np.searchsorted(cuts, xe, side="right")
     owner_n = np.searchsorted(cuts, x, side="right")
     (er, es), (nr, ns) = _runs(owner_e, threads), _runs(owner_n, threads)
-    return dict(element_run=er, element_run_start=es, node_run=nr, node_run_start=ns, element_owner=owner_e)
-
-
-def shared_nodes(mesh: Mesh, threads: int) -> np.ndarray:
-    """(n,) int32: 1 at each node on which the elements of more than one of `threads` host threads
-    act (`thread_shares`); such a node gathers its end forces in slot order, every other one
-    keeps a running sum."""
-    ends = np.concatenate([mesh.cable_nodes, mesh.dropper_nodes])
-    owner = np.repeat(thread_shares(mesh, threads)["element_owner"], 2)
     lo = np.full(mesh.n_nodes, threads)
     hi = np.full(mesh.n_nodes, -1)
-    np.minimum.at(lo, ends.ravel(), owner)
-    np.maximum.at(hi, ends.ravel(), owner)
-    return (hi > lo).astype(np.int32)
+    np.minimum.at(lo, ends.ravel(), np.repeat(owner_e, 2))
+    np.maximum.at(hi, ends.ravel(), np.repeat(owner_e, 2))
+    return dict(element_run=er, element_run_start=es, node_run=nr, node_run_start=ns,
+                shared_node=(hi > lo).astype(np.int32))
 
 
 @dataclass
@@ -583,13 +577,15 @@ class ExplicitSolver:
         sc.node_force = wp.zeros((B, mesh.n_nodes if self.node_sums else 0), dtype=bm.vec3, device=dev)
         sc.bending_chord = wp.zeros((B, mesh.n_cables if self.node_sums and mesh.has_bending else 0), dtype=bm.vec3,
                                     device=dev)
-        shared = shared_nodes(mesh, self.split_threads) if self.node_sums else np.zeros(0, np.int32)
-        sc.shared_node = wp.array(shared, dtype=wp.int32, device=dev)
-        shares = thread_shares(mesh, self.split_threads) if self.node_sums else {}
-        for name in ("element_run", "node_run"):
-            sc.__setattr__(name, wp.array(shares.get(name, np.zeros((0, 2), np.int32)), dtype=wp.int32, device=dev))
-            sc.__setattr__(name + "_start", wp.array(shares.get(name + "_start", np.zeros(0, np.int32)),
-                                                     dtype=wp.int32, device=dev))
+        none = np.zeros(0, np.int32)
+        shares = (thread_shares(mesh, self.split_threads) if self.node_sums else
+                  dict(element_run=none.reshape(0, 2), element_run_start=none, node_run=none.reshape(0, 2),
+                       node_run_start=none, shared_node=none))
+        sc.shared_node = wp.array(shares["shared_node"], dtype=wp.int32, device=dev)
+        sc.element_run = wp.array(shares["element_run"], dtype=wp.int32, device=dev)
+        sc.element_run_start = wp.array(shares["element_run_start"], dtype=wp.int32, device=dev)
+        sc.node_run = wp.array(shares["node_run"], dtype=wp.int32, device=dev)
+        sc.node_run_start = wp.array(shares["node_run_start"], dtype=wp.int32, device=dev)
         sc.barrier = wp.zeros(2 * B if self.split_threads > 1 else 0, dtype=wp.int32, device=dev)
         self.scratch = sc
 

@@ -262,15 +262,15 @@ def test_thread_shares_cut_the_line_and_share_only_the_nodes_at_the_cuts():
     """engine.thread_shares: each host thread a stretch of the line, both wires and their
     droppers (every element and node in one run of one thread, a thread's runs in index order,
     the threads' element counts within 2 % of each other, each thread's elements and nodes at x
-    within its stretch); engine.shared_nodes against a walk over the elements: a node is shared
+    within its stretch); its shared_node against a walk over the elements: a node is shared
     exactly where elements of two threads act on it; one thread shares none, and a split line
     only the few nodes at its cuts (the wires' and the dropper's there)."""
-    from oclwarp.engine import shared_nodes, thread_shares
+    from oclwarp.engine import thread_shares
 
     mesh = Preparation(load_model("en50318", 3), workers=1).mesh
     ends = np.concatenate([mesh.cable_nodes, mesh.dropper_nodes])
     x = mesh.X_design[:, 0]
-    assert not shared_nodes(mesh, 1).any()
+    assert not thread_shares(mesh, 1)["shared_node"].any()
     for threads in (2, 3):
         sh = thread_shares(mesh, threads)
         owner = {}
@@ -297,7 +297,7 @@ def test_thread_shares_cut_the_line_and_share_only_the_nodes_at_the_cuts():
             touched[i].add(owner["element"][e])
             touched[j].add(owner["element"][e])
         want = np.array([len(o) > 1 for o in touched])
-        got = shared_nodes(mesh, threads)
+        got = sh["shared_node"]
         assert got.dtype == np.int32 and np.array_equal(got.astype(bool), want), threads
         assert 0 < want.sum() <= 3 * (threads - 1), want.sum()
 

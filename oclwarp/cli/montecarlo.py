@@ -35,16 +35,11 @@ def _grid(model, text):
 
 
 def _release(args) -> None:
-    if args.ray is None or args.ray == "local":
+    from ..study.run import release_kept_actors
+
+    if args.ray is None:
         raise OptionError("--ray-release needs --ray auto or --ray HOST:PORT: the running cluster whose kept "
                           "actors to end")
-    try:
-        from ..study.cluster import release_kept_actors
-    except ModuleNotFoundError as exc:
-        if exc.name != "ray":
-            raise
-        raise OptionError("--ray-release needs Ray, which is not installed here: pip install 'oclwarp[cluster]'") \
-            from None
     names = release_kept_actors(args.ray)
     emit(args, {"released": names}, f"ended {len(names)} kept actor(s) on {args.ray}")
 

@@ -64,15 +64,28 @@ class StudySettings:
         return max(1, usable_cores() - 1) if self.workers is None else self.workers
 
 
-def _ray_runner(settings: StudySettings):
+def _cluster(what: str):
+    """The module of the studies on Ray (`study.cluster`), imported only now; where Ray is not
+    installed, an error that says `what` needs it."""
     try:
-        from .cluster import RayRunner
+        from . import cluster
     except ModuleNotFoundError as exc:
         if exc.name != "ray":
             raise
-        raise ClusterError("a study on Ray needs Ray, which is not installed here: pip install 'oclwarp[cluster]'",
+        raise ClusterError(f"{what} needs Ray, which is not installed here: pip install 'oclwarp[cluster]'",
                            field="ray_address") from None
-    return RayRunner(settings.ray_address, settings.device, settings.workers, settings.ray_keep)
+    return cluster
+
+
+def _ray_runner(settings: StudySettings):
+    return _cluster("a study on Ray").RayRunner(settings.ray_address, settings.device, settings.workers,
+                                                settings.ray_keep)
+
+
+def release_kept_actors(address: str) -> list:
+    """End the actors that studies with ray_keep left on the Ray cluster at `address`
+    (`cluster.release_kept_actors`); their names."""
+    return _cluster("ending the kept actors").release_kept_actors(address)
 
 
 def run_study(model: Model, defect_sets: list, out, settings: StudySettings, on_record=None) -> dict:
