@@ -14,8 +14,11 @@ import warp as wp
 CONTACT_SLOTS = 2  # contact wires a pantograph may touch at once: two sections' over an overlap
 
 # module options of every kernel: one set, so that the CPU paths stay equal bit for bit
-# (-O3: measured 10 % faster than the CPU's default -O2 on the fused kernel)
-OPTIONS = {"optimization_level": 3}
+# (-O3: measured 10 % faster than the CPU's default -O2 on the fused kernel). fast_math: CUDA's
+# float32 division, square root and logarithm by the hardware's approximations (float64 and the
+# CPU, which ignores it, unchanged): the float32 batch kernels are bound by that arithmetic, 1.13
+# and 1.20 times faster at 0.5 m and 0.22 m; statistics within 5e-5 of float64 (docs/model.md)
+OPTIONS = {"optimization_level": 3, "fast_math": True}
 
 
 @functools.lru_cache(maxsize=None)

@@ -122,12 +122,13 @@ def test_slow_pantograph_lifts_wire_by_static_elasticity():
 
 
 @pytest.mark.parametrize("pantographs", [1, 2])
-def test_float32_matches_float64(pantographs):
-    """Every pantograph's statistics within 0.5 % (a train of two 20 m apart on the 55-110 m section)."""
+def test_float32_matches_float64(device, pantographs):
+    """Every pantograph's statistics within 0.5 % (a train of two 20 m apart on the 55-110 m
+    section); on CUDA float32 is compiled with fast math (kernels/interface.py), float64 not."""
     m = load_model("en50318", 3).with_train(pantographs, 20.0)
     prep, section = Preparation(m), ((55.0, 110.0) if pantographs > 1 else None)
-    r64 = simulate(m, [Scenario(320 / 3.6)], device=CPU, precision=64, preparation=prep, section_m=section).runs[0]
-    r32 = simulate(m, [Scenario(320 / 3.6)], device=CPU, precision=32, preparation=prep, section_m=section).runs[0]
+    r64 = simulate(m, [Scenario(320 / 3.6)], device=device, precision=64, preparation=prep, section_m=section).runs[0]
+    r32 = simulate(m, [Scenario(320 / 3.6)], device=device, precision=32, preparation=prep, section_m=section).runs[0]
     for p64, p32 in zip(r64.pantographs, r32.pantographs):
         for key in ("mean_N", "std_N", "max_N", "min_N", "stat_max_N", "max_uplift_mm"):
             assert abs(p32.stats[key] - p64.stats[key]) < 0.005 * abs(p64.stats[key]), key
