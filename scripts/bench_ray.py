@@ -58,8 +58,23 @@ print("RESULT", json.dumps(dict(study_s=time.perf_counter() - t,
 """
 
 
+def run_driver(args: dict) -> dict:
+    """One study in a driver of its own (DRIVER, a fresh process): its RESULT line."""
+    p = subprocess.run([sys.executable, "-c", DRIVER, json.dumps(args)], capture_output=True, text=True,
+                       env=dict(os.environ, PYTHONPATH=os.pathsep.join(
+                           [str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")])))
+    if p.returncode:
+        raise SystemExit(p.stderr[-3000:])
+    return json.loads(next(x for x in p.stdout.splitlines() if x.startswith("RESULT"))[7:])
+
+
 def drivers(a, m, common, tmp) -> dict:
-    """--drivers: fresh processes alternated against a Ray head started here (see the module)."""
+    """--drivers: fresh processes alternated against a Ray head started here (see the module),
+    after a one-batch study in one process that compiles the kernels into Warp's cache (on a
+    fresh GPU machine the layouts' compilation takes minutes, which neither way's first driver
+    should pay)."""
+    run_driver(dict(model=a.model, element_m=a.element_m, samples=a.batch, out=str(Path(tmp) / "compile.parquet"),
+                    settings=dict(common, workers=a.workers)))
     port = 6400 + os.getpid() % 1000
     address = f"127.0.0.1:{port}"
     temp = f"/tmp/oclwarp-ray-{port}"  # the head's files apart from any other Ray on this machine
@@ -81,12 +96,7 @@ def drivers(a, m, common, tmp) -> dict:
                 args = dict(model=a.model, element_m=a.element_m, samples=a.samples, out=out,
                             settings=dict(common, **extra))
                 t = time.perf_counter()
-                p = subprocess.run([sys.executable, "-c", DRIVER, json.dumps(args)], capture_output=True, text=True,
-                                   env=dict(os.environ, PYTHONPATH=os.pathsep.join(
-                                       [str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")])))
-                if p.returncode:
-                    raise SystemExit(p.stderr[-3000:])
-                res = json.loads(next(x for x in p.stdout.splitlines() if x.startswith("RESULT"))[7:])
+                res = run_driver(args)
                 row[f"{way}_process_s"] = time.perf_counter() - t
                 row[f"{way}_s"], row[f"{way}_summary"] = res["study_s"], res["summary"]
                 row[f"{way}_table"] = pq.read_table(out).to_pydict()

@@ -73,6 +73,30 @@ def test_ray_study_writes_the_in_process_table(small, tmp_path, cluster, capfd):
     assert not s["ray_actors_kept"] and s["ray_engines"] == 1 and not set(_kept_engine_pids()) & set(pids)
 
 
+def test_host_actors_prepare_the_in_process_table(small, tmp_path, cluster, monkeypatch):
+    """A GPU study's shape on the CPU: one engine that prepares nothing and one host actor that
+    prepares every batch, the first ones submitted beside the reference run (as a study in one
+    process prepares them): the same rows as one process."""
+    from oclwarp.study import cluster as cl
+
+    monkeypatch.setattr(cl.RayRunner, "_shape", lambda self: (1, 1))
+    submitted = []
+    reference_run = cl.RayRunner.reference_run
+
+    def spied(self):
+        out = reference_run(self)
+        submitted.append(sorted(self.prepared))
+        return out
+
+    monkeypatch.setattr(cl.RayRunner, "reference_run", spied)
+    sets = sample_defects(small, 8, seed=4, dz=DzDistribution.parse("choice:-3,-5,-30"))
+    study(small, sets, tmp_path / "one.parquet", workers=1)
+    s = study(small, sets, tmp_path / "ray.parquet", workers=1, ray_address="local")
+    assert s["complete"] and (s["ray_engines"], s["ray_host_actors"]) == (1, 1)
+    assert submitted == [[0, 1, 2]]  # LOOKAHEAD_BATCHES ahead of the engine's first batch
+    assert pq.read_table(tmp_path / "ray.parquet").to_pydict() == pq.read_table(tmp_path / "one.parquet").to_pydict()
+
+
 def _kept_engine_pids():
     from oclwarp.study.cluster import _KEPT
 

@@ -14,7 +14,8 @@ Ray schedules, retries and moves the data; this module only says what runs where
   study, until `release_kept_actors`;
 - on a GPU study, host-preparation actors (each holding a `prepare.LineSolver`: the healthy
   factorisations made once per actor) on the CPU slots left, running LOOKAHEAD_BATCHES batches
-  ahead of the engines; on a CPU study each engine prepares its own;
+  ahead of the engines, the first ones beside the reference run; on a CPU study each engine
+  prepares its own;
 - the first engine runs the healthy line's reference (no process of its own, whose device,
   context and kernels would come up again);
 - the driver (this process) alone writes the study's parts, atomically, as batches come back,
@@ -255,6 +256,7 @@ class RayRunner:
             raise ClusterError("the Ray cluster has no GPU; run the study on the CPU (device cpu)", field="device")
         self.workers = workers
         self.spec = self.defect_sets = self.todo = self.batch_idx = None
+        self.prepared = {}  # batch -> (refs, chunks) of its host preparation, submitted ahead
 
     def begin(self, spec: tuple, defect_sets, todo, batch_idx) -> None:
         """The study's spec (model, speed, device, precision), from which each actor builds its
@@ -266,16 +268,21 @@ class RayRunner:
         # sent inline with every call (a couple of kB), none in the object store that a restart could lose
         self.spec = (_spec_digest(spec), spec)
         self.defect_sets, self.todo, self.batch_idx = defect_sets, todo, batch_idx
+        self.prepared = {}
         if todo:
             self._start()
 
+    def _shape(self) -> tuple:
+        """(engines, host actors): one engine a GPU and the host actors on the CPU slots left
+        (`workers` of them where given); on the CPU one engine a slot asked for, each preparing
+        its own batches, and no host actor."""
+        if self.on_gpu:
+            return self.gpus, max(1, self.cpus - self.gpus if self.workers is None else self.workers)
+        return max(1, self.cpus if self.workers is None else min(self.workers, self.cpus)), 0
+
     def _start(self) -> None:
         t0 = time.perf_counter()
-        if self.on_gpu:
-            n_engines = self.gpus
-            n_hosts = max(1, self.cpus - self.gpus if self.workers is None else self.workers)
-        else:  # each CPU engine prepares its own batches
-            n_engines, n_hosts = max(1, self.cpus if self.workers is None else min(self.workers, self.cpus)), 0
+        n_engines, n_hosts = self._shape()
         if self.keep:
             self._take_up_kept(n_engines, n_hosts)
         else:
@@ -296,7 +303,7 @@ class RayRunner:
         self.kept = bool(names) and set(engines + hosts) <= names
         kept = dict(namespace=NAMESPACE, lifetime="detached", get_if_exists=True, num_cpus=1)
         gpu = dict(num_gpus=1) if self.on_gpu else {}
-        self.engines = [Engine.options(name=n, **kept, **gpu).remote(not self.on_gpu) for n in engines]
+        self.engines = [Engine.options(name=n, **kept, **gpu).remote(not hosts) for n in engines]
         self.hosts = [HostPrepActor.options(name=n, **kept).remote() for n in hosts]
 
     def _this_drivers(self, n_engines: int, n_hosts: int) -> None:
@@ -309,7 +316,7 @@ class RayRunner:
                         ray.kill(a, no_restart=True)
             _KEPT.clear()
             gpu = dict(num_gpus=1) if self.on_gpu else {}
-            _KEPT[key] = ([Engine.options(num_cpus=1, **gpu).remote(not self.on_gpu) for _ in range(n_engines)],
+            _KEPT[key] = ([Engine.options(num_cpus=1, **gpu).remote(n_hosts == 0) for _ in range(n_engines)],
                           [HostPrepActor.options(num_cpus=1).remote() for _ in range(n_hosts)])
         self.engines, self.hosts = _KEPT[key]
 
@@ -318,12 +325,27 @@ class RayRunner:
         return len(self.hosts) or len(self.engines)
 
     def reference_run(self):
+        """The healthy line's reference on the first engine; the first batches' host preparation
+        submitted beside it, as a study in one process prepares them beside its reference run (a
+        kept engine's reference takes a fraction of a second, and its first batch would else wait
+        for the host actors)."""
         t0 = time.perf_counter()
         if not self.engines:
             self._start()
-        out = ray.get(self.engines[0].reference.remote(self.spec))
+        ref = self.engines[0].reference.remote(self.spec)
+        self._prepare_ahead(self.todo)
+        out = ray.get(ref)
         self.seconds["reference"] = time.perf_counter() - t0
         return out
+
+    def _prepare_ahead(self, queue) -> None:
+        """The host preparation of the batches next in `queue` submitted, two an engine ahead of
+        those running (`LOOKAHEAD_BATCHES`)."""
+        if not self.hosts:
+            return
+        for k in queue[:LOOKAHEAD_BATCHES * len(self.engines) + len(self.engines)]:
+            if k not in self.prepared:
+                self.prepared[k] = self._prepare(self.batch_idx[k])
 
     def _prepare(self, idx):
         """The batch's distinct samples split over the host actors: a list of result refs."""
@@ -343,32 +365,24 @@ class RayRunner:
             self._start()
         sets, reference = ray.put(self.defect_sets), ray.put(reference)
         queue = list(self.todo)
-        prepared = {}  # batch -> (refs, chunks) of its host preparation, submitted ahead
         inflight = {}  # result ref -> (batch, engine)
-
-        def prepare_ahead():
-            if not self.hosts:
-                return
-            for k in queue[:LOOKAHEAD_BATCHES * len(self.engines) + len(self.engines)]:
-                if k not in prepared:
-                    prepared[k] = self._prepare(self.batch_idx[k])
 
         def submit(e):
             k = queue.pop(0)
             if self.hosts:
-                refs, chunks = prepared.pop(k)
+                refs, chunks = self.prepared.pop(k)
                 ref = self.engines[e].run.remote(self.spec, k, sets, self.batch_idx[k], reference,
                                                  [key for c in chunks for key in c], *refs)
             else:
                 ref = self.engines[e].run.remote(self.spec, k, sets, self.batch_idx[k], reference)
             inflight[ref] = (k, e)
 
-        prepare_ahead()
+        self._prepare_ahead(queue)
         for e in range(len(self.engines)):
             for _ in range(2):
                 if queue:
                     submit(e)
-        prepare_ahead()
+        self._prepare_ahead(queue)
         # each engine's gaps between its calls: waiting for the host actors' preparation, and the
         # rest (Ray's scheduling, moving the prepared samples in)
         last_end = [time.time()] * len(self.engines)
@@ -388,7 +402,7 @@ class RayRunner:
             finish(k, rows, t)
             if queue:
                 submit(e)
-                prepare_ahead()
+                self._prepare_ahead(queue)
         self.seconds["batches"] = time.perf_counter() - t0
 
     def summary(self) -> dict:
