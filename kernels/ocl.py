@@ -26,9 +26,12 @@ def make(dtype):
 
     @wp.func
     def log1p_ratio(a: dtype):
-        # ln(1 + a)/a; the series keeps it exact where the log would cancel
+        # ln(1 + a)/a; the series keeps it exact where the log would cancel. Its terms in pairs
+        # (Estrin's scheme): three dependent steps, not Horner's five, on the cable law's chain
         if wp.abs(a) < dtype(1.0e-2):
-            return one - a * (half - a * (dtype(1.0 / 3.0) - a * (dtype(0.25) - a * (dtype(0.2) - a * dtype(1.0 / 6.0)))))
+            a2 = a * a
+            return ((one - half * a) + a2 * ((dtype(1.0 / 3.0) - dtype(0.25) * a)
+                                             + a2 * (dtype(0.2) - dtype(1.0 / 6.0) * a)))
         return wp.log(one + a) / a
 
     @wp.func
