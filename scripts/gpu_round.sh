@@ -2,7 +2,8 @@
 # Every GPU measurement in one call (GPU time is scarce; each part has its own
 # time limit and writes under $OUT as it goes, so a part cut short keeps what it did):
 #   sh scripts/gpu_round.sh OUT_DIR [BASE_CHECKOUT] [PART ...]   (parts: tests bench train prep study identify
-#   irregularity evaluate, and side fine study2 studyside studyfine ray mismatch same beams idside, not in the default;
+#   irregularity evaluate, and side fine study2 studyside studyfine ray raydrivers fastmath mismatch same beams idside,
+#   not in the default;
 #   default all; a call is limited to 600 s, so a round is usually split over two calls)
 # 1. the CUDA tests of the kernels (the layouts against the three-launch step, CPU-free ones);
 # 2. bench_gpu.py: throughput against batch size, every layout, old kernel side by side (BASE);
@@ -82,6 +83,14 @@ has ray && T 120 python -m oclwarp montecarlo --model "$TMP/model05.toml" --samp
     --batch ${RAY_BATCH:-250} --workers 15 --json --out "$TMP/ray_compile.parquet" > "$OUT/ray_compile.json" 2>&1
 has ray && T ${RAY_S:-300} python scripts/bench_ray.py --device cuda:0 --element-m 0.5 --samples ${RAY_SAMPLES:-1000} \
     --batch ${RAY_BATCH:-250} --repeat ${RAY_REPEAT:-3} --workers 15 --out "$OUT/ray_gpu.json" > "$OUT/ray.log" 2>&1
+# raydrivers: the same study, each a driver of its own against a Ray head the bench starts, the
+# actors kept between drivers (bench_ray.py --drivers; it compiles the kernels first)
+has raydrivers && T ${RAY_S:-300} python scripts/bench_ray.py --device cuda:0 --element-m 0.5 --samples ${RAY_SAMPLES:-1000} \
+    --batch ${RAY_BATCH:-250} --drivers ${RAY_DRIVERS:-3} --workers 15 --out "$OUT/ray_drivers.json" > "$OUT/ray_drivers.log" 2>&1
+# fastmath: the kernels with fast float32 math against IEEE float32, alternated in fresh processes
+# (0.5 m and the default mesh in their fastest batch layouts, one run at the default mesh)
+has fastmath && T ${FASTMATH_S:-420} python scripts/bench_fast_math.py --device cuda:0 --rows 0.5:resident:512:1:8448 \
+    0.22:resident:1024:1:1024 0.22:fused:352:16:1 --rounds ${FASTMATH_ROUNDS:-1} --out "$OUT" > "$OUT/fast_math.log" 2>&1
 # beams: the wires with and without bending, the stitched line, the paper study's baseline with
 # bending (scripts/beams_study.py), and the default mesh's convergence with bending
 has beams && T 300 python scripts/beams_study.py --device cuda:0 --parts stats paper --out "$OUT/beams_gpu.json" \
