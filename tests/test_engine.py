@@ -400,13 +400,16 @@ def test_float32_batch_of_identical_instances(device):
     assert np.array_equal(f[0], f[7]) and all(q.diverged_at_s is None for q in r.runs)
 
 
-@pytest.mark.parametrize("pantographs", [1, 2])
-def test_nan_instance_is_flagged_and_isolated(device, pantographs):
+@pytest.mark.parametrize("pantographs, precision", [(1, 64), (2, 64), (1, 32)])
+def test_nan_instance_is_flagged_and_isolated(device, pantographs, precision):
+    """A NaN start is flagged and leaves its batch's other instances as they run alone; in
+    float32 too, which CUDA compiles with fast math (kernels/interface.py): its approximations
+    must keep the NaN that the divergence check looks for."""
     m = load_model("en50318", 3).with_train(pantographs, 15.0)
     prep = Preparation(m)
     sc = [Scenario(300 / 3.6)] * 3
-    clean = _short(m, sc, device, preparation=prep)
-    poisoned = _short(m, sc, device, preparation=prep, engine=EngineOptions(poison=(1,)))
+    clean = _short(m, sc, device, preparation=prep, precision=precision)
+    poisoned = _short(m, sc, device, preparation=prep, precision=precision, engine=EngineOptions(poison=(1,)))
     assert poisoned.runs[1].diverged_at_s is not None
     assert np.isnan(poisoned.runs[1].contact_force_N[-1])
     assert all(np.isnan(p.contact_force_N[-1]) for p in poisoned.runs[1].pantographs)
