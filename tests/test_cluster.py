@@ -93,7 +93,7 @@ def test_host_actors_prepare_the_in_process_table(small, tmp_path, cluster, monk
     study(small, sets, tmp_path / "one.parquet", workers=1)
     s = study(small, sets, tmp_path / "ray.parquet", workers=1, ray_address="local")
     assert s["complete"] and (s["ray_engines"], s["ray_host_actors"]) == (1, 1)
-    assert submitted == [[0, 1, 2]]  # LOOKAHEAD_BATCHES ahead of the engine's first batch
+    assert submitted == [[0, 1, 2]]  # the engine's first batch and LOOKAHEAD_BATCHES (2) after it
     assert pq.read_table(tmp_path / "ray.parquet").to_pydict() == pq.read_table(tmp_path / "one.parquet").to_pydict()
 
 

@@ -339,8 +339,8 @@ class RayRunner:
         return out
 
     def _prepare_ahead(self, queue) -> None:
-        """The host preparation of the batches next in `queue` submitted, two an engine ahead of
-        those running (`LOOKAHEAD_BATCHES`)."""
+        """The host preparation of the batches next in `queue` submitted: LOOKAHEAD_BATCHES an
+        engine beyond the one it runs."""
         if not self.hosts:
             return
         for k in queue[:LOOKAHEAD_BATCHES * len(self.engines) + len(self.engines)]:
