@@ -551,6 +551,9 @@ class ExplicitSolver:
         self.ocl_kernels = ocl.make(bm.dtype)
         self.pantograph_kernels = pk.make(bm.dtype)
         self.newton_iters = int(default_newton_iters(bm.precision, bm.mesh) if newton_iters is None else newton_iters)
+        if not 1 <= self.newton_iters <= MAX_NEWTON_ITERS:  # none would leave the cables' end forces at rest
+            raise OptionError(f"newton_iters {self.newton_iters} is out of range: allowed 1 .. {MAX_NEWTON_ITERS}",
+                              field="newton_iters")
         mesh, device = bm.mesh, wp.get_device(bm.device)
         if layout.kernel != "steps":
             if not 1 <= layout.block_dim <= 1024:
@@ -655,6 +658,7 @@ class EngineOptions:
 # enough in float64 (statistics within 1e-5 of two, docs/validation.md); in float32 the single
 # correction's rounding drives the undamped axial modes unstable, two keep them at rest
 NEWTON_ITERS = {64: 1, 32: 2}
+MAX_NEWTON_ITERS = 8  # corrections a step that EngineOptions(newton_iters=) may ask for
 # Elements longer than this take two corrections in float64 too: with 1 m elements the stable step
 # is about 3.6 times the default mesh's, the chord moves that much further a step, and one
 # correction let en50318 and seed18 diverge at 320 km/h (two ran clean; 0.5 m and 0.22 m ran

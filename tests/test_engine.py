@@ -442,6 +442,9 @@ def test_bad_scenario_values():
         simulate(m, [Scenario(-1.0)], device=CPU)
     with pytest.raises(OptionError, match="precision"):
         simulate(m, [Scenario(50.0)], device=CPU, precision=16, duration_s=0.01)
+    for n in (0, 9):
+        with pytest.raises(OptionError, match=f"newton_iters {n} is out of range: allowed 1 .. 8"):
+            simulate(m, [Scenario(50.0)], device=CPU, duration_s=0.01, engine=EngineOptions(newton_iters=n))
 
 
 def test_float32_keeps_a_1km_section_at_rest():
