@@ -584,11 +584,8 @@ class ExplicitSolver:
         shares = (thread_shares(mesh, self.split_threads) if self.node_sums else
                   dict(element_run=none.reshape(0, 2), element_run_start=none, node_run=none.reshape(0, 2),
                        node_run_start=none, shared_node=none))
-        sc.shared_node = wp.array(shares["shared_node"], dtype=wp.int32, device=dev)
-        sc.element_run = wp.array(shares["element_run"], dtype=wp.int32, device=dev)
-        sc.element_run_start = wp.array(shares["element_run_start"], dtype=wp.int32, device=dev)
-        sc.node_run = wp.array(shares["node_run"], dtype=wp.int32, device=dev)
-        sc.node_run_start = wp.array(shares["node_run_start"], dtype=wp.int32, device=dev)
+        for name, a in shares.items():
+            setattr(sc, name, wp.array(a, dtype=wp.int32, device=dev))
         sc.barrier = wp.zeros(2 * B if self.split_threads > 1 else 0, dtype=wp.int32, device=dev)
         self.scratch = sc
 

@@ -22,7 +22,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parents[1]
 
 RUN = r"""
-import dataclasses, json, sys
+import json, sys
 sys.path.insert(0, {root!r})
 import oclwarp.kernels.interface
 oclwarp.kernels.interface.OPTIONS["fast_math"] = {fast!r}
@@ -31,8 +31,7 @@ from oclwarp.prepare import Preparation
 from oclwarp.simulate import EngineOptions, Scenario, simulate
 for spec in {rows!r}:
     element_m, kernel, block_dim, parts, B = spec.split(":")
-    m = load_model("en50318")
-    m = dataclasses.replace(m, catenary=dataclasses.replace(m.catenary, max_element_length_m=float(element_m)))
+    m = load_model("en50318").with_element_length(float(element_m))
     prep = Preparation(m)
     opt = EngineOptions(kernel=kernel, block_dim=int(block_dim), parts=int(parts))
     for precision in {precisions!r}:

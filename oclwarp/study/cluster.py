@@ -268,7 +268,6 @@ class RayRunner:
         # sent inline with every call (a couple of kB), none in the object store that a restart could lose
         self.spec = (_spec_digest(spec), spec)
         self.defect_sets, self.todo, self.batch_idx = defect_sets, todo, batch_idx
-        self.prepared = {}
         if todo:
             self._start()
 
