@@ -45,7 +45,10 @@ from oclwarp.study import DzDistribution, StudySettings, run_study, sample_defec
 RAY_CLI = [sys.executable, "-m", "ray.scripts.scripts"]  # `ray`, from this interpreter's Ray (no PATH needed)
 
 DRIVER = """
-import json, sys, time
+import json, logging, sys, time
+# the study's stages on stderr, so that a driver cut short by --driver-timeout shows where it waited
+logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(asctime)s %(name)s: %(message)s")
+logging.getLogger("oclwarp.tcud").setLevel(logging.WARNING)  # each shape's iterations: too many lines
 from oclwarp.model import load_model
 from oclwarp.study import DzDistribution, StudySettings, run_study, sample_defects
 a = json.loads(sys.argv[1])
@@ -58,35 +61,59 @@ print("RESULT", json.dumps(dict(study_s=time.perf_counter() - t,
 """
 
 
-def run_driver(args: dict) -> dict:
-    """One study in a driver of its own (DRIVER, a fresh process): its RESULT line."""
-    p = subprocess.run([sys.executable, "-c", DRIVER, json.dumps(args)], capture_output=True, text=True,
-                       env=dict(os.environ, PYTHONPATH=os.pathsep.join(
-                           [str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")])))
+def run_driver(args: dict, what: str, timeout_s: float) -> dict:
+    """One study in a driver of its own (DRIVER, a fresh process): its RESULT line. A driver that
+    fails or takes longer than timeout_s ends the bench with the tail of its log."""
+    t = time.perf_counter()
+    try:
+        p = subprocess.run([sys.executable, "-c", DRIVER, json.dumps(args)], capture_output=True, text=True,
+                           timeout=timeout_s, env=dict(os.environ, PYTHONPATH=os.pathsep.join(
+                               [str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")])))
+    except subprocess.TimeoutExpired as exc:
+        err = exc.stderr.decode() if isinstance(exc.stderr, bytes) else exc.stderr or ""
+        raise SystemExit(f"{what}: no result in {timeout_s:.0f} s (--driver-timeout); its log ends:\n{err[-3000:]}")
     if p.returncode:
-        raise SystemExit(p.stderr[-3000:])
+        raise SystemExit(f"{what}: failed (exit {p.returncode}); its log ends:\n{p.stderr[-3000:]}")
+    print(f"{what}: {time.perf_counter() - t:.2f} s", file=sys.stderr, flush=True)
     return json.loads(next(x for x in p.stdout.splitlines() if x.startswith("RESULT"))[7:])
 
 
-def drivers(a, m, common, tmp) -> dict:
+def write_report(rep: dict, out: str | None) -> None:
+    """The report to `out` whole or not at all (written aside, then renamed over it)."""
+    if out:
+        part = Path(f"{out}.part")
+        part.write_text(json.dumps(rep, indent=1))
+        part.replace(out)
+
+
+def drivers(a, m, common, tmp, rep: dict) -> dict:
     """--drivers: fresh processes alternated against a Ray head started here (see the module),
     after a one-batch study in one process that compiles the kernels into Warp's cache (on a
-    fresh GPU machine the layouts' compilation takes minutes, which neither way's first driver
-    should pay)."""
+    fresh GPU machine seconds to tens of seconds, which neither way's first driver should pay).
+    The report is written after each pair, so that a bench cut short keeps the pairs
+    it finished; a SIGTERM (`timeout`) ends the head as a normal exit does."""
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     run_driver(dict(model=a.model, element_m=a.element_m, samples=a.batch, out=str(Path(tmp) / "compile.parquet"),
-                    settings=dict(common, workers=a.workers)))
+                    settings=dict(common, workers=a.workers)), "the kernels' compilation (one batch in one process)",
+               a.driver_timeout)
     port = 6400 + os.getpid() % 1000
     address = f"127.0.0.1:{port}"
     temp = f"/tmp/oclwarp-ray-{port}"  # the head's files apart from any other Ray on this machine
     cpus = ["--num-cpus", str(a.ray_workers)] if a.ray_workers else []
+    head_log = open(Path(tmp) / "head.log", "w+")
     head = subprocess.Popen([*RAY_CLI, "start", "--head", "--block", f"--port={port}", "--include-dashboard=false",
-                             *cpus], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+                             *cpus], stdout=head_log, stderr=subprocess.STDOUT, start_new_session=True,
                             env=dict(os.environ, RAY_TMPDIR=temp))
     try:
-        for _ in range(60):
-            if subprocess.run([*RAY_CLI, "status", f"--address={address}"], capture_output=True).returncode == 0:
-                break
+        t0 = time.perf_counter()
+        while subprocess.run([*RAY_CLI, "status", f"--address={address}"], capture_output=True).returncode:
+            if head.poll() is not None or time.perf_counter() - t0 > 60:
+                head_log.seek(0)
+                raise SystemExit(f"the Ray head at {address} did not come up in 60 s "
+                                 f"({'it exited with ' + str(head.returncode) if head.poll() is not None else 'running'}); "
+                                 f"its log ends:\n{head_log.read()[-3000:]}")
             time.sleep(1)
+        print(f"the Ray head at {address} up in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
         runs = []
         for r in range(a.drivers):
             row = {}
@@ -96,13 +123,14 @@ def drivers(a, m, common, tmp) -> dict:
                 args = dict(model=a.model, element_m=a.element_m, samples=a.samples, out=out,
                             settings=dict(common, **extra))
                 t = time.perf_counter()
-                res = run_driver(args)
+                res = run_driver(args, f"pair {r}, {way.replace('_', ' ')}", a.driver_timeout)
                 row[f"{way}_process_s"] = time.perf_counter() - t
                 row[f"{way}_s"], row[f"{way}_summary"] = res["study_s"], res["summary"]
                 row[f"{way}_table"] = pq.read_table(out).to_pydict()
             row["ray_over_in_process"] = row["ray_s"] / row["in_process_s"]
             row["tables_equal"] = row.pop("in_process_table") == row.pop("ray_table")
             runs.append(row)
+            write_report(dict(rep, **_drivers_report(runs)), a.out)
             print(f"driver pair {r}: in one process {row['in_process_s']:.2f} s, on Ray {row['ray_s']:.2f} s "
                   f"({row['ray_over_in_process']:.3f} times; actors kept {row['ray_summary']['ray_actors_kept']}), "
                   f"tables equal {row['tables_equal']}", file=sys.stderr)
@@ -111,7 +139,12 @@ def drivers(a, m, common, tmp) -> dict:
     finally:
         os.killpg(head.pid, signal.SIGKILL)
         head.wait()
+        head_log.close()
         shutil.rmtree(temp, ignore_errors=True)
+    return _drivers_report(runs)
+
+
+def _drivers_report(runs: list) -> dict:
     return dict(address="a head started here", runs=runs, first_ratio=runs[0]["ray_over_in_process"],
                 kept_ratios=[r["ray_over_in_process"] for r in runs[1:]],
                 tables_equal=all(r["tables_equal"] for r in runs))
@@ -131,6 +164,8 @@ def main():
     ap.add_argument("--repeat", type=int, default=2, help="studies each way: the first cold, the others warm")
     ap.add_argument("--drivers", type=int, default=0,
                     help="instead: N pairs of fresh processes against a Ray head started here, the actors kept")
+    ap.add_argument("--driver-timeout", type=float, default=240.0,
+                    help="--drivers: seconds a driver may take before the bench ends with its log (default 240)")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     m = load_model(a.model)
@@ -142,10 +177,9 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         common = dict(speed_m_s=a.speed / 3.6, batch=a.batch, device=a.device, precision=prec, progress=False)
         if a.drivers:
-            rep.update(drivers(a, m, common, tmp))
+            rep.update(drivers(a, m, common, tmp, rep))
             print(json.dumps(rep, indent=1))
-            if a.out:
-                Path(a.out).write_text(json.dumps(rep, indent=1))
+            write_report(rep, a.out)
             return
         runs = []
         for r in range(a.repeat):
@@ -170,8 +204,7 @@ def main():
             rep["warm_ratios"] = [r["ray_over_in_process"] for r in runs[1:]]
         rep["tables_equal"] = all(r["tables_equal"] for r in runs)
     print(json.dumps(rep, indent=1))
-    if a.out:
-        Path(a.out).write_text(json.dumps(rep, indent=1))
+    write_report(rep, a.out)
 
 
 if __name__ == "__main__":

@@ -208,6 +208,7 @@ def _connect(address: str, workers: int | None) -> bool:
     if ray.is_initialized():
         return False
     kwargs = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
+    log.info("Ray: joining the cluster at %s", address)
     try:
         if address == "local":  # a new instance, even where `ray start` left one on this machine
             ray.init(address="local", num_cpus=workers, **kwargs)
