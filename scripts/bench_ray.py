@@ -20,7 +20,8 @@ is started here (`ray start --head`), then N pairs alternate, each way a fresh p
 in one process, then a Ray driver joining the head with its actors kept (`ray_keep`), so the first
 Ray driver makes the actors and each later one takes them up. Reports each study's own wall
 (`run_study`, in its process; the interpreter's start and imports, the same both ways, left out)
-and each process's wall.
+and each process's wall, the report written after each pair. A driver that takes longer than
+--driver-timeout seconds ends the bench with the end of its log (the study's stages, logged at INFO).
 """
 import argparse
 import json
