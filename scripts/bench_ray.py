@@ -21,7 +21,8 @@ in one process, then a Ray driver joining the head with its actors kept (`ray_ke
 Ray driver makes the actors and each later one takes them up. Reports each study's own wall
 (`run_study`, in its process; the interpreter's start and imports, the same both ways, left out)
 and each process's wall, the report written after each pair. A driver that takes longer than
---driver-timeout seconds ends the bench with the end of its log (the study's stages, logged at INFO).
+--driver-timeout seconds ends the bench with the end of its log (the study's stages, logged at INFO)
+and of the head's (the raylet's and the actors' own, which do not reach their driver).
 """
 import argparse
 import json
@@ -79,6 +80,20 @@ def run_driver(args: dict, what: str, timeout_s: float) -> dict:
     return json.loads(next(x for x in p.stdout.splitlines() if x.startswith("RESULT"))[7:])
 
 
+def ray_log_tails(temp: str, files: int = 6, chars: int = 1500) -> str:
+    """The ends of the head's logs that say why an actor stalls (the actors' stderr does not reach
+    their driver: `log_to_driver` is off): the raylet's, and the most recent non-empty worker logs."""
+    logs = max(Path(temp).glob("ray/session_*/logs"), key=lambda d: d.stat().st_mtime, default=None)
+    if logs is None:
+        return "(none written)"
+    workers = sorted((f for f in logs.glob("worker-*") if f.stat().st_size), key=lambda f: f.stat().st_mtime)
+    out = []
+    for f in [logs / "raylet.out", *workers[-files:]]:
+        if f.is_file():
+            out.append(f"--- {f.name}:\n{f.read_text(errors='replace')[-chars:]}")
+    return "\n".join(out)
+
+
 def write_report(rep: dict, out: str | None) -> None:
     """The report to `out` whole or not at all (written aside, then renamed over it)."""
     if out:
@@ -119,25 +134,10 @@ def drivers(a, m, common, tmp, rep: dict) -> dict:
             time.sleep(1)
         print(f"the Ray head at {address} up in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
         runs = []
-        for r in range(a.drivers):
-            row = {}
-            for way, extra in (("in_process", dict(workers=a.workers)),
-                               ("ray", dict(workers=a.ray_workers, ray_address=address, ray_keep=True))):
-                out = str(Path(tmp) / f"{way}_{r}.parquet")
-                args = dict(model=a.model, element_m=a.element_m, samples=a.samples, out=out,
-                            settings=dict(common, **extra))
-                t = time.perf_counter()
-                res = run_driver(args, f"pair {r}, {way.replace('_', ' ')}", a.driver_timeout)
-                row[f"{way}_process_s"] = time.perf_counter() - t
-                row[f"{way}_s"], row[f"{way}_summary"] = res["study_s"], res["summary"]
-                row[f"{way}_table"] = pq.read_table(out).to_pydict()
-            row["ray_over_in_process"] = row["ray_s"] / row["in_process_s"]
-            row["tables_equal"] = row.pop("in_process_table") == row.pop("ray_table")
-            runs.append(row)
-            write_report(dict(rep, **_drivers_report(runs)), a.out)
-            print(f"driver pair {r}: in one process {row['in_process_s']:.2f} s, on Ray {row['ray_s']:.2f} s "
-                  f"({row['ray_over_in_process']:.3f} times; actors kept {row['ray_summary']['ray_actors_kept']}), "
-                  f"tables equal {row['tables_equal']}", file=sys.stderr)
+        try:
+            pairs(a, common, tmp, rep, address, runs)
+        except SystemExit as exc:  # a driver failed or stalled: what the head's logs say beside its own
+            raise SystemExit(f"{exc.code}\nthe Ray head's logs:\n{ray_log_tails(temp)}") from None
         subprocess.run([sys.executable, "-m", "oclwarp", "montecarlo", "--ray", address, "--ray-release"],
                        capture_output=True)
     finally:
@@ -146,6 +146,29 @@ def drivers(a, m, common, tmp, rep: dict) -> dict:
         head_log.close()
         shutil.rmtree(temp, ignore_errors=True)
     return _drivers_report(runs)
+
+
+def pairs(a, common, tmp, rep: dict, address: str, runs: list) -> None:
+    """--drivers' pairs against the head at `address`, appended to `runs` as they finish."""
+    for r in range(a.drivers):
+        row = {}
+        for way, extra in (("in_process", dict(workers=a.workers)),
+                           ("ray", dict(workers=a.ray_workers, ray_address=address, ray_keep=True))):
+            out = str(Path(tmp) / f"{way}_{r}.parquet")
+            args = dict(model=a.model, element_m=a.element_m, samples=a.samples, out=out,
+                        settings=dict(common, **extra))
+            t = time.perf_counter()
+            res = run_driver(args, f"pair {r}, {way.replace('_', ' ')}", a.driver_timeout)
+            row[f"{way}_process_s"] = time.perf_counter() - t
+            row[f"{way}_s"], row[f"{way}_summary"] = res["study_s"], res["summary"]
+            row[f"{way}_table"] = pq.read_table(out).to_pydict()
+        row["ray_over_in_process"] = row["ray_s"] / row["in_process_s"]
+        row["tables_equal"] = row.pop("in_process_table") == row.pop("ray_table")
+        runs.append(row)
+        write_report(dict(rep, **_drivers_report(runs)), a.out)
+        print(f"driver pair {r}: in one process {row['in_process_s']:.2f} s, on Ray {row['ray_s']:.2f} s "
+              f"({row['ray_over_in_process']:.3f} times; actors kept {row['ray_summary']['ray_actors_kept']}), "
+              f"tables equal {row['tables_equal']}", file=sys.stderr)
 
 
 def _drivers_report(runs: list) -> dict:
