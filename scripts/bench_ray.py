@@ -40,6 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import pyarrow.parquet as pq  # noqa: E402
 
 from oclwarp.cli.common import add_device_option, add_model_options, add_precision_option, add_speed_option, add_workers_option  # noqa: E402
+from oclwarp.io import atomic_write_text  # noqa: E402
 from oclwarp.model import load_model  # noqa: E402
 from oclwarp.study import DzDistribution, StudySettings, run_study, sample_defects  # noqa: E402
 
@@ -95,14 +96,12 @@ def ray_log_tails(temp: str, files: int = 6, chars: int = 1500) -> str:
 
 
 def write_report(rep: dict, out: str | None) -> None:
-    """The report to `out` whole or not at all (written aside, then renamed over it)."""
+    """The report to `out`, whole or not at all."""
     if out:
-        part = Path(f"{out}.part")
-        part.write_text(json.dumps(rep, indent=1))
-        part.replace(out)
+        atomic_write_text(Path(out), json.dumps(rep, indent=1))
 
 
-def drivers(a, m, common, tmp, rep: dict) -> dict:
+def drivers(a, common, tmp, rep: dict) -> dict:
     """--drivers: fresh processes alternated against a Ray head started here (see the module),
     after a one-batch study in one process that compiles the kernels into Warp's cache (on a
     fresh GPU machine seconds to tens of seconds, which neither way's first driver should pay).
@@ -204,7 +203,7 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         common = dict(speed_m_s=a.speed / 3.6, batch=a.batch, device=a.device, precision=prec, progress=False)
         if a.drivers:
-            rep.update(drivers(a, m, common, tmp, rep))
+            rep.update(drivers(a, common, tmp, rep))
             print(json.dumps(rep, indent=1))
             write_report(rep, a.out)
             return

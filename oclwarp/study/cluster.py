@@ -303,7 +303,7 @@ class RayRunner:
         self.kept = bool(names) and set(engines + hosts) <= names
         kept = dict(namespace=NAMESPACE, lifetime="detached", get_if_exists=True, num_cpus=1)
         gpu = dict(num_gpus=1) if self.on_gpu else {}
-        self.engines = [Engine.options(name=n, **kept, **gpu).remote(not hosts) for n in engines]
+        self.engines = [Engine.options(name=n, **kept, **gpu).remote(n_hosts == 0) for n in engines]
         self.hosts = [HostPrepActor.options(name=n, **kept).remote() for n in hosts]
 
     def _this_drivers(self, n_engines: int, n_hosts: int) -> None:
