@@ -22,7 +22,8 @@ Ray driver makes the actors and each later one takes them up. Reports each study
 (`run_study`, in its process; the interpreter's start and imports, the same both ways, left out)
 and each process's wall, the report written after each pair. A driver that takes longer than
 --driver-timeout seconds ends the bench with the end of its log (the study's stages, logged at INFO)
-and of the head's (the raylet's and the actors' own, which do not reach their driver).
+and of the head's (the raylet's and the actors' own, which do not reach their driver), and, where
+py-spy is on PATH, every thread's stack (Python and native) of the driver and of the Ray workers.
 """
 import argparse
 import json
@@ -66,19 +67,45 @@ print("RESULT", json.dumps(dict(study_s=time.perf_counter() - t,
 
 def run_driver(args: dict, what: str, timeout_s: float) -> dict:
     """One study in a driver of its own (DRIVER, a fresh process): its RESULT line. A driver that
-    fails or takes longer than timeout_s ends the bench with the tail of its log."""
+    fails or takes longer than timeout_s ends the bench with the tail of its log (and, where py-spy
+    is installed, the stacks of the stalled driver and of every Ray worker on this machine)."""
     t = time.perf_counter()
+    p = subprocess.Popen([sys.executable, "-c", DRIVER, json.dumps(args)], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, env=dict(os.environ, PYTHONPATH=os.pathsep.join(
+                             [str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")])))
     try:
-        p = subprocess.run([sys.executable, "-c", DRIVER, json.dumps(args)], capture_output=True, text=True,
-                           timeout=timeout_s, env=dict(os.environ, PYTHONPATH=os.pathsep.join(
-                               [str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")])))
-    except subprocess.TimeoutExpired as exc:
-        err = exc.stderr.decode() if isinstance(exc.stderr, bytes) else exc.stderr or ""
-        raise SystemExit(f"{what}: no result in {timeout_s:.0f} s (--driver-timeout); its log ends:\n{err[-3000:]}")
+        out, err = p.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        stacks = python_stacks([p.pid])  # before the driver is ended: where it and the actors wait
+        p.kill()
+        _, err = p.communicate()
+        raise SystemExit(f"{what}: no result in {timeout_s:.0f} s (--driver-timeout); its log ends:\n{err[-3000:]}"
+                         f"\n{stacks}")
     if p.returncode:
-        raise SystemExit(f"{what}: failed (exit {p.returncode}); its log ends:\n{p.stderr[-3000:]}")
+        raise SystemExit(f"{what}: failed (exit {p.returncode}); its log ends:\n{err[-3000:]}")
     print(f"{what}: {time.perf_counter() - t:.2f} s", file=sys.stderr, flush=True)
-    return json.loads(next(x for x in p.stdout.splitlines() if x.startswith("RESULT"))[7:])
+    return json.loads(next(x for x in out.splitlines() if x.startswith("RESULT"))[7:])
+
+
+def python_stacks(pids: list) -> str:
+    """Every thread's stack (Python and native) of these processes and of this machine's Ray
+    workers (the actors and idle workers: their titles begin with ray::), by py-spy where it is on
+    PATH; and which processes hold the GPUs (nvidia-smi, where there is one)."""
+    out = []
+    if shutil.which("nvidia-smi"):
+        r = subprocess.run(["nvidia-smi"], capture_output=True, text=True, timeout=60)
+        out.append(f"--- nvidia-smi:\n{r.stdout[-3000:]}")
+    spy = shutil.which("py-spy")
+    if spy is None:
+        return "\n".join([*out, "(no stacks: py-spy is not on PATH)"])
+    workers = subprocess.run(["pgrep", "-f", "^ray::(Engine|HostPrepActor|IDLE)"], capture_output=True,
+                             text=True).stdout.split()
+    for pid in [*map(str, pids), *workers]:
+        r = subprocess.run([spy, "dump", "--native", "--pid", pid], capture_output=True, text=True, timeout=60)
+        if r.returncode:  # --native needs the process's unwind tables; without it, Python frames only
+            r = subprocess.run([spy, "dump", "--pid", pid], capture_output=True, text=True, timeout=60)
+        out.append(f"--- stacks of {pid}:\n{(r.stdout + r.stderr)[-4000:]}")
+    return "\n".join(out)
 
 
 def ray_log_tails(temp: str, files: int = 6, chars: int = 1500) -> str:

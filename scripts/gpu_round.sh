@@ -85,7 +85,8 @@ has ray && T ${RAY_S:-300} python scripts/bench_ray.py --device cuda:0 --element
     --batch ${RAY_BATCH:-250} --repeat ${RAY_REPEAT:-3} --workers 15 --out "$OUT/ray_gpu.json" > "$OUT/ray.log" 2>&1
 # raydrivers: the same study, each a driver of its own against a Ray head the bench starts, the
 # actors kept between drivers (bench_ray.py --drivers; it compiles the kernels first; a driver past
-# RAY_DRIVER_S, default 120 s, ends it with that driver's log, the pairs done kept in the report)
+# RAY_DRIVER_S, default 120 s, ends it with that driver's log, the head's, and with py-spy on PATH every
+# Ray process's stacks; the pairs done kept in the report)
 has raydrivers && T ${RAY_S:-300} python scripts/bench_ray.py --device cuda:0 --element-m 0.5 --samples ${RAY_SAMPLES:-1000} \
     --batch ${RAY_BATCH:-250} --drivers ${RAY_DRIVERS:-3} --driver-timeout ${RAY_DRIVER_S:-120} --workers 15 \
     --out "$OUT/ray_drivers.json" > "$OUT/ray_drivers.log" 2>&1
