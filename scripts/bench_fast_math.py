@@ -20,6 +20,9 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(HERE))
+
+from oclwarp.io import atomic_write_text  # noqa: E402
 
 RUN = r"""
 import json, sys
@@ -78,7 +81,7 @@ def main():
         for g in got:
             print(json.dumps(g), flush=True)
         rows.extend(got)
-        path.write_text(json.dumps(dict(device=a.device, rows=rows), indent=1))
+        atomic_write_text(path, json.dumps(dict(device=a.device, rows=rows), indent=1))  # whole or not at all
 
     if not a.no_reference:  # float64, one instance a mesh, IEEE: the statistics' reference
         meshes = {}
