@@ -135,6 +135,46 @@ def test_a_killed_worker_is_survived_with_the_same_table(small, tmp_path, cluste
     assert table == pq.read_table(tmp_path / "one.parquet").to_pydict() and table["sample"] == list(range(24))
 
 
+@ray.remote(num_cpus=0)
+class Sleeper:  # no CPU slot: the module's kept engines may hold both
+    def nap(self, s):
+        time.sleep(s)
+        return s
+
+
+@ray.remote(num_cpus=0, max_restarts=-1, max_task_retries=-1)
+class Crasher:
+    def crash(self):
+        os._exit(1)
+
+
+def test_a_wait_on_actors_that_cannot_run_says_why(cluster, monkeypatch, caplog):
+    """A driver waiting on its actors (`cluster.wait_watching`) says which cannot start (an actor
+    asking for a GPU the cluster lacks waits to be created) and which die and restart, then
+    returns the first result as ray.wait does; actors that run well are not reported."""
+    from oclwarp.study import cluster as cl
+
+    monkeypatch.setattr(cl, "WATCH_S", 0.3)
+
+    pending = Sleeper.options(num_gpus=1).remote()
+    well, crashing = Sleeper.remote(), Crasher.remote()
+    crashing.crash.remote()
+    try:
+        with caplog.at_level("WARNING", logger="oclwarp.study.cluster"):
+            ref = well.nap.remote(3.0)
+            assert cl.wait_watching([ref], {pending: "1 GPU", well: "no slot"}, "the test") == ref
+            pend = [r.getMessage() for r in caplog.records if "waits to be created" in r.getMessage()]
+            assert pend and "the test waited" in pend[0] and "1 x Sleeper waits to be created (no free slot of what " \
+                "it asks: 1 GPU)" in pend[0], caplog.text
+            caplog.clear()
+            assert cl.wait_watching([well.nap.remote(2.0)], {well: "no slot", crashing: "no slot"}, "the test")
+            assert any("Crasher" in r.getMessage() and "restart" in r.getMessage() for r in caplog.records), caplog.text
+            assert not any("Sleeper" in r.getMessage() for r in caplog.records), caplog.text
+    finally:
+        for a in (pending, well, crashing):
+            ray.kill(a, no_restart=True)
+
+
 # a driver of its own (a fresh process) running a small study on the cluster at argv[2] with its
 # actors kept; prints its summary's ray_ keys and the kept engines' processes
 KEEPING_DRIVER = """

@@ -22,6 +22,8 @@ Ray schedules, retries and moves the data; this module only says what runs where
   so a resume, the table and the progress bar are those of a study in one process.
 Faults: every actor restarts when its process or node dies, and the batch it held is retried
 (`max_restarts`, `max_task_retries`); a batch is written once, when its result first arrives.
+A driver waiting on its actors looks at their states every WATCH_S seconds and logs an actor that
+cannot be created (no free slot of what it asks) or that restarts, which would else be a silent wait.
 The cluster's nodes need oclwarp installed (the same version). Imported only for a study on Ray.
 """
 from __future__ import annotations
@@ -221,6 +223,51 @@ def _connect(address: str, workers: int | None) -> bool:
     return True
 
 
+# how often a driver waiting on its actors looks at their states; a wait that finds one not running
+# (its creation pending: no free slot of what it asks; restarting: its process died) says so
+WATCH_S = 30.0
+_TROUBLE = {"PENDING_CREATION": "waits to be created (no free slot of what it asks: {needs})",
+            "RESTARTING": "is restarting (its process died)", "DEAD": "is dead"}
+
+
+def _actors_in_trouble(actors: dict) -> str:
+    """What is wrong with these actors ({handle: what it asks, e.g. '1 CPU, 1 GPU'}), as Ray's
+    control store sees them: those not alive and those restarted, by class; '' where all are
+    alive and none was restarted."""
+    try:
+        from ray._private import state  # the public state API needs the dashboard, which a study leaves off
+        seen = state.actors()
+        rows = [(seen.get(a._actor_id.hex()) or {}, needs) for a, needs in actors.items()]
+    except Exception as exc:  # a Ray without this view: nothing to say beyond the wait
+        return f"their states unknown ({type(exc).__name__})"
+    out = {}
+    for info, needs in rows:
+        what = info.get("ActorClassName", "an actor")
+        text = _TROUBLE.get(info.get("State"), "").format(needs=needs)
+        if info.get("NumRestarts"):
+            text = ", ".join(filter(None, [text, f"restarted {info['NumRestarts']} times"]))
+        if text:
+            out[f"{what} {text}"] = out.get(f"{what} {text}", 0) + 1
+    return "; ".join(f"{n} x {t}" for t, n in sorted(out.items()))
+
+
+def wait_watching(refs: list, actors: dict, what: str):
+    """The first of `refs` to be ready (ray.wait), looking every WATCH_S seconds at the actors that
+    produce them ({handle: what it asks}): a change in what is wrong with them is logged, with how
+    long `what` has waited, so that a study whose actors cannot start, or die and restart over and
+    over, says so instead of waiting in silence (Ray retries a dead actor's calls without end)."""
+    t0, said = time.perf_counter(), ""
+    while True:
+        ready, _ = ray.wait(refs, num_returns=1, timeout=WATCH_S)
+        if ready:
+            return ready[0]
+        trouble = _actors_in_trouble(actors)
+        if trouble != said:
+            if trouble:
+                log.warning("Ray: %s waited %.0f s: %s", what, time.perf_counter() - t0, trouble)
+            said = trouble
+
+
 def check_address(address: str) -> None:
     if not (address in ("local", "auto") or address.startswith("ray://") or ":" in address):
         raise ClusterError(f"ray_address {address!r} is out of range: allowed local (this machine), auto (the "
@@ -321,6 +368,12 @@ class RayRunner:
         self.engines, self.hosts = _KEPT[key]
 
     @property
+    def asks(self) -> dict:
+        """Each actor and the slots it asks of the cluster (what `wait_watching` reports)."""
+        engine = "1 CPU, 1 GPU" if self.on_gpu else "1 CPU"
+        return {**{e: engine for e in self.engines}, **{h: "1 CPU" for h in self.hosts}}
+
+    @property
     def host_processes(self) -> int:
         return len(self.hosts) or len(self.engines)
 
@@ -334,7 +387,7 @@ class RayRunner:
             self._start()
         ref = self.engines[0].reference.remote(self.spec)
         self._prepare_ahead(self.todo)
-        out = ray.get(ref)
+        out = ray.get(wait_watching([ref], self.asks, "the reference run"))
         self.seconds["reference"] = time.perf_counter() - t0
         return out
 
@@ -387,7 +440,7 @@ class RayRunner:
         # rest (Ray's scheduling, moving the prepared samples in)
         last_end = [time.time()] * len(self.engines)
         while inflight:
-            ref = ray.wait(list(inflight), num_returns=1)[0][0]
+            ref = wait_watching(list(inflight), self.asks, "the batches")
             k, e = inflight.pop(ref)
             tg = time.perf_counter()
             _, rows, t = ray.get(ref)
