@@ -2,7 +2,7 @@
 # Every GPU measurement in one call (GPU time is scarce; each part has its own
 # time limit and writes under $OUT as it goes, so a part cut short keeps what it did):
 #   sh scripts/gpu_round.sh OUT_DIR [BASE_CHECKOUT] [PART ...]   (parts: tests bench train prep study identify
-#   irregularity evaluate, and side fine waves study2 studyside studyfine ray raydrivers fastmath mismatch same beams idside,
+#   irregularity evaluate, and side fine study2 studyside studyfine ray raydrivers fastmath mismatch same beams idside,
 #   not in the default;
 #   default all; a call is limited to 600 s, so a round is usually split over two calls)
 # 1. the CUDA tests of the kernels (the layouts against the three-launch step, CPU-free ones);
@@ -14,7 +14,7 @@
 # identify's reported set under every mismatch condition, 6-span en50318 on the default mesh
 # (CONDITIONS: which, default all; each up to 200 s, the tension and combined ones the longest: their
 # refinement runs a batch for each tension it fits, so a call of 600 s takes two or three).
-# (BATCHES: the bench's batch sizes, BENCH_S its time limit, ONLY its layouts (bench_gpu.py --only); STUDY_RUNS: study2's runs, e.g. "w250 w1000" after the bench
+# (BATCHES: the bench's batch sizes, FINE_BATCHES the part fine's (default 1 256 1024), BENCH_S its time limit, ONLY its layouts (bench_gpu.py --only); STUDY_RUNS: study2's runs, e.g. "w250 w1000" after the bench
 # has compiled the kernels)
 OUT=${1:?OUT_DIR}; BASE=${2:-}; shift; shift
 # the studies need filelock, which the GPU image lacks: carried as a wheel in .device/wheels
@@ -48,12 +48,7 @@ has side && T 200 python scripts/bench_gpu.py --device cuda:0 --out "$OUT/side" 
     --batches 1 256 4096 --parts throughput --only fused:160 resident:512 > "$OUT/bench_side.log" 2>&1
 # fine: the throughput table on the default mesh (0.22 m), today's candidates and the base side by side
 has fine && T 300 python scripts/bench_gpu.py --device cuda:0 --out "$OUT/fine" ${BASE:+--base "$BASE"} --element-m 0.22 \
-    --batches-fine 1 256 1024 --parts throughput > "$OUT/bench_fine.log" 2>&1
-# waves: the resident kernel's batch against whole waves of the GPU (a block an instance: an SM's
-# blocks_per_sm instances at once, so a batch of SMs x blocks_per_sm fills every SM in its last
-# wave too; 132 SMs on an H100 SXM or H200: 264 and 1056 against 256 and 1024), the default mesh
-has waves && T 240 python scripts/bench_gpu.py --device cuda:0 --out "$OUT/waves" --element-m 0.22 \
-    --batches-fine ${WAVES:-256 264 1024 1056} --parts throughput --only resident:1024 > "$OUT/bench_waves.log" 2>&1
+    --batches-fine ${FINE_BATCHES:-1 256 1024} --parts throughput > "$OUT/bench_fine.log" 2>&1
 # study2: the study warm (the first run compiles the kernels a fresh machine lacks), in batches of
 # 250 (host preparation of one batch behind the engine's run of the one before) and of 1000
 for run in ${STUDY_RUNS:-c250 w250 w1000}; do  # c: cold, w: warm; then the batch
