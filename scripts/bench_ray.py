@@ -101,10 +101,13 @@ def python_stacks(pids: list) -> str:
     workers = subprocess.run(["pgrep", "-f", "^ray::(Engine|HostPrepActor|IDLE)"], capture_output=True,
                              text=True).stdout.split()
     for pid in [*map(str, pids), *workers]:
-        r = subprocess.run([spy, "dump", "--native", "--pid", pid], capture_output=True, text=True, timeout=60)
-        if r.returncode:  # --native needs the process's unwind tables; without it, Python frames only
-            r = subprocess.run([spy, "dump", "--pid", pid], capture_output=True, text=True, timeout=60)
-        out.append(f"--- stacks of {pid}:\n{(r.stdout + r.stderr)[-4000:]}")
+        try:
+            r = subprocess.run([spy, "dump", "--native", "--pid", pid], capture_output=True, text=True, timeout=60)
+            if r.returncode:  # --native needs the process's unwind tables; without it, Python frames only
+                r = subprocess.run([spy, "dump", "--pid", pid], capture_output=True, text=True, timeout=60)
+            out.append(f"--- stacks of {pid}:\n{(r.stdout + r.stderr)[-4000:]}")
+        except subprocess.TimeoutExpired:
+            out.append(f"--- stacks of {pid}: py-spy gave none in 60 s")
     return "\n".join(out)
 
 

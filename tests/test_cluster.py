@@ -151,7 +151,8 @@ class Crasher:
 def test_a_wait_on_actors_that_cannot_run_says_why(cluster, monkeypatch, caplog):
     """A driver waiting on its actors (`cluster.wait_watching`) says which cannot start (an actor
     asking for a GPU the cluster lacks waits to be created) and which die and restart, then
-    returns the first result as ray.wait does; actors that run well are not reported."""
+    returns the first result as ray.wait does; actors that run well are not reported, and what one
+    wait told the next does not tell again."""
     from oclwarp.study import cluster as cl
 
     monkeypatch.setattr(cl, "WATCH_S", 0.3)
@@ -162,11 +163,14 @@ def test_a_wait_on_actors_that_cannot_run_says_why(cluster, monkeypatch, caplog)
     try:
         with caplog.at_level("WARNING", logger="oclwarp.study.cluster"):
             ref = well.nap.remote(3.0)
-            assert cl.wait_watching([ref], {pending: "1 GPU", well: "no slot"}, "the test") == ref
+            got, told = cl.wait_watching([ref], {pending: "1 GPU", well: "no slot"}, "the test")
+            assert got == ref
             pend = [r.getMessage() for r in caplog.records if "waits to be created" in r.getMessage()]
             assert pend and "the test waited" in pend[0] and "1 x Sleeper waits to be created (no free slot of what " \
                 "it asks: 1 GPU)" in pend[0], caplog.text
-            caplog.clear()
+            caplog.clear()  # what a wait told, the next one does not tell again
+            assert cl.wait_watching([well.nap.remote(1.0)], {pending: "1 GPU"}, "the test", told)[1] == told
+            assert not caplog.records, caplog.text
             assert cl.wait_watching([well.nap.remote(2.0)], {well: "no slot", crashing: "no slot"}, "the test")
             assert any("Crasher" in r.getMessage() and "restart" in r.getMessage() for r in caplog.records), caplog.text
             assert not any("Sleeper" in r.getMessage() for r in caplog.records), caplog.text

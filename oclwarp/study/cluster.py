@@ -245,22 +245,24 @@ def _actors_in_trouble(actors: dict) -> str:
         what = info.get("ActorClassName", "an actor")
         text = _TROUBLE.get(info.get("State"), "").format(needs=needs)
         if info.get("NumRestarts"):
-            text = ", ".join(filter(None, [text, f"restarted {info['NumRestarts']} times"]))
+            n = info["NumRestarts"]
+            text = ", ".join(filter(None, [text, f"restarted {n} time{'s' if n != 1 else ''}"]))
         if text:
             out[f"{what} {text}"] = out.get(f"{what} {text}", 0) + 1
     return "; ".join(f"{n} x {t}" for t, n in sorted(out.items()))
 
 
-def wait_watching(refs: list, actors: dict, what: str):
+def wait_watching(refs: list, actors: dict, what: str, said: str = "") -> tuple:
     """The first of `refs` to be ready (ray.wait), looking every WATCH_S seconds at the actors that
-    produce them ({handle: what it asks}): a change in what is wrong with them is logged, with how
-    long `what` has waited, so that a study whose actors cannot start, or die and restart over and
-    over, says so instead of waiting in silence (Ray retries a dead actor's calls without end)."""
-    t0, said = time.perf_counter(), ""
+    produce them ({handle: what it asks}): a change in what is wrong with them from `said` (what
+    the last wait told) is logged, with how long `what` has waited, so that a study whose actors
+    cannot start, or die and restart over and over, says so instead of waiting in silence (Ray
+    retries a dead actor's calls without end). Returns (that ref, what is now told)."""
+    t0 = time.perf_counter()
     while True:
         ready, _ = ray.wait(refs, num_returns=1, timeout=WATCH_S)
         if ready:
-            return ready[0]
+            return ready[0], said
         trouble = _actors_in_trouble(actors)
         if trouble != said:
             if trouble:
@@ -305,6 +307,7 @@ class RayRunner:
         self.workers = workers
         self.spec = self.defect_sets = self.todo = self.batch_idx = None
         self.prepared = {}  # batch -> (refs, chunks) of its host preparation, submitted ahead
+        self.told = ""  # what the waits have logged of the actors' trouble (`wait_watching`), not said twice
 
     def begin(self, spec: tuple, defect_sets, todo, batch_idx) -> None:
         """The study's spec (model, speed, device, precision), from which each actor builds its
@@ -387,7 +390,8 @@ class RayRunner:
             self._start()
         ref = self.engines[0].reference.remote(self.spec)
         self._prepare_ahead(self.todo)
-        out = ray.get(wait_watching([ref], self.asks, "the reference run"))
+        ref, self.told = wait_watching([ref], self.asks, "the reference run", self.told)
+        out = ray.get(ref)
         self.seconds["reference"] = time.perf_counter() - t0
         return out
 
@@ -440,7 +444,7 @@ class RayRunner:
         # rest (Ray's scheduling, moving the prepared samples in)
         last_end = [time.time()] * len(self.engines)
         while inflight:
-            ref = wait_watching(list(inflight), self.asks, "the batches")
+            ref, self.told = wait_watching(list(inflight), self.asks, "the batches", self.told)
             k, e = inflight.pop(ref)
             tg = time.perf_counter()
             _, rows, t = ray.get(ref)
