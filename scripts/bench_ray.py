@@ -23,7 +23,8 @@ Ray driver makes the actors and each later one takes them up. Reports each study
 and each process's wall, the report written after each pair. A driver that takes longer than
 --driver-timeout seconds ends the bench with the end of its log (the study's stages, logged at INFO)
 and of the head's (the raylet's and the actors' own, which do not reach their driver), and, where
-py-spy is on PATH, every thread's stack (Python and native) of the driver and of the Ray workers.
+py-spy is on PATH, every thread's Python stack of the driver and of the Ray workers.
+Without --drivers, a study past --driver-timeout ends the bench the same way (exit 124).
 """
 import argparse
 import json
@@ -33,7 +34,9 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -88,7 +91,7 @@ def run_driver(args: dict, what: str, timeout_s: float) -> dict:
 
 
 def python_stacks(pids: list) -> str:
-    """Every thread's stack (Python and native) of these processes and of this machine's Ray
+    """Every thread's Python stack of these processes and of this machine's Ray
     workers (the actors and idle workers: their titles begin with ray::), by py-spy where it is on
     PATH; and which processes hold the GPUs (nvidia-smi, where there is one)."""
     out = []
@@ -101,11 +104,9 @@ def python_stacks(pids: list) -> str:
     workers = subprocess.run(["pgrep", "-f", "^ray::(Engine|HostPrepActor|IDLE)"], capture_output=True,
                              text=True).stdout.split()
     for pid in [*map(str, pids), *workers]:
-        try:
-            r = subprocess.run([spy, "dump", "--native", "--pid", pid], capture_output=True, text=True, timeout=60)
-            if r.returncode:  # --native needs the process's unwind tables; without it, Python frames only
-                r = subprocess.run([spy, "dump", "--pid", pid], capture_output=True, text=True, timeout=60)
-            out.append(f"--- stacks of {pid}:\n{(r.stdout + r.stderr)[-4000:]}")
+        try:  # Python frames only: a native dump's Ray and CUDA frames would crowd the threads out of the log
+            r = subprocess.run([spy, "dump", "--pid", pid], capture_output=True, text=True, timeout=60)
+            out.append(f"--- stacks of {pid}:\n{(r.stdout + r.stderr)[:6000]}")
         except subprocess.TimeoutExpired:
             out.append(f"--- stacks of {pid}: py-spy gave none in 60 s")
     return "\n".join(out)
@@ -123,6 +124,26 @@ def ray_log_tails(temp: str, files: int = 6, chars: int = 1500) -> str:
         if f.is_file():
             out.append(f"--- {f.name}:\n{f.read_text(errors='replace')[-chars:]}")
     return "\n".join(out)
+
+
+@contextmanager
+def watchdog(seconds: float, what: str):
+    """A study in this process (the plain bench) that takes longer than `seconds` ends the bench
+    (exit 124) with what a stalled driver of --drivers shows: every thread's stack of this process
+    and of the Ray workers, and the ends of the Ray session's logs."""
+    def stalled():
+        temp = os.environ.get("RAY_TMPDIR") or tempfile.gettempdir()
+        print(f"{what}: no result in {seconds:.0f} s (--driver-timeout)\n{python_stacks([os.getpid()])}\n"
+              f"the Ray session's logs:\n{ray_log_tails(temp)}", file=sys.stderr, flush=True)
+        os._exit(124)
+
+    timer = threading.Timer(seconds, stalled)
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
 
 
 def write_report(rep: dict, out: str | None) -> None:
@@ -221,7 +242,8 @@ def main():
     ap.add_argument("--drivers", type=int, default=0,
                     help="instead: N pairs of fresh processes against a Ray head started here, the actors kept")
     ap.add_argument("--driver-timeout", type=float, default=240.0,
-                    help="--drivers: seconds a driver may take before the bench ends with its log (default 240)")
+                    help="seconds a study (with --drivers, a driver) may take before the bench ends with its log, "
+                         "the stacks and the Ray logs (default 240)")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     m = load_model(a.model)
@@ -244,7 +266,8 @@ def main():
                                   ("ray", StudySettings(workers=a.ray_workers, ray_address="local", **common))):
                 out = Path(tmp) / f"{way}_{r}.parquet"
                 t = time.perf_counter()
-                s = run_study(m, sets, out, settings)
+                with watchdog(a.driver_timeout, f"run {r}, {way.replace('_', ' ')}"):
+                    s = run_study(m, sets, out, settings)
                 row[f"{way}_s"] = time.perf_counter() - t  # Ray's start-up included
                 row[f"{way}_summary"] = {k: v for k, v in s.items() if k.endswith("_s") or k.startswith("ray_")}
                 row[f"{way}_table"] = pq.read_table(out).to_pydict()

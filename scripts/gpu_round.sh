@@ -78,11 +78,13 @@ done
 # ray: the 0.5 m study (RAY_SAMPLES, default 1000) on Ray with the GPU's one engine against the
 # same study in one process, cold then warm (RAY_REPEAT studies each way, alternated; Ray's actors
 # kept between them), after a small study that compiles the kernels (so that neither way's first
-# study pays it); needs ray importable (a wheel carried, unpacked on PYTHONPATH)
+# study pays it); needs ray importable (a wheel carried, unpacked on PYTHONPATH); a study past RAY_DRIVER_S
+# (default 120 s) ends it with the stacks (py-spy on PATH) and the Ray session's logs
 has ray && T 120 python -m oclwarp montecarlo --model "$TMP/model05.toml" --samples 250 --speed 320 --device cuda:0 \
     --batch ${RAY_BATCH:-250} --workers 15 --json --out "$TMP/ray_compile.parquet" > "$OUT/ray_compile.json" 2>&1
 has ray && T ${RAY_S:-300} python scripts/bench_ray.py --device cuda:0 --element-m 0.5 --samples ${RAY_SAMPLES:-1000} \
-    --batch ${RAY_BATCH:-250} --repeat ${RAY_REPEAT:-3} --workers 15 --out "$OUT/ray_gpu.json" > "$OUT/ray.log" 2>&1
+    --batch ${RAY_BATCH:-250} --repeat ${RAY_REPEAT:-3} --driver-timeout ${RAY_DRIVER_S:-120} --workers 15 \
+    --out "$OUT/ray_gpu.json" > "$OUT/ray.log" 2>&1
 # raydrivers: the same study, each a driver of its own against a Ray head the bench starts, the
 # actors kept between drivers (bench_ray.py --drivers; it compiles the kernels first; a driver past
 # RAY_DRIVER_S, default 120 s, ends it with that driver's log, the head's, and with py-spy on PATH every
