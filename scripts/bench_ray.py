@@ -96,8 +96,11 @@ def python_stacks(pids: list) -> str:
     PATH; and which processes hold the GPUs (nvidia-smi, where there is one)."""
     out = []
     if shutil.which("nvidia-smi"):
-        r = subprocess.run(["nvidia-smi"], capture_output=True, text=True, timeout=60)
-        out.append(f"--- nvidia-smi:\n{r.stdout[-3000:]}")
+        try:  # a GPU that hangs may hang nvidia-smi too: the stacks still come
+            r = subprocess.run(["nvidia-smi"], capture_output=True, text=True, timeout=60)
+            out.append(f"--- nvidia-smi:\n{r.stdout[-3000:]}")
+        except subprocess.TimeoutExpired:
+            out.append("--- nvidia-smi: no answer in 60 s")
     spy = shutil.which("py-spy")
     if spy is None:
         return "\n".join([*out, "(no stacks: py-spy is not on PATH)"])

@@ -35,6 +35,7 @@ import logging
 import pickle
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 
 import ray
@@ -240,15 +241,14 @@ def _actors_in_trouble(actors: dict) -> str:
         rows = [(seen.get(a._actor_id.hex()) or {}, needs) for a, needs in actors.items()]
     except Exception as exc:  # a Ray without this view: nothing to say beyond the wait
         return f"their states unknown ({type(exc).__name__})"
-    out = {}
+    out = Counter()
     for info, needs in rows:
-        what = info.get("ActorClassName", "an actor")
         text = _TROUBLE.get(info.get("State"), "").format(needs=needs)
         if info.get("NumRestarts"):
             n = info["NumRestarts"]
             text = ", ".join(filter(None, [text, f"restarted {n} time{'s' if n != 1 else ''}"]))
         if text:
-            out[f"{what} {text}"] = out.get(f"{what} {text}", 0) + 1
+            out[f"{info.get('ActorClassName', 'an actor')} {text}"] += 1
     return "; ".join(f"{n} x {t}" for t, n in sorted(out.items()))
 
 
