@@ -8,20 +8,28 @@ The engine's solver takes a resolved `engine.Layout` as it is; this module holds
 - `default_layout`: the layout without a measurement;
 - `resolve_layout`: the layout of the options a user gave (any of kernel, block_dim, parts);
 - `choose_layout`: every candidate timed on the batch itself, the fastest kept for the process
-  per device, mesh size, `batch_class` and precision.
+  per device, mesh size, `batch_class` and precision, and for the machine (`MeasuredLayouts`):
+  every later process here runs the layout the first measured. The layouts' float32 results
+  differ in their rounding, and timings that rank two close candidates one way in one process
+  and the other way in the next would else give the same study two tables.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import json
 import logging
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 import warp as wp
 
+from . import code_digest
 from .engine import KERNELS, BatchModel, BatchState, ExplicitSolver, Layout, cpu_threads, max_parts, resident_fits
 from .errors import OptionError
+from .io import atomic_write_text
 from .mesh import Mesh
 
 log = logging.getLogger("oclwarp.layouts")
@@ -124,10 +132,13 @@ def time_layout(bm: BatchModel, state: BatchState, dt: float, n_sub: int, layout
 
 
 def choose_layout(bm: BatchModel, state: BatchState, dt: float, n_sub: int, newton_iters=None,
-                  trial_samples: int = 3, candidates=None) -> Layout:
+                  trial_samples: int = 3, candidates=None, record: MeasuredLayouts | None = None) -> Layout:
     """The fastest of the candidates (default `candidate_layouts`) timed on this batch
     (`time_layout`); kept per device, mesh size, `batch_class` and precision for the process and
-    used again where it is among this batch's candidates. One candidate: no measurement."""
+    used again where it is among this batch's candidates. The machine's record (`record`, default
+    `MeasuredLayouts.here()`) is read first and written after a measurement: the layout that an
+    earlier process here measured for this batch (this code, a device of this kind) is taken as
+    it is. One candidate: no measurement."""
     mesh = bm.mesh
     device = wp.get_device(bm.device)
     cands = candidate_layouts(mesh, bm.B, bm.precision, device) if candidates is None else list(candidates)
@@ -136,11 +147,89 @@ def choose_layout(bm: BatchModel, state: BatchState, dt: float, n_sub: int, newt
         return cands[0]
     if key in _MEASURED and _MEASURED[key] in cands:
         return _MEASURED[key]
-    times = []
-    for c in cands:
-        times.append(time_layout(bm, state, dt, n_sub, c, newton_iters, trial_samples))
-        log.info("layout %s: %.3f ms a sample", c, 1e3 * times[-1] / trial_samples)
-    best = cands[int(np.argmin(times))]
-    _MEASURED[key] = Layout(best.kernel, best.block_dim, best.parts,
-                            measured_ms_per_sample={str(i): 1e3 * t / trial_samples for i, t in enumerate(times)})
-    return _MEASURED[key]
+    record = MeasuredLayouts.here() if record is None else record
+    # the device by its kind, not its ordinal (a Ray engine sees its card as cuda:0)
+    machine_key = " ".join(map(str, (device.name, f"sm_{device.arch}x{device.sm_count}" if device.is_cuda else "",
+                                     *key[2:], [f"{c.kernel}:{c.block_dim}:{c.parts}" for c in cands],
+                                     code_digest())))
+    with record.held():  # another process measuring this batch here: its choice is waited for
+        best = record.get(machine_key)
+        if best is not None and best in cands:
+            log.info("layout %s: as measured here before (%s)", best, record.path)
+        else:
+            times = []
+            for c in cands:
+                times.append(time_layout(bm, state, dt, n_sub, c, newton_iters, trial_samples))
+                log.info("layout %s: %.3f ms a sample", c, 1e3 * times[-1] / trial_samples)
+            win = cands[int(np.argmin(times))]
+            best = Layout(win.kernel, win.block_dim, win.parts,
+                          measured_ms_per_sample={str(i): 1e3 * t / trial_samples for i, t in enumerate(times)})
+            record.put(machine_key, best)
+    _MEASURED[key] = best
+    return best
+
+
+class MeasuredLayouts:
+    """The layouts `choose_layout` measured on this machine: a JSON file in Warp's kernel cache
+    folder (`wp.config.kernel_cache_dir`: a cleared cache, or another Warp, measures again), an
+    entry per device kind, mesh, batch class, precision, candidates and `code_digest`; held
+    under an OS lock (filelock) while a process reads, measures and writes it. Where the folder
+    cannot be written, each process keeps its own choice (a warning, once)."""
+
+    FILE = "oclwarp-layouts.json"
+    _warned = False
+
+    def __init__(self, path: Path | None):
+        self.path = path
+
+    @classmethod
+    def here(cls) -> MeasuredLayouts:
+        folder = wp.config.kernel_cache_dir
+        return cls(Path(folder) / cls.FILE if folder else None)
+
+    def held(self):
+        """The file's lock, held in a with block (none where there is no file to keep)."""
+        from filelock import FileLock
+
+        if self.path is not None:
+            try:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                return FileLock(f"{self.path}.lock", timeout=600).acquire()  # a proxy that releases it
+            except Exception as exc:  # noqa: BLE001 (a read-only or full folder; a lock held for 10 minutes)
+                self._unusable(exc)
+        return contextlib.nullcontext()
+
+    def _table(self) -> dict:
+        if self.path is None or not self.path.is_file():
+            return {}
+        try:
+            table = json.loads(self.path.read_text())
+            return table if isinstance(table, dict) else {}
+        except (OSError, ValueError) as exc:  # measured again, and the file rewritten
+            log.warning("the measured layouts in %s are unreadable (%s): measuring again", self.path, exc)
+            return {}
+
+    def get(self, key: str) -> Layout | None:
+        e = self._table().get(key)
+        try:
+            return Layout(str(e["kernel"]), int(e["block_dim"]), int(e["parts"]),
+                          measured_ms_per_sample=e.get("ms_per_sample"))
+        except (KeyError, TypeError, ValueError):  # none, or an entry of another form
+            return None
+
+    def put(self, key: str, layout: Layout) -> None:
+        if self.path is None:
+            return
+        table = self._table()
+        table[key] = dict(kernel=layout.kernel, block_dim=layout.block_dim, parts=layout.parts,
+                          ms_per_sample=layout.measured_ms_per_sample)
+        try:
+            atomic_write_text(self.path, json.dumps(table, indent=1, sort_keys=True))
+        except OSError as exc:
+            self._unusable(exc)
+
+    def _unusable(self, exc) -> None:
+        if not MeasuredLayouts._warned:
+            MeasuredLayouts._warned = True
+            log.warning("the measured layouts cannot be kept in %s (%s): each process measures its own",
+                        self.path, exc)

@@ -10,7 +10,8 @@ ahead of the engine), then on a local Ray instance started here (`ray_address="l
 engine per GPU, or per CPU slot of `--ray-workers` on a CPU study). The first of each way is cold
 (one process: its device and kernels come up; Ray: the instance started, the actors made); the
 later ones warm (one process: its device and kernels up; Ray: this driver's actors kept from the
-study before). Reports every wall time, the ratios cold and warm, whether the tables are equal,
+study before). Reports every wall time, the ratios cold and warm, whether the tables are equal
+(where not, each differing column's largest difference and each way's kernel layouts),
 and where Ray's time went (`cluster.RayRunner.summary`): connecting, the actors, the reference run
 (a new engine's start-up in it), and in the batches the engines' own time, their waits for the
 host actors, the rest of their gaps (Ray's scheduling, the samples moved in) and the rows back.
@@ -41,6 +42,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import numpy as np  # noqa: E402
 import pyarrow.parquet as pq  # noqa: E402
 
 from oclwarp.cli.common import add_device_option, add_model_options, add_precision_option, add_speed_option, add_workers_option  # noqa: E402
@@ -64,7 +66,7 @@ sets = sample_defects(m, a["samples"], 0, DzDistribution.parse("uniform:-10:5"))
 t = time.perf_counter()
 s = run_study(m, sets, a["out"], StudySettings(**a["settings"]))
 print("RESULT", json.dumps(dict(study_s=time.perf_counter() - t,
-                                summary={k: v for k, v in s.items() if k.endswith("_s") or k.startswith("ray_")})))
+                                summary={k: v for k, v in s.items() if k.endswith("_s") or k.startswith("ray_") or k == "engine_layouts"})))
 """
 
 
@@ -216,12 +218,37 @@ def pairs(a, common, tmp, rep: dict, address: str, runs: list) -> None:
             row[f"{way}_s"], row[f"{way}_summary"] = res["study_s"], res["summary"]
             row[f"{way}_table"] = pq.read_table(out).to_pydict()
         row["ray_over_in_process"] = row["ray_s"] / row["in_process_s"]
-        row["tables_equal"] = row.pop("in_process_table") == row.pop("ray_table")
+        compare_tables(row)
         runs.append(row)
         write_report(dict(rep, **_drivers_report(runs)), a.out)
         print(f"driver pair {r}: in one process {row['in_process_s']:.2f} s, on Ray {row['ray_s']:.2f} s "
               f"({row['ray_over_in_process']:.3f} times; actors kept {row['ray_summary']['ray_actors_kept']}), "
-              f"tables equal {row['tables_equal']}", file=sys.stderr)
+              f"tables equal {row['tables_equal']}{_layouts(row)}", file=sys.stderr)
+
+
+def compare_tables(row: dict) -> None:
+    """The two ways' tables of a row (popped): whether they are equal and, where not, each
+    differing column's largest difference (numbers) or count of differing rows, beside each
+    way's kernel layouts (the layouts' float32 results differ in their rounding)."""
+    a, b = row.pop("in_process_table"), row.pop("ray_table")
+    row["tables_equal"] = a == b
+    if not row["tables_equal"]:
+        diff = {}
+        for col in sorted(set(a) | set(b)):
+            x, y = a.get(col), b.get(col)
+            if x == y:
+                continue
+            try:
+                diff[col] = float(np.nanmax(np.abs(np.asarray(x, float) - np.asarray(y, float))))
+            except (TypeError, ValueError):  # not numbers, or not of one length
+                diff[col] = f"{sum(p != q for p, q in zip(x or [], y or []))} rows differ"
+        row["table_differences"] = diff
+        row["layouts"] = {w: row[f"{w}_summary"].get("engine_layouts") for w in ("in_process", "ray")}
+
+
+def _layouts(row: dict) -> str:
+    return "; layouts " + " / ".join(",".join(row[f"{w}_summary"].get("engine_layouts") or ["?"])
+                                     for w in ("in_process", "ray"))
 
 
 def _drivers_report(runs: list) -> dict:
@@ -272,14 +299,15 @@ def main():
                 with watchdog(a.driver_timeout, f"run {r}, {way.replace('_', ' ')}"):
                     s = run_study(m, sets, out, settings)
                 row[f"{way}_s"] = time.perf_counter() - t  # Ray's start-up included
-                row[f"{way}_summary"] = {k: v for k, v in s.items() if k.endswith("_s") or k.startswith("ray_")}
+                row[f"{way}_summary"] = {k: v for k, v in s.items()
+                                         if k.endswith("_s") or k.startswith("ray_") or k == "engine_layouts"}
                 row[f"{way}_table"] = pq.read_table(out).to_pydict()
             row["ray_over_in_process"] = row["ray_s"] / row["in_process_s"]
-            row["tables_equal"] = row.pop("in_process_table") == row.pop("ray_table")
+            compare_tables(row)
             runs.append(row)
             print(f"run {r} ({'cold' if r == 0 else 'warm'}): in one process {row['in_process_s']:.2f} s, on Ray "
-                  f"{row['ray_s']:.2f} s ({row['ray_over_in_process']:.3f} times), tables equal {row['tables_equal']}",
-                  file=sys.stderr)
+                  f"{row['ray_s']:.2f} s ({row['ray_over_in_process']:.3f} times), tables equal {row['tables_equal']}"
+                  f"{_layouts(row)}", file=sys.stderr)
         rep["runs"] = runs
         rep["cold_ratio"] = runs[0]["ray_over_in_process"]
         if len(runs) > 1:

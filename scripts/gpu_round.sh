@@ -2,7 +2,8 @@
 # Every GPU measurement in one call (GPU time is scarce; each part has its own
 # time limit and writes under $OUT as it goes, so a part cut short keeps what it did):
 #   sh scripts/gpu_round.sh OUT_DIR [BASE_CHECKOUT] [PART ...]   (parts: tests bench train prep study identify
-#   irregularity evaluate, and side fine study2 studyside studyfine ray raydrivers fastmath mismatch same beams idside,
+#   irregularity evaluate, and side fine study2 studyside studyfine ray raydrivers rounding fastmath mismatch same beams
+#   idside,
 #   not in the default;
 #   default all; a call is limited to 600 s, so a round is usually split over two calls)
 # 1. the CUDA tests of the kernels (the layouts against the three-launch step, CPU-free ones);
@@ -92,6 +93,10 @@ has ray && T ${RAY_S:-300} python scripts/bench_ray.py --device cuda:0 --element
 has raydrivers && T ${RAY_S:-300} python scripts/bench_ray.py --device cuda:0 --element-m 0.5 --samples ${RAY_SAMPLES:-1000} \
     --batch ${RAY_BATCH:-250} --drivers ${RAY_DRIVERS:-3} --driver-timeout ${RAY_DRIVER_S:-120} --workers 15 \
     --out "$OUT/ray_drivers.json" > "$OUT/ray_drivers.log" 2>&1
+# rounding: one batch of the 0.5 m mesh (ROUNDING_BATCH, default 250) in every candidate layout, their
+# forces against each other, and choose_layout's timing of them repeated (scripts/layout_rounding.py)
+has rounding && T ${ROUNDING_S:-240} python scripts/layout_rounding.py --device cuda:0 --element-m 0.5 \
+    --batch ${ROUNDING_BATCH:-250} --timings 5 --out "$OUT/layout_rounding.json" > "$OUT/layout_rounding.log" 2>&1
 # fastmath: the kernels with fast float32 math against IEEE float32, alternated in fresh processes
 # (0.5 m and the default mesh in their fastest batch layouts, one run at the default mesh)
 has fastmath && T ${FASTMATH_S:-420} python scripts/bench_fast_math.py --device cuda:0 --rows 0.5:resident:512:1:8448 \

@@ -47,13 +47,16 @@ def test_ray_study_writes_the_in_process_table(small, tmp_path, cluster, capfd):
     import re
 
     sets = sample_defects(small, 8, seed=3, dz=DzDistribution.parse("choice:-3,-4,-30"))
-    study(small, sets, tmp_path / "one.parquet", workers=1)
+    local = study(small, sets, tmp_path / "one.parquet", workers=1)
     capfd.readouterr()
     s = study(small, sets, tmp_path / "ray.parquet", workers=2, ray_address="local")
     assert not re.search(r" E \d+ \d+\] \S+\.cc:\d+", capfd.readouterr().err)
     assert s["complete"] and s["ray_engines"] == 2 and s["ray_engine_kind"] == "CPU"
     # where the time went: the engines' time in the batches is within two engines' span of them
     assert 0 < s["ray_in_engines_s"] <= 2 * s["ray_batches_s"] and s["ray_reference_s"] > 0
+    assert s["ray_import_s"] >= 0 and s["ray_connect_s"] > 0
+    # each names the kernel layout its batches ran (the CPU's one: the fused kernel, a thread a block)
+    assert local["engine_layouts"] == s["engine_layouts"] == ["fused:1:1"]
     one, on_ray = pq.read_table(tmp_path / "one.parquet").to_pydict(), pq.read_table(tmp_path / "ray.parquet").to_pydict()
     assert one == on_ray and on_ray["sample"] == list(range(8)) and "ok" in on_ray["status"]
     assert any(st != "ok" for st in on_ray["status"])

@@ -1,6 +1,7 @@
 """The Warp engine: rest, energy, momentum balance, quasi-static uplift, precision, batching,
 divergence isolation, stability limit. Small models keep each run to seconds on the CPU."""
 import dataclasses
+import json
 import os
 import subprocess
 import sys
@@ -328,10 +329,14 @@ def test_resident_instance_fits_two_blocks_an_sm_at_half_metre_elements():
                 assert resident.blocks_per_sm(need, bd, sm) == blocks[bd], (element_m, word, bd, need)
 
 
-def test_measured_layout_is_the_fastest_candidate_and_kept(monkeypatch):
+def test_measured_layout_is_the_fastest_candidate_and_kept(monkeypatch, tmp_path, caplog):
     """choose_layout times the candidates on the batch itself and keeps the winner per device,
     mesh, batch class and precision: a candidate made slower on purpose (50 ms added to each of
-    its samples) loses, and a second call measures nothing."""
+    its samples) loses, and a second call measures nothing. The machine's record keeps it for
+    the next process: one that starts afresh takes the recorded layout without a measurement,
+    even where its own timing would rank the candidates the other way; another set of
+    candidates is measured and recorded beside it; an unreadable record is measured again and
+    rewritten; a folder that cannot be written leaves each process its own measurement."""
     import time
 
     from oclwarp import engine, layouts
@@ -347,33 +352,65 @@ def test_measured_layout_is_the_fastest_candidate_and_kept(monkeypatch):
     state = bm.initial_state()
     fast, slow = engine.Layout("fused", 1, 1), engine.Layout("resident", 1, 1)
     runner = engine.ExplicitSolver.sample_runner
-    trials = []
+    trials, slower = [], ["resident"]
 
     def timed(solver, *args):
         run = runner(solver, *args)
         trials.append(solver.layout.kernel)
-        if solver.layout.kernel == "resident":
+        if solver.layout.kernel in slower:
             return lambda: (run(), time.sleep(0.05))
         return run
 
     monkeypatch.setattr(engine.ExplicitSolver, "sample_runner", timed)
+    record = layouts.MeasuredLayouts(tmp_path / "cache" / layouts.MeasuredLayouts.FILE)
+
+    def choose(b, cands, rec=record):
+        return layouts.choose_layout(b, b.initial_state(), 5e-5, 20, candidates=cands, record=rec)
+
     layouts._MEASURED.clear()
-    best = layouts.choose_layout(bm, state, 5e-5, 20, candidates=[slow, fast])
+    best = layouts.choose_layout(bm, state, 5e-5, 20, candidates=[slow, fast], record=record)
     assert best == fast
     times = best.measured_ms_per_sample
     assert times["0"] > 50 > times["1"]  # the slow one's 50 ms a sample, measured
-    assert layouts.choose_layout(bm, state, 5e-5, 20, candidates=[slow, fast]) is best  # kept
+    assert choose(bm, [slow, fast]) is best  # kept
     assert trials == ["resident", "fused"]
     # a batch of another size in the same class (a study's next batch, fewer of it feasible) takes it
     # too; a class of its own, or a kept layout not among the batch's candidates, is measured
     assert [layouts.batch_class(b) for b in (1, 2, 3, 4, 5, 208, 250, 256, 257)] == [1, 2, 4, 4, 8, 256, 256, 256, 512]
     bm3, bm4 = batch(3), batch(4)
-    best3 = layouts.choose_layout(bm3, bm3.initial_state(), 5e-5, 20, candidates=[slow, fast])
+    best3 = choose(bm3, [slow, fast])
     assert trials == ["resident", "fused"] * 2 and best3 is not best
-    assert layouts.choose_layout(bm4, bm4.initial_state(), 5e-5, 20, candidates=[slow, fast]) is best3
+    assert choose(bm4, [slow, fast]) is best3
     other = engine.Layout("steps")
-    again = layouts.choose_layout(bm4, bm4.initial_state(), 5e-5, 20, candidates=[slow, other])
+    again = choose(bm4, [slow, other])
     assert trials == ["resident", "fused"] * 2 + ["resident", "steps"] and again == other
+    # the next process (the process's choices gone) with the fused kernel now the slow one: the record's
+    layouts._MEASURED.clear()
+    slower[:] = ["fused"]
+    assert choose(bm, [slow, fast]) == fast and choose(bm4, [slow, other]) == other
+    assert len(trials) == 6
+    table = json.loads(record.path.read_text())
+    assert len(table) == 3 and {e["kernel"] for e in table.values()} == {"fused", "steps"}
+    # another set of candidates: measured (the resident one wins now) and recorded beside the others
+    layouts._MEASURED.clear()
+    assert choose(bm, [fast, slow]) == slow and len(json.loads(record.path.read_text())) == 4
+    # an unreadable record: measured again, rewritten whole
+    layouts._MEASURED.clear()
+    record.path.write_text("{not json")
+    with caplog.at_level("WARNING", logger="oclwarp.layouts"):
+        assert choose(bm, [slow, fast]) == slow
+    assert "unreadable" in caplog.text and len(json.loads(record.path.read_text())) == 1
+    # a folder that cannot be written (a file where it should be): measured, said once, nothing written
+    layouts._MEASURED.clear()
+    (tmp_path / "blocked").write_text("")
+    stuck = layouts.MeasuredLayouts(tmp_path / "blocked" / layouts.MeasuredLayouts.FILE)
+    monkeypatch.setattr(layouts.MeasuredLayouts, "_warned", False)
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="oclwarp.layouts"):
+        assert choose(bm, [slow, fast], stuck) == slow
+        layouts._MEASURED.clear()
+        assert choose(bm, [slow, fast], stuck) == slow
+    assert len(trials) == 6 + 2 + 2 + 4 and caplog.text.count("cannot be kept") == 1
     layouts._MEASURED.clear()
 
 

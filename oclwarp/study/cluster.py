@@ -29,17 +29,18 @@ The cluster's nodes need oclwarp installed (the same version). Imported only for
 from __future__ import annotations
 
 import dataclasses
-import functools
 import hashlib
 import logging
 import pickle
 import threading
 import time
 from collections import Counter
-from pathlib import Path
 
-import ray
+_t = time.perf_counter()
+import ray  # noqa: E402 (its import timed: a driver's first study on Ray pays it, `RayRunner.summary`)
 
+_RAY_IMPORT_S = [time.perf_counter() - _t]  # taken by the process's first runner
+from .. import code_digest
 from ..errors import ClusterError
 from ..results import defect_key
 from .batch import StudyContext, analyse_batch, run_batch_on_engine
@@ -153,19 +154,6 @@ KEPT_PREFIX = "oclwarp-"
 
 def _spec_digest(spec: tuple) -> str:
     return hashlib.sha1(pickle.dumps(spec)).hexdigest()
-
-
-@functools.lru_cache(maxsize=None)
-def code_digest() -> str:
-    """A digest of this installation's oclwarp source (the package and its kernels): actors
-    started by another version's driver are not taken up."""
-    from .. import __version__, kernels
-
-    h = hashlib.sha1(__version__.encode())
-    for root in sorted({Path(__file__).resolve().parents[1], Path(kernels.__file__).resolve().parent}):
-        for f in sorted(root.rglob("*.py")):
-            h.update(f.read_bytes())
-    return h.hexdigest()[:12]
 
 
 def _kept_names(on_gpu: bool, n_engines: int, n_hosts: int) -> tuple:
@@ -291,8 +279,9 @@ class RayRunner:
         self.keep = keep
         self.engines, self.hosts = [], []
         # where the time goes beside the engines' own (`summary`)
-        self.seconds = dict.fromkeys(("connect", "actors", "reference", "batches", "in_engines", "host_wait",
-                                      "dispatch", "results"), 0.0)
+        self.seconds = dict.fromkeys(("import", "connect", "actors", "reference", "batches", "in_engines",
+                                      "host_wait", "dispatch", "results"), 0.0)
+        self.seconds["import"] = _RAY_IMPORT_S.pop() if _RAY_IMPORT_S else 0.0
         self.kept = False  # the actors were this driver's last study's, or (keep) an earlier driver's
         t0 = time.perf_counter()
         self.started_here = _connect(address, workers)
@@ -464,7 +453,8 @@ class RayRunner:
 
     def summary(self) -> dict:
         """The engines, whether they were kept from this driver's last study, and where the time
-        went: connecting to the cluster; asking for the actors; the reference run (a new engine's
+        went: Ray's import (this process's first study on Ray; before the study's wall, as is
+        connecting); connecting to the cluster; asking for the actors; the reference run (a new engine's
         start-up in it: its process, device, kernels, context); the batches from the first
         submitted to the last back; in them, the engines' own time (each batch's hold on the device,
         its rows' analysis beside the next batch left out), their gaps between batches

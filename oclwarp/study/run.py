@@ -124,6 +124,7 @@ def _run(model, defect_sets, files: StudyFiles, settings: StudySettings, runner)
     timing = dict.fromkeys(TIMING_KEYS, 0.0)
     seconds = dict.fromkeys(("start", "reference", "writing"), 0.0)  # the driver's own, beside the batches'
     ran, failed, bar = [], 0, None
+    layouts = set()  # the engine's kernel layouts of the batches run now (kernel:block_dim:parts)
 
     def finish(k, rows, t):
         """A batch's rows: its part written atomically (the driver alone writes), the bar moved."""
@@ -134,6 +135,8 @@ def _run(model, defect_sets, files: StudyFiles, settings: StudySettings, runner)
         seconds["writing"] += time.perf_counter() - tw
         done.add(k)
         ran.append(k)
+        if "layout" in t:  # (none where no sample of the batch could run)
+            layouts.add(t.pop("layout"))
         for key in t:
             timing[key] += t[key]
         failed += sum(rows[i]["status"] != "ok" for i in idx)
@@ -181,7 +184,7 @@ def _run(model, defect_sets, files: StudyFiles, settings: StudySettings, runner)
                "start_s": seconds["start"], "reference_s": seconds["reference"],
                "gpu_wait_for_host_s": getattr(runner, "wait_s", 0.0), "engine_s": timing["engine_s"],
                "simulate_calls_s": timing["gpu_call_s"], "analysis_s": timing["analysis_s"],
-               "writing_s": seconds["writing"], **runner.summary()}
+               "writing_s": seconds["writing"], "engine_layouts": sorted(layouts), **runner.summary()}
     if complete:
         summary.update(report_summary(files.out))
     return summary
