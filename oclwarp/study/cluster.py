@@ -36,15 +36,16 @@ import threading
 import time
 from collections import Counter
 
-_t = time.perf_counter()
-import ray  # noqa: E402 (its import timed: a driver's first study on Ray pays it, `RayRunner.summary`)
-
-_RAY_IMPORT_S = [time.perf_counter() - _t]  # taken by the process's first runner
 from .. import code_digest
 from ..errors import ClusterError
 from ..results import defect_key
 from .batch import StudyContext, analyse_batch, run_batch_on_engine
 from .local import LOOKAHEAD_BATCHES
+
+_t_import = time.perf_counter()
+import ray  # noqa: E402 (its import timed: a driver's first study on Ray pays it, `RayRunner.summary`)
+
+_RAY_IMPORT_S = [time.perf_counter() - _t_import]  # taken by the process's first runner
 
 log = logging.getLogger("oclwarp.study.cluster")
 
