@@ -81,6 +81,16 @@ done
 # kept between them), after a small study that compiles the kernels (so that neither way's first
 # study pays it); needs ray importable (a wheel carried, unpacked on PYTHONPATH); a study past RAY_DRIVER_S
 # (default 120 s) ends it with the stacks (py-spy on PATH) and the Ray session's logs
+# Ray's and Warp's Python files compiled to bytecode, as pip installs them: a wheel carried with
+# `pip --target --no-compile` has none, and where imports write none (PYTHONDONTWRITEBYTECODE) each
+# import compiles them again (on the 2-core CPU Ray's import took 0.56-0.91 s so, 0.41-0.45 s compiled)
+if has ray || has raydrivers; then
+  for pkg in ray warp; do
+    dir=$(python -c "import os, $pkg; print(os.path.dirname($pkg.__file__))" 2>/dev/null) || continue
+    python -m compileall -q -j 0 "$dir" > /dev/null 2>&1
+    echo "bytecode: $(find "$dir" -name '*.pyc' | wc -l) .pyc files under $dir" >> "$OUT/parts.log"
+  done
+fi
 has ray && T 120 python -m oclwarp montecarlo --model "$TMP/model05.toml" --samples 250 --speed 320 --device cuda:0 \
     --batch ${RAY_BATCH:-250} --workers 15 --json --out "$TMP/ray_compile.parquet" > "$OUT/ray_compile.json" 2>&1
 has ray && T ${RAY_S:-300} python scripts/bench_ray.py --device cuda:0 --element-m 0.5 --samples ${RAY_SAMPLES:-1000} \
