@@ -211,6 +211,25 @@ def _free_port() -> int:
         return so.getsockname()[1]
 
 
+def test_a_token_is_made_for_ray_start_where_there_is_none(tmp_path, monkeypatch):
+    """A home without Ray's authentication token gets one (a fresh machine, where `ray start`
+    would refuse to start a head); one that has a token keeps it."""
+    from oclwarp.study import cluster as cl
+
+    if subprocess.run([*RAY_CLI, "get-auth-token", "--help"], capture_output=True).returncode:
+        pytest.skip("this Ray has no authentication tokens")
+    monkeypatch.setenv("HOME", str(tmp_path))
+    for var in ("RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH"):
+        monkeypatch.delenv(var, raising=False)
+    token = tmp_path / ".ray" / "auth_token"
+    assert not token.exists()
+    cl.ensure_auth_token()
+    made = token.read_text()
+    assert len(made.strip()) >= 32
+    cl.ensure_auth_token()
+    assert token.read_text() == made
+
+
 def test_kept_actors_serve_the_next_driver_until_released(small, tmp_path):
     """On a running cluster (`ray start`), a driver's study with ray_keep leaves its engine up:
     the next driver, a process of its own, takes it up (the same process, its device and kernels,
@@ -218,10 +237,13 @@ def test_kept_actors_serve_the_next_driver_until_released(small, tmp_path):
     starts its own."""
     import shutil
 
+    from oclwarp.study import cluster as cl
+
     port = _free_port()
     # the head's files (its address for `ray.init()` on this machine among them) in a folder of its
     # own, not the one the module's local instance and its state API read; short: Ray's sockets are there
     temp = f"/tmp/oclwarp-ray-{port}"
+    cl.ensure_auth_token()  # (the module's local instance made one; a machine on which this test runs alone has none)
     head = subprocess.Popen([*RAY_CLI, "start", "--head", "--block", f"--port={port}", "--num-cpus=2",
                              "--include-dashboard=false"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True, env=dict(os.environ, RAY_TMPDIR=temp))

@@ -32,6 +32,8 @@ import dataclasses
 import hashlib
 import logging
 import pickle
+import subprocess
+import sys
 import threading
 import time
 from collections import Counter
@@ -174,6 +176,16 @@ def _end(name: str) -> None:
         ray.kill(ray.get_actor(name, namespace=NAMESPACE), no_restart=True)
     except ValueError:
         pass
+
+
+def ensure_auth_token() -> None:
+    """Ray's authentication token (~/.ray/auth_token) made where there is none, before a
+    `ray start`: Ray 2.61 authenticates every cluster by default (RAY_AUTH_MODE token), and where
+    `ray.init` of a local instance makes the token, `ray start --head` refuses to start without one.
+    Nothing where one exists (`ray get-auth-token --generate` keeps it) or where Ray has no such
+    command (before 2.52)."""
+    subprocess.run([sys.executable, "-m", "ray.scripts.scripts", "get-auth-token", "--generate"],
+                   capture_output=True, check=False)  # its output, the token, not shown
 
 
 def release_kept_actors(address: str) -> list:
