@@ -28,6 +28,16 @@ mkdir -p "$OUT"
 TMP=$(mktemp -d)  # what need not come back (the studies' tables, the 0.5 m model): at most 8 files do
 T() { lim=$1; shift; timeout "$lim" "$@"; echo "rc=$? $*" >> "$OUT/parts.log"; }
 has() { case " $PARTS " in *" $1 "*) return 0;; esac; return 1; }
+# Warp's, Ray's and this tree's Python files compiled to bytecode, as pip installs them: a wheel
+# carried with `pip --target --no-compile` has none, and the GPU image's imports write none
+# (PYTHONDONTWRITEBYTECODE=1), so each fresh process would compile them again (on an H100 Ray's
+# import took 0.98-1.18 s so, 0.52-0.55 s compiled)
+for pkg in warp ray oclwarp; do
+  dir=$(python -c "import os, $pkg; print(os.path.dirname($pkg.__file__))" 2>/dev/null) || continue
+  python -m compileall -q -j 0 "$dir" > /dev/null 2>&1
+  echo "bytecode: $(find "$dir" -name '*.pyc' | wc -l) .pyc files under $dir" >> "$OUT/parts.log"
+done
+python -m compileall -q -j 0 kernels viz scripts > /dev/null 2>&1
 # -o addopts=: the GPU machine has no pytest-xdist (the suite's -n) and runs the CUDA tests alone
 has tests && T 150 python -m pytest -q -o addopts= -m "not slow" tests/test_engine.py -k "cuda" -p no:cacheprovider > "$OUT/tests.log" 2>&1
 has bench && T ${BENCH_S:-420} python scripts/bench_gpu.py --device cuda:0 --out "$OUT" ${BASE:+--base "$BASE"} --element-m 0.5 \
@@ -81,16 +91,6 @@ done
 # kept between them), after a small study that compiles the kernels (so that neither way's first
 # study pays it); needs ray importable (a wheel carried, unpacked on PYTHONPATH); a study past RAY_DRIVER_S
 # (default 120 s) ends it with the stacks (py-spy on PATH) and the Ray session's logs
-# Ray's and Warp's Python files compiled to bytecode, as pip installs them: a wheel carried with
-# `pip --target --no-compile` has none, and where imports write none (PYTHONDONTWRITEBYTECODE) each
-# import compiles them again (on the 2-core CPU Ray's import took 0.56-0.91 s so, 0.41-0.45 s compiled)
-if has ray || has raydrivers; then
-  for pkg in ray warp; do
-    dir=$(python -c "import os, $pkg; print(os.path.dirname($pkg.__file__))" 2>/dev/null) || continue
-    python -m compileall -q -j 0 "$dir" > /dev/null 2>&1
-    echo "bytecode: $(find "$dir" -name '*.pyc' | wc -l) .pyc files under $dir" >> "$OUT/parts.log"
-  done
-fi
 has ray && T 120 python -m oclwarp montecarlo --model "$TMP/model05.toml" --samples 250 --speed 320 --device cuda:0 \
     --batch ${RAY_BATCH:-250} --workers 15 --json --out "$TMP/ray_compile.parquet" > "$OUT/ray_compile.json" 2>&1
 has ray && T ${RAY_S:-300} python scripts/bench_ray.py --device cuda:0 --element-m 0.5 --samples ${RAY_SAMPLES:-1000} \
