@@ -338,6 +338,11 @@ class Layout:
     threads: int = 1
     measured_ms_per_sample: dict | None = field(default=None, compare=False)
 
+    @property
+    def label(self) -> str:
+        """kernel:block_dim:parts, e.g. resident:512:1 (a study's summary and the measured layouts' record)."""
+        return f"{self.kernel}:{self.block_dim}:{self.parts}"
+
 
 # the host threads a CPU batch takes where none are asked for; None: every core this process may
 # use. A process that is one of several already sharing the cores (a test suite's workers) sets 1.
@@ -568,6 +573,7 @@ class ExplicitSolver:
         self.impl = KERNELS[layout.kernel]()
         self.numerics = bm.numerics(self.newton_iters)
         self.report = {"kernel": layout.kernel, "block_dim": layout.block_dim, "parts": layout.parts,
+                       "layout": layout.label,
                        **self.impl.bind(self)}
         B, dev = bm.B, bm.device
         sc = bm.api["Scratch"]()

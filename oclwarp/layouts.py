@@ -150,7 +150,7 @@ def choose_layout(bm: BatchModel, state: BatchState, dt: float, n_sub: int, newt
     record = MeasuredLayouts.here() if record is None else record
     # the device by its kind, not its ordinal (a Ray engine sees its card as cuda:0)
     machine_key = " ".join(map(str, (device.name, f"sm_{device.arch}x{device.sm_count}" if device.is_cuda else "",
-                                     *key[2:], [f"{c.kernel}:{c.block_dim}:{c.parts}" for c in cands],
+                                     *key[2:], [c.label for c in cands],
                                      code_digest())))
     with record.held():  # another process measuring this batch here: its choice is waited for
         best = record.get(machine_key)

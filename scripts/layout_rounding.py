@@ -50,7 +50,7 @@ def main():
                      engine=EngineOptions(kernel=c.kernel, block_dim=c.block_dim or None, parts=c.parts or None))
         f = np.stack([run.contact_force_N for run in r.runs])
         first = f if first is None else first
-        row = dict(layout=f"{c.kernel}:{c.block_dim}:{c.parts}", mean_N=float(f.mean()), std_N=float(f.std(axis=1).mean()),
+        row = dict(layout=c.label, mean_N=float(f.mean()), std_N=float(f.std(axis=1).mean()),
                    max_abs_diff_to_first_N=float(np.abs(f - first).max()), equal_to_first=bool(np.array_equal(f, first)))
         rep["layouts"].append(row)
         print(row, file=sys.stderr, flush=True)
@@ -66,8 +66,8 @@ def main():
     for _ in range(a.timings):
         simulate(m, scen, device=a.device, precision=32, preparation=prep, duration_s=0.01)
         best = got[-1]
-        ms = {f"{c.kernel}:{c.block_dim}:{c.parts}": best.measured_ms_per_sample[str(i)] for i, c in enumerate(cands)}
-        rep["timings"].append(dict(winner=f"{best.kernel}:{best.block_dim}:{best.parts}", ms_per_sample=ms))
+        ms = {c.label: best.measured_ms_per_sample[str(i)] for i, c in enumerate(cands)}
+        rep["timings"].append(dict(winner=best.label, ms_per_sample=ms))
         print(rep["timings"][-1], file=sys.stderr, flush=True)
     rep["winners"] = sorted({t["winner"] for t in rep["timings"]})
     print(json.dumps(rep, indent=1))

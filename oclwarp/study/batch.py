@@ -93,7 +93,7 @@ def run_batch_on_engine(ctx: StudyContext, defect_sets, idx, solved: dict, recor
                    precision=ctx.precision, preparation=prep, record=record)
     timing["gpu_call_s"] = time.perf_counter() - tg
     timing["engine_s"] = res.engine_wall_s
-    timing["layout"] = "{kernel}:{block_dim}:{parts}".format(**res.kernel)  # the study's summary names it
+    timing["layout"] = res.kernel["layout"]  # the study's summary names it
     return rows, timing, res, ok
 
 
