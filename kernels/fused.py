@@ -233,7 +233,7 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
                                            l + num.beta * dv,
                                            bending_chord(chord_n, s.u[b, jn] - s.u[b, j], s.v[b, jn] - s.v[b, j], num.beta))
                     f, c, fi, fj = cable_end_forces(f, c, l, dv, sb, le, ea, we, num.beta, num.newton_iters,
-                                                    num.axial_damping)
+                                                    num.axial_damping, 1)
                     sc.end_force[b, 2 * t] = fi
                     sc.end_force[b, 2 * t + 1] = fj
                 elif kind == 2:

@@ -104,10 +104,15 @@ def make(dtype):
 
     @wp.func
     def cable_step(f: vec3, c: flex_t, l: vec3, dv: vec3, le: dtype, ea: dtype, we: dtype, beta: dtype,
-                   newton_iters: int, axial_damping: int):
+                   newton_iters: int, axial_damping: int, keep_flex: int):
         """End force at I for chord l (warm-started Newton on Eq. 1), its flexibility and its
         damping force. c: the flexibility at the warm start f (`flexibility`; the last step
         ends with it, so a kernel that keeps it saves one evaluation a step).
+
+        keep_flex: the kernel carries the flexibility to the next step, so it is evaluated at
+        the new end force; else the last correction is not followed by one (the next step
+        evaluates it from its warm start, the same value) and the c returned is the one before
+        the last correction, which the caller drops: two evaluations a step instead of three.
 
         The damping takes the stiffness of the warm start, the last step's chord: one step
         behind, as the velocity it multiplies is half a step behind. It leaves the catenary
@@ -123,7 +128,8 @@ def make(dtype):
                 if step > half * T:
                     df = df * (half * T / step)
             f = f + df
-            c = flexibility(f, le, ea, we)
+            if keep_flex != 0 or it + 1 < newton_iters:
+                c = flexibility(f, le, ea, we)
         return f, c, fd
 
     @wp.func
@@ -167,10 +173,11 @@ def make(dtype):
 
     @wp.func
     def cable_end_forces(f: vec3, c: flex_t, l: vec3, dv: vec3, sb: vec3, le: dtype, ea: dtype, we: dtype,
-                         beta: dtype, newton_iters: int, axial_damping: int):
-        """Cable element: its new end force at I and flexibility (the Newton's next warm start)
-        and the forces it puts on its nodes I and J, damping and the bending shear sb included."""
-        f, c, fd = cable_step(f, c, l, dv, le, ea, we, beta, newton_iters, axial_damping)
+                         beta: dtype, newton_iters: int, axial_damping: int, keep_flex: int):
+        """Cable element: its new end force at I and flexibility (the Newton's next warm start,
+        where keep_flex: `cable_step`) and the forces it puts on its nodes I and J, damping and
+        the bending shear sb included."""
+        f, c, fd = cable_step(f, c, l, dv, le, ea, we, beta, newton_iters, axial_damping, keep_flex)
         fi, fj = cable_node_forces(f + fd - sb, cable_weight(we, le))
         return f, c, fi, fj
 
@@ -267,7 +274,7 @@ def make(dtype):
         else:
             c = flexibility(f, w.cable_l0[b, e], w.cable_EA[e], w.cable_w[e])
         f, c, fi, fj = cable_end_forces(f, c, l, dv, sb, w.cable_l0[b, e], w.cable_EA[e], w.cable_w[e], num.beta,
-                                        num.newton_iters, num.axial_damping)
+                                        num.newton_iters, num.axial_damping, cached)
         o.cable_force[b, e] = f
         if cached != 0:
             o.cable_flex[b, e] = c

@@ -113,7 +113,8 @@ def make(dtype, block_dim: int, blocks: int, n_nodes: int, n_cables: int, n_drop
                 if e < N_CABLES:
                     i = w.cable_nodes[e, 0]
                     j = w.cable_nodes[e, 1]
-                    # the flexibility is evaluated, not kept: shared memory holds the state instead
+                    # the flexibility is evaluated, not kept (shared memory holds the state instead),
+                    # and so not after the last correction either (cable_step's keep_flex)
                     le = w.cable_l0[b, e]
                     ea = w.cable_EA[e]
                     we = w.cable_w[e]
@@ -131,7 +132,7 @@ def make(dtype, block_dim: int, blocks: int, n_nodes: int, n_cables: int, n_drop
                                            l + num.beta * dv,
                                            bending_chord(w.cable_chord[b, en], u[jn] - u[j], v[jn] - v[j], num.beta))
                     f, c, fd = cable_step(f0, flexibility(f0, le, ea, we), l, dv, le, ea, we, num.beta,
-                                          num.newton_iters, num.axial_damping)
+                                          num.newton_iters, num.axial_damping, 0)
                     s.cable_force[b, e] = f
                     shared_set(element, e, f + fd - sb)
                 else:

@@ -1,7 +1,13 @@
-"""The CUDA kernels compiled with fast float32 math against IEEE float32, side by side.
+"""The CUDA kernels compiled with fast float32 math against IEEE float32, or this tree's kernels
+against another checkout's, side by side.
 
     python scripts/bench_fast_math.py --device cuda:0 --rows 0.5:resident:512:1:8448 0.22:fused:352:16:1 \
         --rounds 2 --out DIR
+    python scripts/bench_fast_math.py --device cuda:0 --rows ... --base OLD_CHECKOUT --no-reference
+
+With --base each round runs every row in a fresh process of this tree, then in one of the other
+checkout (its `oclwarp` and `kernels`, the same API), both with the kernels' own options (fast
+math on CUDA), instead of IEEE against fast math.
 
 `fast_math` (Warp's module option; nvcc's --use_fast_math: float32 division, square root and
 logarithm by the hardware's approximations, denormals flushed) leaves float64 and the CPU alone.
@@ -28,7 +34,8 @@ RUN = r"""
 import json, sys
 sys.path.insert(0, {root!r})
 import oclwarp.kernels.interface
-oclwarp.kernels.interface.OPTIONS["fast_math"] = {fast!r}
+if {fast!r} is not None:
+    oclwarp.kernels.interface.OPTIONS["fast_math"] = {fast!r}
 from oclwarp.model import load_model
 from oclwarp.prepare import Preparation
 from oclwarp.simulate import EngineOptions, Scenario, simulate
@@ -43,7 +50,7 @@ for spec in {rows!r}:
         r = simulate(m, [Scenario(320 / 3.6)] * int(B), device={device!r}, precision=precision, preparation=prep,
                      engine=opt)
         run = r.runs[0]
-        print("ROW", json.dumps(dict(row=spec, fast_math={fast!r}, precision=precision, kernel=r.kernel,
+        print("ROW", json.dumps(dict(row=spec, tree={tree!r}, fast_math={fast!r}, precision=precision, kernel=r.kernel,
                                      engine_s=r.engine_wall_s, runs_per_hour=3600 * int(B) / r.engine_wall_s,
                                      realtime_factor=run.t_s[-1] / r.engine_wall_s,
                                      diverged=sum(x.diverged_at_s is not None for x in r.runs),
@@ -51,12 +58,13 @@ for spec in {rows!r}:
 """
 
 
-def run(device, rows, fast, precisions):
-    code = RUN.format(root=str(HERE), fast=fast, rows=rows, device=device, precisions=precisions)
-    proc = subprocess.run([sys.executable, "-c", code], cwd=HERE, capture_output=True, text=True)
+def run(device, rows, fast, precisions, root=HERE, tree="head"):
+    """fast: True, False, or None for the tree's own option."""
+    code = RUN.format(root=str(root), fast=fast, rows=rows, device=device, precisions=precisions, tree=tree)
+    proc = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True)
     got = [json.loads(line[4:]) for line in proc.stdout.splitlines() if line.startswith("ROW ")]
     if proc.returncode:
-        got.append(dict(fast_math=fast, error=proc.stderr[-2000:]))
+        got.append(dict(tree=tree, fast_math=fast, error=proc.stderr[-2000:]))
     return got
 
 
@@ -66,6 +74,7 @@ def main():
     ap.add_argument("--rows", nargs="+", required=True, metavar="ELEMENT_M:KERNEL:BLOCK_DIM:PARTS:B")
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--no-reference", action="store_true", help="skip the float64 reference runs")
+    ap.add_argument("--base", default=None, help="an older checkout whose kernels alternate with this tree's")
     ap.add_argument("--out", default=".")
     a = ap.parse_args()
     for spec in a.rows:
@@ -88,9 +97,15 @@ def main():
         for spec in a.rows:
             meshes.setdefault(spec.split(":")[0], spec.split(":")[0] + ":steps:256:1:1")
         add(run(a.device, list(meshes.values()), False, [64]))
+    if a.base and not (Path(a.base) / "oclwarp").is_dir():
+        ap.error(f"--base {a.base}: allowed a checkout with an oclwarp folder")
     for _ in range(a.rounds):
-        for fast in (False, True):
-            add(run(a.device, a.rows, fast, [32]))
+        if a.base:
+            add(run(a.device, a.rows, None, [32]))
+            add(run(a.device, a.rows, None, [32], Path(a.base).resolve(), "base"))
+        else:
+            for fast in (False, True):
+                add(run(a.device, a.rows, fast, [32]))
 
 
 if __name__ == "__main__":

@@ -39,12 +39,14 @@ from oclwarp.simulate import EngineOptions, Scenario, simulate  # noqa: E402
 
 # flops of one step, counted from kernels/ocl.py and kernels/pantograph.py (+ - * / sqrt log
 # each one): the flexibility 75, a Newton correction 132 (a 3x3 solve 41, the cap's dots 10,
-# the flexibility), the transverse damping 77, the end forces 9; a node's update 40
-FLOPS = {"flexibility": 75, "newton": 132, "damping": 77, "ends": 9, "dropper": 40, "node": 40}
+# the flexibility), the transverse damping 77, the end forces 9; a node's update 40. A cable's
+# step evaluates the flexibility once a correction, whether the kernel carries it (after each
+# correction) or not (at the warm start, and not after the last correction: `ocl.cable_step`)
+FLOPS = {"newton": 132, "damping": 77, "ends": 9, "dropper": 40, "node": 40}
 
 
-def flops_per_step(mesh, newton_iters, cached):
-    cable = (0 if cached else FLOPS["flexibility"]) + newton_iters * FLOPS["newton"] + FLOPS["damping"] + FLOPS["ends"]
+def flops_per_step(mesh, newton_iters):
+    cable = newton_iters * FLOPS["newton"] + FLOPS["damping"] + FLOPS["ends"]
     return mesh.n_cables * cable + mesh.n_droppers * FLOPS["dropper"] + mesh.n_nodes * FLOPS["node"]
 
 
@@ -146,15 +148,14 @@ def row_of(r, mesh, B, element_m, peak, copy_bw, part, **extra):
     kind = "owned" if r.kernel.get("owned") else kern
     word = r.precision // 8
     newton = 2 if r.precision == 32 else 1
-    cached = False  # on CUDA no kernel carries the flexibility (engine.ExplicitSolver)
     node_steps = mesh.n_nodes * r.steps * B
-    flops = flops_per_step(mesh, newton, cached) * r.steps * B
+    flops = flops_per_step(mesh, newton) * r.steps * B
     traffic = traffic_per_step(mesh, kind, word) * r.steps * B
     return dict(part=part, element_m=element_m, nodes=mesh.n_nodes, B=B, precision=r.precision, kernel=r.kernel,
                 steps=r.steps, engine_s=r.engine_wall_s, wall_s=r.wall_s,
                 runs_per_hour=3600 * B / r.engine_wall_s, realtime_factor=r.runs[0].t_s[-1] / r.engine_wall_s,
                 bytes_per_node_step=traffic_per_step(mesh, kind, word) / mesh.n_nodes,
-                flops_per_node_step=flops_per_step(mesh, newton, cached) / mesh.n_nodes,
+                flops_per_node_step=flops_per_step(mesh, newton) / mesh.n_nodes,
                 achieved_GB_s=traffic / r.engine_wall_s / 1e9, bandwidth_fraction=traffic / r.engine_wall_s / copy_bw,
                 achieved_TFLOP_s=flops / r.engine_wall_s / 1e12, flop_fraction=flops / r.engine_wall_s / (peak * 1e12),
                 node_steps_per_s=node_steps / r.engine_wall_s,

@@ -2,8 +2,8 @@
 # Every GPU measurement in one call (GPU time is scarce; each part has its own
 # time limit and writes under $OUT as it goes, so a part cut short keeps what it did):
 #   sh scripts/gpu_round.sh OUT_DIR [BASE_CHECKOUT] [PART ...]   (parts: tests bench train prep study identify
-#   irregularity evaluate, and side fine study2 studyside studyfine ray raydrivers rounding fastmath mismatch same beams
-#   idside,
+#   irregularity evaluate, and side fine study2 studyside studyfine ray raydrivers rounding fastmath kernelside
+#   mismatch same beams idside,
 #   not in the default;
 #   default all; a call is limited to 600 s, so a round is usually split over two calls)
 # 1. the CUDA tests of the kernels (the layouts against the three-launch step, CPU-free ones);
@@ -111,6 +111,11 @@ has rounding && T ${ROUNDING_S:-240} python scripts/layout_rounding.py --device 
 # (0.5 m and the default mesh in their fastest batch layouts, one run at the default mesh)
 has fastmath && T ${FASTMATH_S:-420} python scripts/bench_fast_math.py --device cuda:0 --rows 0.5:resident:512:1:8448 \
     0.22:resident:1024:1:1024 0.22:fused:352:16:1 --rounds ${FASTMATH_ROUNDS:-1} --out "$OUT" > "$OUT/fast_math.log" 2>&1
+# kernelside: this tree's kernels against BASE's (a checkout of the same API), alternated in fresh
+# processes (KSIDE_ROUNDS rounds, default 2), in the batch layouts that win at each mesh (KSIDE_ROWS)
+has kernelside && T ${KSIDE_S:-420} python scripts/bench_fast_math.py --device cuda:0 --base "$BASE" --no-reference \
+    --rows ${KSIDE_ROWS:-0.5:resident:512:1:8448 0.22:resident:1024:1:1024} --rounds ${KSIDE_ROUNDS:-2} \
+    --out "$OUT/kernelside" > "$OUT/kernelside.log" 2>&1
 # beams: the wires with and without bending, the stitched line, the paper study's baseline with
 # bending (scripts/beams_study.py), and the default mesh's convergence with bending
 has beams && T 300 python scripts/beams_study.py --device cuda:0 --parts stats paper --out "$OUT/beams_gpu.json" \

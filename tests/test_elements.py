@@ -187,3 +187,58 @@ def test_kernel_law_equals_the_host_law(precision, tol):
     P = np.eye(3) - n[:, :, None] * n[:, None, :]
     fd_host = beta * np.einsum("eij,ejk,ekl,el->ei", P, K_host, P, dv)
     assert (np.abs(fd - fd_host).max(axis=1) / (beta * scale * np.abs(dv).max(axis=1))).max() < tol
+
+
+def test_cable_step_converges_and_keeps_the_flexibility_only_where_asked():
+    """kernels/ocl.py `cable_step`: the warm-started Newton corrections converge quadratically on
+    the chord (each correction's error, relative to the force, within 1e3 times the square of the
+    one before);
+    keep_flex changes no force, bit for bit, and only decides the flexibility returned: at the new
+    end force where the kernel carries it (keep_flex 1), else the one before the last correction,
+    which the caller drops (with one correction: the warm start's, as given)."""
+    import warp as wp
+
+    from oclwarp.kernels import ocl
+
+    k = ocl.make(wp.float64)
+    vec3, flex_t, flexibility, cable_step = k["vec3"], k["flex_t"], k["flexibility"], k["cable_step"]
+
+    @wp.kernel(module="unique")
+    def probe(f0: wp.array(dtype=vec3), l0: wp.array(dtype=wp.float64), l: wp.array(dtype=vec3), iters: int,
+              keep: int, f: wp.array(dtype=vec3), fd: wp.array(dtype=vec3), c: wp.array(dtype=flex_t),
+              c_new: wp.array(dtype=flex_t), c_warm: wp.array(dtype=flex_t)):
+        e = wp.tid()
+        cw = flexibility(f0[e], l0[e], wp.float64(EA), wp.float64(W))
+        fe, ce, fde = cable_step(f0[e], cw, l[e], vec3(wp.float64(0.1), wp.float64(-0.2), wp.float64(0.05)), l0[e],
+                                 wp.float64(EA), wp.float64(W), wp.float64(1e-4), iters, 0, keep)
+        f[e] = fe
+        fd[e] = fde
+        c[e] = ce
+        c_new[e] = flexibility(fe, l0[e], wp.float64(EA), wp.float64(W))
+        c_warm[e] = cw
+
+    f_true, l0 = _random_cables(30, seed=11)
+    l = el.cable_lengths(f_true, l0, EA, W)
+    f0 = f_true * (1.0 + 1e-3 * np.random.default_rng(12).normal(size=f_true.shape))  # last step's end force
+    arr = lambda x, t: wp.array(x, dtype=t, device="cpu")
+    got = {}
+    for iters in (1, 2):
+        for keep in (0, 1):
+            out = [wp.zeros(len(l0), dtype=t, device="cpu") for t in (vec3, vec3, flex_t, flex_t, flex_t)]
+            wp.launch(probe, dim=len(l0), device="cpu",
+                      inputs=[arr(f0, vec3), arr(l0, wp.float64), arr(l, vec3), iters, keep, *out])
+            got[iters, keep] = [o.numpy() for o in out]
+    T = np.linalg.norm(f_true, axis=1)
+    err = [np.linalg.norm(f0 - f_true, axis=1) / T] + [np.linalg.norm(got[i, 1][0] - f_true, axis=1) / T
+                                                        for i in (1, 2)]
+    # the roundoff floor: the chord known to 1e-16 of itself, the force through K = EA / l0 at most
+    assert err[0].min() > 1e-4 and (err[1] < 0.5 * err[0]).all()
+    assert (err[2] < 1e3 * err[1] ** 2 + 1e-10).all() and np.median(err[2]) < 1e-3 * np.median(err[1])
+    for iters in (1, 2):
+        f_kept, fd_kept, c_kept, c_new, _ = got[iters, 1]
+        f_drop, fd_drop, c_drop, _, c_warm = got[iters, 0]
+        assert np.array_equal(f_kept, f_drop) and np.array_equal(fd_kept, fd_drop)
+        assert np.array_equal(c_kept, c_new)
+        assert not np.array_equal(c_drop, c_new)
+    assert np.array_equal(got[1, 0][2], got[1, 0][4])  # one correction, not kept: the warm start's
+    assert np.array_equal(got[2, 0][2], got[1, 1][3])  # two: the flexibility after the first
