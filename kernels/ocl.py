@@ -106,13 +106,13 @@ def make(dtype):
     def cable_step(f: vec3, c: flex_t, l: vec3, dv: vec3, le: dtype, ea: dtype, we: dtype, beta: dtype,
                    newton_iters: int, axial_damping: int, keep_flex: int):
         """End force at I for chord l (warm-started Newton on Eq. 1), its flexibility and its
-        damping force. c: the flexibility at the warm start f (`flexibility`; the last step
-        ends with it, so a kernel that keeps it saves one evaluation a step).
+        damping force. c: the flexibility at the warm start f (`flexibility`; a kernel that
+        carries it has it from the last step's end).
 
         keep_flex: the kernel carries the flexibility to the next step, so it is evaluated at
         the new end force; else the last correction is not followed by one (the next step
         evaluates it from its warm start, the same value) and the c returned is the one before
-        the last correction, which the caller drops: two evaluations a step instead of three.
+        the last correction, which the caller drops. Either way newton_iters evaluations a step.
 
         The damping takes the stiffness of the warm start, the last step's chord: one step
         behind, as the velocity it multiplies is half a step behind. It leaves the catenary

@@ -470,8 +470,10 @@ class FusedKernel:
         self.threads = threads
         owned = (not self.split and lay.parts * lay.block_dim >= max(mesh.n_cables + mesh.n_droppers, mesh.n_nodes)
                  and bm.max_incidence <= fused.MAX_INCIDENCE)
-        # on the CPU the strided threads carry each cable's flexibility (one evaluation a step
-        # instead of two); on CUDA the extra traffic would cost more than the arithmetic saved
+        # on the CPU the strided threads carry each cable's flexibility: as many evaluations a
+        # step as without (ocl.cable_step), but the one at the new end force is off the chain of
+        # the next step's forces (evaluated at the warm start instead, one run took 1.15-1.36
+        # times as long, two pairs at 728837d); on CUDA the traffic would cost more than that
         solver.cached = not owned and not device.is_cuda
         # the fused kernel on the CPU (one thread an instance, or threaded) adds the end forces to
         # the nodes as it goes and evaluates the bending law's chords in a pass of their own
