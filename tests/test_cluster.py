@@ -88,7 +88,7 @@ def test_host_actors_prepare_the_in_process_table(small, tmp_path, cluster, monk
 
     def spied(self):
         out = reference_run(self)
-        submitted.append(sorted(self.prepared))
+        submitted.append(self.host_queue.batches)
         return out
 
     monkeypatch.setattr(cl.RayRunner, "reference_run", spied)
@@ -98,6 +98,52 @@ def test_host_actors_prepare_the_in_process_table(small, tmp_path, cluster, monk
     assert s["complete"] and (s["ray_engines"], s["ray_host_actors"]) == (1, 1)
     assert submitted == [[0, 1, 2]]  # the engine's first batch and LOOKAHEAD_BATCHES (2) after it
     assert pq.read_table(tmp_path / "ray.parquet").to_pydict() == pq.read_table(tmp_path / "one.parquet").to_pydict()
+
+
+def test_host_queue_gives_each_call_to_a_free_actor(cluster):
+    """cluster.HostQueue: every batch's keys come back once, in order, in calls of SAMPLES_A_CALL;
+    an actor that is slow gets fewer calls (a free slot takes the next), where fixed shares
+    would have given both the same; a failing call is said by the take that waits on it."""
+    from oclwarp.errors import ClusterError
+    from oclwarp.study.cluster import HostQueue
+
+    @ray.remote(num_cpus=0)
+    class Host:
+        def __init__(self, seconds):
+            self.seconds, self.calls = seconds, 0
+
+        def prepare(self, spec, keys):
+            if "bad" in keys:
+                raise ValueError("no such line")
+            self.calls += 1
+            time.sleep(self.seconds)
+            return [(spec, k) for k in keys], time.time()
+
+        def count(self):
+            return self.calls
+
+    hosts = [Host.remote(0.3), Host.remote(0.01)]
+    q = HostQueue(hosts, "spec")
+    batches = {k: [f"{k}-{i}" for i in range(15)] for k in range(2)}
+    for k, keys in batches.items():
+        q.submit(k, keys)
+    assert q.batches == [0, 1]
+    for k, keys in batches.items():
+        refs, chunks = q.take(k)
+        assert [key for c in chunks for key in c] == keys and all(len(c) <= HostQueue.SAMPLES_A_CALL for c in chunks)
+        assert [r for part, _ in ray.get(refs) for r in part] == [("spec", key) for key in keys]
+    slow, fast = ray.get([h.count.remote() for h in hosts])
+    assert slow + fast == 16 and fast >= 12  # fixed shares: 8 each
+    q.submit(2, ["bad"])
+    refs, _ = q.take(2)
+    with pytest.raises(ValueError):
+        ray.get(refs)
+    q.close()
+    assert not q.thread.is_alive()
+    with pytest.raises(ClusterError, match="host actors' queue failed"):
+        broken = HostQueue([None], "spec")  # an actor without prepare: the thread fails giving it out
+        broken.submit(0, ["a"])
+        broken.take(0)
 
 
 def _kept_engine_pids():

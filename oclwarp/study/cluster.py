@@ -36,7 +36,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 
 from .. import code_digest
 from ..errors import ClusterError
@@ -64,6 +64,103 @@ def _attach(solved: dict, mesh) -> dict:
 
 def _prepare(solver, keys, contact) -> list:
     return [solver.run(("line", key, contact)) for key in keys]
+
+
+class HostQueue:
+    """The host actors' preparation handed out SAMPLES_A_CALL samples a call, each call to an actor
+    with a free slot (SLOTS_AN_ACTOR calls held: one running, the next waiting behind it), in the
+    order the batches were asked for, by a thread of the driver; so the actors end a batch within
+    about a call of each other, as the workers of a study's pool in one process do (a sample a
+    job). Fixed shares (each actor every n-th sample of the batch) made a batch wait for the
+    slowest share: a sample's preparation takes 12-108 ms (0.5 m, the 2-core CPU; mean 38 ms, its
+    spread 0.67 of it), and for 4 batches of 250 on 15 actors the last batch was ready about
+    0.36 s later so (a schedule drawn from those times). A call that Ray retries (its actor died)
+    keeps its keys, so no sample is lost."""
+
+    SAMPLES_A_CALL = 2
+    SLOTS_AN_ACTOR = 2
+    POLL_S = 0.02  # the longest a call waits for a slot that has come free
+
+    def __init__(self, hosts: list, spec: tuple):
+        self.hosts, self.spec = hosts, spec
+        self.cv = threading.Condition()
+        self.todo = deque()  # (batch, keys of one call) not yet given out
+        self.calls = {}  # batch -> [(ref, keys)] given out, in its keys' order
+        self.left = {}  # batch -> its calls not yet given out
+        self.held = [0] * len(hosts)  # calls each actor holds
+        self.inflight = {}  # ref -> actor
+        self.error, self.stopped = None, False
+        self.thread = threading.Thread(target=self._serve, name="oclwarp-host-queue", daemon=True)
+        self.thread.start()
+
+    @property
+    def batches(self) -> list:
+        """The batches asked for and not yet taken."""
+        with self.cv:
+            return sorted(self.left)
+
+    def submit(self, k, keys: list) -> None:
+        calls = [keys[i:i + self.SAMPLES_A_CALL] for i in range(0, len(keys), self.SAMPLES_A_CALL)]
+        with self.cv:
+            self.calls[k], self.left[k] = [], len(calls)
+            self.todo.extend((k, c) for c in calls)
+            self.cv.notify_all()
+
+    def take(self, k) -> tuple:
+        """Batch k's calls once all are given out: (their result refs, their keys), in order."""
+        with self.cv:
+            while self.left[k] and self.error is None:
+                self.cv.wait()
+            if self.error is not None:
+                raise ClusterError(f"the host actors' queue failed: {self.error!r}") from self.error
+            del self.left[k]
+            calls = self.calls.pop(k)
+        return [r for r, _ in calls], [c for _, c in calls]
+
+    def close(self) -> None:
+        with self.cv:
+            self.stopped = True
+            self.cv.notify_all()
+        self.thread.join()
+
+    def _serve(self) -> None:
+        try:
+            while True:
+                with self.cv:
+                    if self.stopped:
+                        return
+                    self._give_out()
+                    refs, full = list(self.inflight), bool(self.todo)
+                    if not refs or not full:  # nothing to wait on, or nothing to give: wait for a submit
+                        self.cv.wait(self.POLL_S)
+                        if not refs:
+                            continue
+                # the calls done (their results stay where they are: fetch_local off), the actors'
+                # slots freed; with calls waiting, until one is done
+                done, _ = ray.wait(refs, num_returns=len(refs), timeout=0, fetch_local=False)
+                if not done and full:
+                    done, _ = ray.wait(refs, num_returns=1, timeout=self.POLL_S, fetch_local=False)
+                with self.cv:
+                    for r in done:
+                        self.held[self.inflight.pop(r)] -= 1
+        except Exception as exc:  # said by the take that waits on it
+            with self.cv:
+                self.error = exc
+                self.cv.notify_all()
+
+    def _give_out(self) -> None:
+        """Each call waiting to the actor holding fewest, while one holds fewer than its slots."""
+        while self.todo:
+            a = min(range(len(self.hosts)), key=self.held.__getitem__)
+            if self.held[a] >= self.SLOTS_AN_ACTOR:
+                return
+            k, keys = self.todo.popleft()
+            ref = self.hosts[a].prepare.remote(self.spec, keys)
+            self.inflight[ref] = a
+            self.held[a] += 1
+            self.calls[k].append((ref, keys))
+            self.left[k] -= 1
+            self.cv.notify_all()
 
 
 class _Contexts:
@@ -308,7 +405,7 @@ class RayRunner:
             raise ClusterError("the Ray cluster has no GPU; run the study on the CPU (device cpu)", field="device")
         self.workers = workers
         self.spec = self.defect_sets = self.todo = self.batch_idx = None
-        self.prepared = {}  # batch -> (refs, chunks) of its host preparation, submitted ahead
+        self.host_queue = None  # the host actors' preparation, batches submitted ahead (`HostQueue`)
         self.told = ""  # what the waits have logged of the actors' trouble (`wait_watching`), not said twice
 
     def begin(self, spec: tuple, defect_sets, todo, batch_idx) -> None:
@@ -398,22 +495,17 @@ class RayRunner:
         return out
 
     def _prepare_ahead(self, queue) -> None:
-        """The host preparation of the batches next in `queue` submitted: LOOKAHEAD_BATCHES an
-        engine beyond the one it runs."""
+        """The host preparation of the batches next in `queue` (each batch's distinct samples)
+        submitted to the host queue: LOOKAHEAD_BATCHES an engine beyond the one it runs."""
         if not self.hosts:
             return
+        if self.host_queue is None:
+            self.host_queue = HostQueue(self.hosts, self.spec)
+        asked = set(self.host_queue.batches)
         for k in queue[:LOOKAHEAD_BATCHES * len(self.engines) + len(self.engines)]:
-            if k not in self.prepared:
-                self.prepared[k] = self._prepare(self.batch_idx[k])
-
-    def _prepare(self, idx):
-        """The batch's distinct samples split over the host actors: a list of result refs."""
-        keys = list(dict.fromkeys(defect_key(self.defect_sets[i]) for i in idx))
-        n = len(self.hosts)
-        chunks = [keys[j::n] for j in range(n)]
-        # interleaved chunks; the engine rebuilds the keys' order from them
-        refs = [h.prepare.remote(self.spec, c) for h, c in zip(self.hosts, chunks) if c]
-        return refs, [c for c in chunks if c]
+            if k not in asked:
+                self.host_queue.submit(k, list(dict.fromkeys(defect_key(self.defect_sets[i])
+                                                             for i in self.batch_idx[k])))
 
     def run(self, finish, reference) -> None:
         """Every batch of `todo` against the healthy `reference` trace on the engines, two in
@@ -429,7 +521,7 @@ class RayRunner:
         def submit(e):
             k = queue.pop(0)
             if self.hosts:
-                refs, chunks = self.prepared.pop(k)
+                refs, chunks = self.host_queue.take(k)  # the engine rebuilds the keys' order from them
                 ref = self.engines[e].run.remote(self.spec, k, sets, self.batch_idx[k], reference,
                                                  [key for c in chunks for key in c], *refs)
             else:
@@ -482,6 +574,10 @@ class RayRunner:
         return ray.get([e.pid.remote() for e in self.engines])
 
     def close(self) -> None:
-        """Nothing to end: the actors stay for this driver's next study on the cluster, and Ray
-        ends them, and a Ray instance started here, when the driver exits; kept ones (keep) stay
-        on the cluster for the next driver, until `release_kept_actors` or `ray stop`."""
+        """The host queue's thread ended; nothing else: the actors stay for this driver's next
+        study on the cluster, and Ray ends them, and a Ray instance started here, when the driver
+        exits; kept ones (keep) stay on the cluster for the next driver, until
+        `release_kept_actors` or `ray stop`."""
+        if self.host_queue is not None:
+            self.host_queue.close()
+            self.host_queue = None
