@@ -81,6 +81,8 @@ def main():
         parts = spec.split(":")
         if len(parts) != 5 or parts[1] not in ("steps", "fused", "resident"):
             ap.error(f"--rows {spec}: allowed ELEMENT_M:KERNEL:BLOCK_DIM:PARTS:B, KERNEL steps, fused or resident")
+    if a.base and not (Path(a.base) / "oclwarp").is_dir():
+        ap.error(f"--base {a.base}: allowed a checkout with an oclwarp folder")
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "bench_fast_math.json"
@@ -97,8 +99,6 @@ def main():
         for spec in a.rows:
             meshes.setdefault(spec.split(":")[0], spec.split(":")[0] + ":steps:256:1:1")
         add(run(a.device, list(meshes.values()), False, [64]))
-    if a.base and not (Path(a.base) / "oclwarp").is_dir():
-        ap.error(f"--base {a.base}: allowed a checkout with an oclwarp folder")
     for _ in range(a.rounds):
         if a.base:
             add(run(a.device, a.rows, None, [32]))

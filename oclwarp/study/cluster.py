@@ -14,8 +14,9 @@ Ray schedules, retries and moves the data; this module only says what runs where
   study, until `release_kept_actors`;
 - on a GPU study, host-preparation actors (each holding a `prepare.LineSolver`: the healthy
   factorisations made once per actor) on the CPU slots left, running LOOKAHEAD_BATCHES batches
-  ahead of the engines, the first ones beside the reference run; on a CPU study each engine
-  prepares its own;
+  ahead of the engines, the first ones beside the reference run, each taking a batch's samples a
+  few at a time from the driver's queue (`HostQueue`) as it comes free; on a CPU study each
+  engine prepares its own;
 - the first engine runs the healthy line's reference (no process of its own, whose device,
   context and kernels would come up again);
 - the driver (this process) alone writes the study's parts, atomically, as batches come back,
@@ -194,8 +195,8 @@ class Engine:
 
     def run(self, spec, k, defect_sets, idx, reference, keys=None, *prepared):
         """Batch k of the study `spec`: (k, rows, timing). reference: the healthy trace; keys,
-        prepared: the host actors' results (lists, one per actor) for these defect keys in this
-        order, or nothing (prepared here)."""
+        prepared: the host actors' results (lists, one per call of the host queue) for these
+        defect keys in this order, or nothing (prepared here)."""
         with self.device:
             start, t0 = time.time(), time.perf_counter()
             ctx = self.context(spec)
