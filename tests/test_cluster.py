@@ -246,9 +246,6 @@ print("RESULT", json.dumps(dict(kept=s["ray_actors_kept"], reference_s=s["ray_re
 """
 
 
-RAY_CLI = [sys.executable, "-m", "ray.scripts.scripts"]  # `ray`, from this interpreter's Ray (no PATH needed)
-
-
 def _free_port() -> int:
     import socket
 
@@ -262,7 +259,7 @@ def test_a_token_is_made_for_ray_start_where_there_is_none(tmp_path, monkeypatch
     would refuse to start a head); one that has a token keeps it."""
     from oclwarp.study import cluster as cl
 
-    if subprocess.run([*RAY_CLI, "get-auth-token", "--help"], capture_output=True).returncode:
+    if subprocess.run([*cl.RAY_CLI, "get-auth-token", "--help"], capture_output=True).returncode:
         pytest.skip("this Ray has no authentication tokens")
     monkeypatch.setenv("HOME", str(tmp_path))
     for var in ("RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH"):
@@ -274,6 +271,17 @@ def test_a_token_is_made_for_ray_start_where_there_is_none(tmp_path, monkeypatch
     assert len(made.strip()) >= 32
     cl.ensure_auth_token()
     assert token.read_text() == made
+
+
+def test_a_head_that_cannot_start_is_said_with_its_log(tmp_path):
+    """cluster.start_head: a `ray start` that exits (here, an option it does not know) is a
+    ClusterError naming the address, its exit and the end of its log, not a wait."""
+    from oclwarp.study import cluster as cl
+
+    port = _free_port()
+    with open(tmp_path / "head.log", "w+") as log:
+        with pytest.raises(ClusterError, match=rf"(?s)127\.0\.0\.1:{port} did not come up .*exited with .*no-such-option"):
+            cl.start_head(port, f"/tmp/oclwarp-ray-{port}", "--no-such-option", log=log, wait_s=30)
 
 
 def test_kept_actors_serve_the_next_driver_until_released(small, tmp_path):
@@ -289,10 +297,8 @@ def test_kept_actors_serve_the_next_driver_until_released(small, tmp_path):
     # the head's files (its address for `ray.init()` on this machine among them) in a folder of its
     # own, not the one the module's local instance and its state API read; short: Ray's sockets are there
     temp = f"/tmp/oclwarp-ray-{port}"
-    cl.ensure_auth_token()  # (the module's local instance made one; a machine on which this test runs alone has none)
-    head = subprocess.Popen([*RAY_CLI, "start", "--head", "--block", f"--port={port}", "--num-cpus=2",
-                             "--include-dashboard=false"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True, env=dict(os.environ, RAY_TMPDIR=temp))
+    # (its token made first: the module's local instance made one, a machine on which this test runs alone has none)
+    head = cl.start_head(port, temp, "--num-cpus=2")
     address = f"127.0.0.1:{port}"
     try:
         def driver(name):
@@ -302,12 +308,6 @@ def test_kept_actors_serve_the_next_driver_until_released(small, tmp_path):
             return __import__("json").loads(next(line for line in r.stdout.splitlines()
                                                  if line.startswith("RESULT"))[7:])
 
-        t0 = time.monotonic()
-        while True:  # the head is up once a driver can join it
-            first_try = subprocess.run([*RAY_CLI, "status", f"--address={address}"], capture_output=True)
-            if first_try.returncode == 0 or time.monotonic() - t0 > 60:
-                break
-            time.sleep(1)
         first, second = driver("a.parquet"), driver("b.parquet")
         assert not first["kept"] and second["kept"] and second["pids"] == first["pids"] and len(first["pids"]) == 1
         assert pq.read_table(tmp_path / "a.parquet").to_pydict() == pq.read_table(tmp_path / "b.parquet").to_pydict()
@@ -323,8 +323,7 @@ def test_kept_actors_serve_the_next_driver_until_released(small, tmp_path):
         assert not third["kept"] and third["pids"] != first["pids"]
         assert len(release()) == 1 and release() == []
     finally:
-        os.killpg(head.pid, signal.SIGKILL)  # the head's processes are its session's: ended at once
-        head.wait(timeout=60)
+        cl.stop_head(head)
         shutil.rmtree(temp, ignore_errors=True)
 
 
