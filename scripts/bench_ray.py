@@ -63,9 +63,13 @@ m = load_model(a["model"]).with_element_length(a["element_m"])
 sets = sample_defects(m, a["samples"], 0, DzDistribution.parse("uniform:-10:5"))
 t = time.perf_counter()
 s = run_study(m, sets, a["out"], StudySettings(**a["settings"]))
-print("RESULT", json.dumps(dict(study_s=time.perf_counter() - t,
-                                summary={k: v for k, v in s.items() if k.endswith("_s") or k.startswith("ray_") or k == "engine_layouts"})))
+print("RESULT", json.dumps(dict(study_s=time.perf_counter() - t, summary=s), default=str))
 """
+
+
+def timing_summary(s: dict) -> dict:
+    """A study's summary's seconds, Ray's figures and the kernel layouts: what a row keeps."""
+    return {k: v for k, v in s.items() if k.endswith("_s") or k.startswith("ray_") or k == "engine_layouts"}
 
 
 def run_driver(args: dict, what: str, timeout_s: float) -> dict:
@@ -208,7 +212,7 @@ def pairs(a, common, tmp, rep: dict, address: str, runs: list) -> None:
             t = time.perf_counter()
             res = run_driver(args, f"pair {r}, {way.replace('_', ' ')}", a.driver_timeout)
             row[f"{way}_process_s"] = time.perf_counter() - t
-            row[f"{way}_s"], row[f"{way}_summary"] = res["study_s"], res["summary"]
+            row[f"{way}_s"], row[f"{way}_summary"] = res["study_s"], timing_summary(res["summary"])
             row[f"{way}_table"] = pq.read_table(out).to_pydict()
         row["ray_over_in_process"] = row["ray_s"] / row["in_process_s"]
         compare_tables(row)
@@ -292,8 +296,7 @@ def main():
                 with watchdog(a.driver_timeout, f"run {r}, {way.replace('_', ' ')}"):
                     s = run_study(m, sets, out, settings)
                 row[f"{way}_s"] = time.perf_counter() - t  # Ray's start-up included
-                row[f"{way}_summary"] = {k: v for k, v in s.items()
-                                         if k.endswith("_s") or k.startswith("ray_") or k == "engine_layouts"}
+                row[f"{way}_summary"] = timing_summary(s)
                 row[f"{way}_table"] = pq.read_table(out).to_pydict()
             row["ray_over_in_process"] = row["ray_s"] / row["in_process_s"]
             compare_tables(row)
