@@ -177,14 +177,13 @@ def drivers(a, common, tmp, rep: dict) -> dict:
     from oclwarp.study.cluster import start_head, stop_head
 
     head_log = open(Path(tmp) / "head.log", "w+")
-    t0 = time.perf_counter()
+    head = None
     try:
-        head = start_head(port, temp, *cpus, log=head_log)
-    except ClusterError as exc:
-        head_log.close()
-        shutil.rmtree(temp, ignore_errors=True)
-        raise SystemExit(str(exc)) from None
-    try:
+        t0 = time.perf_counter()
+        try:
+            head = start_head(port, temp, *cpus, log=head_log)
+        except ClusterError as exc:  # (the head ended already)
+            raise SystemExit(str(exc)) from None
         print(f"the Ray head at {address} up in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
         runs = []
         try:
@@ -194,7 +193,8 @@ def drivers(a, common, tmp, rep: dict) -> dict:
         subprocess.run([sys.executable, "-m", "oclwarp", "montecarlo", "--ray", address, "--ray-release"],
                        capture_output=True)
     finally:
-        stop_head(head)
+        if head is not None:
+            stop_head(head)
         head_log.close()
         shutil.rmtree(temp, ignore_errors=True)
     return _drivers_report(runs)

@@ -82,7 +82,7 @@ class HostQueue:
 
     SAMPLES_A_CALL = 2
     SLOTS_AN_ACTOR = 2
-    POLL_S = 0.02  # the longest a call waits for a slot that has come free
+    POLL_S = 0.02  # how often the queue, every slot held, looks again (a close is seen within it)
 
     def __init__(self, hosts: list, spec: tuple):
         self.hosts, self.spec = hosts, spec
@@ -130,18 +130,18 @@ class HostQueue:
         try:
             while True:
                 with self.cv:
+                    while not self.todo and not self.stopped:  # nothing to give: asleep until a submit
+                        self.cv.wait()
                     if self.stopped:
                         return
                     self._give_out()
-                    refs, full = list(self.inflight), bool(self.todo)
-                    if not refs or not full:  # nothing to wait on, or nothing to give: wait for a submit
-                        self.cv.wait(self.POLL_S)
-                        if not refs:
-                            continue
-                # the calls done (their results stay where they are: fetch_local off), the actors'
-                # slots freed; with calls waiting, until one is done
+                    if not self.todo:
+                        continue
+                    refs = list(self.inflight)  # every slot held (some by calls done since: freed below)
+                # the calls done freed, waiting for one at most POLL_S (their results stay where
+                # they are: fetch_local off)
                 done, _ = ray.wait(refs, num_returns=len(refs), timeout=0, fetch_local=False)
-                if not done and full:
+                if not done:
                     done, _ = ray.wait(refs, num_returns=1, timeout=self.POLL_S, fetch_local=False)
                 with self.cv:
                     for r in done:
