@@ -6,7 +6,7 @@ threads take the elements, then the nodes, with a barrier between the phases: th
 when parts = 1, else the cluster's (CUDA thread-block clusters, sm_90 and later: the blocks of
 a cluster are resident together, so they may wait on each other; measured, a spin barrier on
 counters in global memory was slower, docs/performance.md). The arithmetic is the same
-`cable_end_forces`, `dropper_end_forces`, `leapfrog`, `contact_point`, `pantograph_update` and
+`cable_end_forces`, `dropper_end_forces`, `leapfrog`, `train_contacts`, `pantograph_update` and
 `write_sample` that the three-launch step uses; the instance's pantographs (one to four) are
 stepped by its last thread (`train_step`).
 
@@ -274,8 +274,9 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
             if wp.static(owned):
                 if own == 1:
                     F = load
-                    for q in range(nq):
-                        F = F + sc.end_force[b, slots[q]]
+                    for q in range(wp.static(MAX_INCIDENCE)):  # unrolled, every load unconditional (a
+                        # slot past nq names slot 0): they go out together, not one round trip each
+                        F = wp.where(q < nq, F + sc.end_force[b, slots[q]], F)
                     F = F + contact_loads(cwi, b, P, sc)
                     un, vn = leapfrog(F, un, vn, m_inv, num.alpha, dt)
                     s.u[b, t] = un

@@ -25,6 +25,24 @@ OPTIONS = {"optimization_level": 3, "fast_math": True}
 def make(dtype):
     vec3 = wp.types.vector(3, dtype)
     flex_t = wp.types.vector(9, dtype)  # a cable's l(f) and stiffness K = F^-1 (six entries) at its end force f
+    vec2 = wp.types.vector(2, dtype)
+
+    @wp.struct
+    class ContactSpan:
+        """Where one contact slot's head meets its wire, and over which head positions that
+        holds (kernels/pantograph.py, `slot_span`): element `element` of contact wire `wire` (an
+        index into cw_x; -1: the wire does not span the head) for x0 < x < x1, with its nodes'
+        ids and reference heights, so that a step in the same element loads only the two
+        nodes' displacements."""
+
+        wire: wp.int32
+        element: wp.int32
+        x0: dtype  # m: cw_x of the element's first node where element >= 0
+        x1: dtype
+        n0: wp.int32  # node ids of the element's ends
+        n1: wp.int32
+        z0: dtype  # m: their cw_zeta in this instance
+        z1: dtype
 
     @wp.struct
     class Wire:
@@ -116,6 +134,8 @@ def make(dtype):
         # a pantograph's two contact slots, row (b P + q) 2 + j: slot j on the contact wire of
         # tension section contact_wire[b P + q] + j (over an overlap both wires are under the head)
         contact_wire: wp.array(dtype=wp.int32)  # (B P,) the lowest section whose contact wire spans the head
+        section_span: wp.array(dtype=vec2)  # (B P,) head positions [x0, x1) over which contact_wire holds
+        contact_span: wp.array(dtype=ContactSpan)  # (B P 2,) each slot's element and its span
         contact_element: wp.array(dtype=wp.int32)  # (B P 2,) contact-wire element (index into cw_x), -1: none
         contact_xi: wp.array(dtype=dtype)  # (B P 2,) xi of the contact point in it
         contact_force: wp.array(dtype=dtype)  # (B P 2,) N, upward on the wire
@@ -143,5 +163,5 @@ def make(dtype):
         slot_force: wp.array2d(dtype=dtype)  # (B P 2, chunk) mean force of each contact slot
         slot_wire: wp.array2d(dtype=wp.int32)  # (B P, chunk) the section of slot 0 at the sample's end
 
-    return dict(vec3=vec3, flex_t=flex_t, Wire=Wire, Numerics=Numerics, Pantograph=Pantograph, State=State, Scratch=Scratch,
+    return dict(vec3=vec3, vec2=vec2, ContactSpan=ContactSpan, flex_t=flex_t, Wire=Wire, Numerics=Numerics, Pantograph=Pantograph, State=State, Scratch=Scratch,
                 Samples=Samples)

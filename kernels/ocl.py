@@ -229,13 +229,12 @@ def make(dtype):
 
     @wp.func
     def contact_load(c: int, k: int, xi: dtype, fc: dtype):
-        """Upward share of the contact force on contact-wire node c (k: element under the head)."""
-        if c >= 0 and k >= 0:
-            if c == k:
-                return vec3(zero, zero, (one - xi) * fc)
-            if c == k + 1:
-                return vec3(zero, zero, xi * fc)
-        return vec3(zero, zero, zero)
+        """Upward share of the contact force on contact-wire node c (k: element under the head).
+        Selects, no branches: a node's loads of its slots then go out together (`contact_loads`)."""
+        fz = zero
+        fz = wp.where(c >= 0 and k >= 0 and c == k, (one - xi) * fc, fz)
+        fz = wp.where(c >= 0 and k >= 0 and c == k + 1, xi * fc, fz)
+        return vec3(zero, zero, fz)
 
     @wp.func
     def train_size(rows: int, s: State):
@@ -247,11 +246,14 @@ def make(dtype):
     def contact_loads(c: int, b: int, P: int, sc: Scratch):
         """Every pantograph's upward share on contact-wire node c (-1: not one; an index into
         cw_x, so a slot on another wire adds nothing) of instance b, slot by slot (P
-        pantographs: `train_size`, found once per kernel, not per node: it divides)."""
+        pantographs: `train_size`, found once per kernel, not per node: it divides). A
+        pantograph's slots unrolled: their loads in one round trip."""
         F = vec3(zero, zero, zero)
         if c >= 0:
-            for r in range(b * P * SLOTS, (b * P + P) * SLOTS):
-                F = F + contact_load(c, sc.contact_element[r], sc.contact_xi[r], sc.contact_force[r])
+            for q in range(b * P, b * P + P):
+                for j in range(wp.static(SLOTS)):
+                    r = q * SLOTS + j
+                    F = F + contact_load(c, sc.contact_element[r], sc.contact_xi[r], sc.contact_force[r])
         return F
 
     @wp.func

@@ -21,9 +21,13 @@ def make(dtype):
     vec3, Wire, Numerics, Pantograph = k["vec3"], k["Wire"], k["Numerics"], k["Pantograph"]
     State, Scratch, Samples = k["State"], k["Scratch"], k["Samples"]
     train_size = k["train_size"]
+    vec2, ContactSpan = k["vec2"], k["ContactSpan"]
     SLOTS = interface.CONTACT_SLOTS
+    assert SLOTS == 2  # slot_spans and pantograph_state name both slots
+    slot_t = wp.types.vector(SLOTS, dtype)  # a pantograph's slots' forces
     zero = dtype(0.0)
     one = dtype(1.0)
+    FAR = dtype(1.0e30)  # m: the open end of a span past the line's ends
 
     @wp.func
     def locate(cw_x: wp.array(dtype=dtype), x: dtype, hint: int, first: int, last: int):
@@ -76,21 +80,92 @@ def make(dtype):
         return xi, fc
 
     @wp.func
-    def contact_point(w: Wire, u: wp.array2d(dtype=vec3), b: int, x: dtype, y3: dtype, kc: dtype, hint: int,
-                      wire: int):
-        """Element of contact wire `wire` under the head at x, the contact point's coordinate xi
-        in it and the penalty force (-1, 0, 0 where the wire does not span x or is no wire)."""
-        if wire >= w.cw_start.shape[0] - 1:
-            return int(-1), zero, zero
-        first = w.cw_start[wire]
-        last = w.cw_start[wire + 1] - 1
-        if x <= w.cw_x[first] or x >= w.cw_x[last]:
-            return int(-1), zero, zero
-        lo = locate(w.cw_x, x, hint, first, last)
-        hi = lo + 1
-        xi, fc = penalty(x, w.cw_x[lo], w.cw_x[hi], w.cw_zeta[b, lo] + u[b, w.cw_nodes[lo]][2],
-                         w.cw_zeta[b, hi] + u[b, w.cw_nodes[hi]][2], y3, kc)
-        return lo, xi, fc
+    def section_span(w: Wire, s: int):
+        """Head positions [x0, x1) over which `lowest_wire` from hint s stays at s: from the end
+        of section s-1's contact wire to the end of its own (open at the line's ends)."""
+        W = w.cw_start.shape[0] - 1
+        x0 = -FAR
+        x1 = FAR
+        if s > 0:
+            x0 = w.cw_x[w.cw_start[s] - 1]
+        if s < W - 1:
+            x1 = w.cw_x[w.cw_start[s + 1] - 1]
+        return vec2(x0, x1)
+
+    @wp.func
+    def head_section(r: int, w: Wire, x: dtype, sc: Scratch):
+        """Pantograph row r's lowest section at x: the last step's while x is in its span, else
+        `lowest_wire` from it, stored with its span."""
+        sec = sc.contact_wire[r]
+        span = sc.section_span[r]
+        if not (span[0] <= x and x < span[1]):
+            sec = lowest_wire(w, x, sec)
+            sc.contact_wire[r] = sec
+            sc.section_span[r] = section_span(w, sec)
+        return sec
+
+    @wp.func
+    def slot_span(w: Wire, b: int, x: dtype, wire: int, hint: int):
+        """Contact wire `wire` (any index; past the last: no wire) under the head at x of
+        instance b, as a ContactSpan; hint: the slot's last element, for `locate`."""
+        c = ContactSpan()
+        c.wire = wire
+        c.element = -1
+        c.x0 = -FAR
+        c.x1 = FAR
+        if wire < w.cw_start.shape[0] - 1:
+            first = w.cw_start[wire]
+            last = w.cw_start[wire + 1] - 1
+            if x <= w.cw_x[first]:  # before the wire: none until it starts
+                c.x1 = w.cw_x[first]
+            elif x >= w.cw_x[last]:  # past it: none from its end on
+                c.x0 = w.cw_x[last]
+            else:
+                lo = locate(w.cw_x, x, hint, first, last)
+                c.element = lo
+                c.x0 = w.cw_x[lo]
+                c.x1 = w.cw_x[lo + 1]
+                c.n0 = w.cw_nodes[lo]
+                c.n1 = w.cw_nodes[lo + 1]
+                c.z0 = w.cw_zeta[b, lo]
+                c.z1 = w.cw_zeta[b, lo + 1]
+        return c
+
+    @wp.func
+    def current_span(c: ContactSpan, w: Wire, b: int, x: dtype, wire: int):
+        """c while it holds (the same wire, x inside its open span), else `slot_span` afresh.
+        Both give the same element: `locate`'s answer does not depend on its hint."""
+        if c.wire == wire and c.x0 < x and x < c.x1:
+            return c
+        return slot_span(w, b, x, wire, c.element)
+
+    @wp.func
+    def slot_spans(r: int, w: Wire, b: int, x: dtype, sc: Scratch):
+        """Pantograph row r's two slots at head position x (instance b): the spans of the
+        lowest section's contact wire and of the next one's, stored for the next step.
+
+        A step of a single run waits on its head's contact: the spans are loaded before
+        anything is stored (one round trip to memory with the caller's own loads) and, while
+        the head stays in its element, only the two nodes' displacements follow, where finding
+        the element walked a chain of a dozen dependent loads."""
+        c0 = sc.contact_span[r * SLOTS]
+        c1 = sc.contact_span[r * SLOTS + 1]
+        sec = head_section(r, w, x, sc)
+        c0 = current_span(c0, w, b, x, sec)
+        c1 = current_span(c1, w, b, x, sec + 1)
+        sc.contact_span[r * SLOTS] = c0
+        sc.contact_span[r * SLOTS + 1] = c1
+        return c0, c1
+
+    @wp.func
+    def span_penalty(c: ContactSpan, x: dtype, ua: dtype, ub: dtype, y3: dtype, kc: dtype):
+        """`penalty` of a head at y3 on span c, its nodes displaced ua, ub upward (loaded by the
+        caller whatever c is: a span that is no contact names node 0); 0, 0 where c is none."""
+        xi = zero
+        fc = zero
+        if c.element >= 0:
+            xi, fc = penalty(x, c.x0, c.x1, c.z0 + ua, c.z1 + ub, y3, kc)
+        return xi, fc
 
     @wp.func
     def position(p: Pantograph, dt: dtype, step: int):
@@ -108,45 +183,47 @@ def make(dtype):
         return vec3(y[0] + dt * v[0], y[1] + dt * v[1], y[2] + dt * v[2]), v
 
     @wp.func
-    def pantograph_update(r: int, p: Pantograph, fc: dtype, dt: dtype, s: State, o: State):
-        """`pantograph_step` on pantograph row r's state (s to o); returns its new y3. The
-        instance's step count is the caller's (`train_step`, the kernels), once for all its pantographs."""
-        yn, vn = pantograph_step(p, fc, dt, vec3(s.y[r, 0], s.y[r, 1], s.y[r, 2]),
-                                 vec3(s.yd[r, 0], s.yd[r, 1], s.yd[r, 2]))
+    def pantograph_state(r: int, s: State):
+        """Pantograph row r's y, yd, its sample's force sum and its slots' sums, loaded by the
+        kernels before a step stores anything, so that they travel with its other loads."""
+        return (vec3(s.y[r, 0], s.y[r, 1], s.y[r, 2]), vec3(s.yd[r, 0], s.yd[r, 1], s.yd[r, 2]), s.force_sum[r],
+                slot_t(s.slot_force_sum[r * SLOTS], s.slot_force_sum[r * SLOTS + 1]))
+
+    @wp.func
+    def pantograph_update(r: int, p: Pantograph, fcs: slot_t, dt: dtype, y: vec3, yd: vec3, force_sum: dtype,
+                          slot_sums: slot_t, o: State):
+        """Pantograph row r (state y, yd, sums: `pantograph_state`) stepped under its slots'
+        contact forces fcs, into o, each slot's force added to its sum; returns the new y3. The
+        instance's step count is the caller's (`train_step`, the kernels), once for all its
+        pantographs."""
+        fc = zero
+        for j in range(SLOTS):
+            o.slot_force_sum[r * SLOTS + j] = slot_sums[j] + fcs[j]
+            fc = fc + fcs[j]
+        yn, vn = pantograph_step(p, fc, dt, y, yd)
         for q in range(3):
             o.yd[r, q] = vn[q]
             o.y[r, q] = yn[q]
-        o.force_sum[r] = s.force_sum[r] + fc
+        o.force_sum[r] = force_sum + fc
         return yn[2]
 
     @wp.func
     def train_contacts(r: int, p: Pantograph, w: Wire, u: wp.array2d(dtype=vec3), b: int, x: dtype, y3: dtype,
                        sc: Scratch):
         """Pantograph row r's contacts at x with head y3 on the wire u: one slot per contact wire
-        that may span x (the lowest section's and the next's), each stored in sc; returns their
-        sum, the contact force."""
-        sec = lowest_wire(w, x, sc.contact_wire[r])
-        sc.contact_wire[r] = sec
-        total = zero
-        for j in range(SLOTS):
-            rs = r * SLOTS + j
-            kk, xi, fc = contact_point(w, u, b, x, y3, p.kc, sc.contact_element[rs], sec + j)
-            sc.contact_element[rs] = kk
-            sc.contact_xi[rs] = xi
-            sc.contact_force[rs] = fc
-            total = total + fc
-        return total
-
-    @wp.func
-    def applied_contacts(r: int, s: State, o: State, sc: Scratch):
-        """The contact force of pantograph row r's slots in sc, as it is applied this step: each
-        slot's force added to its sum for the sample (s to o); returns their sum."""
-        total = zero
-        for j in range(SLOTS):
-            rs = r * SLOTS + j
-            o.slot_force_sum[rs] = s.slot_force_sum[rs] + sc.contact_force[rs]
-            total = total + sc.contact_force[rs]
-        return total
+        that may span x (the lowest section's and the next's: `slot_spans`), each stored in sc;
+        returns their forces."""
+        c0, c1 = slot_spans(r, w, b, x, sc)
+        xi0, f0 = span_penalty(c0, x, u[b, c0.n0][2], u[b, c0.n1][2], y3, p.kc)
+        xi1, f1 = span_penalty(c1, x, u[b, c1.n0][2], u[b, c1.n1][2], y3, p.kc)
+        rs = r * SLOTS
+        sc.contact_element[rs] = c0.element
+        sc.contact_xi[rs] = xi0
+        sc.contact_force[rs] = f0
+        sc.contact_element[rs + 1] = c1.element
+        sc.contact_xi[rs + 1] = xi1
+        sc.contact_force[rs + 1] = f1
+        return slot_t(f0, f1)
 
     @wp.func
     def train_step(b: int, p0: Pantograph, train: wp.array(dtype=Pantograph), w: Wire, u: wp.array2d(dtype=vec3),
@@ -161,8 +238,9 @@ def make(dtype):
             p = p0
             if q > 0:
                 p = train[r]
-            train_contacts(r, p, w, u, b, position(p, dt, n0), s.y[r, 2], sc)
-            pantograph_update(r, p, applied_contacts(r, s, o, sc), dt, s, o)
+            y, yd, fs, sums = pantograph_state(r, s)
+            fcs = train_contacts(r, p, w, u, b, position(p, dt, n0), y[2], sc)
+            pantograph_update(r, p, fcs, dt, y, yd, fs, sums, o)
         o.step[b] = n0 + 1
 
     @wp.func
@@ -220,7 +298,9 @@ def make(dtype):
         n1 = s.step[b] + 1
         for r in range(b * P, b * P + P):
             p = train[r]
-            y3 = pantograph_update(r, p, applied_contacts(r, s, o, sc), dt, s, o)
+            y, yd, fs, sums = pantograph_state(r, s)
+            fcs = slot_t(sc.contact_force[r * SLOTS], sc.contact_force[r * SLOTS + 1])
+            y3 = pantograph_update(r, p, fcs, dt, y, yd, fs, sums, o)
             train_contacts(r, p, w, o.u, b, position(p, dt, n1), y3, sc)
         o.step[b] = n1
 
@@ -232,8 +312,8 @@ def make(dtype):
             return
         write_uplift(b, write_sample(b, steps_per_sample, num, train, dt, s, sc, out), w, s.u, out)
 
-    return dict(k, locate=locate, penalty=penalty, contact_point=contact_point, position=position,
-                pantograph_step=pantograph_step, pantograph_update=pantograph_update, train_step=train_step,
-                train_contacts=train_contacts, applied_contacts=applied_contacts, lowest_wire=lowest_wire,
-                write_sample=write_sample,
+    return dict(k, locate=locate, penalty=penalty, position=position, pantograph_step=pantograph_step,
+                pantograph_state=pantograph_state, pantograph_update=pantograph_update, train_step=train_step,
+                train_contacts=train_contacts, slot_spans=slot_spans, span_penalty=span_penalty, slot_t=slot_t,
+                lowest_wire=lowest_wire, write_sample=write_sample,
                 write_uplift=write_uplift, contact=contact, integrate_pantograph=integrate_pantograph, sample=sample)

@@ -16,7 +16,7 @@ arrays and the warm starts go to global memory, which the L2 cache holds for the
 instances.
 
 Order within a step and the arithmetic are those of kernels/fused.py (`cable_step`,
-`dropper_tension`, `slot_force`, `locate`, `penalty`, `pantograph_update`, `contact_load`,
+`dropper_tension`, `slot_force`, `slot_spans`, `span_penalty`, `pantograph_update`, `contact_load`,
 `leapfrog`, `write_sample`), so the results equal the fused kernel's bitwise on the CPU.
 The tile sizes are compile-time constants: one kernel per mesh size (`make`), and the mesh
 must fit the block's shared memory (`shared_bytes`).
@@ -66,10 +66,10 @@ def make(dtype, block_dim: int, blocks: int, n_nodes: int, n_cables: int, n_drop
     dropper_tension, dropper_weight = p["dropper_tension"], p["dropper_weight"]
     flexibility, slot_force = p["flexibility"], p["slot_force"]
     bending_shear, bending_chord = p["bending_shear"], p["bending_chord"]
-    contact_load, leapfrog, locate, penalty, runaway = (p["contact_load"], p["leapfrog"], p["locate"], p["penalty"],
-                                                        p["runaway"])
-    pantograph_update, position, write_sample = p["pantograph_update"], p["position"], p["write_sample"]
-    lowest_wire = p["lowest_wire"]
+    contact_load, leapfrog, runaway = p["contact_load"], p["leapfrog"], p["runaway"]
+    pantograph_state, pantograph_update, position, write_sample = (p["pantograph_state"], p["pantograph_update"],
+                                                                   p["position"], p["write_sample"])
+    slot_spans, span_penalty, slot_t = p["slot_spans"], p["span_penalty"], p["slot_t"]
     train_size = p["train_size"]
     zero = dtype(0.0)
     N_NODES = n_nodes
@@ -103,10 +103,6 @@ def make(dtype, block_dim: int, blocks: int, n_nodes: int, n_cables: int, n_drop
                 shared_set(weight, e, dropper_weight(w.dropper_w[d], w.dropper_l0[b, d]))
         P = train_size(train.shape[0], s)
         p = train[b * P]  # the leading pantograph, in registers
-        W = w.cw_start.shape[0] - 1
-        if lane == nt - 1:
-            for q in range(P * SLOTS):
-                shared_set(contact_element, q, sc.contact_element[b * P * SLOTS + q])
         cluster_barrier()
         for _ in range(n_steps):
             for e in range(lane, N_ELEMENTS, nt):
@@ -142,7 +138,7 @@ def make(dtype, block_dim: int, blocks: int, n_nodes: int, n_cables: int, n_drop
                     shared_set(element, e, dropper_tension(w.dropper_chord[b, d] + (u[j] - u[i]), v[j] - v[i],
                                                            w.dropper_k[d], w.dropper_l0[b, d], num.beta,
                                                            num.bilateral))
-            if lane == nt - 1:  # the contacts at u_n and the pantographs' steps under them (as fused.py)
+            if lane == nt - 1:  # the contacts at u_n and the pantographs' steps under them (as train_step)
                 n0 = s.step[b]
                 for q in range(P):
                     r = b * P + q
@@ -150,28 +146,17 @@ def make(dtype, block_dim: int, blocks: int, n_nodes: int, n_cables: int, n_drop
                     if q > 0:
                         pq = train[r]
                     x = position(pq, dt, n0)
-                    sec = lowest_wire(w, x, sc.contact_wire[r])  # as train_contacts, then applied_contacts
-                    sc.contact_wire[r] = sec
-                    total = zero
-                    for j in range(SLOTS):
-                        k = q * SLOTS + j
-                        kk = int(-1)
-                        xi = zero
-                        fc = zero
-                        if sec + j < W:
-                            first = w.cw_start[sec + j]
-                            last = w.cw_start[sec + j + 1] - 1
-                            if x > w.cw_x[first] and x < w.cw_x[last]:
-                                kk = locate(w.cw_x, x, contact_element[k], first, last)
-                                xi, fc = penalty(x, w.cw_x[kk], w.cw_x[kk + 1],
-                                                 w.cw_zeta[b, kk] + u[w.cw_nodes[kk]][2],
-                                                 w.cw_zeta[b, kk + 1] + u[w.cw_nodes[kk + 1]][2], s.y[r, 2], pq.kc)
-                        shared_set(contact_element, k, kk)
-                        shared_set(contact, 2 * k, xi)
-                        shared_set(contact, 2 * k + 1, fc)
-                        s.slot_force_sum[r * SLOTS + j] = s.slot_force_sum[r * SLOTS + j] + fc
-                        total = total + fc
-                    pantograph_update(r, pq, total, dt, s, s)
+                    y, yd, fs, sums = pantograph_state(r, s)
+                    c0, c1 = slot_spans(r, w, b, x, sc)  # as train_contacts, the wire from shared memory
+                    cxi0, cf0 = span_penalty(c0, x, u[c0.n0][2], u[c0.n1][2], y[2], pq.kc)
+                    cxi1, cf1 = span_penalty(c1, x, u[c1.n0][2], u[c1.n1][2], y[2], pq.kc)
+                    shared_set(contact_element, q * SLOTS, c0.element)
+                    shared_set(contact, 2 * q * SLOTS, cxi0)
+                    shared_set(contact, 2 * q * SLOTS + 1, cf0)
+                    shared_set(contact_element, q * SLOTS + 1, c1.element)
+                    shared_set(contact, 2 * q * SLOTS + 2, cxi1)
+                    shared_set(contact, 2 * q * SLOTS + 3, cf1)
+                    pantograph_update(r, pq, slot_t(cf0, cf1), dt, y, yd, fs, sums, s)
                 s.step[b] = n0 + 1
             cluster_barrier()
             for i in range(lane, N_NODES, nt):

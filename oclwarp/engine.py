@@ -582,6 +582,9 @@ class ExplicitSolver:
         sc.end_force = wp.zeros((B, 2 * (mesh.n_cables + mesh.n_droppers)), dtype=bm.vec3, device=dev)
         slots = B * bm.P * interface.CONTACT_SLOTS
         sc.contact_wire = wp.full(B * bm.P, -1, dtype=wp.int32, device=dev)
+        # zeros: empty spans, which no head position is in (the first step finds them)
+        sc.section_span = wp.zeros(B * bm.P, dtype=bm.api["vec2"], device=dev)
+        sc.contact_span = wp.zeros(slots, dtype=bm.api["ContactSpan"], device=dev)
         sc.contact_element = wp.full(slots, -1, dtype=wp.int32, device=dev)
         sc.contact_xi = wp.zeros(slots, dtype=bm.dtype, device=dev)
         sc.contact_force = wp.zeros(slots, dtype=bm.dtype, device=dev)

@@ -155,3 +155,72 @@ def test_a_defect_builds_on_either_section_and_in_the_overlap():
         s = solve_shape(m, (d,))
         node = mesh.dropper_nodes[mesh.dropper_element(d.span, d.dropper), 0]
         assert abs((s.X[node, 2] - healthy.X[node, 2]) - d.dz_m) < 1e-9
+
+
+def test_the_head_finds_its_contact_wherever_it_moves(shape):
+    """train_contacts, which keeps each slot's element and the range of head positions over which
+    it holds (kernels/pantograph.py, slot_spans), against a search from scratch at every position:
+    small steps along both wires and the overlap, landing exactly on nodes and section ends,
+    jumps back and forth, before the line and past it."""
+    import warp as wp
+
+    from oclwarp import engine
+    from oclwarp.kernels import pantograph
+
+    m = two_sections()
+    mesh = shape.mesh
+    bm = engine.BatchModel.build(mesh, [shape], pantographs=[m.pantograph], frame_rest=[0.0], x_start=[0.0],
+                                 speed=[80.0], set_force=[150.0])
+    solver = engine.ExplicitSolver(bm, engine.Layout("fused", 1, 1))
+    k = pantograph.make(wp.float64)
+    train_contacts, vec3 = k["train_contacts"], k["vec3"]
+
+    @wp.kernel(module="unique")
+    def walk(w: k["Wire"], train: wp.array(dtype=k["Pantograph"]), u: wp.array2d(dtype=vec3), xs: wp.array(dtype=wp.float64),
+             y3: wp.float64, sc: k["Scratch"], element: wp.array2d(dtype=int), xi: wp.array2d(dtype=wp.float64),
+             force: wp.array2d(dtype=wp.float64), section: wp.array(dtype=int)):
+        p = train[0]
+        for i in range(xs.shape[0]):  # in order, as the steps of one head
+            train_contacts(0, p, w, u, 0, xs[i], y3, sc)
+            section[i] = sc.contact_wire[0]
+            for j in range(2):
+                element[i, j] = sc.contact_element[j]
+                xi[i, j] = sc.contact_xi[j]
+                force[i, j] = sc.contact_force[j]
+
+    cw_x = mesh.X_design[mesh.contact_wire_nodes, 0]
+    starts = mesh.contact_wire_start
+    ends = cw_x[starts[1:] - 1]
+    rng = np.random.default_rng(5)
+    xs = [np.arange(-1.0, ends[-1] + 1.0, 0.013)]  # small steps over both wires
+    xs.append(np.repeat(cw_x[::7], 2) + np.tile([-0.004, 0.0], cw_x[::7].size))  # onto nodes and wire ends
+    xs.append(rng.uniform(-5.0, ends[-1] + 5.0, 300))  # jumps
+    xs.append(np.repeat(ends, 3) + np.tile([-1e-3, 0.0, 1e-3], ends.size))  # across the section ends
+    xs = np.concatenate(xs)
+    U = np.zeros((1, mesh.n_nodes, 3))
+    U[0, :, 2] = rng.uniform(-0.02, 0.02, mesh.n_nodes)
+    y3, kc = 0.01, m.pantograph.contact_stiffness_N_per_m
+    out = dict(element=wp.zeros((xs.size, 2), dtype=int), xi=wp.zeros((xs.size, 2), dtype=wp.float64),
+               force=wp.zeros((xs.size, 2), dtype=wp.float64), section=wp.zeros(xs.size, dtype=int))
+    wp.launch(walk, dim=1, device="cpu", inputs=[bm.wire, bm.train, wp.array(U, dtype=vec3), wp.array(xs, dtype=wp.float64),
+                                                 y3, solver.scratch, *out.values()])
+    got = {name: a.numpy() for name, a in out.items()}
+
+    zeta = bm.wire.cw_zeta.numpy()[0]
+    z = zeta + U[0, mesh.contact_wire_nodes, 2]
+    W = len(starts) - 1
+    for i, x in enumerate(xs):
+        sec = min(int(np.searchsorted(ends, x, side="right")), W - 1)  # the lowest wire reaching past x
+        assert got["section"][i] == sec, (i, x)
+        for j in range(2):
+            el, f_ref, xi_ref = -1, 0.0, 0.0
+            if sec + j < W:
+                first, last = starts[sec + j], starts[sec + j + 1] - 1
+                if cw_x[first] < x < cw_x[last]:
+                    el = first + int(np.searchsorted(cw_x[first:last + 1], x, side="right")) - 1
+                    xi_ref = (x - cw_x[el]) / (cw_x[el + 1] - cw_x[el])
+                    f_ref = max(0.0, -kc * ((1 - xi_ref) * z[el] + xi_ref * z[el + 1] - y3))
+            assert got["element"][i, j] == el, (i, x, j)
+            assert got["xi"][i, j] == pytest.approx(xi_ref, abs=1e-12) and got["force"][i, j] == pytest.approx(
+                f_ref, rel=1e-12, abs=1e-9), (i, x, j)
+    assert (got["force"] > 0).any(axis=0).all() and (got["element"][:, 1] >= 0).any()  # both slots in contact
