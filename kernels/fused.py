@@ -32,7 +32,7 @@ import warp as wp
 
 from . import pantograph
 from .interface import OPTIONS
-from .native import cluster_barrier, thread_barrier
+from .native import cluster_arrive, cluster_barrier, cluster_wait, thread_barrier
 
 MAX_INCIDENCE = 4  # end forces on one node that an owning thread keeps in registers
 
@@ -232,8 +232,9 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
                                            bending_chord(chord_p, s.u[b, i] - s.u[b, ip], s.v[b, i] - s.v[b, ip], num.beta),
                                            l + num.beta * dv,
                                            bending_chord(chord_n, s.u[b, jn] - s.u[b, j], s.v[b, jn] - s.v[b, j], num.beta))
+                    # the flexibility at the new force, the next step's, after the barrier's arrival
                     f, c, fi, fj = cable_end_forces(f, c, l, dv, sb, le, ea, we, num.beta, num.newton_iters,
-                                                    num.axial_damping, 1)
+                                                    num.axial_damping, 0)
                     sc.end_force[b, 2 * t] = fi
                     sc.end_force[b, 2 * t + 1] = fj
                 elif kind == 2:
@@ -269,6 +270,13 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
                 train_step(b, p, train, w, s.u, dt, s, s, sc)
             if wp.static(threaded):
                 thread_barrier(sc.barrier, b, nt, yield_fn)
+            elif wp.static(owned):
+                # the next step's flexibility (cable_step with keep_flex, the same arithmetic) between
+                # the barrier's halves: off the step's chain while the other blocks arrive
+                cluster_arrive()
+                if kind == 1:
+                    c = flexibility(f, le, ea, we)
+                cluster_wait()
             else:
                 cluster_barrier()
             if wp.static(owned):

@@ -25,6 +25,38 @@ def cluster_barrier():
     ...
 
 
+# the same barrier in two halves: what a thread computes between them, from its own registers,
+# runs while the other blocks of the cluster arrive
+_CLUSTER_ARRIVE = """
+#if defined(__CUDA_ARCH__) && (__CUDA_ARCH__ >= 900)
+asm volatile("barrier.cluster.arrive.release.aligned;" ::: "memory");
+#endif
+"""
+_CLUSTER_WAIT = """
+#if defined(__CUDA_ARCH__) && (__CUDA_ARCH__ >= 900)
+asm volatile("barrier.cluster.wait.acquire.aligned;" ::: "memory");
+#elif defined(__CUDA_ARCH__)
+__syncthreads();
+#else
+WP_TILE_SYNC();
+#endif
+"""
+
+
+@wp.func_native(_CLUSTER_ARRIVE)
+def cluster_arrive():
+    """`cluster_barrier`'s first half: this thread's stores are released to the cluster and it
+    has arrived; nothing where the barrier is the block's (before sm_90, the CPU)."""
+    ...
+
+
+@wp.func_native(_CLUSTER_WAIT)
+def cluster_wait():
+    """`cluster_barrier`'s second half: until every thread of the cluster has arrived (after
+    `cluster_arrive`), acquiring their stores; the whole barrier before sm_90 and on the CPU."""
+    ...
+
+
 @wp.func_native("t.data.ptr[i] = v;")
 def shared_set(t: Any, i: int, v: Any):
     """t[i] = v for a shared tile t, by this thread alone. Warp's own tile element assignment
