@@ -1,5 +1,5 @@
-"""Native snippets the Warp kernels need where Warp has no builtin: the cluster barrier and a
-plain store into a shared-memory tile."""
+"""Native snippets the Warp kernels need where Warp has no builtin: the cluster barrier (whole and
+in its two halves) and a plain store into a shared-memory tile."""
 
 from typing import Any
 
