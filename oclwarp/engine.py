@@ -419,7 +419,11 @@ def max_parts(device) -> int:
 
 
 def _repeated(one_sample):
-    """The runner of `ExplicitSolver.sample_runner`: `samples` output samples, one after another."""
+    """The runner of `ExplicitSolver.sample_runner`: `samples` output samples, one after another.
+    The one-launch kernels pass a launch recorded once (`record_cmd`: its arguments packed with
+    the arrays as they are when the run starts, which stay for the run): packing them again a
+    sample cost about 32 us of Python on the 2-core CPU, where one run's sample at the default
+    mesh takes about 75 us on an H100."""
     def run(samples: int = 1):
         for _ in range(samples):
             one_sample()
@@ -497,7 +501,7 @@ class FusedKernel:
                                    device=bm.device, inputs=args, record_cmd=record_cmd)
 
         if self.threads == 1:
-            return _repeated(lambda: launch(bm.B, lay.parts, 0, 0))
+            return _repeated(launch(bm.B, lay.parts, 0, 0, record_cmd=True).launch)
         # each thread's launch recorded once (its arguments packed with the arrays as they are now):
         # packing them again a sample would hold Python's lock while the other threads wait
         if self.split:
@@ -538,8 +542,8 @@ class ResidentKernel:
         bm, lay, k = solver.bm, solver.layout, self.kernel
         args = [int(n_sub), bm.dtype(dt), bm.wire, solver.numerics, bm.train, state.struct, solver.scratch,
                 buf.struct]
-        return _repeated(lambda: wp.launch_tiled(k, dim=[bm.B], block_dim=lay.block_dim, device=bm.device,
-                                                 inputs=args))
+        return _repeated(wp.launch_tiled(k, dim=[bm.B], block_dim=lay.block_dim, device=bm.device, inputs=args,
+                                         record_cmd=True).launch)
 
 
 KERNELS = {k.name: k for k in (StepKernel, FusedKernel, ResidentKernel)}  # the registry of layouts' kernels
