@@ -231,9 +231,9 @@ def make(dtype):
     def contact_load(c: int, k: int, xi: dtype, fc: dtype):
         """Upward share of the contact force on contact-wire node c (k: element under the head).
         Selects, no branches: a node's loads of its slots then go out together (`contact_loads`)."""
-        fz = zero
-        fz = wp.where(c >= 0 and k >= 0 and c == k, (one - xi) * fc, fz)
-        fz = wp.where(c >= 0 and k >= 0 and c == k + 1, xi * fc, fz)
+        on = c >= 0 and k >= 0
+        fz = wp.where(on and c == k, (one - xi) * fc, zero)
+        fz = wp.where(on and c == k + 1, xi * fc, fz)
         return vec3(zero, zero, fz)
 
     @wp.func

@@ -71,7 +71,6 @@ def make(dtype, block_dim: int, blocks: int, n_nodes: int, n_cables: int, n_drop
                                                                    p["position"], p["write_sample"])
     slot_spans, span_penalty, slot_t = p["slot_spans"], p["span_penalty"], p["slot_t"]
     train_size = p["train_size"]
-    zero = dtype(0.0)
     N_NODES = n_nodes
     N_CABLES = n_cables
     N_ELEMENTS = n_cables + n_droppers

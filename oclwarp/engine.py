@@ -423,7 +423,7 @@ def _repeated(one_sample):
     The one-launch kernels pass a launch recorded once (`record_cmd`: its arguments packed with
     the arrays as they are when the run starts, which stay for the run): packing them again a
     sample cost about 32 us of Python on the 2-core CPU, where one run's sample at the default
-    mesh takes about 75 us on an H100."""
+    mesh takes about 74 us on an H100."""
     def run(samples: int = 1):
         for _ in range(samples):
             one_sample()
