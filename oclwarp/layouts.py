@@ -3,8 +3,8 @@
 The engine's solver takes a resolved `engine.Layout` as it is; this module holds the policy:
 - `candidate_layouts`: what is worth measuring for this batch on this device (the CPU: the
   fused kernel with one thread a block; CUDA: the three-launch step, the fused kernel in each
-  cluster size the batch leaves room for, the resident kernel where an instance fits shared
-  memory);
+  cluster size whose clusters the SMs take in at most `MAX_FUSED_TURNS` turns, the resident kernel
+  where an instance fits shared memory);
 - `default_layout`: the layout without a measurement;
 - `resolve_layout`: the layout of the options a user gave (any of kernel, block_dim, parts);
 - `choose_layout`: every candidate timed on the batch itself, the fastest kept for the process
@@ -37,11 +37,16 @@ log = logging.getLogger("oclwarp.layouts")
 STRIDED_BLOCK_DIM = 256  # threads per instance when an instance gets one block (many instances)
 CLUSTER_PARTS = (16, 8, 4, 2)  # blocks per instance the fused kernel's clusters may have
 RESIDENT_BLOCK_DIMS = (256, 512, 1024)  # threads per instance of the resident kernel to measure on CUDA
+# the fused kernel's clusters a batch may take in turns: an instance in 16 SMs runs about 7 times
+# as fast as in one (an H100 at the default mesh: 13.6 against 1.9 times real time), so a batch
+# too large for every cluster at once may still finish sooner in a few turns than in one SM each
+MAX_FUSED_TURNS = 6
 
 
-def fused_layouts(mesh: Mesh, B: int, device) -> list[Layout]:
+def fused_layouts(mesh: Mesh, B: int, device, turns: int = MAX_FUSED_TURNS) -> list[Layout]:
     """The fused kernel in thread-block clusters (sm_90 and later) with a thread for every
-    element and node, while the batch leaves SMs idle; most parts first."""
+    element and node, each cluster size whose B clusters the SMs take in at most `turns` turns
+    (1: every instance at once); most parts first."""
     device = wp.get_device(device)
     if max_parts(device) == 1:
         return []
@@ -49,7 +54,7 @@ def fused_layouts(mesh: Mesh, B: int, device) -> list[Layout]:
     out = []
     for parts in CLUSTER_PARTS:
         block = 32 * math.ceil(n / (32 * parts))  # whole warps
-        if B * parts <= device.sm_count and block <= 1024:
+        if math.ceil(B * parts / device.sm_count) <= turns and block <= 1024:
             out.append(Layout("fused", block, parts))
     return out
 
@@ -64,10 +69,11 @@ def candidate_layouts(mesh: Mesh, B: int, precision: int, device) -> list[Layout
 
 
 def default_layout(mesh: Mesh, B: int, precision: int, device) -> Layout:
-    """The layout without a measurement: the fused kernel in clusters of 8 while the batch
-    leaves SMs idle (a single run), else the resident kernel where an instance fits shared
+    """The layout without a measurement: the fused kernel in clusters of 8 while the SMs take
+    every cluster at once (a single run), else the resident kernel where an instance fits shared
     memory, else the three-launch step; the fused kernel on the CPU."""
-    cands = candidate_layouts(mesh, B, precision, device)
+    at_once = fused_layouts(mesh, B, device, turns=1)
+    cands = [c for c in candidate_layouts(mesh, B, precision, device) if c.kernel != "fused" or c in at_once]
     for kernel, parts in (("fused", 8), ("fused", None), ("resident", None), ("steps", None)):
         for c in cands:
             if c.kernel == kernel and parts in (None, c.parts):
@@ -100,7 +106,7 @@ def _resolve(mesh: Mesh, B: int, precision: int, device, kernel, block_dim, part
         return Layout("steps")
     if kernel == "resident":
         return Layout("resident", block_dim or (RESIDENT_BLOCK_DIMS[0] if device.is_cuda else 1), 1)
-    first = (fused_layouts(mesh, B, device) or [Layout("fused", STRIDED_BLOCK_DIM, 1)])[0] if device.is_cuda \
+    first = (fused_layouts(mesh, B, device, turns=1) or [Layout("fused", STRIDED_BLOCK_DIM, 1)])[0] if device.is_cuda \
         else Layout("fused", 1, 1)
     return Layout("fused", block_dim or first.block_dim, parts or (first.parts if block_dim is None else 1))
 

@@ -5,8 +5,8 @@
 One script for every GPU measurement of the engine (GPU time is scarce: run it once):
 - throughput: `en50318` at 320 km/h, float32, for each element length (--element-m) and batch
   size, every candidate layout (`layouts.candidate_layouts`: the three-launch step, the fused
-  kernel in each cluster size the batch leaves room for, the resident kernel where an instance
-  fits shared memory) and the one `layouts.choose_layout` picks (measured fastest here, or as
+  kernel in each cluster size whose clusters the SMs take in a few turns, the resident kernel
+  where an instance fits shared memory) and the one `layouts.choose_layout` picks (measured fastest here, or as
   this machine's record of an earlier measurement says: `layouts.MeasuredLayouts`); with --base, the
   same batches on an older checkout's default kernel, in a subprocess, side by side;
   the B = 1 rows give one run's real-time factor for every layout;

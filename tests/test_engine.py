@@ -213,6 +213,56 @@ def test_sample_kernels_equal_three_launch_steps(cpu_blocks, device, pantographs
         assert np.abs(steps.final_y_m - one.final_y_m).max() <= (1e-12 if cuda else 0.0)
 
 
+def test_fused_clusters_taken_in_turns_equal_the_three_launch_step(device):
+    """A batch of more fused clusters than the SMs hold at once, which they take in turns
+    (`layouts.fused_layouts`), gives every instance the three-launch step's forces and state."""
+    import warp as wp
+
+    dev = wp.get_device(device)
+    if not dev.is_cuda or dev.arch < 90:
+        pytest.skip("thread-block clusters need CUDA sm_90")
+    m = load_model("en50318", 3).with_element_length(0.5)
+    prep = Preparation(m)
+    B = dev.sm_count // 16 + 1  # one cluster of 16 blocks more than the SMs take at once
+    sc = [Scenario((250 + 10 * k) / 3.6, (Defect(2, 3, -0.005),) if k % 2 else ()) for k in range(B)]
+    steps = _short(m, sc, device, preparation=prep, engine=EngineOptions(kernel="steps"))
+    turns = _short(m, sc, device, preparation=prep, engine=EngineOptions(kernel="fused", block_dim=64, parts=16))
+    assert turns.kernel["owned"] and len(turns.runs) == B
+    tol = 1e-9 * max(r.contact_force_N.max() for r in steps.runs)
+    for a, b in zip(steps.runs, turns.runs):
+        assert np.abs(a.contact_force_N - b.contact_force_N).max() <= tol
+    assert np.abs(steps.final_u_m - turns.final_u_m).max() <= 1e-12
+
+
+def test_fused_candidates_while_their_clusters_fit_a_few_turns(monkeypatch):
+    """On an sm_90 device of 132 SMs at the default mesh (16 blocks of 352 threads, or 8 of 704,
+    own an instance): the fused kernel is measured while the SMs take the batch's clusters in at
+    most MAX_FUSED_TURNS turns, and the layout without a measurement is fused only while they take
+    them at once."""
+    from types import SimpleNamespace
+
+    from oclwarp import engine, layouts
+    from oclwarp.mesh import build_mesh
+
+    gpu = SimpleNamespace(is_cuda=True, arch=90, sm_count=132, name="sm_90 stand-in")
+    for module in (layouts, engine):
+        monkeypatch.setattr(module.wp, "get_device", lambda d=None: gpu)
+    mesh = build_mesh(load_model("en50318").catenary)
+    assert 8 * 704 >= max(mesh.n_cables + mesh.n_droppers, mesh.n_nodes) > 8 * 672
+
+    def fused(B, **kw):
+        return [(c.parts, c.block_dim) for c in layouts.fused_layouts(mesh, B, gpu, **kw)]
+
+    assert fused(1) == fused(8) == [(16, 352), (8, 704)]
+    assert fused(9, turns=1) == [(8, 704)] and fused(17, turns=1) == []
+    assert fused(49) == [(16, 352), (8, 704)]  # 49 clusters of 16 blocks: 784 blocks, 6 turns of 132 SMs
+    assert fused(50) == [(8, 704)] and fused(99) == [(8, 704)] and fused(100) == []
+    monkeypatch.setattr(layouts, "resident_fits", lambda *a: True)
+    assert layouts.default_layout(mesh, 8, 32, gpu).kernel == "fused"
+    assert layouts.default_layout(mesh, 24, 32, gpu).kernel == "resident"
+    assert any(c.kernel == "fused" for c in layouts.candidate_layouts(mesh, 24, 32, gpu))
+
+
 @pytest.mark.parametrize("pantographs", [1, 2])
 def test_cpu_threads_give_the_one_thread_run_bit_for_bit(pantographs):
     """The CPU's host threads: one run split among 2 and 3 threads (more threads than this
