@@ -72,8 +72,8 @@ def default_layout(mesh: Mesh, B: int, precision: int, device) -> Layout:
     """The layout without a measurement: the fused kernel in clusters of 8 while the SMs take
     every cluster at once (a single run), else the resident kernel where an instance fits shared
     memory, else the three-launch step; the fused kernel on the CPU."""
-    at_once = fused_layouts(mesh, B, device, turns=1)
-    cands = [c for c in candidate_layouts(mesh, B, precision, device) if c.kernel != "fused" or c in at_once]
+    in_turns = [c for c in fused_layouts(mesh, B, device) if c not in fused_layouts(mesh, B, device, turns=1)]
+    cands = [c for c in candidate_layouts(mesh, B, precision, device) if c not in in_turns]
     for kernel, parts in (("fused", 8), ("fused", None), ("resident", None), ("steps", None)):
         for c in cands:
             if c.kernel == kernel and parts in (None, c.parts):
