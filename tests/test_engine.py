@@ -245,8 +245,7 @@ def test_fused_candidates_while_their_clusters_fit_a_few_turns(monkeypatch):
     from oclwarp.mesh import build_mesh
 
     gpu = SimpleNamespace(is_cuda=True, arch=90, sm_count=132, name="sm_90 stand-in")
-    for module in (layouts, engine):
-        monkeypatch.setattr(module.wp, "get_device", lambda d: d)  # the stand-ins pass as they are
+    monkeypatch.setattr(layouts.wp, "get_device", lambda d: d)  # the stand-ins pass as they are
     mesh = build_mesh(load_model("en50318").catenary)
     assert 8 * 704 >= max(mesh.n_cables + mesh.n_droppers, mesh.n_nodes) > 8 * 672
 
@@ -262,7 +261,8 @@ def test_fused_candidates_while_their_clusters_fit_a_few_turns(monkeypatch):
     assert layouts.default_layout(mesh, 24, 32, gpu).kernel == "resident"
     assert any(c.kernel == "fused" for c in layouts.candidate_layouts(mesh, 24, 32, gpu))
     cpu = SimpleNamespace(is_cuda=False, arch=0, sm_count=0, name="cpu stand-in")
-    assert layouts.default_layout(mesh, 24, 64, cpu) == layouts.default_layout(mesh, 1, 64, cpu) == engine.Layout("fused", 1, 1)
+    one_thread = engine.Layout("fused", 1, 1)
+    assert layouts.default_layout(mesh, 24, 64, cpu) == layouts.default_layout(mesh, 1, 64, cpu) == one_thread
 
 
 @pytest.mark.parametrize("pantographs", [1, 2])
