@@ -10,7 +10,8 @@ counters in global memory was slower, docs/performance.md). The arithmetic is th
 `write_sample` that the three-launch step uses; the instance's pantographs (one to four) are
 stepped by its last thread (`train_step`).
 
-`owned`: every thread has at most one element and one node (parts x block_dim covers both),
+`owned`: every thread has at most one element and one node (parts x block_dim covers both,
+`owned_threads`: the droppers' threads start a warp of their own),
 so it loads their topology and constants once, keeps the element's Newton warm start and its
 node's state in registers, and per step only reads its neighbours' displacements and the end
 forces. Otherwise the threads stride over elements and nodes, reading all of it every step.
@@ -35,6 +36,20 @@ from .interface import OPTIONS
 from .native import cluster_arrive, cluster_barrier, cluster_wait, thread_barrier
 
 MAX_INCIDENCE = 4  # end forces on one node that an owning thread keeps in registers
+WARP = 32
+
+
+def dropper_thread(n_cables: int) -> int:
+    """The owned kernel's thread of the first dropper: the cables' threads rounded up to whole
+    warps, so that no warp runs both a cable's path and a dropper's one after the other (the
+    warp that did was the step's slowest, H100 and H200: docs/performance.md)."""
+    return WARP * -(-n_cables // WARP)
+
+
+def owned_threads(n_cables: int, n_droppers: int, n_nodes: int) -> int:
+    """Threads an instance needs for the owned kernel: one for every element (the droppers from
+    `dropper_thread` on) and every node."""
+    return max(dropper_thread(n_cables) + n_droppers, n_nodes)
 
 def cpu_sums(block_dim: int, parts: int, owned: bool, threaded: bool) -> bool:
     """Whether the kernel of this layout is the CPU's (one thread an instance, or `threaded`),
@@ -158,7 +173,10 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
         P = train_size(train.shape[0], s)
         p = train[b * P]  # the leading pantograph, in registers
         if wp.static(owned):
-            # this thread's element e = t and node t, loaded once
+            # this thread's element and node t, loaded once: cable t, or dropper t - d0 (element
+            # mc + t - d0), the droppers' threads from a whole warp on (`dropper_thread`)
+            d0 = (mc + wp.static(WARP - 1)) / wp.static(WARP) * wp.static(WARP)
+            e = t  # the element, its end forces' slots 2 e and 2 e + 1
             kind = int(0)  # 1 cable, 2 dropper
             i = int(0)
             j = int(0)
@@ -192,9 +210,10 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
                     chord_p = w.cable_chord[b, ep]
                     chord_n = w.cable_chord[b, en]
                     bend = w.cable_bending[t]
-            elif t < n_elem:
+            elif t >= d0 and t - d0 < n_elem - mc:
                 kind = 2
-                d = t - mc
+                d = t - d0
+                e = mc + d
                 i = w.dropper_nodes[d, 0]
                 j = w.dropper_nodes[d, 1]
                 le = w.dropper_l0[b, d]
@@ -235,13 +254,13 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
                     # the flexibility at the new force, the next step's, after the barrier's arrival
                     f, c, fi, fj = cable_end_forces(f, c, l, dv, sb, le, ea, we, num.beta, num.newton_iters,
                                                     num.axial_damping, 0)
-                    sc.end_force[b, 2 * t] = fi
-                    sc.end_force[b, 2 * t + 1] = fj
+                    sc.end_force[b, 2 * e] = fi
+                    sc.end_force[b, 2 * e + 1] = fj
                 elif kind == 2:
                     fi, fj = dropper_end_forces(chord + (s.u[b, j] - s.u[b, i]), s.v[b, j] - s.v[b, i], kd, le, we,
                                                 num.beta, num.bilateral)
-                    sc.end_force[b, 2 * t] = fi
-                    sc.end_force[b, 2 * t + 1] = fj
+                    sc.end_force[b, 2 * e] = fi
+                    sc.end_force[b, 2 * e + 1] = fj
             elif wp.static(cpu):
                 # this thread's runs of elements, each with its cables' chords for the bending law
                 # first; a neighbour outside the run is evaluated where it is read (no barrier)

@@ -472,7 +472,8 @@ class FusedKernel:
         threads = 1 if device.is_cuda else min(lay.threads, bm.B) if bm.B > 1 else lay.threads
         self.split = threads > 1 and bm.B == 1  # one instance among the threads
         self.threads = threads
-        owned = (not self.split and lay.parts * lay.block_dim >= max(mesh.n_cables + mesh.n_droppers, mesh.n_nodes)
+        owned = (not self.split
+                 and lay.parts * lay.block_dim >= fused.owned_threads(mesh.n_cables, mesh.n_droppers, mesh.n_nodes)
                  and bm.max_incidence <= fused.MAX_INCIDENCE)
         # on the CPU the strided threads carry each cable's flexibility: as many evaluations a
         # step as without (ocl.cable_step), but the one at the new end force is off the chain of

@@ -30,6 +30,7 @@ from . import code_digest
 from .engine import KERNELS, BatchModel, BatchState, ExplicitSolver, Layout, cpu_threads, max_parts, resident_fits
 from .errors import OptionError
 from .io import atomic_write_text
+from .kernels import fused
 from .mesh import Mesh
 
 log = logging.getLogger("oclwarp.layouts")
@@ -50,7 +51,7 @@ def fused_layouts(mesh: Mesh, B: int, device, turns: int = MAX_FUSED_TURNS) -> l
     device = wp.get_device(device)
     if max_parts(device) == 1:
         return []
-    n = max(mesh.n_cables + mesh.n_droppers, mesh.n_nodes)
+    n = fused.owned_threads(mesh.n_cables, mesh.n_droppers, mesh.n_nodes)
     out = []
     for parts in CLUSTER_PARTS:
         block = 32 * math.ceil(n / (32 * parts))  # whole warps

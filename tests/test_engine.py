@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from oclwarp.energy import kinetic_energy, potential_energy
+from oclwarp.kernels import fused
 from oclwarp.equilibrium import assemble, node_masses
 from oclwarp.errors import OptionError
 from oclwarp.model import Defect, load_model
@@ -188,14 +189,17 @@ def test_sample_kernels_equal_three_launch_steps(cpu_blocks, device, pantographs
     import warp as wp
 
     m = load_model("en50318", 3).with_train(pantographs, 15.0)
-    # 0.5 m elements: 800 threads own every element and node
-    m = m.with_element_length(0.5)
+    # 0.55 m elements: 800 threads own every element and node; 716 cables, so the owned kernel's
+    # droppers take the threads from 736 on (a warp of their own: fused.dropper_thread)
+    m = m.with_element_length(0.55)
     prep = Preparation(m)
     sc = [Scenario(320 / 3.6, (Defect(2, 3, -0.005),)), Scenario(250 / 3.6)]
     steps = _short(m, sc, device, preparation=prep, engine=EngineOptions(kernel="steps"))
     assert steps.kernel["kernel"] == "steps"
     cuda = wp.get_device(device).is_cuda
-    n_owned = max(steps.shapes[0].mesh.n_cables + steps.shapes[0].mesh.n_droppers, steps.shapes[0].mesh.n_nodes)
+    mesh = steps.shapes[0].mesh
+    assert fused.dropper_thread(mesh.n_cables) == 736 > mesh.n_cables
+    n_owned = fused.owned_threads(mesh.n_cables, mesh.n_droppers, mesh.n_nodes)
     for kernel, block_dim, parts in LAYOUTS["cuda" if cuda else "cpu"]:
         if parts > 1 and wp.get_device(device).arch < 90:
             continue  # thread-block clusters need sm_90
@@ -247,15 +251,15 @@ def test_fused_candidates_while_their_clusters_fit_a_few_turns(monkeypatch):
     gpu = SimpleNamespace(is_cuda=True, arch=90, sm_count=132, name="sm_90 stand-in")
     monkeypatch.setattr(layouts.wp, "get_device", lambda d: d)  # the stand-ins pass as they are
     mesh = build_mesh(load_model("en50318").catenary)
-    assert 8 * 704 >= max(mesh.n_cables + mesh.n_droppers, mesh.n_nodes) > 8 * 672
+    assert 8 * 704 >= fused.owned_threads(mesh.n_cables, mesh.n_droppers, mesh.n_nodes) > 8 * 672
 
-    def fused(B, **kw):
+    def clusters(B, **kw):
         return [(c.parts, c.block_dim) for c in layouts.fused_layouts(mesh, B, gpu, **kw)]
 
-    assert fused(1) == fused(8) == [(16, 352), (8, 704)]
-    assert fused(9, turns=1) == [(8, 704)] and fused(17, turns=1) == []
-    assert fused(49) == [(16, 352), (8, 704)]  # 49 clusters of 16 blocks: 784 blocks, 6 turns of 132 SMs
-    assert fused(50) == [(8, 704)] and fused(99) == [(8, 704)] and fused(100) == []
+    assert clusters(1) == clusters(8) == [(16, 352), (8, 704)]
+    assert clusters(9, turns=1) == [(8, 704)] and clusters(17, turns=1) == []
+    assert clusters(49) == [(16, 352), (8, 704)]  # 49 clusters of 16 blocks: 784 blocks, 6 turns of 132 SMs
+    assert clusters(50) == [(8, 704)] and clusters(99) == [(8, 704)] and clusters(100) == []
     monkeypatch.setattr(layouts, "resident_fits", lambda *a: True)
     assert layouts.default_layout(mesh, 8, 32, gpu).kernel == "fused"
     assert layouts.default_layout(mesh, 24, 32, gpu).kernel == "resident"
