@@ -42,7 +42,8 @@ WARP = 32
 def dropper_thread(n_cables: int) -> int:
     """The owned kernel's thread of the first dropper: the cables' threads rounded up to whole
     warps, so that no warp runs both a cable's path and a dropper's one after the other (the
-    warp that did was the step's slowest, H100 and H200: docs/performance.md)."""
+    warp that did was the step's slowest, by an H200's clocks: docs/performance.md). The kernel
+    finds the same thread from its wire's cable count."""
     return WARP * -(-n_cables // WARP)
 
 
@@ -50,6 +51,7 @@ def owned_threads(n_cables: int, n_droppers: int, n_nodes: int) -> int:
     """Threads an instance needs for the owned kernel: one for every element (the droppers from
     `dropper_thread` on) and every node."""
     return max(dropper_thread(n_cables) + n_droppers, n_nodes)
+
 
 def cpu_sums(block_dim: int, parts: int, owned: bool, threaded: bool) -> bool:
     """Whether the kernel of this layout is the CPU's (one thread an instance, or `threaded`),
@@ -174,7 +176,7 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
         p = train[b * P]  # the leading pantograph, in registers
         if wp.static(owned):
             # this thread's element and node t, loaded once: cable t, or dropper t - d0 (element
-            # mc + t - d0), the droppers' threads from a whole warp on (`dropper_thread`)
+            # mc + t - d0), the droppers' threads from a whole warp on (`dropper_thread`'s d0)
             d0 = (mc + wp.static(WARP - 1)) / wp.static(WARP) * wp.static(WARP)
             e = t  # the element, its end forces' slots 2 e and 2 e + 1
             kind = int(0)  # 1 cable, 2 dropper
