@@ -167,6 +167,7 @@ def run_plan(c, slowest_m_s, section_m=None, lead_spans=3.0, duration_s=None, tr
     train_length_m behind the leading one) starts with its last pantograph on the line (at or
     past the first support) and runs until that one has passed the section; the leading one
     must stay on the line, before the last support."""
+    slowest_m_s = float(slowest_m_s)  # a Python float: a speed near zero overflows its time to inf, not a warning
     section = tuple(section_m) if section_m is not None else analysis.central_section(c.line.support_x)
     if not (0.0 <= section[0] < section[1] <= c.length_m):
         raise OptionError(f"section_m {section} is out of range: allowed 0 <= x0 < x1 <= {c.length_m:g} m",

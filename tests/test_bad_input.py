@@ -273,3 +273,18 @@ def test_analyse_says_when_its_model_is_not_used(tmp_path, capsys):
     assert "oclwarp: warning: --model en50318 is not used: " in err and "carries its line's span" in err
     assert main(["analyse", _trace(tmp_path / "run.npz"), "--json"]) == 0
     assert "warning" not in capsys.readouterr().err
+
+
+def test_a_speed_near_zero_is_too_slow_without_an_overflow_warning():
+    """A positive speed so small that the run's time overflows (a float64 subnormal, as a fuzzer
+    draws) gets the too-slow error and its allowed range, with no RuntimeWarning on the way."""
+    import warnings
+
+    from oclwarp.errors import OptionError
+    from oclwarp.model import load_model
+    from oclwarp.results import run_plan
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(OptionError, match="is too slow for this run.*a speed of at least"):
+            run_plan(load_model("en50318").catenary, np.float64(1e-310))
