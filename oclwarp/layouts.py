@@ -54,18 +54,19 @@ def fused_layouts(mesh: Mesh, B: int, device, turns: int = MAX_FUSED_TURNS) -> l
     n = fused.owned_threads(mesh.n_cables, mesh.n_droppers, mesh.n_nodes)
     out = []
     for parts in CLUSTER_PARTS:
-        block = 32 * math.ceil(n / (32 * parts))  # whole warps
+        block = fused.WARP * math.ceil(n / (fused.WARP * parts))  # whole warps
         if math.ceil(B * parts / device.sm_count) <= turns and block <= 1024:
             out.append(Layout("fused", block, parts))
     return out
 
 
-def candidate_layouts(mesh: Mesh, B: int, precision: int, device) -> list[Layout]:
-    """The kernels and layouts worth measuring for this batch here (see the module)."""
+def candidate_layouts(mesh: Mesh, B: int, precision: int, device, turns: int = MAX_FUSED_TURNS) -> list[Layout]:
+    """The kernels and layouts worth measuring for this batch here (see the module); turns: as
+    `fused_layouts`'s."""
     device = wp.get_device(device)
     if not device.is_cuda:
         return [Layout("fused", 1, 1)]
-    return ([Layout("steps")] + fused_layouts(mesh, B, device)
+    return ([Layout("steps")] + fused_layouts(mesh, B, device, turns)
             + [Layout("resident", b, 1) for b in RESIDENT_BLOCK_DIMS if resident_fits(mesh, precision, device, b)])
 
 
@@ -73,8 +74,7 @@ def default_layout(mesh: Mesh, B: int, precision: int, device) -> Layout:
     """The layout without a measurement: the fused kernel in clusters of 8 while the SMs take
     every cluster at once (a single run), else the resident kernel where an instance fits shared
     memory, else the three-launch step; the fused kernel on the CPU."""
-    in_turns = [c for c in fused_layouts(mesh, B, device) if c not in fused_layouts(mesh, B, device, turns=1)]
-    cands = [c for c in candidate_layouts(mesh, B, precision, device) if c not in in_turns]
+    cands = candidate_layouts(mesh, B, precision, device, turns=1)
     for kernel, parts in (("fused", 8), ("fused", None), ("resident", None), ("steps", None)):
         for c in cands:
             if c.kernel == kernel and parts in (None, c.parts):
