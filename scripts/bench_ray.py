@@ -25,6 +25,9 @@ and each process's wall, the report written after each pair. A driver that takes
 --driver-timeout seconds ends the bench with the end of its log (the study's stages, logged at INFO)
 and of the head's (the raylet's and the actors' own, which do not reach their driver), and, where
 py-spy is on PATH, every thread's Python stack of the driver and of the Ray workers.
+--warm-up (with --drivers): before the pairs, a driver of its own brings the kept actors up with no
+study (`warm_up_kept_actors`), so that every Ray driver takes them up, the first included; its
+seconds in the report's `warm_up`.
 Without --drivers, a study past --driver-timeout ends the bench the same way (exit 124).
 """
 import argparse
@@ -57,12 +60,15 @@ import json, logging, sys, time
 logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(asctime)s %(name)s: %(message)s")
 logging.getLogger("oclwarp.tcud").setLevel(logging.WARNING)  # each shape's iterations: too many lines
 from oclwarp.model import load_model
-from oclwarp.study import DzDistribution, StudySettings, run_study, sample_defects
+from oclwarp.study import DzDistribution, StudySettings, run_study, sample_defects, warm_up_kept_actors
 a = json.loads(sys.argv[1])
 m = load_model(a["model"]).with_element_length(a["element_m"])
 sets = sample_defects(m, a["samples"], 0, DzDistribution.parse("uniform:-10:5"))
 t = time.perf_counter()
-s = run_study(m, sets, a["out"], StudySettings(**a["settings"]))
+if a.get("warm_up"):  # the actors brought up, no study (--warm-up)
+    s = warm_up_kept_actors(m, StudySettings(**a["settings"]))
+else:
+    s = run_study(m, sets, a["out"], StudySettings(**a["settings"]))
 print("RESULT", json.dumps(dict(study_s=time.perf_counter() - t, summary=s), default=str))
 """
 
@@ -187,6 +193,13 @@ def drivers(a, common, tmp, rep: dict) -> dict:
         print(f"the Ray head at {address} up in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
         runs = []
         try:
+            if a.warm_up:
+                ray_way = dict(common, workers=a.ray_workers, ray_address=address, ray_keep=True)
+                t = time.perf_counter()
+                res = run_driver(dict(model=a.model, element_m=a.element_m, samples=a.batch, warm_up=True,
+                                      settings=ray_way), "the actors' warm-up", a.driver_timeout)
+                rep["warm_up"] = dict(process_s=time.perf_counter() - t, s=res["study_s"],
+                                      summary=timing_summary(res["summary"]))
             pairs(a, common, tmp, rep, address, runs)
         except SystemExit as exc:  # a driver failed or stalled: what the head's logs say beside its own
             raise SystemExit(f"{exc.code}\nthe Ray head's logs:\n{ray_log_tails(temp)}") from None
@@ -268,6 +281,10 @@ def main():
     ap.add_argument("--repeat", type=int, default=2, help="studies each way: the first cold, the others warm")
     ap.add_argument("--drivers", type=int, default=0,
                     help="instead: N pairs of fresh processes against a Ray head started here, the actors kept")
+    ap.add_argument("--warm-up", action="store_true",
+                    help="with --drivers: the actors made and brought up first by a warm-up driver of their own "
+                         "(`warm_up_kept_actors`, the command line's --ray-warm-up), so that the first pair's Ray "
+                         "study, the cluster's first, takes them up")
     ap.add_argument("--driver-timeout", type=float, default=240.0,
                     help="seconds a study (with --drivers, a driver) may take before the bench ends with its log, "
                          "the stacks and the Ray logs (default 240)")

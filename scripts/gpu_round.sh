@@ -99,10 +99,11 @@ has ray && T ${RAY_S:-300} python scripts/bench_ray.py --device cuda:0 --element
 # raydrivers: the same study, each a driver of its own against a Ray head the bench starts, the
 # actors kept between drivers (bench_ray.py --drivers; it compiles the kernels first; a driver past
 # RAY_DRIVER_S, default 120 s, ends it with that driver's log, the head's, and with py-spy on PATH every
-# Ray process's stacks; the pairs done kept in the report)
+# Ray process's stacks; the pairs done kept in the report; RAY_WARM=1: the actors brought up by a warm-up
+# driver first, bench_ray.py --warm-up)
 has raydrivers && T ${RAY_S:-300} python scripts/bench_ray.py --device cuda:0 --element-m 0.5 --samples ${RAY_SAMPLES:-1000} \
     --batch ${RAY_BATCH:-250} --drivers ${RAY_DRIVERS:-3} --driver-timeout ${RAY_DRIVER_S:-120} --workers 15 \
-    --out "$OUT/ray_drivers.json" > "$OUT/ray_drivers.log" 2>&1
+    ${RAY_WARM:+--warm-up} --out "$OUT/ray_drivers.json" > "$OUT/ray_drivers.log" 2>&1
 # rounding: one batch of the 0.5 m mesh (ROUNDING_BATCH, default 250) in every candidate layout, their
 # forces against each other, and choose_layout's timing of them repeated (scripts/layout_rounding.py)
 has rounding && T ${ROUNDING_S:-240} python scripts/layout_rounding.py --device cuda:0 --element-m 0.5 \

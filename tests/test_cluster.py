@@ -12,8 +12,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from oclwarp.errors import ClusterError, OptionError
-from oclwarp.model import load_model
-from oclwarp.study import DzDistribution, StudySettings, run_study, sample_defects
+from oclwarp.model import load_model, model_to_toml
+from oclwarp.study import DzDistribution, StudySettings, run_study, sample_defects, warm_up_kept_actors
 
 ray = pytest.importorskip("ray")
 
@@ -288,7 +288,8 @@ def test_kept_actors_serve_the_next_driver_until_released(small, tmp_path):
     """On a running cluster (`ray start`), a driver's study with ray_keep leaves its engine up:
     the next driver, a process of its own, takes it up (the same process, its device and kernels,
     no start-up) and writes the same table; --ray-release ends it, and the driver after that
-    starts its own."""
+    starts its own; --ray-warm-up makes it with no study run, and the next driver's study takes it
+    up."""
     import shutil
 
     from oclwarp.study import cluster as cl
@@ -322,6 +323,21 @@ def test_kept_actors_serve_the_next_driver_until_released(small, tmp_path):
         third = driver("c.parquet")
         assert not third["kept"] and third["pids"] != first["pids"]
         assert len(release()) == 1 and release() == []
+
+        # a warm-up makes the kept actors and brings them up, running no study: the next driver's
+        # study, the first on the cluster, takes them up
+        model = tmp_path / "small.toml"
+        model.write_text(model_to_toml(small))
+        r = subprocess.run([sys.executable, "-m", "oclwarp", "montecarlo", "--ray", address, "--ray-warm-up",
+                            "--model", str(model), "--speed", "288", "--device", "cpu", "--precision", "64",
+                            "--workers", "1", "--json"], capture_output=True, text=True, timeout=240)
+        assert r.returncode == 0, r.stderr[-3000:]
+        warm = __import__("json").loads(r.stdout)
+        assert not warm["ray_actors_kept"] and warm["ray_engines"] == 1 and warm["ray_warm_up_s"] > 0
+        fourth = driver("d.parquet")
+        assert fourth["kept"] and fourth["pids"] == warm["ray_engine_pids"]
+        assert pq.read_table(tmp_path / "d.parquet").to_pydict() == pq.read_table(tmp_path / "a.parquet").to_pydict()
+        assert len(release()) == 1
     finally:
         cl.stop_head(head)
         shutil.rmtree(temp, ignore_errors=True)
@@ -337,6 +353,10 @@ def test_bad_addresses_and_missing_ray_are_clear_errors(small, tmp_path):
         study(small, sets, tmp_path / "x.parquet", ray_keep=True)
     with pytest.raises(ClusterError, match="ray_keep with ray_address local"):
         study(small, sets, tmp_path / "x.parquet", ray_address="local", ray_keep=True)
+    with pytest.raises(OptionError, match="a warm-up needs ray_address"):
+        warm_up_kept_actors(small, StudySettings(speed_m_s=80.0, device="cpu"))
+    with pytest.raises(ClusterError, match="ray_keep with ray_address local"):
+        warm_up_kept_actors(small, StudySettings(speed_m_s=80.0, device="cpu", ray_address="local"))
     assert not any(tmp_path.iterdir())
     # the engine and the plain command line import and run where Ray is missing
     code = ("import sys; sys.modules['ray'] = None\n"

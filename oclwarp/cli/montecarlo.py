@@ -44,11 +44,32 @@ def _release(args) -> None:
     emit(args, {"released": names}, f"ended {len(names)} kept actor(s) on {args.ray}")
 
 
+def _warm_up(args) -> None:
+    from ..study import StudySettings, warm_up_kept_actors
+
+    if args.ray is None:
+        raise OptionError("--ray-warm-up needs --ray auto or --ray HOST:PORT: the running cluster whose actors to "
+                          "bring up")
+    model, _ = model_and_defects(args)
+    settings = StudySettings(speed_m_s=speed_kmh(args.speed), batch=args.batch, device=engine_device(args.device),
+                             precision=args.precision, workers=args.workers, ray_address=args.ray, ray_keep=True,
+                             progress=False)
+    s = warm_up_kept_actors(model, settings)
+    emit(args, s, f"{s['ray_engines']} engine(s) on {s['ray_engine_kind']} and {s['ray_host_actors']} host actor(s) "
+                  f"up on {args.ray} in {s['ray_warm_up_s']:.1f} s ({'kept already' if s['ray_actors_kept'] else 'made'})"
+                  f"; studies with --ray-keep take them up")
+
+
 def run(args):
     from ..study import DzDistribution, StudySettings, run_study, sample_defects
 
+    if args.ray_release and args.ray_warm_up:
+        raise OptionError("--ray-release and --ray-warm-up: one at a time (the one ends the kept actors, the other "
+                          "makes them)")
     if args.ray_release:
         return _release(args)
+    if args.ray_warm_up:
+        return _warm_up(args)
 
     args.interrupt_hint = (f"; the study keeps the batches it finished: run the same command again to resume "
                            f"{args.out}")
@@ -133,6 +154,10 @@ def register(sub) -> None:
                    help="on a running cluster (--ray auto or HOST:PORT): the engines and host actors stay after "
                         "this command, and the next command's study takes them up with their devices and kernels "
                         "(no start-up); they hold their GPUs until --ray-release or `ray stop`")
+    p.add_argument("--ray-warm-up", action="store_true",
+                   help="make the kept actors on the cluster at --ray and bring them up for this model, speed, "
+                        "device and precision (processes, devices, kernels, the healthy line), and run no study: "
+                        "the next studies with --ray-keep there, the first included, pay none of their start-up")
     p.add_argument("--ray-release", action="store_true",
                    help="end the actors that --ray-keep left on the cluster at --ray, and run no study")
     p.add_argument("--rerun-samples", default="", metavar="N,N,...", help="samples to record for the viewer")

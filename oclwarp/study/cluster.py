@@ -455,14 +455,37 @@ class RayRunner:
         """The study's spec (model, speed, device, precision), from which each actor builds its
         context; the actors made (or this driver's kept ones taken up) where there are batches
         to run."""
+        self._set_spec(spec)
+        self.defect_sets, self.todo, self.batch_idx = defect_sets, todo, batch_idx
+        if todo:
+            self._start()
+
+    def _set_spec(self, spec: tuple) -> None:
         model, speed_m_s, _, precision = spec
         # each GPU engine sees its own card as cuda:0
         spec = (model, speed_m_s, "cuda:0" if self.on_gpu else "cpu", precision)
         # sent inline with every call (a couple of kB), none in the object store that a restart could lose
         self.spec = (_spec_digest(spec), spec)
-        self.defect_sets, self.todo, self.batch_idx = defect_sets, todo, batch_idx
-        if todo:
-            self._start()
+
+    def warm_up(self, spec: tuple) -> dict:
+        """The kept actors (`keep`) made, or taken up, and brought up for the study `spec` with no
+        study run: each engine runs the healthy line's reference (its process, device, kernels and
+        context up) and each host actor builds its context, all at once, so that the next study
+        with ray_keep on this cluster pays none of their start-up, its first included. The
+        engines' processes and the seconds of each part."""
+        if not self.keep:
+            raise ClusterError("a warm-up makes kept actors: ray_keep", field="ray_keep")
+        self._set_spec(spec)
+        self._start()
+        t0 = time.perf_counter()
+        refs = [e.reference.remote(self.spec) for e in self.engines] + [h.prepare.remote(self.spec, [])
+                                                                        for h in self.hosts]
+        pending = list(refs)
+        while pending:  # (waited on one by one, so that actors that cannot start say so)
+            ready, self.told = wait_watching(pending, self.asks, "the actors' warm-up", self.told)
+            pending.remove(ready)
+        ray.get(refs)
+        return {"ray_warm_up_s": time.perf_counter() - t0, "ray_engine_pids": self.engine_pids(), **self.summary()}
 
     def _shape(self) -> tuple:
         """(engines, host actors): one engine a GPU and the host actors on the CPU slots left

@@ -1,6 +1,7 @@
 """A study from its settings to its table: `run_study(model, defect_sets, out, settings)`."""
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass, field
@@ -86,6 +87,24 @@ def release_kept_actors(address: str) -> list:
     """End the actors that studies with ray_keep left on the Ray cluster at `address`
     (`cluster.release_kept_actors`); their names."""
     return _cluster("ending the kept actors").release_kept_actors(address)
+
+
+def warm_up_kept_actors(model: Model, settings: StudySettings) -> dict:
+    """Make the kept actors of settings.ray_address (a running cluster: ray_keep) and bring them up
+    for a study of `model` at these settings (speed, device, precision), running none: the engines'
+    processes, devices, kernels and contexts, the host actors' contexts (`cluster.RayRunner.warm_up`),
+    so that the next studies with ray_keep there, the first included, pay none of their start-up.
+    Returns where its time went (Ray's import and connection, the actors, their warm-up)."""
+    if settings.ray_address is None:
+        raise OptionError("a warm-up needs ray_address: the running cluster whose actors to bring up",
+                          field="ray_address")
+    settings = dataclasses.replace(settings, ray_keep=True)
+    settings.check(model)
+    runner = _ray_runner(settings)
+    try:
+        return runner.warm_up((model, settings.speed_m_s, settings.device, settings.precision))
+    finally:
+        runner.close()
 
 
 def run_study(model: Model, defect_sets: list, out, settings: StudySettings, on_record=None) -> dict:
