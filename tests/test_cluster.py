@@ -355,7 +355,7 @@ def test_bad_addresses_and_missing_ray_are_clear_errors(small, tmp_path):
         study(small, sets, tmp_path / "x.parquet", ray_address="local", ray_keep=True)
     with pytest.raises(OptionError, match="a warm-up needs ray_address"):
         warm_up_kept_actors(small, StudySettings(speed_m_s=80.0, device="cpu"))
-    with pytest.raises(ClusterError, match="ray_keep with ray_address local"):
+    with pytest.raises(ClusterError, match="a warm-up with ray_address local"):
         warm_up_kept_actors(small, StudySettings(speed_m_s=80.0, device="cpu", ray_address="local"))
     assert not any(tmp_path.iterdir())
     # the engine and the plain command line import and run where Ray is missing

@@ -474,7 +474,8 @@ class RayRunner:
         with ray_keep on this cluster pays none of their start-up, its first included. The
         engines' processes and the seconds of each part."""
         if not self.keep:
-            raise ClusterError("a warm-up makes kept actors: ray_keep", field="ray_keep")
+            raise ClusterError("a warm-up brings up kept actors, which outlive this driver: ray_keep",
+                               field="ray_keep")
         self._set_spec(spec)
         self._start()
         t0 = time.perf_counter()

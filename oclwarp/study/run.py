@@ -98,6 +98,9 @@ def warm_up_kept_actors(model: Model, settings: StudySettings) -> dict:
     if settings.ray_address is None:
         raise OptionError("a warm-up needs ray_address: the running cluster whose actors to bring up",
                           field="ray_address")
+    if settings.ray_address == "local":
+        raise ClusterError("a warm-up with ray_address local: a Ray instance started here ends with this process; "
+                           "warm up a running cluster (auto or HOST:PORT)", field="ray_address")
     settings = dataclasses.replace(settings, ray_keep=True)
     settings.check(model)
     runner = _ray_runner(settings)
