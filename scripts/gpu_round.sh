@@ -5,7 +5,8 @@
 #   irregularity evaluate, and side fine study2 studyside studyfine ray raydrivers rounding fastmath kernelside
 #   mismatch same beams idside,
 #   not in the default;
-#   default all; a call is limited to 600 s, so a round is usually split over two calls)
+#   default all; a call is limited to 600 s, so a round is usually split over two calls; PACK=1: what
+#   the parts wrote in one archive, $OUT/round.tar.xz, for a machine that brings back few files)
 # 1. the CUDA tests of the kernels (the layouts against the three-launch step, CPU-free ones);
 # 2. bench_gpu.py: throughput against batch size, every layout, old kernel side by side (BASE);
 # 3. bench_host_prep.py on all cores; 4. a 1000-sample study end to end (0.5 m elements);
@@ -181,3 +182,9 @@ for p in sorted(pathlib.Path(sys.argv[1]).glob("*.json")):
     out[r["condition"]]["cases"] = [{k: c[k] for k in ("defects_true", "found", "band_sigma_N", "top_drop")} for c in r["cases"]]
 print(json.dumps(out, indent=1))
 PY
+# PACK=1: every file the parts wrote into one archive, $OUT/round.tar.xz, with parts.log beside it (a
+# lent machine's call brings back at most 8 files, the first by name: a round's parts write more)
+if [ -n "${PACK:-}" ]; then
+  (cd "$OUT" && find . -type f ! -name parts.log ! -name round.tar.xz | tar -cJf round.tar.xz --remove-files -T - \
+    && find . -mindepth 1 -type d -empty -delete)
+fi
