@@ -11,7 +11,8 @@ Ray schedules, retries and moves the data; this module only says what runs where
   that the next batch's prepared samples arrive while one runs and a batch's rows are analysed
   beside the next, the device itself one batch at a time; with `keep`, on a running cluster,
   the actors outlive the driver (detached, named by the code's digest) for the next driver's
-  study, until `release_kept_actors`;
+  study, until `release_kept_actors`, and `RayRunner.warm_up` brings them up before a cluster's
+  first study;
 - on a GPU study, host-preparation actors (each holding a `prepare.LineSolver`: the healthy
   factorisations made once per actor) on the CPU slots left, running LOOKAHEAD_BATCHES batches
   ahead of the engines, the first ones beside the reference run, each taking a batch's samples a
