@@ -194,10 +194,10 @@ def drivers(a, common, tmp, rep: dict) -> dict:
         runs = []
         try:
             if a.warm_up:
-                ray_way = dict(common, workers=a.ray_workers, ray_address=address, ray_keep=True)
                 t = time.perf_counter()
                 res = run_driver(dict(model=a.model, element_m=a.element_m, samples=a.batch, warm_up=True,
-                                      settings=ray_way), "the actors' warm-up", a.driver_timeout)
+                                      settings=dict(common, **ray_way(a, address))), "the actors' warm-up",
+                                 a.driver_timeout)
                 rep["warm_up"] = dict(process_s=time.perf_counter() - t, s=res["study_s"],
                                       summary=timing_summary(res["summary"]))
             pairs(a, common, tmp, rep, address, runs)
@@ -213,12 +213,17 @@ def drivers(a, common, tmp, rep: dict) -> dict:
     return _drivers_report(runs)
 
 
+def ray_way(a, address: str) -> dict:
+    """A Ray driver's settings beside the common ones: the head at `address`, the actors kept."""
+    return dict(workers=a.ray_workers, ray_address=address, ray_keep=True)
+
+
 def pairs(a, common, tmp, rep: dict, address: str, runs: list) -> None:
     """--drivers' pairs against the head at `address`, appended to `runs` as they finish."""
     for r in range(a.drivers):
         row = {}
         for way, extra in (("in_process", dict(workers=a.workers)),
-                           ("ray", dict(workers=a.ray_workers, ray_address=address, ray_keep=True))):
+                           ("ray", ray_way(a, address))):
             out = str(Path(tmp) / f"{way}_{r}.parquet")
             args = dict(model=a.model, element_m=a.element_m, samples=a.samples, out=out,
                         settings=dict(common, **extra))

@@ -44,24 +44,30 @@ def _release(args) -> None:
     emit(args, {"released": names}, f"ended {len(names)} kept actor(s) on {args.ray}")
 
 
+def _settings(args, speed_m_s: float, **kw):
+    """The study's settings from the command line (a warm-up's too: the same spec, so that the
+    studies after it find the actors' contexts built); speed_m_s: --speed checked (`speed_kmh`)."""
+    from ..study import StudySettings
+
+    return StudySettings(speed_m_s=speed_m_s, batch=args.batch, device=engine_device(args.device),
+                         precision=args.precision, workers=args.workers, ray_address=args.ray, **kw)
+
+
 def _warm_up(args) -> None:
-    from ..study import StudySettings, warm_up_kept_actors
+    from ..study import warm_up_kept_actors
 
     if args.ray is None:
         raise OptionError("--ray-warm-up needs --ray auto or --ray HOST:PORT: the running cluster whose actors to "
                           "bring up")
     model, _ = model_and_defects(args)
-    settings = StudySettings(speed_m_s=speed_kmh(args.speed), batch=args.batch, device=engine_device(args.device),
-                             precision=args.precision, workers=args.workers, ray_address=args.ray, ray_keep=True,
-                             progress=False)
-    s = warm_up_kept_actors(model, settings)
+    s = warm_up_kept_actors(model, _settings(args, speed_kmh(args.speed), ray_keep=True, progress=False))
     emit(args, s, f"{s['ray_engines']} engine(s) on {s['ray_engine_kind']} and {s['ray_host_actors']} host actor(s) "
                   f"up on {args.ray} in {s['ray_warm_up_s']:.1f} s ({'kept already' if s['ray_actors_kept'] else 'made'})"
                   f"; studies with --ray-keep take them up")
 
 
 def run(args):
-    from ..study import DzDistribution, StudySettings, run_study, sample_defects
+    from ..study import DzDistribution, run_study, sample_defects
 
     if args.ray_release and args.ray_warm_up:
         raise OptionError("--ray-release and --ray-warm-up: one at a time (the one ends the kept actors, the other "
@@ -108,9 +114,7 @@ def run(args):
         def on_record(res, instance, sample):
             log_run(res, instance, Path(args.rerun_dir) / f"sample_{sample:06d}.rrd")
 
-    settings = StudySettings(speed_m_s=speed, batch=args.batch, device=engine_device(args.device),
-                             precision=args.precision, workers=args.workers, ray_address=args.ray,
-                             ray_keep=args.ray_keep, record_samples=recorded, draw=study, progress=not args.json)
+    settings = _settings(args, speed, ray_keep=args.ray_keep, record_samples=recorded, draw=study, progress=not args.json)
     summary = run_study(model, defect_sets, args.out, settings, on_record=on_record)
     if summary["complete"]:
         fails = ", ".join(f"{n} {why}" for why, n in summary["failures"].items())

@@ -64,6 +64,12 @@ class StudySettings:
     def host_workers(self) -> int:
         return max(1, usable_cores() - 1) if self.workers is None else self.workers
 
+    def context_spec(self, model: Model) -> tuple:
+        """What a study's context is built from (model, speed, device, precision): a runner's
+        spec, which a warm-up and the studies after it must give alike for the actors to keep
+        their contexts."""
+        return model, self.speed_m_s, self.device, self.precision
+
 
 def _cluster(what: str):
     """The module of the studies on Ray (`study.cluster`), imported only now; where Ray is not
@@ -105,7 +111,7 @@ def warm_up_kept_actors(model: Model, settings: StudySettings) -> dict:
     settings.check(model)
     runner = _ray_runner(settings)
     try:
-        return runner.warm_up((model, settings.speed_m_s, settings.device, settings.precision))
+        return runner.warm_up(settings.context_spec(model))
     finally:
         runner.close()
 
@@ -135,7 +141,7 @@ def run_study(model: Model, defect_sets: list, out, settings: StudySettings, on_
 
 def _run(model, defect_sets, files: StudyFiles, settings: StudySettings, runner) -> dict:
     t0 = time.perf_counter()
-    spec = (model, settings.speed_m_s, settings.device, settings.precision)  # what a study's context is built from
+    spec = settings.context_spec(model)
     batch = settings.batch
     n_batches = (len(defect_sets) + batch - 1) // batch
     batch_idx = {k: list(range(k * batch, min(len(defect_sets), (k + 1) * batch))) for k in range(n_batches)}
