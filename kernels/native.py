@@ -1,5 +1,6 @@
 """Native snippets the Warp kernels need where Warp has no builtin: the cluster barrier (whole and
-in its two halves) and a plain store into a shared-memory tile."""
+in its two halves), the block's own barrier, a barrier of blocks that are not one cluster, and a
+plain store into a shared-memory tile."""
 
 from typing import Any
 
@@ -57,12 +58,65 @@ def cluster_wait():
     ...
 
 
+_BLOCK_BARRIER = """
+#if defined(__CUDA_ARCH__)
+__syncthreads();
+#else
+WP_TILE_SYNC();
+#endif
+"""
+
+
+@wp.func_native(_BLOCK_BARRIER)
+def block_barrier():
+    """The thread block's own barrier (in a cluster too: the other blocks go on); a fiber switch
+    on the CPU when blocks have several threads."""
+    ...
+
+
 @wp.func_native("t.data.ptr[i] = v;")
 def shared_set(t: Any, i: int, v: Any):
     """t[i] = v for a shared tile t, by this thread alone. Warp's own tile element assignment
     synchronises the block after every store, which is undefined (CUDA) or misordered (CPU
     fibers) where threads store different numbers of elements; the kernels' barriers order
     these stores instead."""
+    ...
+
+
+# a barrier of an instance's n thread blocks that are not one cluster (the window kernel's, one a
+# window): count at 2b, generation at 2b + 1 in global memory, each block's first thread arriving
+# for it (release: every store of the block before it; acquire after), the last one resetting the
+# count and starting the next generation. Every block must be resident at once (the caller
+# launches no more blocks than the SMs hold). On the CPU the blocks of a launch run one after
+# another, and the window kernel launches each window alone there: the block's barrier only.
+_GRID_BARRIER = """
+#if defined(__CUDA_ARCH__)
+__syncthreads();
+if (threadIdx.x == 0) {
+    int* count = &counter.data[2 * b];
+    volatile int* generation = count + 1;
+    const int g = *generation;
+    __threadfence();
+    if (atomicAdd(count, 1) == n - 1) {
+        atomicExch(count, 0);
+        __threadfence();
+        atomicExch((int*)generation, g + 1);
+    } else {
+        while (*generation == g) {
+        }
+    }
+    __threadfence();
+}
+__syncthreads();
+#else
+WP_TILE_SYNC();
+#endif
+"""
+
+
+@wp.func_native(_GRID_BARRIER)
+def grid_barrier(counter: wp.array(dtype=wp.int32), b: int, n: int):
+    """Waits until all n thread blocks of instance b have arrived, each seeing the others' stores."""
     ...
 
 

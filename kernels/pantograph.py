@@ -315,5 +315,5 @@ def make(dtype):
     return dict(k, locate=locate, penalty=penalty, position=position, pantograph_step=pantograph_step,
                 pantograph_state=pantograph_state, pantograph_update=pantograph_update, train_step=train_step,
                 train_contacts=train_contacts, slot_spans=slot_spans, span_penalty=span_penalty, slot_t=slot_t,
-                lowest_wire=lowest_wire, write_sample=write_sample,
+                lowest_wire=lowest_wire, section_span=section_span, current_span=current_span, write_sample=write_sample,
                 write_uplift=write_uplift, contact=contact, integrate_pantograph=integrate_pantograph, sample=sample)

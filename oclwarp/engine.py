@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-from oclwarp.kernels import fused, interface, ocl, pantograph as pk, resident
+from oclwarp.kernels import fused, interface, ocl, pantograph as pk, resident, window
 
 from . import elements as el
 from .equilibrium import dead_load, node_masses
@@ -152,6 +152,103 @@ def thread_shares(mesh: Mesh, threads: int) -> dict:
     np.maximum.at(hi, ends.ravel(), np.repeat(owner_e, 2))
     return dict(element_run=er, element_run_start=es, node_run=nr, node_run_start=ns,
                 shared_node=(hi > lo).astype(np.int32))
+
+
+# the window kernel (kernels/window.py): steps a window takes at most between the blocks' barriers
+# (9: the default mesh's sample, one window a sample; an H100 at 64 blocks 20.1-20.3 times real time
+# against 18.8 in two windows of 5 and 4, docs/performance.md), and the hops beyond the window's
+# reach that a block holds besides, so that the contact nodes the pantograph reads as the head moves
+# on stay among those the window leaves exact
+WINDOW_STEPS = 9
+WINDOW_MARGIN = 2
+WINDOW_MAX_PARTS = 1024  # blocks an instance may have (on CUDA no more than the SMs hold at once: `WindowKernel`)
+
+
+def bending_reach(mesh: Mesh) -> int:
+    """Hops a node's news travels in one explicit step: 1 (an element reads its two nodes), 2
+    where the bending law reads the neighbouring cables' nodes."""
+    return 2 if mesh.has_bending else 1
+
+
+def window_shares(mesh: Mesh, parts: int, steps: int, block_dim: int | None = None) -> dict:
+    """The window kernel's threads for `parts` blocks taking `steps` steps a window: block k owns
+    the nodes of its stretch of the line (cut by x where each holds as many elements as the
+    others, as `thread_shares`) and holds every node within `depth` hops of them (reach x steps +
+    WINDOW_MARGIN, by the elements' connections) with every element that reads only nodes it
+    holds. Each node is stored by its owner; each cable's warm start by its first node's owner.
+    Returns block_dim (the given one, else the fewest whole warps that hold the largest block's
+    nodes and elements and the pantograph's thread), depth, reach and arrays of parts block_dim
+    rows (see kernels/window.py): thread_element, element_local (rows of i, j and the bending
+    law's neighbours, local), element_primary, thread_node, node_slots, node_count, node_store,
+    node_hops; local_of (parts, n), owner (n,)."""
+    from scipy import sparse
+
+    mc = mesh.n_cables
+    ends = np.concatenate([mesh.cable_nodes, mesh.dropper_nodes])
+    n = mesh.n_nodes
+    x = mesh.X_design[:, 0]
+    xe = 0.5 * (x[ends[:, 0]] + x[ends[:, 1]])
+    cuts = np.sort(xe)[(np.arange(1, parts) * len(xe)) // parts] if parts > 1 else np.zeros(0)
+    owner = np.searchsorted(cuts, x, side="right").astype(np.int32)
+    reach = bending_reach(mesh)
+    depth = reach * steps + WINDOW_MARGIN
+    reads = np.concatenate([ends, ends], axis=1)  # i, j, and the neighbours' far nodes (bending)
+    if mesh.has_bending:
+        reads[:mc, 2] = mesh.cable_nodes[mesh.cable_neighbours[:, 0], 0]
+        reads[:mc, 3] = mesh.cable_nodes[mesh.cable_neighbours[:, 1], 1]
+    adjacency = sparse.coo_matrix((np.ones(2 * len(ends)), (ends.ravel(), ends[:, ::-1].ravel())), shape=(n, n)).tocsr()
+    start, incidence = _incidence(mesh)
+    if np.diff(start).max() > window.MAX_INCIDENCE:
+        raise OptionError(f"a node has {np.diff(start).max()} end forces: the window kernel takes at most "
+                          f"{window.MAX_INCIDENCE}", field="kernel")
+    held = []
+    for k in range(parts):
+        hops = np.full(n, np.iinfo(np.int32).max, np.int32)
+        reached = owner == k
+        hops[reached] = 0
+        frontier = reached
+        for h in range(1, depth + 1):
+            frontier = (adjacency @ frontier.astype(np.float64) > 0) & ~reached
+            hops[frontier] = h
+            reached = reached | frontier
+        nodes = np.flatnonzero(reached)
+        inside = reached[reads].all(axis=1)
+        cables = np.flatnonzero(inside[:mc])
+        droppers = mc + np.flatnonzero(inside[mc:])
+        d0 = window.WARP * -(-len(cables) // window.WARP)  # the droppers from a whole warp on
+        held.append((nodes, hops, cables, droppers, d0))
+    need = max(max(len(nodes), d0 + len(droppers)) for nodes, _, _, droppers, d0 in held) + 1
+    if block_dim is None:
+        block_dim = window.WARP * -(-need // window.WARP)
+    if block_dim < need:
+        raise OptionError(f"block_dim {block_dim} is out of range for the window kernel in {parts} blocks of "
+                          f"{steps} steps: the largest block holds {need - 1} nodes or element threads and its "
+                          f"last thread carries the pantograph: allowed >= {need}", field="block_dim")
+    T = parts * block_dim
+    out = dict(thread_element=np.full(T, -1, np.int32), element_local=np.zeros((T, 4), np.int32),
+               element_primary=np.zeros(T, np.int32), thread_node=np.full(T, -1, np.int32),
+               node_slots=np.zeros((T, window.MAX_INCIDENCE), np.int32), node_count=np.zeros(T, np.int32),
+               node_store=np.zeros(T, np.int32), node_hops=np.zeros(T, np.int32),
+               local_of=np.full((parts, n), -1, np.int32), owner=owner)
+    for k, (nodes, hops, cables, droppers, d0) in enumerate(held):
+        row = k * block_dim
+        local = out["local_of"][k]
+        local[nodes] = np.arange(len(nodes))
+        lanes = np.r_[np.arange(len(cables)), d0 + np.arange(len(droppers))].astype(np.int64)
+        elements = np.r_[cables, droppers].astype(np.int64)
+        lane_of = np.full(len(ends), -1, np.int64)
+        lane_of[elements] = lanes
+        out["thread_element"][row + lanes] = elements
+        out["element_local"][row + lanes] = local[reads[elements]]
+        out["element_primary"][row + lanes] = owner[ends[elements, 0]] == k
+        out["thread_node"][row:row + len(nodes)] = nodes
+        out["node_store"][row:row + len(nodes)] = owner[nodes] == k
+        out["node_hops"][row:row + len(nodes)] = hops[nodes]
+        for j, i in enumerate(nodes):
+            sl = [2 * lane_of[q >> 1] + (q & 1) for q in incidence[start[i]:start[i + 1]] if lane_of[q >> 1] >= 0]
+            out["node_slots"][row + j, :len(sl)] = sl
+            out["node_count"][row + j] = len(sl)
+    return dict(out, block_dim=int(block_dim), depth=int(depth), reach=int(reach))
 
 
 @dataclass
@@ -547,7 +644,95 @@ class ResidentKernel:
                                          record_cmd=True).launch)
 
 
-KERNELS = {k.name: k for k in (StepKernel, FusedKernel, ResidentKernel)}  # the registry of layouts' kernels
+class WindowKernel:
+    """A single pantograph's sample in one launch (kernels/window.py), `parts` blocks per instance
+    in a cluster, each stepping its own stretch of the line `WINDOW_STEPS` steps between cluster
+    barriers (`window_shares`); a sample's steps in as few windows as that allows, as even as may
+    be. On the CPU each window is a launch of its own, from one state to a second that shares
+    the first's status flags, the host swapping them (and copying the last window's back where
+    it wrote the second), then the sampling kernel."""
+
+    name = "window"
+    ARRAYS = ("thread_element", "element_local", "element_primary", "thread_node", "node_slots", "node_count",
+              "node_store", "node_hops", "local_of", "owner")
+
+    def bind(self, solver: "ExplicitSolver") -> dict:
+        bm, lay = solver.bm, solver.layout
+        if bm.P != 1:
+            raise OptionError(f"the window kernel runs one pantograph, not {bm.P}", field="kernel")
+        if not wp.get_device(bm.device).is_cuda and lay.block_dim > 1 and not wp.config.enable_cpu_blocks:
+            raise OptionError(f"kernel 'window' on the CPU: block_dim {lay.block_dim} needs Warp's CPU blocks "
+                              f"(wp.config.enable_cpu_blocks), which are off", field="block_dim")
+        self.steps = WINDOW_STEPS
+        shares = window_shares(bm.mesh, lay.parts, self.steps, lay.block_dim)
+        self.depth, self.reach = shares["depth"], shares["reach"]
+        self.arrays = [wp.array(shares[k], dtype=wp.int32, device=bm.device) for k in self.ARRAYS]
+        device = wp.get_device(bm.device)
+        if device.is_cuda and bm.B * lay.parts > device.sm_count:  # the blocks' barrier needs them resident
+            raise OptionError(f"kernel 'window': {bm.B} instances of {lay.parts} blocks are more blocks than the "
+                              f"{device.sm_count} SMs of {bm.device} hold at once: allowed B x parts <= "
+                              f"{device.sm_count}", field="parts")
+        self.fault = wp.zeros(bm.B, dtype=wp.int32, device=bm.device)
+        self.counter = wp.zeros(2 * bm.B, dtype=wp.int32, device=bm.device)
+        # each block's own contact spans and section hints; empty: the first step finds them
+        n = bm.B * lay.parts
+        self.block_span = wp.zeros(n * interface.CONTACT_SLOTS, dtype=bm.api["ContactSpan"], device=bm.device)
+        self.block_wire = wp.full(n, -1, dtype=wp.int32, device=bm.device)
+        self.block_range = wp.zeros(n, dtype=bm.api["vec2"], device=bm.device)
+        self.kernel = window.make(bm.dtype, lay.block_dim, lay.parts)["advance_windows"]
+        return {"owned": True, "window_steps": self.steps}
+
+    def sample_runner(self, solver, state, dt, n_sub, buf):
+        bm, lay = solver.bm, solver.layout
+        windows = -(-int(n_sub) // self.steps)
+        stepped = ("u", "v", "cable_force", "y", "yd", "step", "force_sum", "slot_force_sum")
+        other = BatchState(bm.api["State"]())  # the second buffer, with the first's status flags
+        for name in stepped:
+            setattr(other, name, wp.clone(getattr(state, name)))
+        for name in ("cable_flex", "active", "blown", "diverged_at"):
+            setattr(other, name, getattr(state, name))
+
+        def launch(s, o, first, count, close, record_cmd=False):
+            args = [int(n_sub), bm.dtype(dt), windows, first, count, close, self.depth, self.reach, bm.wire,
+                    solver.numerics, bm.train, s.struct, o.struct, solver.scratch, buf.struct, self.counter,
+                    self.block_span, self.block_wire, self.block_range, *self.arrays, self.fault]
+            return wp.launch_tiled(self.kernel, dim=[bm.B * lay.parts], block_dim=lay.block_dim, device=bm.device,
+                                   inputs=args, record_cmd=record_cmd)
+
+        def back(current):  # the run's state holds the last sample's end
+            if current is other:
+                for name in stepped:
+                    wp.copy(getattr(state, name), getattr(other, name))
+
+        if wp.get_device(bm.device).is_cuda:  # a sample a launch, from the buffer the last one ended in
+            calls = {id(state): (launch(state, other, 0, windows, 1, record_cmd=True), other if windows % 2 else state),
+                     id(other): (launch(other, state, 0, windows, 1, record_cmd=True), state if windows % 2 else other)}
+
+            def run(samples: int = 1):
+                current = state
+                for _ in range(samples):
+                    call, current = calls[id(current)]
+                    call.launch()
+                back(current)
+            return run
+
+        def one_sample():  # the CPU: a window a launch, the blocks one after another
+            pair = (state, other)
+            for k in range(windows):
+                launch(pair[k % 2], pair[(k + 1) % 2], k, 1, 0)
+            back(pair[windows % 2])
+            solver.sample(state, dt, n_sub, buf)
+        return _repeated(one_sample)
+
+    def check(self, solver) -> None:
+        if self.fault.numpy().any():
+            b = np.flatnonzero(self.fault.numpy()).tolist()
+            raise OptionError(f"kernel 'window': instances {b} read a contact node beyond the hops a window of "
+                              f"{self.steps} steps leaves exact: the pantograph crossed more elements in a window "
+                              f"than {WINDOW_MARGIN} hops cover; use another kernel", field="kernel")
+
+
+KERNELS = {k.name: k for k in (StepKernel, FusedKernel, ResidentKernel, WindowKernel)}  # the registry of layouts' kernels
 
 
 class ExplicitSolver:
@@ -571,7 +756,8 @@ class ExplicitSolver:
             if not 1 <= layout.block_dim <= 1024:
                 raise OptionError(f"block_dim {layout.block_dim} is out of range: allowed 1 .. 1024",
                                   field="block_dim")
-            if not 1 <= layout.parts <= max_parts(device):
+            # the window kernel's blocks meet only between its windows, which the CPU launches one by one
+            if not 1 <= layout.parts <= (WINDOW_MAX_PARTS if layout.kernel == "window" else max_parts(device)):
                 raise OptionError(f"parts (blocks per instance) {layout.parts} is out of range: allowed 1 .. "
                                   f"{max_parts(device)} on {bm.device}", field="parts")
         self.cached = False  # the kernel carries State.cable_flex
@@ -639,6 +825,13 @@ class ExplicitSolver:
         wp.launch(self.pantograph_kernels["sample"], dim=bm.B, device=bm.device,
                   inputs=[bm.wire, self.numerics, bm.train, bm.dtype(dt), int(steps_per_sample), state.struct,
                           self.scratch, buffers.struct])
+
+    def check(self) -> None:
+        """After a run: raise where the kernel found its layout unfit for it (the window kernel's
+        `fault`); the instances' own divergence is in their state, not here."""
+        check = getattr(self.impl, "check", None)
+        if check is not None:
+            check(self)
 
     def sample_runner(self, state: BatchState, dt: float, n_sub: int, buffers: SampleBuffers):
         """A function run(samples=1) that advances the batch by that many output samples of n_sub
@@ -726,4 +919,5 @@ def run_batch(solver: ExplicitSolver, state: BatchState, dt: float, n_sub: int, 
             on_chunk(n)
         if record and done % position_every == 0:
             snapshot(done * n_sub * dt)
+    solver.check()
     return BatchOutput({k: np.concatenate(v, axis=1) for k, v in host.items()}, positions, position_t)

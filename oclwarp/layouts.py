@@ -4,7 +4,8 @@ The engine's solver takes a resolved `engine.Layout` as it is; this module holds
 - `candidate_layouts`: what is worth measuring for this batch on this device (the CPU: the
   fused kernel with one thread a block; CUDA: the three-launch step, the fused kernel in each
   cluster size whose clusters the SMs take in at most `MAX_FUSED_TURNS` turns, the resident kernel
-  where an instance fits shared memory);
+  where an instance fits shared memory, the window kernel where each instance of one pantograph
+  may have 16 SMs or more);
 - `default_layout`: the layout without a measurement;
 - `resolve_layout`: the layout of the options a user gave (any of kernel, block_dim, parts);
 - `choose_layout`: every candidate timed on the batch itself, the fastest kept for the process
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import hashlib
 import json
 import logging
 import math
@@ -26,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from . import code_digest
+from . import code_digest, engine
 from .engine import KERNELS, BatchModel, BatchState, ExplicitSolver, Layout, cpu_threads, max_parts, resident_fits
 from .errors import OptionError
 from .io import atomic_write_text
@@ -42,6 +44,7 @@ RESIDENT_BLOCK_DIMS = (256, 512, 1024)  # threads per instance of the resident k
 # as fast as in one (an H100 at the default mesh: 13.6 against 1.9 times real time), so a batch
 # too large for every cluster at once may still finish sooner in a few turns than in one SM each
 MAX_FUSED_TURNS = 6
+WINDOW_MAX_BLOCKS = 128  # blocks an instance of the window kernel takes at most
 
 
 def fused_layouts(mesh: Mesh, B: int, device, turns: int = MAX_FUSED_TURNS) -> list[Layout]:
@@ -60,14 +63,43 @@ def fused_layouts(mesh: Mesh, B: int, device, turns: int = MAX_FUSED_TURNS) -> l
     return out
 
 
-def candidate_layouts(mesh: Mesh, B: int, precision: int, device, turns: int = MAX_FUSED_TURNS) -> list[Layout]:
+def window_layouts(mesh: Mesh, B: int, device, pantographs: int = 1) -> list[Layout]:
+    """The window kernel (one pantograph) where at least 16 blocks an instance are resident at
+    once (`engine.WindowKernel`): the most SMs a power of two that the batch's instances each
+    may have, at most WINDOW_MAX_BLOCKS (an H100 at the default mesh: 64, 96 and 128 blocks
+    20.3, 20.5 and 20.5-20.7 times real time, docs/performance.md)."""
+    device = wp.get_device(device)
+    if not device.is_cuda or pantographs != 1 or device.sm_count // B < 16:
+        return []
+    parts = min(WINDOW_MAX_BLOCKS, 1 << ((device.sm_count // B).bit_length() - 1))
+    return [Layout("window", window_block(mesh, parts), parts)]
+
+
+_WINDOW_BLOCKS = {}  # (the mesh's digest, parts, steps) -> `window_block`
+
+
+def window_block(mesh: Mesh, parts: int) -> int:
+    """The window kernel's block for `parts` blocks an instance (`engine.window_shares`), kept per
+    mesh: every batch's candidates name it, and the search over the hops takes a tenth of a
+    second at the default mesh."""
+    key = (hashlib.sha1(b"".join(np.ascontiguousarray(a).tobytes() for a in (
+        mesh.X_design, mesh.cable_nodes, mesh.dropper_nodes, mesh.cable_neighbours))).hexdigest(),
+        mesh.has_bending, parts, engine.WINDOW_STEPS)
+    if key not in _WINDOW_BLOCKS:
+        _WINDOW_BLOCKS[key] = engine.window_shares(mesh, parts, engine.WINDOW_STEPS)["block_dim"]
+    return _WINDOW_BLOCKS[key]
+
+
+def candidate_layouts(mesh: Mesh, B: int, precision: int, device, turns: int = MAX_FUSED_TURNS,
+                      pantographs: int = 1) -> list[Layout]:
     """The kernels and layouts worth measuring for this batch here (see the module); turns: as
-    `fused_layouts`'s."""
+    `fused_layouts`'s; pantographs: an instance's (the window kernel runs one)."""
     device = wp.get_device(device)
     if not device.is_cuda:
         return [Layout("fused", 1, 1)]
     return ([Layout("steps")] + fused_layouts(mesh, B, device, turns)
-            + [Layout("resident", b, 1) for b in RESIDENT_BLOCK_DIMS if resident_fits(mesh, precision, device, b)])
+            + [Layout("resident", b, 1) for b in RESIDENT_BLOCK_DIMS if resident_fits(mesh, precision, device, b)]
+            + window_layouts(mesh, B, device, pantographs))
 
 
 def default_layout(mesh: Mesh, B: int, precision: int, device) -> Layout:
@@ -107,6 +139,9 @@ def _resolve(mesh: Mesh, B: int, precision: int, device, kernel, block_dim, part
         return Layout("steps")
     if kernel == "resident":
         return Layout("resident", block_dim or (RESIDENT_BLOCK_DIMS[0] if device.is_cuda else 1), 1)
+    if kernel == "window":  # its block: the fewest warps that hold the largest stretch (`window_shares`)
+        parts = parts or max_parts(device)
+        return Layout("window", block_dim or window_block(mesh, parts), parts)
     first = (fused_layouts(mesh, B, device, turns=1) or [Layout("fused", STRIDED_BLOCK_DIM, 1)])[0] if device.is_cuda \
         else Layout("fused", 1, 1)
     return Layout("fused", block_dim or first.block_dim, parts or (first.parts if block_dim is None else 1))
@@ -132,8 +167,7 @@ def time_layout(bm: BatchModel, state: BatchState, dt: float, n_sub: int, layout
     run()
     wp.synchronize_device(device)
     t = time.perf_counter()
-    for _ in range(samples):
-        run()
+    run(samples)
     wp.synchronize_device(device)
     return time.perf_counter() - t
 
@@ -148,7 +182,8 @@ def choose_layout(bm: BatchModel, state: BatchState, dt: float, n_sub: int, newt
     it is. One candidate: no measurement."""
     mesh = bm.mesh
     device = wp.get_device(bm.device)
-    cands = candidate_layouts(mesh, bm.B, bm.precision, device) if candidates is None else list(candidates)
+    cands = (candidate_layouts(mesh, bm.B, bm.precision, device, pantographs=bm.P) if candidates is None
+             else list(candidates))
     key = (device.name, device.ordinal, mesh.n_nodes, mesh.n_cables + mesh.n_droppers, batch_class(bm.B), bm.precision)
     if len(cands) == 1:
         return cands[0]

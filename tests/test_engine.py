@@ -217,6 +217,108 @@ def test_sample_kernels_equal_three_launch_steps(cpu_blocks, device, pantographs
         assert np.abs(steps.final_y_m - one.final_y_m).max() <= (1e-12 if cuda else 0.0)
 
 
+def test_window_kernel_equals_three_launch_step(cpu_blocks, device, monkeypatch):
+    """The window kernel (each block of a cluster its stretch of the line and the hops about it,
+    several steps between cluster barriers): the three-launch step's forces and state, bit for
+    bit on the CPU (every window a launch, the blocks one after another), within rounding on
+    CUDA in clusters of 8 and 16 blocks; the head crosses from block to block. A block holding
+    fewer hops than its window's steps reach gives other numbers, or the lead's fault."""
+    import warp as wp
+
+    from oclwarp import engine
+
+    m = load_model("en50318", 3).with_element_length(1.0)
+    prep = Preparation(m)
+    sc = [Scenario(320 / 3.6, (Defect(2, 3, -0.005),)), Scenario(250 / 3.6)]
+    steps = _short(m, sc, device, preparation=prep, engine=EngineOptions(kernel="steps"))
+    dev = wp.get_device(device)
+    if dev.is_cuda and dev.arch < 90:
+        pytest.skip("thread-block clusters need CUDA sm_90")
+    cuda = dev.is_cuda
+    n_sub = round(1.0 / (steps.rate_hz * steps.dt_s))
+    assert n_sub == 5
+    monkeypatch.setattr(engine, "WINDOW_STEPS", n_sub)  # a sample a window: the hops held as few as may be
+    for parts in ((8, 16) if cuda else (1, 8)):
+        one = _short(m, sc, device, preparation=prep, engine=EngineOptions(kernel="window", parts=parts))
+        assert one.kernel["layout"].startswith("window:") and one.kernel["parts"] == parts
+        assert one.kernel["window_steps"] == n_sub
+        tol = 1e-9 * steps.runs[0].contact_force_N.max() if cuda else 0.0
+        for a, b in zip(steps.runs, one.runs):
+            assert np.abs(a.contact_force_N - b.contact_force_N).max() <= tol, parts
+            assert np.abs(a.uplift_support_m - b.uplift_support_m).max() <= (1e-12 if cuda else 0.0)
+        assert np.abs(steps.final_u_m - one.final_u_m).max() <= (1e-12 if cuda else 0.0)
+        assert np.abs(steps.final_y_m - one.final_y_m).max() <= (1e-12 if cuda else 0.0)
+    # three hops short of the window's reach: the stretch's edge reads wrong nodes
+    monkeypatch.setattr(engine, "WINDOW_MARGIN", -3)
+    try:
+        short = _short(m, sc[:1], device, preparation=prep, engine=EngineOptions(kernel="window", parts=8))
+    except OptionError as exc:
+        assert "beyond the hops" in str(exc)
+    else:
+        assert np.abs(steps.final_u_m[:1] - short.final_u_m).max() > 1e-9
+
+
+def test_window_shares_hold_every_node_and_its_reach():
+    """`engine.window_shares`: every node stored by one block, every cable's warm start by one;
+    a block holds each node within `depth` hops of its stretch, at its hop count, and each
+    element whose nodes (the bending law's neighbours too) it holds, its end forces at the
+    shared slots of the element's thread in slot order; a block too small, or a train, is a clear
+    error."""
+    from oclwarp.engine import WINDOW_MARGIN, _incidence, bending_reach, window_shares
+    from oclwarp.kernels import window
+
+    m = load_model("en50318", 3).with_element_length(1.0)
+    mesh = Preparation(m).mesh
+    start, incidence = _incidence(mesh)
+    mc = mesh.n_cables
+    for parts, steps in ((1, 8), (4, 8), (8, 4)):
+        h = window_shares(mesh, parts, steps)
+        bd = h["block_dim"]
+        assert h["depth"] == bending_reach(mesh) * steps + WINDOW_MARGIN and bending_reach(mesh) == 2
+        te, tn = h["thread_element"].reshape(parts, bd), h["thread_node"].reshape(parts, bd)
+        stored = tn[h["node_store"].reshape(parts, bd) != 0]
+        assert sorted(stored) == list(range(mesh.n_nodes))
+        primary = te[(h["element_primary"].reshape(parts, bd) != 0) & (te >= 0) & (te < mc)]
+        assert sorted(primary) == list(range(mc))
+        for k in range(parts):
+            assert te[k, -1] == -1 and tn[k, -1] == -1  # the last thread carries the pantograph
+            held = tn[k][tn[k] >= 0]
+            assert (h["local_of"][k][held] == np.arange(len(held))).all()
+            own = np.flatnonzero(h["owner"] == k)
+            # hops by breadth-first search over the elements' connections
+            ends = np.concatenate([mesh.cable_nodes, mesh.dropper_nodes])
+            hops = np.full(mesh.n_nodes, -1)
+            hops[own] = 0
+            for d in range(1, h["depth"] + 1):
+                nxt = np.zeros(mesh.n_nodes, bool)
+                for a, b in ((0, 1), (1, 0)):
+                    nxt[ends[hops[ends[:, a]] == d - 1, b]] = True
+                hops[nxt & (hops < 0)] = d
+            assert sorted(held) == sorted(np.flatnonzero(hops >= 0))
+            assert (h["node_hops"].reshape(parts, bd)[k, :len(held)] == hops[held]).all()
+            for j in np.flatnonzero(tn[k] >= 0):
+                i, row = tn[k, j], k * bd + j
+                want = [q for q in incidence[start[i]:start[i + 1]] if (q >> 1) in set(te[k].tolist())]
+                got = h["node_slots"][row, :h["node_count"][row]]
+                assert [2 * te[k, q >> 1] + (q & 1) for q in got] == want
+                if hops[i] <= h["depth"] - 2:  # a node the window steps: all its elements held
+                    assert len(want) == start[i + 1] - start[i]
+            for j in np.flatnonzero(te[k] >= 0):
+                e = te[k, j]
+                nodes = ends[e].tolist()
+                if e < mc:
+                    nodes += [mesh.cable_nodes[mesh.cable_neighbours[e, 0], 0],
+                              mesh.cable_nodes[mesh.cable_neighbours[e, 1], 1]]
+                assert (h["local_of"][k][nodes] >= 0).all()
+                assert (tn[k][h["element_local"][k * bd + j]] == np.r_[nodes, nodes[:2]][:4]).all()
+            d0 = window.WARP * -(-(te[k][(te[k] >= 0) & (te[k] < mc)].size) // window.WARP)
+            assert (te[k][d0:][te[k][d0:] >= 0] >= mc).all()  # the droppers from a whole warp on
+    with pytest.raises(OptionError, match="block_dim 64 is out of range for the window kernel in 4 blocks"):
+        window_shares(mesh, 4, 8, block_dim=64)
+    with pytest.raises(OptionError, match="the window kernel runs one pantograph, not 2"):
+        _short(m.with_train(2, 15.0), [Scenario(80.0)], engine=EngineOptions(kernel="window", parts=4))
+
+
 def test_fused_clusters_taken_in_turns_equal_the_three_launch_step(device):
     """A batch of more fused clusters than the SMs hold at once, which they take in turns
     (`layouts.fused_layouts`), gives every instance the three-launch step's forces and state."""
@@ -414,7 +516,7 @@ def test_measured_layout_is_the_fastest_candidate_and_kept(monkeypatch, tmp_path
         run = runner(solver, *args)
         trials.append(solver.layout.kernel)
         if solver.layout.kernel in slower:
-            return lambda: (run(), time.sleep(0.05))
+            return lambda samples=1: (run(samples), time.sleep(0.05 * samples))
         return run
 
     monkeypatch.setattr(engine.ExplicitSolver, "sample_runner", timed)
