@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import hashlib
 import logging
 import math
 import os
@@ -170,7 +171,29 @@ def bending_reach(mesh: Mesh) -> int:
     return 2 if mesh.has_bending else 1
 
 
+_WINDOW_SHARES = {}  # (the mesh's digest, parts, steps, margin) -> `window_shares` with its own block
+
+
+def mesh_digest(mesh: Mesh) -> str:
+    """A digest of the mesh's nodes and connections (what `window_shares` reads)."""
+    return hashlib.sha1(b"".join(np.ascontiguousarray(a).tobytes() for a in (
+        mesh.X_design, mesh.cable_nodes, mesh.dropper_nodes, mesh.cable_neighbours))
+        + bytes([mesh.has_bending])).hexdigest()
+
+
 def window_shares(mesh: Mesh, parts: int, steps: int, block_dim: int | None = None) -> dict:
+    """`window_shares_of`, kept per mesh, parts and steps for the process: every batch's layout
+    candidates and solver ask for it (a tenth of a second at the default mesh in 128 blocks)."""
+    key = (mesh_digest(mesh), parts, steps, WINDOW_MARGIN)
+    if key not in _WINDOW_SHARES:
+        _WINDOW_SHARES[key] = window_shares_of(mesh, parts, steps)
+    shares = _WINDOW_SHARES[key]
+    if block_dim is None or block_dim == shares["block_dim"]:
+        return shares
+    return window_shares_of(mesh, parts, steps, block_dim)
+
+
+def window_shares_of(mesh: Mesh, parts: int, steps: int, block_dim: int | None = None) -> dict:
     """The window kernel's threads for `parts` blocks taking `steps` steps a window: block k owns
     the nodes of its stretch of the line (cut by x where each holds as many elements as the
     others, as `thread_shares`) and holds every node within `depth` hops of them (reach x steps +

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import hashlib
 import json
 import logging
 import math
@@ -75,19 +74,9 @@ def window_layouts(mesh: Mesh, B: int, device, pantographs: int = 1) -> list[Lay
     return [Layout("window", window_block(mesh, parts), parts)]
 
 
-_WINDOW_BLOCKS = {}  # (the mesh's digest, parts, steps) -> `window_block`
-
-
 def window_block(mesh: Mesh, parts: int) -> int:
-    """The window kernel's block for `parts` blocks an instance (`engine.window_shares`), kept per
-    mesh: every batch's candidates name it, and the search over the hops takes a tenth of a
-    second at the default mesh."""
-    key = (hashlib.sha1(b"".join(np.ascontiguousarray(a).tobytes() for a in (
-        mesh.X_design, mesh.cable_nodes, mesh.dropper_nodes, mesh.cable_neighbours))).hexdigest(),
-        mesh.has_bending, parts, engine.WINDOW_STEPS)
-    if key not in _WINDOW_BLOCKS:
-        _WINDOW_BLOCKS[key] = engine.window_shares(mesh, parts, engine.WINDOW_STEPS)["block_dim"]
-    return _WINDOW_BLOCKS[key]
+    """The window kernel's block for `parts` blocks an instance (`engine.window_shares`)."""
+    return engine.window_shares(mesh, parts, engine.WINDOW_STEPS)["block_dim"]
 
 
 def candidate_layouts(mesh: Mesh, B: int, precision: int, device, turns: int = MAX_FUSED_TURNS,
