@@ -1,29 +1,32 @@
-"""One run in a cluster of blocks that each step their own stretch of the line for several steps
-between cluster barriers: the explicit step in windows of steps (temporal blocking).
+"""One run in blocks that each step their own stretch of the line for several steps between the
+blocks' barriers: the explicit step in windows of steps (temporal blocking).
 
-The owned fused kernel (kernels/fused.py) waits at two cluster barriers a step, and they, not
-the arithmetic, bound a single run (docs/performance.md). In an explicit step a node's news
-travels at most `reach` hops (1; 2 with bending, whose law reads the neighbouring cables), so a
-block that holds its stretch and `depth` hops about it (`engine.window_shares`) can take
-depth / reach steps from the stretch's state alone, its threads meeting at the block's own
-barrier, the state in shared memory: the ring about the stretch goes wrong from its outer edge
-inwards, one reach a step, and has not reached the stretch when the window closes. Then each
-block stores its own nodes (and its cables' Newton warm starts), one cluster barrier, and the
-next window loads the ring afresh. Every node and cable has one block that stores it.
+The owned fused kernel (kernels/fused.py) waits at two cluster barriers a step, and its cluster
+holds at most 16 SMs. In an explicit step a node's news travels at most `reach` hops (1; 2 with
+bending, whose law reads the neighbouring cables), so a block that holds its stretch and
+`depth` hops about it (`engine.window_shares`) can take depth / reach steps from the stretch's
+state alone, its threads meeting at the block's own barrier, the state in shared memory: the
+ring about the stretch goes wrong from its outer edge inwards, one reach a step, and has not
+reached the stretch when the window closes. Then each block stores its own nodes (and its
+cables' Newton warm starts) into the other of two state buffers, and the instance's blocks meet
+at one barrier in global memory (`native.grid_barrier`; they need not be one cluster, so an
+instance may have every SM); the next window loads the ring afresh from that buffer. No block
+stores into the buffer a slower one still loads: that one is read again only after the next
+barrier. Every node and cable has one block that stores it.
 
 The pantograph is stepped in every block, in registers, from the block's own wire; the block
 whose stretch holds the contact's first node as the window opens (the "lead") stores it. Its
 copy is exact while every contact node it reads is within the hops the window leaves exact
-(`node_hops`, depth - reach m at step m); a lead that reads one further (a window longer than
-the head crosses in one element's ends, over an overlap's other wire) marks the instance blown
-and `fault`, which the engine reports as a layout error. The others' copies may go wrong, but
-a wrong contact force on a node beyond those hops cannot reach their stretch in the window.
+(`node_hops`, depth - reach m at step m); a lead that reads one further (the head crossing more
+elements in a window than the margin covers, an overlap's other wire out of reach) marks the
+instance blown and `fault`, which the engine reports as a layout error. The others' copies may go
+wrong, but a wrong contact force on a node beyond those hops cannot reach their stretch within
+the window. The lead closes each sample from its registers (`close_sample`, `write_sample`'s
+arithmetic), and the threads of the registration points' nodes write their uplift, so a launch
+runs any number of samples with no barrier more.
 
-On CUDA one launch runs a sample's windows, reading and writing the one state (`s` is `o`):
-each block arrives at the cluster barrier once it has loaded and waits on it before it stores,
-so no block overwrites what a slower one still loads. On the CPU the blocks of a launch run one
-after another, so each window is a launch of its own from s to o (the host swapping them) and
-the sample is closed by the sampling kernel.
+On CUDA one launch runs every sample of a call. On the CPU the blocks of a launch run one after
+another, so each window is a launch of its own (the host swapping the buffers).
 
 Thread j of block k: element thread_element[k block_dim + j] (-1: none; the cables, then from a
 whole warp on the droppers), its nodes' local indices element_local (i, j, and the bending
@@ -57,7 +60,6 @@ def make(dtype, block_dim: int, parts: int):
     pantograph_state, pantograph_step, position = p["pantograph_state"], p["pantograph_step"], p["position"]
     lowest_wire, section_span, current_span = p["lowest_wire"], p["section_span"], p["current_span"]
     span_penalty = p["span_penalty"]
-    write_sample, write_uplift = p["write_sample"], p["write_uplift"]
     slots_t = wp.types.vector(MAX_INCIDENCE, wp.int32)
     SLOTS = CONTACT_SLOTS
     N_FORCES = 2 * block_dim
@@ -97,6 +99,43 @@ def make(dtype, block_dim: int, parts: int):
         return current_span(c0, w, b, x, sec), current_span(c1, w, b, x, sec + 1)
 
     @wp.func
+    def sample_slot(n0: int, n_win: int, n_steps: int, chunk: int):
+        """The output slot of the sample that ends after the window from step n0 (`write_sample`'s)."""
+        return ((n0 + n_win) / n_steps - 1) % chunk
+
+    @wp.func
+    def n0_of(b: int, odd: int, s: State, o: State):
+        """The step count at the window's start, from the buffer the window read."""
+        n0 = s.step[b]
+        if odd != 0:
+            n0 = o.step[b]
+        return n0
+
+    @wp.func
+    def close_sample(b: int, n_steps: int, step: int, fs: dtype, sums: slot_t, y: vec3, sec: int, pp: Pantograph,
+                     dt: dtype, num: Numerics, s: State, out: Samples):
+        """`write_sample` of the one pantograph from the lead's registers (force sums fs, sums at
+        `step`, the sample's last); returns the sums for the next sample (zero). The instance's
+        blown flag by an atomic, which any block may have set: the divergence check takes it out
+        of the batch at its next launch, the first divergence's step kept."""
+        slot = (step / n_steps - 1) % out.chunk
+        fm = fs / dtype(n_steps)
+        for j in range(SLOTS):
+            out.slot_force[b * SLOTS + j, slot] = sums[j] / dtype(n_steps)
+        out.slot_wire[b, slot] = sec
+        out.force[b, slot] = fm
+        out.x[b, slot] = position(pp, dt, step)
+        out.head[b, slot] = y[2]
+        out.frame[b, slot] = y[0]
+        bad = wp.atomic_add(s.blown, b, 0) != 0
+        if not (wp.abs(fm) < num.max_force) or not (wp.abs(y[2]) < dtype(1.0)):
+            bad = True
+        if bad and s.diverged_at[b] < 0:
+            s.diverged_at[b] = step
+            s.active[b] = 0
+        return zero, slot_t()
+
+    @wp.func
     def store_pantograph(b: int, y: vec3, yd: vec3, fs: dtype, sums: slot_t, step: int, o: State):
         """The pantograph of instance b (one) and the instance's step count, into o."""
         for q in range(3):
@@ -108,7 +147,7 @@ def make(dtype, block_dim: int, parts: int):
         o.step[b] = step
 
     @wp.kernel(module="unique", module_options=OPTIONS, launch_bounds=block_dim, enable_backward=False)
-    def advance_windows(n_steps: int, dt: dtype, windows: int, w_first: int, w_count: int, close: int, depth: int,
+    def advance_windows(n_steps: int, dt: dtype, windows: int, w_first: int, w_count: int, depth: int,
                         reach: int, w: Wire, num: Numerics, train: wp.array(dtype=Pantograph), s: State, o: State,
                         sc: Scratch, out: Samples, counter: wp.array(dtype=wp.int32),
                         block_span: wp.array(dtype=ContactSpan), block_wire: wp.array(dtype=wp.int32),
@@ -116,11 +155,12 @@ def make(dtype, block_dim: int, parts: int):
                         element_local: wp.array2d(dtype=wp.int32), element_primary: wp.array(dtype=wp.int32),
                         thread_node: wp.array(dtype=wp.int32), node_slots: wp.array2d(dtype=wp.int32),
                         node_count: wp.array(dtype=wp.int32), node_store: wp.array(dtype=wp.int32),
-                        node_hops: wp.array(dtype=wp.int32), local_of: wp.array2d(dtype=wp.int32),
+                        node_hops: wp.array(dtype=wp.int32), node_support: wp.array(dtype=wp.int32),
+                        local_of: wp.array2d(dtype=wp.int32),
                         owner: wp.array(dtype=wp.int32), fault: wp.array(dtype=wp.int32)):
-        # windows: the sample's windows, of which this launch runs w_first .. w_first + w_count - 1,
-        # the first from s to o, the next from o to s, and so on; close: write the sample at the end
-        # (CUDA). block_span, block_wire, block_range: each block's own contact spans (2 a block), the
+        # windows: a sample's windows; this launch runs windows w_first .. w_first + w_count - 1 of
+        # the run's count from its start (those of several samples: window k of a sample is wi %
+        # windows), the first from s to o, the next from o to s, and so on. block_span, block_wire, block_range: each block's own contact spans (2 a block), the
         # head's section and its span (`head_spans`' hints, which depend on the head's position only)
         block, lane = wp.tid()
         b = block / parts
@@ -172,6 +212,7 @@ def make(dtype, block_dim: int, parts: int):
         n = thread_node[g]
         own = int(0)
         store = node_store[g]
+        support = node_support[g]  # the registration point whose uplift this thread writes (-1: none)
         nq = node_count[g]
         slots = slots_t()
         m_inv = vec3()
@@ -190,7 +231,9 @@ def make(dtype, block_dim: int, parts: int):
         pan = lane == wp.block_dim() - 1
         pp = train[b]
         for wi in range(w_first, w_first + w_count):
-            n_win = (n_steps * (wi + 1)) / windows - (n_steps * wi) / windows
+            k_win = wi % windows
+            n_win = (n_steps * (k_win + 1)) / windows - (n_steps * k_win) / windows
+            closes = k_win == windows - 1  # the sample ends with this window
             odd = (wi - w_first) % 2  # this window reads o (and writes s)
             if n >= 0:
                 if odd == 0:
@@ -211,7 +254,6 @@ def make(dtype, block_dim: int, parts: int):
             yd = vec3()
             fs = zero
             sums = slot_t()
-            n0 = int(0)
             sec = int(-1)
             span = vec2()
             c0 = ContactSpan()
@@ -222,13 +264,12 @@ def make(dtype, block_dim: int, parts: int):
             f1 = zero
             lead = int(-1)  # the block that stores the pantograph (the pantograph's thread's)
             exact = int(1)
+            n0 = n0_of(b, odd, s, o)
             if pan:
                 if odd == 0:
                     y, yd, fs, sums = pantograph_state(b, s)
-                    n0 = s.step[b]
                 else:
                     y, yd, fs, sums = pantograph_state(b, o)
-                    n0 = o.step[b]
                 sec = block_wire[block]
                 span = block_range[block]
                 c0, c1 = head_spans(w, b, position(pp, dt, n0), sec, span, block_span[block * SLOTS],
@@ -302,6 +343,10 @@ def make(dtype, block_dim: int, parts: int):
                 if kind == 1:  # the next step's flexibility (cable_step with keep_flex)
                     c = flexibility(f, le, ea, we)
                 block_barrier()
+            if pan and lead == kb and closes:  # the sample, from the lead's registers (`write_sample`)
+                fs, sums = close_sample(b, n_steps, n0 + n_win, fs, sums, y, sec, pp, dt, num, s, out)
+            if store != 0 and support >= 0 and closes:
+                out.uplift[b, sample_slot(n0, n_win, n_steps, out.chunk), support] = un[2]
             if store != 0:
                 if odd == 0:
                     o.u[b, n] = un
@@ -341,10 +386,5 @@ def make(dtype, block_dim: int, parts: int):
             # stored: the next window may load (and no block stores into what a slower one still
             # loads: that is the buffer it reads next, after this barrier)
             grid_barrier(counter, b, parts)
-        if close != 0 and kb == 0 and lane == 0:
-            if w_count % 2 == 0:
-                write_uplift(b, write_sample(b, n_steps, num, train, dt, s, sc, out), w, s.u, out)
-            else:
-                write_uplift(b, write_sample(b, n_steps, num, train, dt, o, sc, out), w, o.u, out)
 
     return dict(advance_windows=advance_windows)

@@ -203,7 +203,8 @@ def window_shares_of(mesh: Mesh, parts: int, steps: int, block_dim: int | None =
     nodes and elements and the pantograph's thread), depth, reach and arrays of parts block_dim
     rows (see kernels/window.py): thread_element, element_local (rows of i, j and the bending
     law's neighbours, local), element_primary, thread_node, node_slots, node_count, node_store,
-    node_hops; local_of (parts, n), owner (n,)."""
+    node_hops, node_support (the registration point's uplift column of a stored node, -1: none);
+    local_of (parts, n), owner (n,)."""
     from scipy import sparse
 
     mc = mesh.n_cables
@@ -252,7 +253,11 @@ def window_shares_of(mesh: Mesh, parts: int, steps: int, block_dim: int | None =
                element_primary=np.zeros(T, np.int32), thread_node=np.full(T, -1, np.int32),
                node_slots=np.zeros((T, window.MAX_INCIDENCE), np.int32), node_count=np.zeros(T, np.int32),
                node_store=np.zeros(T, np.int32), node_hops=np.zeros(T, np.int32),
-               local_of=np.full((parts, n), -1, np.int32), owner=owner)
+               node_support=np.full(T, -1, np.int32), local_of=np.full((parts, n), -1, np.int32), owner=owner)
+    support = np.full(n, -1, np.int32)  # each registration point's uplift column
+    support[mesh.support_node] = np.arange(mesh.support_node.size)
+    if len(np.unique(mesh.support_node)) != mesh.support_node.size:
+        raise OptionError("the window kernel takes a node for one registration point only", field="kernel")
     for k, (nodes, hops, cables, droppers, d0) in enumerate(held):
         row = k * block_dim
         local = out["local_of"][k]
@@ -267,6 +272,7 @@ def window_shares_of(mesh: Mesh, parts: int, steps: int, block_dim: int | None =
         out["thread_node"][row:row + len(nodes)] = nodes
         out["node_store"][row:row + len(nodes)] = owner[nodes] == k
         out["node_hops"][row:row + len(nodes)] = hops[nodes]
+        out["node_support"][row:row + len(nodes)] = np.where(owner[nodes] == k, support[nodes], -1)
         for j, i in enumerate(nodes):
             sl = [2 * lane_of[q >> 1] + (q & 1) for q in incidence[start[i]:start[i + 1]] if lane_of[q >> 1] >= 0]
             out["node_slots"][row + j, :len(sl)] = sl
@@ -668,16 +674,16 @@ class ResidentKernel:
 
 
 class WindowKernel:
-    """A single pantograph's sample in one launch (kernels/window.py), `parts` blocks per instance
-    in a cluster, each stepping its own stretch of the line `WINDOW_STEPS` steps between cluster
-    barriers (`window_shares`); a sample's steps in as few windows as that allows, as even as may
-    be. On the CPU each window is a launch of its own, from one state to a second that shares
-    the first's status flags, the host swapping them (and copying the last window's back where
-    it wrote the second), then the sampling kernel."""
+    """One pantograph's run in `parts` blocks an instance (kernels/window.py), each stepping its
+    own stretch of the line up to `WINDOW_STEPS` steps between the blocks' barriers
+    (`window_shares`); a sample's steps in as few windows as that allows, as even as may be. On
+    CUDA a call's samples in one launch, every block of the batch resident at once (B x parts no
+    more than the SMs); on the CPU each window a launch of its own. Two state buffers, the second
+    sharing the first's status flags; the last window's copied back where it wrote the second."""
 
     name = "window"
     ARRAYS = ("thread_element", "element_local", "element_primary", "thread_node", "node_slots", "node_count",
-              "node_store", "node_hops", "local_of", "owner")
+              "node_store", "node_hops", "node_support", "local_of", "owner")
 
     def bind(self, solver: "ExplicitSolver") -> dict:
         bm, lay = solver.bm, solver.layout
@@ -715,36 +721,29 @@ class WindowKernel:
         for name in ("cable_flex", "active", "blown", "diverged_at"):
             setattr(other, name, getattr(state, name))
 
-        def launch(s, o, first, count, close, record_cmd=False):
-            args = [int(n_sub), bm.dtype(dt), windows, first, count, close, self.depth, self.reach, bm.wire,
+        def launch(s, o, first, count):
+            args = [int(n_sub), bm.dtype(dt), windows, first, count, self.depth, self.reach, bm.wire,
                     solver.numerics, bm.train, s.struct, o.struct, solver.scratch, buf.struct, self.counter,
                     self.block_span, self.block_wire, self.block_range, *self.arrays, self.fault]
-            return wp.launch_tiled(self.kernel, dim=[bm.B * lay.parts], block_dim=lay.block_dim, device=bm.device,
-                                   inputs=args, record_cmd=record_cmd)
+            wp.launch_tiled(self.kernel, dim=[bm.B * lay.parts], block_dim=lay.block_dim, device=bm.device,
+                            inputs=args)
 
         def back(current):  # the run's state holds the last sample's end
             if current is other:
                 for name in stepped:
                     wp.copy(getattr(state, name), getattr(other, name))
 
-        if wp.get_device(bm.device).is_cuda:  # a sample a launch, from the buffer the last one ended in
-            calls = {id(state): (launch(state, other, 0, windows, 1, record_cmd=True), other if windows % 2 else state),
-                     id(other): (launch(other, state, 0, windows, 1, record_cmd=True), state if windows % 2 else other)}
-
-            def run(samples: int = 1):
-                current = state
-                for _ in range(samples):
-                    call, current = calls[id(current)]
-                    call.launch()
-                back(current)
+        if wp.get_device(bm.device).is_cuda:
+            def run(samples: int = 1):  # every sample in one launch, closed in the kernel
+                launch(state, other, 0, samples * windows)
+                back(other if samples * windows % 2 else state)
             return run
 
         def one_sample():  # the CPU: a window a launch, the blocks one after another
             pair = (state, other)
             for k in range(windows):
-                launch(pair[k % 2], pair[(k + 1) % 2], k, 1, 0)
+                launch(pair[k % 2], pair[(k + 1) % 2], k, 1)
             back(pair[windows % 2])
-            solver.sample(state, dt, n_sub, buf)
         return _repeated(one_sample)
 
     def check(self, solver) -> None:

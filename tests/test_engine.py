@@ -221,8 +221,9 @@ def test_window_kernel_equals_three_launch_step(cpu_blocks, device, monkeypatch)
     """The window kernel (each block of a cluster its stretch of the line and the hops about it,
     several steps between cluster barriers): the three-launch step's forces and state, bit for
     bit on the CPU (every window a launch, the blocks one after another), within rounding on
-    CUDA in clusters of 8 and 16 blocks; the head crosses from block to block. A block holding
-    fewer hops than its window's steps reach gives other numbers, or the lead's fault."""
+    CUDA in 8 and 16 blocks; the head crosses from block to block. A diverging instance is
+    taken out alone. A block holding fewer hops than its window's steps reach gives other
+    numbers, or the lead's fault."""
     import warp as wp
 
     from oclwarp import engine
@@ -248,6 +249,10 @@ def test_window_kernel_equals_three_launch_step(cpu_blocks, device, monkeypatch)
             assert np.abs(a.uplift_support_m - b.uplift_support_m).max() <= (1e-12 if cuda else 0.0)
         assert np.abs(steps.final_u_m - one.final_u_m).max() <= (1e-12 if cuda else 0.0)
         assert np.abs(steps.final_y_m - one.final_y_m).max() <= (1e-12 if cuda else 0.0)
+    # a diverging instance (its start NaN) is taken out, the other one's numbers as before
+    poisoned = _short(m, sc, device, preparation=prep, engine=EngineOptions(kernel="window", parts=8, poison=(0,)))
+    assert poisoned.runs[0].diverged_at_s is not None and poisoned.runs[1].diverged_at_s is None
+    assert np.abs(poisoned.runs[1].contact_force_N - steps.runs[1].contact_force_N).max() <= tol
     # three hops short of the window's reach: the stretch's edge reads wrong nodes
     monkeypatch.setattr(engine, "WINDOW_MARGIN", -3)
     try:
