@@ -387,4 +387,22 @@ def make(dtype, block_dim: int, parts: int):
             # loads: that is the buffer it reads next, after this barrier)
             grid_barrier(counter, b, parts)
 
-    return dict(advance_windows=advance_windows)
+    @wp.kernel(module="unique", module_options=OPTIONS, enable_backward=False)
+    def copy_state(s: State, o: State):
+        # dim (B, max(nodes, cables)): o's stepped state (one pantograph) into s, in one launch
+        b, i = wp.tid()
+        if i < s.u.shape[1]:
+            s.u[b, i] = o.u[b, i]
+            s.v[b, i] = o.v[b, i]
+        if i < s.cable_force.shape[1]:
+            s.cable_force[b, i] = o.cable_force[b, i]
+        if i < 3:
+            s.y[b, i] = o.y[b, i]
+            s.yd[b, i] = o.yd[b, i]
+        if i < SLOTS:
+            s.slot_force_sum[b * SLOTS + i] = o.slot_force_sum[b * SLOTS + i]
+        if i == 0:
+            s.step[b] = o.step[b]
+            s.force_sum[b] = o.force_sum[b]
+
+    return dict(advance_windows=advance_windows, copy_state=copy_state)

@@ -678,7 +678,7 @@ class WindowKernel:
     own stretch of the line up to `WINDOW_STEPS` steps between the blocks' barriers
     (`window_shares`); a sample's steps in as few windows as that allows, as even as may be. On
     CUDA a call's samples in one launch, every block of the batch resident at once (B x parts no
-    more than the SMs); on the CPU each window a launch of its own. Two state buffers, the second
+    more than the SMs); on the CPU each window a launch of its own (but for one block). Two state buffers, the second
     sharing the first's status flags; the last window's copied back where it wrote the second."""
 
     name = "window"
@@ -708,7 +708,8 @@ class WindowKernel:
         self.block_span = wp.zeros(n * interface.CONTACT_SLOTS, dtype=bm.api["ContactSpan"], device=bm.device)
         self.block_wire = wp.full(n, -1, dtype=wp.int32, device=bm.device)
         self.block_range = wp.zeros(n, dtype=bm.api["vec2"], device=bm.device)
-        self.kernel = window.make(bm.dtype, lay.block_dim, lay.parts)["advance_windows"]
+        kernels = window.make(bm.dtype, lay.block_dim, lay.parts)
+        self.kernel, self.copy = kernels["advance_windows"], kernels["copy_state"]
         return {"owned": True, "window_steps": self.steps}
 
     def sample_runner(self, solver, state, dt, n_sub, buf):
@@ -721,25 +722,30 @@ class WindowKernel:
         for name in ("cable_flex", "active", "blown", "diverged_at"):
             setattr(other, name, getattr(state, name))
 
-        def launch(s, o, first, count):
+        def launch(s, o, first, count, record_cmd=False):
             args = [int(n_sub), bm.dtype(dt), windows, first, count, self.depth, self.reach, bm.wire,
                     solver.numerics, bm.train, s.struct, o.struct, solver.scratch, buf.struct, self.counter,
                     self.block_span, self.block_wire, self.block_range, *self.arrays, self.fault]
-            wp.launch_tiled(self.kernel, dim=[bm.B * lay.parts], block_dim=lay.block_dim, device=bm.device,
-                            inputs=args)
+            return wp.launch_tiled(self.kernel, dim=[bm.B * lay.parts], block_dim=lay.block_dim, device=bm.device,
+                                   inputs=args, record_cmd=record_cmd)
 
-        def back(current):  # the run's state holds the last sample's end
+        def back(current):  # the run's state holds the last sample's end, in one launch
             if current is other:
-                for name in stepped:
-                    wp.copy(getattr(state, name), getattr(other, name))
+                wp.launch(self.copy, dim=(bm.B, max(bm.mesh.n_nodes, bm.mesh.n_cables)), device=bm.device,
+                          inputs=[state.struct, other.struct])
 
-        if wp.get_device(bm.device).is_cuda:
-            def run(samples: int = 1):  # every sample in one launch, closed in the kernel
-                launch(state, other, 0, samples * windows)
+        if wp.get_device(bm.device).is_cuda or lay.parts == 1:  # a call's samples in one launch
+            # (one block on the CPU meets no other), recorded once (the arguments' packing would cost
+            # more than a short call's samples): only the count changes
+            recorded = launch(state, other, 0, windows, record_cmd=True)
+
+            def run(samples: int = 1):
+                recorded.set_param_by_name("w_count", samples * windows)
+                recorded.launch()
                 back(other if samples * windows % 2 else state)
             return run
 
-        def one_sample():  # the CPU: a window a launch, the blocks one after another
+        def one_sample():  # the CPU's blocks: a window a launch, the blocks one after another
             pair = (state, other)
             for k in range(windows):
                 launch(pair[k % 2], pair[(k + 1) % 2], k, 1)
