@@ -3,7 +3,7 @@
 # time limit and writes under $OUT as it goes, so a part cut short keeps what it did):
 #   sh scripts/gpu_round.sh OUT_DIR [BASE_CHECKOUT] [PART ...]   (parts: tests bench train prep study identify
 #   irregularity evaluate, and side fine study2 studyside studyfine ray raydrivers rounding fastmath kernelside
-#   mismatch same beams idside,
+#   mismatch same beams idside window,
 #   not in the default;
 #   default all; a call is limited to 600 s, so a round is usually split over two calls; PACK=1: what
 #   the parts wrote in one archive, $OUT/round.tar.xz, for a machine that brings back few files)
@@ -105,6 +105,12 @@ has ray && T ${RAY_S:-300} python scripts/bench_ray.py --device cuda:0 --element
 has raydrivers && T ${RAY_S:-300} python scripts/bench_ray.py --device cuda:0 --element-m 0.5 --samples ${RAY_SAMPLES:-1000} \
     --batch ${RAY_BATCH:-250} --drivers ${RAY_DRIVERS:-3} --driver-timeout ${RAY_DRIVER_S:-120} --workers 15 \
     ${RAY_WARM:+--warm-up} --out "$OUT/ray_drivers.json" > "$OUT/ray_drivers.log" 2>&1
+# window: one run, the window kernel in 64 and 128 blocks against the owned fused kernel in 16, side by
+# side at both meshes (scripts/bench_window.py), then the engine's measured choice for 1 and 8 runs
+# (scripts/bench_choice.py)
+has window && T ${WINDOW_S:-240} python scripts/bench_window.py --device cuda:0 --meshes 0.22 0.5 --steps 9 \
+    --parts 64 128 --rounds 3 --out "$OUT/window" > "$OUT/window.log" 2>&1
+has window && T 150 python scripts/bench_choice.py --device cuda:0 --batches 1 8 --rounds 2 > "$OUT/choice.log" 2>&1
 # rounding: one batch of the 0.5 m mesh (ROUNDING_BATCH, default 250) in every candidate layout, their
 # forces against each other, and choose_layout's timing of them repeated (scripts/layout_rounding.py)
 has rounding && T ${ROUNDING_S:-240} python scripts/layout_rounding.py --device cuda:0 --element-m 0.5 \
