@@ -102,6 +102,7 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
     node_update = p["node_update"]
     cpu = cpu_sums(block_dim, parts, owned, threaded)
     cable_end_forces, dropper_end_forces, flexibility = p["cable_end_forces"], p["dropper_end_forces"], p["flexibility"]
+    owned_element, owned_node = p["owned_element"], p["owned_node"]
     bending_shear, bending_chord, cable_update = p["bending_shear"], p["bending_chord"], p["cable_update"]
     contact_loads, leapfrog, train_size, train_step = p["contact_loads"], p["leapfrog"], p["train_size"], p["train_step"]
     runaway = p["runaway"]
@@ -178,70 +179,41 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
             # this thread's element and node t, loaded once: cable t, or dropper t - d0 (element
             # mc + t - d0), the droppers' threads from a whole warp on (`dropper_thread`'s d0)
             d0 = (mc + wp.static(WARP - 1)) / wp.static(WARP) * wp.static(WARP)
-            e = t  # the element, its end forces' slots 2 e and 2 e + 1
-            kind = int(0)  # 1 cable, 2 dropper
+            e = int(-1)  # the element, its end forces' slots 2 e and 2 e + 1
+            if t < mc:
+                e = t
+            elif t >= d0 and t - d0 < n_elem - mc:
+                e = mc + t - d0
+            kind, le, ea, we, kd, chord, chord_p, chord_n, bend = owned_element(b, e, w, num)
             i = int(0)
             j = int(0)
-            le = zero
-            ea = zero
-            we = zero
-            kd = zero
-            chord = vec3()
+            ip = int(0)  # the bending law's neighbour nodes
+            jn = int(0)
             f = vec3()
             c = flex_t()
-            ip = int(0)  # the bending law's neighbour nodes and chords
-            jn = int(0)
-            chord_p = vec3()
-            chord_n = vec3()
-            bend = vec3()
-            if t < mc:
-                kind = 1
-                i = w.cable_nodes[t, 0]
-                j = w.cable_nodes[t, 1]
-                le = w.cable_l0[b, t]
-                ea = w.cable_EA[t]
-                we = w.cable_w[t]
-                chord = w.cable_chord[b, t]
-                f = s.cable_force[b, t]
+            if kind == 1:
+                i = w.cable_nodes[e, 0]
+                j = w.cable_nodes[e, 1]
+                f = s.cable_force[b, e]
                 c = flexibility(f, le, ea, we)
                 if num.bending != 0:
-                    ep = w.cable_neighbours[t, 0]
-                    en = w.cable_neighbours[t, 1]
-                    ip = w.cable_nodes[ep, 0]
-                    jn = w.cable_nodes[en, 1]
-                    chord_p = w.cable_chord[b, ep]
-                    chord_n = w.cable_chord[b, en]
-                    bend = w.cable_bending[t]
-            elif t >= d0 and t - d0 < n_elem - mc:
-                kind = 2
-                d = t - d0
-                e = mc + d
-                i = w.dropper_nodes[d, 0]
-                j = w.dropper_nodes[d, 1]
-                le = w.dropper_l0[b, d]
-                kd = w.dropper_k[d]
-                we = w.dropper_w[d]
-                chord = w.dropper_chord[b, d]
-            own = int(0)
+                    ip = w.cable_nodes[w.cable_neighbours[e, 0], 0]
+                    jn = w.cable_nodes[w.cable_neighbours[e, 1], 1]
+            elif kind == 2:
+                i = w.dropper_nodes[e - mc, 0]
+                j = w.dropper_nodes[e - mc, 1]
             nq = int(0)
             slots = slots_t()
-            m_inv = vec3()
-            load = vec3()
-            cwi = int(-1)
             un = vec3()
             vn = vec3()
-            if t < n_nodes:
-                if w.moving[t] != 0:
-                    own = 1
-                    q0 = w.incidence_start[t]
-                    nq = w.incidence_start[t + 1] - q0
-                    for q in range(nq):
-                        slots[q] = w.incidence[q0 + q]
-                    m_inv = w.inv_mass[b, t]
-                    load = w.dead_load[t]
-                    cwi = w.cw_index[t]
-                    un = s.u[b, t]
-                    vn = s.v[b, t]
+            own, m_inv, load, cwi = owned_node(b, wp.where(t < n_nodes, t, -1), w)
+            if own == 1:
+                q0 = w.incidence_start[t]
+                nq = w.incidence_start[t + 1] - q0
+                for q in range(nq):
+                    slots[q] = w.incidence[q0 + q]
+                un = s.u[b, t]
+                vn = s.v[b, t]
         for _ in range(n_steps):
             if wp.static(owned):
                 if kind == 1:

@@ -182,6 +182,57 @@ def make(dtype):
         return f, c, fi, fj
 
     @wp.func
+    def owned_element(b: int, e: int, w: Wire, num: Numerics):
+        """Element e of instance b (the cables, then the droppers; -1: none), as a thread that owns
+        it keeps it in registers (kernels/fused.py, window.py): kind (0 none, 1 cable, 2 dropper),
+        rest length, EA, weight per length, dropper stiffness, chord, and a cable's bending law's
+        neighbour chords and stiffness (where the mesh bends)."""
+        mc = w.cable_nodes.shape[0]
+        kind = int(0)
+        le = zero
+        ea = zero
+        we = zero
+        kd = zero
+        chord = vec3()
+        chord_p = vec3()
+        chord_n = vec3()
+        bend = vec3()
+        if e >= 0 and e < mc:
+            kind = 1
+            le = w.cable_l0[b, e]
+            ea = w.cable_EA[e]
+            we = w.cable_w[e]
+            chord = w.cable_chord[b, e]
+            if num.bending != 0:
+                chord_p = w.cable_chord[b, w.cable_neighbours[e, 0]]
+                chord_n = w.cable_chord[b, w.cable_neighbours[e, 1]]
+                bend = w.cable_bending[e]
+        elif e >= mc:
+            kind = 2
+            d = e - mc
+            le = w.dropper_l0[b, d]
+            kd = w.dropper_k[d]
+            we = w.dropper_w[d]
+            chord = w.dropper_chord[b, d]
+        return kind, le, ea, we, kd, chord, chord_p, chord_n, bend
+
+    @wp.func
+    def owned_node(b: int, n: int, w: Wire):
+        """Node n of instance b (-1: none) as a thread that owns it keeps it in registers: whether
+        it moves, its inverse masses, dead load and contact-wire index (-1: not one)."""
+        own = int(0)
+        m_inv = vec3()
+        load = vec3()
+        cwi = int(-1)
+        if n >= 0:
+            if w.moving[n] != 0:
+                own = 1
+                m_inv = w.inv_mass[b, n]
+                load = w.dead_load[n]
+                cwi = w.cw_index[n]
+        return own, m_inv, load, cwi
+
+    @wp.func
     def dropper_tension(l: vec3, dv: vec3, k: dtype, l0: dtype, beta: dtype, bilateral: int):
         """A dropper's pull on contact wire I, toward messenger J (t n), damping included."""
         L = wp.length(l)
@@ -365,7 +416,7 @@ def make(dtype):
             return
         node_update(b, i, P, gathered_force(b, i, w, sc), w, num, dt, s, o, sc)
 
-    return dict(api, flexibility=flexibility, cable_step=cable_step, cable_weight=cable_weight,
+    return dict(api, owned_element=owned_element, owned_node=owned_node, flexibility=flexibility, cable_step=cable_step, cable_weight=cable_weight,
                 cable_end_forces=cable_end_forces, bending_shear=bending_shear, bending_chord=bending_chord,
                 bending_force=bending_force, cable_update=cable_update,
                 dropper_end_forces=dropper_end_forces, dropper_tension=dropper_tension, dropper_weight=dropper_weight,

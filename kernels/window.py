@@ -55,7 +55,8 @@ def make(dtype, block_dim: int, parts: int):
     State, Scratch, Samples = p["State"], p["Scratch"], p["Samples"]
     flex_t, slot_t = p["flex_t"], p["slot_t"]
     flexibility, cable_end_forces, dropper_end_forces = p["flexibility"], p["cable_end_forces"], p["dropper_end_forces"]
-    bending_shear, bending_chord = p["bending_shear"], p["bending_chord"]
+    bending_shear, bending_chord, owned_element = p["bending_shear"], p["bending_chord"], p["owned_element"]
+    owned_node = p["owned_node"]
     contact_load, leapfrog, runaway = p["contact_load"], p["leapfrog"], p["runaway"]
     pantograph_state, pantograph_step, position = p["pantograph_state"], p["pantograph_step"], p["position"]
     lowest_wire, section_span, current_span = p["lowest_wire"], p["section_span"], p["current_span"]
@@ -176,58 +177,25 @@ def make(dtype, block_dim: int, parts: int):
         mc = w.cable_nodes.shape[0]
         # this thread's element, loaded once (as the owned fused kernel's)
         e = thread_element[g]
-        kind = int(0)  # 1 cable, 2 dropper
         li = element_local[g, 0]
         lj = element_local[g, 1]
         lip = element_local[g, 2]
         ljn = element_local[g, 3]
-        le = zero
-        ea = zero
-        we = zero
-        kd = zero
-        chord = vec3()
+        kind, le, ea, we, kd, chord, chord_p, chord_n, bend = owned_element(b, e, w, num)
         f = vec3()
         c = flex_t()
-        chord_p = vec3()
-        chord_n = vec3()
-        bend = vec3()
-        if e >= 0 and e < mc:
-            kind = 1
-            le = w.cable_l0[b, e]
-            ea = w.cable_EA[e]
-            we = w.cable_w[e]
-            chord = w.cable_chord[b, e]
-            if num.bending != 0:
-                chord_p = w.cable_chord[b, w.cable_neighbours[e, 0]]
-                chord_n = w.cable_chord[b, w.cable_neighbours[e, 1]]
-                bend = w.cable_bending[e]
-        elif e >= mc:
-            kind = 2
-            d = e - mc
-            le = w.dropper_l0[b, d]
-            kd = w.dropper_k[d]
-            we = w.dropper_w[d]
-            chord = w.dropper_chord[b, d]
         # this thread's node
         n = thread_node[g]
-        own = int(0)
         store = node_store[g]
         support = node_support[g]  # the registration point whose uplift this thread writes (-1: none)
         nq = node_count[g]
+        own, m_inv, load, cwi = owned_node(b, n, w)
         slots = slots_t()
-        m_inv = vec3()
-        load = vec3()
-        cwi = int(-1)
+        if own == 1:
+            for q in range(wp.static(MAX_INCIDENCE)):
+                slots[q] = node_slots[g, q]
         un = vec3()
         vn = vec3()
-        if n >= 0:
-            if w.moving[n] != 0:
-                own = 1
-                for q in range(wp.static(MAX_INCIDENCE)):
-                    slots[q] = node_slots[g, q]
-                m_inv = w.inv_mass[b, n]
-                load = w.dead_load[n]
-                cwi = w.cw_index[n]
         pan = lane == wp.block_dim() - 1
         pp = train[b]
         for wi in range(w_first, w_first + w_count):
