@@ -119,7 +119,7 @@ def make(dtype, block_dim: int, parts: int):
         `step`, the sample's last); returns the sums for the next sample (zero). The instance's
         blown flag by an atomic, which any block may have set: the divergence check takes it out
         of the batch at its next launch, the first divergence's step kept."""
-        slot = (step / n_steps - 1) % out.chunk
+        slot = sample_slot(step, 0, n_steps, out.chunk)
         fm = fs / dtype(n_steps)
         for j in range(SLOTS):
             out.slot_force[b * SLOTS + j, slot] = sums[j] / dtype(n_steps)
@@ -161,8 +161,9 @@ def make(dtype, block_dim: int, parts: int):
                         owner: wp.array(dtype=wp.int32), fault: wp.array(dtype=wp.int32)):
         # windows: a sample's windows; this launch runs windows w_first .. w_first + w_count - 1 of
         # the run's count from its start (those of several samples: window k of a sample is wi %
-        # windows), the first from s to o, the next from o to s, and so on. block_span, block_wire, block_range: each block's own contact spans (2 a block), the
-        # head's section and its span (`head_spans`' hints, which depend on the head's position only)
+        # windows), the first from s to o, the next from o to s, and so on. block_span, block_wire,
+        # block_range: each block's own contact spans (2 a block), the head's section and its span
+        # (`head_spans`' hints, which depend on the head's position only)
         block, lane = wp.tid()
         b = block / parts
         kb = block % parts

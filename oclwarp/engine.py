@@ -760,7 +760,8 @@ class WindowKernel:
                               f"than {WINDOW_MARGIN} hops cover; use another kernel", field="kernel")
 
 
-KERNELS = {k.name: k for k in (StepKernel, FusedKernel, ResidentKernel, WindowKernel)}  # the registry of layouts' kernels
+# the registry of layouts' kernels
+KERNELS = {k.name: k for k in (StepKernel, FusedKernel, ResidentKernel, WindowKernel)}
 
 
 class ExplicitSolver:

@@ -33,8 +33,9 @@ def main():
             r = simulate(m, [Scenario(320 / 3.6)] * B, device=a.device, precision=a.precision, preparation=prep)
             run = r.runs[0]
             print(json.dumps(dict(B=B, round=rnd, layout=r.kernel["layout"], engine_s=r.engine_wall_s,
-                                  realtime_factor=run.t_s[-1] / r.engine_wall_s, runs_per_hour=3600 * B / r.engine_wall_s,
-                                  mean_N=run.stats["mean_N"], std_N=run.stats["std_N"])), flush=True)
+                                  realtime_factor=run.t_s[-1] / r.engine_wall_s,
+                                  runs_per_hour=3600 * B / r.engine_wall_s, mean_N=run.stats["mean_N"],
+                                  std_N=run.stats["std_N"])), flush=True)
 
 
 if __name__ == "__main__":

@@ -267,8 +267,8 @@ def test_window_shares_hold_every_node_and_its_reach():
     """`engine.window_shares`: every node stored by one block, every cable's warm start by one;
     a block holds each node within `depth` hops of its stretch, at its hop count, and each
     element whose nodes (the bending law's neighbours too) it holds, its end forces at the
-    shared slots of the element's thread in slot order; a block too small, or a train, is a clear
-    error."""
+    shared slots of the element's thread in slot order; a block too small, a train, or the CPU
+    without Warp's CPU blocks is a clear error."""
     from oclwarp.engine import WINDOW_MARGIN, _incidence, bending_reach, window_shares
     from oclwarp.kernels import window
 
@@ -322,6 +322,11 @@ def test_window_shares_hold_every_node_and_its_reach():
         window_shares(mesh, 4, 8, block_dim=64)
     with pytest.raises(OptionError, match="the window kernel runs one pantograph, not 2"):
         _short(m.with_train(2, 15.0), [Scenario(80.0)], engine=EngineOptions(kernel="window", parts=4))
+    import warp as wp
+
+    if not wp.config.enable_cpu_blocks:  # a block of several threads on the CPU needs Warp's CPU blocks
+        with pytest.raises(OptionError, match="needs Warp's CPU blocks"):
+            _short(m, [Scenario(80.0)], engine=EngineOptions(kernel="window", parts=4))
 
 
 def test_fused_clusters_taken_in_turns_equal_the_three_launch_step(device):
