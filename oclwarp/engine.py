@@ -165,6 +165,12 @@ WINDOW_MARGIN = 2
 WINDOW_MAX_PARTS = 1024  # blocks an instance may have (on CUDA no more than the SMs hold at once: `WindowKernel`)
 
 
+def window_shared_bytes(block_dim: int, precision: int) -> int:
+    """Shared memory of a window kernel's block: its nodes' displacements and velocities and two
+    end forces a thread, vectors of 3, and the contact slots."""
+    return 4 * block_dim * 3 * precision // 8 + 64
+
+
 def bending_reach(mesh: Mesh) -> int:
     """Hops a node's news travels in one explicit step: 1 (an element reads its two nodes), 2
     where the bending law reads the neighbouring cables' nodes."""

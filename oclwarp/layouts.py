@@ -62,7 +62,7 @@ def fused_layouts(mesh: Mesh, B: int, device, turns: int = MAX_FUSED_TURNS) -> l
     return out
 
 
-def window_layouts(mesh: Mesh, B: int, device, pantographs: int = 1) -> list[Layout]:
+def window_layouts(mesh: Mesh, B: int, precision: int, device, pantographs: int = 1) -> list[Layout]:
     """The window kernel (one pantograph) where at least 16 blocks an instance are resident at
     once (`engine.WindowKernel`): the most SMs a power of two that the batch's instances each
     may have, at most WINDOW_MAX_BLOCKS (an H100 at the default mesh: 64, 96 and 128 blocks
@@ -71,7 +71,10 @@ def window_layouts(mesh: Mesh, B: int, device, pantographs: int = 1) -> list[Lay
     if not device.is_cuda or pantographs != 1 or device.sm_count // B < 16:
         return []
     parts = min(WINDOW_MAX_BLOCKS, 1 << ((device.sm_count // B).bit_length() - 1))
-    return [Layout("window", window_block(mesh, parts), parts)]
+    block = window_block(mesh, parts)
+    if block > 1024 or engine.window_shared_bytes(block, precision) > device.max_shared_memory_per_block:
+        return []  # a stretch too long for a block (a fine mesh): no window candidate
+    return [Layout("window", block, parts)]
 
 
 def window_block(mesh: Mesh, parts: int) -> int:
@@ -88,7 +91,7 @@ def candidate_layouts(mesh: Mesh, B: int, precision: int, device, turns: int = M
         return [Layout("fused", 1, 1)]
     return ([Layout("steps")] + fused_layouts(mesh, B, device, turns)
             + [Layout("resident", b, 1) for b in RESIDENT_BLOCK_DIMS if resident_fits(mesh, precision, device, b)]
-            + window_layouts(mesh, B, device, pantographs))
+            + window_layouts(mesh, B, precision, device, pantographs))
 
 
 def default_layout(mesh: Mesh, B: int, precision: int, device) -> Layout:
