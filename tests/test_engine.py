@@ -354,13 +354,14 @@ def test_fused_candidates_while_their_clusters_fit_a_few_turns(monkeypatch):
     """On an sm_90 device of 132 SMs at the default mesh (16 blocks of 352 threads, or 8 of 704,
     own an instance): the fused kernel is measured while the SMs take the batch's clusters in at
     most MAX_FUSED_TURNS turns, and the layout without a measurement is fused only while they take
-    them at once."""
+    them at once; the window kernel while each instance of one pantograph may have 16 SMs."""
     from types import SimpleNamespace
 
     from oclwarp import engine, layouts
     from oclwarp.mesh import build_mesh
 
-    gpu = SimpleNamespace(is_cuda=True, arch=90, sm_count=132, name="sm_90 stand-in")
+    gpu = SimpleNamespace(is_cuda=True, arch=90, sm_count=132, name="sm_90 stand-in",
+                          max_shared_memory_per_block=232448)
     monkeypatch.setattr(layouts.wp, "get_device", lambda d: d)  # the stand-ins pass as they are
     mesh = build_mesh(load_model("en50318").catenary)
     assert 8 * 704 >= fused.owned_threads(mesh.n_cables, mesh.n_droppers, mesh.n_nodes) > 8 * 672
@@ -376,6 +377,12 @@ def test_fused_candidates_while_their_clusters_fit_a_few_turns(monkeypatch):
     assert layouts.default_layout(mesh, 8, 32, gpu).kernel == "fused"
     assert layouts.default_layout(mesh, 24, 32, gpu).kernel == "resident"
     assert any(c.kernel == "fused" for c in layouts.candidate_layouts(mesh, 24, 32, gpu))
+    # the window kernel for one pantograph while each instance may have 16 SMs: a power of two of them
+    def windows(B, **kw):
+        return [(c.parts, c.block_dim) for c in layouts.candidate_layouts(mesh, B, 32, gpu, **kw) if c.kernel == "window"]
+
+    assert windows(1) == [(128, 160)] and windows(2) == [(64, 192)] and windows(8) == [(16, 448)]
+    assert windows(9) == [] and windows(1, pantographs=2) == []
     cpu = SimpleNamespace(is_cuda=False, arch=0, sm_count=0, name="cpu stand-in")
     one_thread = engine.Layout("fused", 1, 1)
     assert layouts.default_layout(mesh, 24, 64, cpu) == layouts.default_layout(mesh, 1, 64, cpu) == one_thread
