@@ -879,7 +879,7 @@ class ExplicitSolver:
 class EngineOptions:
     """How the engine runs a batch: numerical and layout knobs that leave the model alone, and
     test hooks. newton_iters None: `default_newton_iters`; kernel ("steps", "fused",
-    "resident"), block_dim, parts: the layout (`layouts.resolve_layout`); all None: measured on
+    "resident", "window"), block_dim, parts: the layout (`layouts.resolve_layout`); all None: measured on
     CUDA (`layouts.choose_layout`, unless measure is False), the fused kernel on the CPU; threads:
     the CPU's host threads (None: `cpu_threads`' default, every core this process may use); poison:
     instances whose start is set to NaN (divergence isolation); start_state: (U, V) (B, n, 3)

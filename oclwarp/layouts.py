@@ -110,7 +110,8 @@ def resolve_layout(mesh: Mesh, B: int, precision: int, device, kernel=None, bloc
                    threads=None) -> Layout:
     """The layout of the options given: none, the default; block_dim or parts alone, the fused
     kernel; a kernel alone, its usual block (the fused kernel's first cluster size on CUDA, one
-    thread on the CPU; the resident kernel's smallest block). On the CPU the fused kernel of one
+    thread on the CPU; the resident kernel's smallest block; the window kernel's block for its parts,
+    by default the device's cluster size, `window_block`). On the CPU the fused kernel of one
     thread a block runs on `threads` host threads (None: every core, `engine.cpu_threads`)."""
     device = wp.get_device(device)
     if threads is not None and not 1 <= threads <= 1024:
