@@ -111,7 +111,7 @@ def resolve_layout(mesh: Mesh, B: int, precision: int, device, kernel=None, bloc
     """The layout of the options given: none, the default; block_dim or parts alone, the fused
     kernel; a kernel alone, its usual block (the fused kernel's first cluster size on CUDA, one
     thread on the CPU; the resident kernel's smallest block; the window kernel's block for its parts,
-    by default the device's cluster size, `window_block`). On the CPU the fused kernel of one
+    by default its candidate's (`window_layouts`), else the device's cluster size). On the CPU the fused kernel of one
     thread a block runs on `threads` host threads (None: every core, `engine.cpu_threads`)."""
     device = wp.get_device(device)
     if threads is not None and not 1 <= threads <= 1024:
@@ -133,7 +133,8 @@ def _resolve(mesh: Mesh, B: int, precision: int, device, kernel, block_dim, part
     if kernel == "resident":
         return Layout("resident", block_dim or (RESIDENT_BLOCK_DIMS[0] if device.is_cuda else 1), 1)
     if kernel == "window":  # its block: the fewest warps that hold the largest stretch (`window_shares`)
-        parts = parts or max_parts(device)
+        fit = window_layouts(mesh, B, precision, device)
+        parts = parts or (fit[0].parts if fit else max_parts(device))
         return Layout("window", block_dim or window_block(mesh, parts), parts)
     first = (fused_layouts(mesh, B, device, turns=1) or [Layout("fused", STRIDED_BLOCK_DIM, 1)])[0] if device.is_cuda \
         else Layout("fused", 1, 1)
