@@ -68,36 +68,35 @@ def make(dtype, block_dim: int, parts: int):
     zero = dtype(0.0)
 
     @wp.func
-    def contact_node(kb: int, node: int, element: int, local_of: wp.array2d(dtype=wp.int32)):
-        """Block kb's local index of a contact span's node (0 where the span is none or the node
-        is not in the block: the reach check then fails unless the span is none)."""
-        ln = int(0)
-        if element >= 0:
-            ln = local_of[kb, node]
-        return ln
-
-    @wp.func
-    def span_hops(kb: int, element: int, n0: int, n1: int, local_of: wp.array2d(dtype=wp.int32),
-                  node_hops: wp.array(dtype=wp.int32), block: int):
-        """The farther hops from block kb's stretch of a contact span's two nodes (0: no span;
-        a large number where a node is not in the block)."""
+    def span_local(kb: int, element: int, n0: int, n1: int, local_of: wp.array2d(dtype=wp.int32),
+                   node_hops: wp.array(dtype=wp.int32), block: int):
+        """A contact span's two nodes in block kb: their local indices (0 where the span is none
+        or a node is not in the block, so that the load stays in the block's tile) and the farther
+        one's hops from the block's stretch (0: no span; a large number where a node is not in the
+        block, which fails the lead's check)."""
+        a = int(0)
+        c = int(0)
         h = int(0)
         if element >= 0:
             a = local_of[kb, n0]
             c = local_of[kb, n1]
             if a < 0 or c < 0:
                 h = int(1 << 20)
+                a = wp.max(a, 0)
+                c = wp.max(c, 0)
             else:
                 h = wp.max(node_hops[kb * block + a], node_hops[kb * block + c])
-        return h
+        return a, c, h
 
     @wp.func
     def head_spans(w: Wire, b: int, x: dtype, sec: int, span: vec2, c0: ContactSpan, c1: ContactSpan):
-        """The pantograph's two slots at x from the last ones (`slot_spans`' arithmetic, kept in
-        registers): the lowest section's contact wire and the next one's."""
+        """The pantograph's section (and the head positions it holds for) and its two slots at x,
+        from the last ones (`slot_spans`' arithmetic, kept in registers): the lowest section's
+        contact wire and the next one's."""
         if not (span[0] <= x and x < span[1]):
             sec = lowest_wire(w, x, sec)
-        return current_span(c0, w, b, x, sec), current_span(c1, w, b, x, sec + 1)
+            span = section_span(w, sec)
+        return sec, span, current_span(c0, w, b, x, sec), current_span(c1, w, b, x, sec + 1)
 
     @wp.func
     def sample_slot(n0: int, n_win: int, n_steps: int, chunk: int):
@@ -241,8 +240,8 @@ def make(dtype, block_dim: int, parts: int):
                     y, yd, fs, sums = pantograph_state(b, o)
                 sec = block_wire[block]
                 span = block_range[block]
-                c0, c1 = head_spans(w, b, position(pp, dt, n0), sec, span, block_span[block * SLOTS],
-                                    block_span[block * SLOTS + 1])
+                sec, span, c0, c1 = head_spans(w, b, position(pp, dt, n0), sec, span, block_span[block * SLOTS],
+                                               block_span[block * SLOTS + 1])
                 lead = int(0)
                 if c0.element >= 0:
                     lead = owner[c0.n0]
@@ -272,19 +271,13 @@ def make(dtype, block_dim: int, parts: int):
                     shared_set(force, 2 * lane + 1, fj)
                 if pan:  # the contacts at u_n and the pantograph's step under them (`train_step`)
                     x = position(pp, dt, n0 + m)
-                    if not (span[0] <= x and x < span[1]):
-                        sec = lowest_wire(w, x, sec)
-                        span = section_span(w, sec)
-                    c0 = current_span(c0, w, b, x, sec)
-                    c1 = current_span(c1, w, b, x, sec + 1)
-                    limit = depth - reach * m  # the hops still exact at this step
-                    if span_hops(kb, c0.element, c0.n0, c0.n1, local_of, node_hops, wp.block_dim()) > limit or \
-                            span_hops(kb, c1.element, c1.n0, c1.n1, local_of, node_hops, wp.block_dim()) > limit:
+                    sec, span, c0, c1 = head_spans(w, b, x, sec, span, c0, c1)
+                    a0, b0, h0 = span_local(kb, c0.element, c0.n0, c0.n1, local_of, node_hops, wp.block_dim())
+                    a1, b1, h1 = span_local(kb, c1.element, c1.n0, c1.n1, local_of, node_hops, wp.block_dim())
+                    if wp.max(h0, h1) > depth - reach * m:  # beyond the hops still exact at this step
                         exact = 0
-                    xi0, f0 = span_penalty(c0, x, U[contact_node(kb, c0.n0, c0.element, local_of)][2],
-                                           U[contact_node(kb, c0.n1, c0.element, local_of)][2], y[2], pp.kc)
-                    xi1, f1 = span_penalty(c1, x, U[contact_node(kb, c1.n0, c1.element, local_of)][2],
-                                           U[contact_node(kb, c1.n1, c1.element, local_of)][2], y[2], pp.kc)
+                    xi0, f0 = span_penalty(c0, x, U[a0][2], U[b0][2], y[2], pp.kc)
+                    xi1, f1 = span_penalty(c1, x, U[a1][2], U[b1][2], y[2], pp.kc)
                     shared_set(contact_element, 0, c0.element)
                     shared_set(contact, 0, xi0)
                     shared_set(contact, 1, f0)

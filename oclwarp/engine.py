@@ -684,8 +684,9 @@ class WindowKernel:
     own stretch of the line up to `WINDOW_STEPS` steps between the blocks' barriers
     (`window_shares`); a sample's steps in as few windows as that allows, as even as may be. On
     CUDA a call's samples in one launch, every block of the batch resident at once (B x parts no
-    more than the SMs); on the CPU each window a launch of its own (but for one block). Two state buffers, the second
-    sharing the first's status flags; the last window's copied back where it wrote the second."""
+    more than the SMs); on the CPU each window a launch of its own (but for one block). Two state
+    buffers, the second sharing the first's status flags; the last window's copied back where it
+    wrote the second."""
 
     name = "window"
     ARRAYS = ("thread_element", "element_local", "element_primary", "thread_node", "node_slots", "node_count",
@@ -693,20 +694,20 @@ class WindowKernel:
 
     def bind(self, solver: "ExplicitSolver") -> dict:
         bm, lay = solver.bm, solver.layout
+        device = wp.get_device(bm.device)
         if bm.P != 1:
             raise OptionError(f"the window kernel runs one pantograph, not {bm.P}", field="kernel")
-        if not wp.get_device(bm.device).is_cuda and lay.block_dim > 1 and not wp.config.enable_cpu_blocks:
+        if not device.is_cuda and lay.block_dim > 1 and not wp.config.enable_cpu_blocks:
             raise OptionError(f"kernel 'window' on the CPU: block_dim {lay.block_dim} needs Warp's CPU blocks "
                               f"(wp.config.enable_cpu_blocks), which are off", field="block_dim")
-        self.steps = WINDOW_STEPS
-        shares = window_shares(bm.mesh, lay.parts, self.steps, lay.block_dim)
-        self.depth, self.reach = shares["depth"], shares["reach"]
-        self.arrays = [wp.array(shares[k], dtype=wp.int32, device=bm.device) for k in self.ARRAYS]
-        device = wp.get_device(bm.device)
         if device.is_cuda and bm.B * lay.parts > device.sm_count:  # the blocks' barrier needs them resident
             raise OptionError(f"kernel 'window': {bm.B} instances of {lay.parts} blocks are more blocks than the "
                               f"{device.sm_count} SMs of {bm.device} hold at once: allowed B x parts <= "
                               f"{device.sm_count}", field="parts")
+        self.steps = WINDOW_STEPS
+        shares = window_shares(bm.mesh, lay.parts, self.steps, lay.block_dim)
+        self.depth, self.reach = shares["depth"], shares["reach"]
+        self.arrays = [wp.array(shares[k], dtype=wp.int32, device=bm.device) for k in self.ARRAYS]
         self.fault = wp.zeros(bm.B, dtype=wp.int32, device=bm.device)
         self.counter = wp.zeros(2 * bm.B, dtype=wp.int32, device=bm.device)
         # each block's own contact spans and section hints; empty: the first step finds them
@@ -759,8 +760,8 @@ class WindowKernel:
         return _repeated(one_sample)
 
     def check(self, solver) -> None:
-        if self.fault.numpy().any():
-            b = np.flatnonzero(self.fault.numpy()).tolist()
+        b = np.flatnonzero(self.fault.numpy()).tolist()
+        if b:
             raise OptionError(f"kernel 'window': instances {b} read a contact node beyond the hops a window of "
                               f"{self.steps} steps leaves exact: the pantograph crossed more elements in a window "
                               f"than {WINDOW_MARGIN} hops cover; use another kernel", field="kernel")
@@ -792,9 +793,10 @@ class ExplicitSolver:
                 raise OptionError(f"block_dim {layout.block_dim} is out of range: allowed 1 .. 1024",
                                   field="block_dim")
             # the window kernel's blocks meet only between its windows, which the CPU launches one by one
-            if not 1 <= layout.parts <= (WINDOW_MAX_PARTS if layout.kernel == "window" else max_parts(device)):
+            most = WINDOW_MAX_PARTS if layout.kernel == "window" else max_parts(device)
+            if not 1 <= layout.parts <= most:
                 raise OptionError(f"parts (blocks per instance) {layout.parts} is out of range: allowed 1 .. "
-                                  f"{max_parts(device)} on {bm.device}", field="parts")
+                                  f"{most} on {bm.device}", field="parts")
         self.cached = False  # the kernel carries State.cable_flex
         self.node_sums = False  # the CPU's kernel: Scratch.node_force, bending_chord, shared_node
         self.split_threads = 1  # host threads that share each instance (the CPU's threaded kernel)

@@ -322,6 +322,8 @@ def test_window_shares_hold_every_node_and_its_reach():
         window_shares(mesh, 4, 8, block_dim=64)
     with pytest.raises(OptionError, match="the window kernel runs one pantograph, not 2"):
         _short(m.with_train(2, 15.0), [Scenario(80.0)], engine=EngineOptions(kernel="window", parts=4))
+    with pytest.raises(OptionError, match=r"parts \(blocks per instance\) 2000 is out of range: allowed 1 .. 1024"):
+        _short(m, [Scenario(80.0)], engine=EngineOptions(kernel="window", block_dim=64, parts=2000))
     import warp as wp
 
     if not wp.config.enable_cpu_blocks:  # a block of several threads on the CPU needs Warp's CPU blocks
