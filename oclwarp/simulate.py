@@ -72,7 +72,11 @@ def _time_step(mesh, shape, pantos, beta, axial_damping, rate_hz, dt_s):
     if dt_s > limit:
         raise OptionError(f"dt_s {dt_s:.3e} s is above the stability limit {limit:.3e} s "
                          f"({SAFETY:g} x critical step, omega_max {omega:.0f} rad/s)", field="dt_s")
-    n_sub = max(1, round(1.0 / (rate_hz * dt_s)))
+    per_sample = rate_hz * dt_s
+    per_sample = 1.0 / per_sample if per_sample > 0.0 else math.inf  # a subnormal dt_s: no finite count
+    if not per_sample <= MAX_STEPS:  # one sample alone past the bound (and a count no int or float holds)
+        _refuse_steps(dt_s, per_sample, "one sample alone")
+    n_sub = max(1, round(per_sample))
     return dt_s, n_sub, 1.0 / (n_sub * dt_s), limit
 
 
@@ -177,8 +181,12 @@ def _check_work(section, speed, rate_hz, dt_s, steps, pantograph) -> None:
                               f"{MIN_SECTION_SAMPLES * fastest / rate_hz:.3g} m ({MIN_SECTION_SAMPLES} samples)",
                               field="section_m")
     if steps > MAX_STEPS:
-        raise OptionError(f"dt_s {dt_s:.3g} s: the run would take {steps:.3g} steps; allowed up to {MAX_STEPS:.0e} "
-                          f"(a larger dt_s or a higher speed)", field="dt_s")
+        _refuse_steps(dt_s, steps, "the run")
+
+
+def _refuse_steps(dt_s: float, steps: float, what: str):
+    raise OptionError(f"dt_s {dt_s:.3g} s: {what} would take {steps:.3g} steps; allowed up to {MAX_STEPS:.0e} "
+                      f"(a larger dt_s or a higher speed)", field="dt_s")
 
 
 def simulate(model: Model, scenarios, *, device: str | None = None, precision: int = 64, dt_s: float | None = None,
