@@ -717,6 +717,9 @@ class WindowKernel:
         self.block_range = wp.zeros(n, dtype=bm.api["vec2"], device=bm.device)
         kernels = window.make(bm.dtype, lay.block_dim, lay.parts)
         self.kernel, self.copy = kernels["advance_windows"], kernels["copy_state"]
+        # loaded now: a call whose windows are odd is the first to launch it, and its compile (1.08 s on an
+        # H200) would otherwise land in that call's engine time
+        wp.load_module(self.copy.module, device=bm.device)
         return {"owned": True, "window_steps": self.steps}
 
     def sample_runner(self, solver, state, dt, n_sub, buf):
