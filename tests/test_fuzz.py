@@ -170,3 +170,55 @@ def test_model_file_framing(tmp_path, capsys, head, spans, name):
     path = tmp_path / "m.toml"
     path.write_bytes(head + body)
     _check(["shape", "--model", str(path), "--json"], capsys, tmp_path)
+
+
+@pytest.fixture
+def no_lines(monkeypatch):
+    import oclwarp.identify as ident
+
+    def stop(*a, **k):
+        raise Accepted
+
+    monkeypatch.setattr(ident, "_Lines", stop)  # where identification would start building its lines
+
+
+def _line_trace(path: Path, shift_m: float, rate_hz: float, stretch: float, span_m: float | None) -> None:
+    """A trace of the whole `en50318` line at 320 km/h, as `simulate --out` would give it, its x
+    shifted, its sample rate, its time stretched (the stored speed then wrong) and its stored
+    span length as given (the force a smooth stand-in: only the checks before any line is built
+    read it)."""
+    c = load_model("en50318").catenary
+    t = np.arange(0.0, c.length_m / (320 / 3.6), 1.0 / rate_hz)
+    x = t * 320 / 3.6
+    np.savez(path, t_s=t * stretch, x_m=x + shift_m, contact_force_N=170 + 30 * np.sin(2 * np.pi * x / c.dropper_interval_m),
+             speed_kmh=np.array([320.0]), span_length_m=np.array([span_m or c.typical_span_m]),
+             dropper_interval_m=np.array([c.dropper_interval_m]))
+
+
+@FUZZ
+@given(speed=st.one_of(st.none(), st.floats(allow_nan=True, allow_infinity=True), st.sampled_from(["", "abc", "1e400"])),
+       section=st.one_of(st.none(), st.tuples(st.floats(-100, 700) | st.just(math.nan), st.floats(-100, 700))),
+       max_defects=st.one_of(st.none(), st.integers(-3, 30)),
+       irregularity=st.one_of(st.none(), st.floats(allow_nan=True, allow_infinity=True)),
+       spans=st.one_of(st.none(), st.integers(-2, 40)),
+       whole_run=st.booleans(), csv=st.booleans(),
+       png=st.sampled_from([None, "here", "missing/folder"]),
+       precision=st.sampled_from([None, "32", "64", "16"]),
+       device=st.sampled_from(["cpu", "cuda:7", "gpu"]),
+       shift=st.sampled_from([0.0, 0.0, 0.0, -30.0, 200.0, -700.0]), rate=st.sampled_from([1000.0, 1000.0, 60.0, 20.0]),
+       stretch=st.sampled_from([1.0, 1.0, 1.0, 1.03, 1.2, -1.0]), span=st.sampled_from([None, None, 50.0]))
+def test_identify_options(tmp_path, capsys, no_lines, speed, section, max_defects, irregularity, spans, whole_run,
+                          csv, png, precision, device, shift, rate, stretch, span):
+    trace = tmp_path / "trace.npz"
+    _line_trace(trace, shift, rate, stretch, span)
+    argv = ["identify", str(trace), "--model", "en50318", f"--device={device}", "--json"]
+    argv += [] if speed is None else [f"--speed={speed}"]
+    argv += [] if section is None else ["--section", f"{section[0]}", f"{section[1]}"]
+    argv += [] if max_defects is None else [f"--max-defects={max_defects}"]
+    argv += [] if irregularity is None else [f"--irregularity-mm={irregularity}"]
+    argv += [] if spans is None else [f"--spans={spans}"]
+    argv += ["--whole-run"] * whole_run + ["--csv", str(tmp_path / "suspects.csv")] * csv
+    argv += [] if png is None else ["--png", str(tmp_path / png)]
+    argv += [] if precision is None else ["--precision", precision]
+    _check(argv, capsys, tmp_path)
+    assert not (tmp_path / "suspects.csv").exists() and not list(tmp_path.rglob("*.png"))
