@@ -176,10 +176,17 @@ def test_model_file_framing(tmp_path, capsys, head, spans, name):
 def no_lines(monkeypatch):
     import oclwarp.identify as ident
 
-    def stop(*a, **k):
-        raise Accepted
+    class Lines:  # each trace's target built from the trace, stopped where its first lines would be simulated
+        def __init__(self, *a, **k):
+            pass
 
-    monkeypatch.setattr(ident, "_Lines", stop)  # where identification would start building its lines
+        def simulate(self, keys):
+            raise Accepted
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(ident, "_Lines", Lines)
 
 
 def _line_trace(path: Path, shift_m: float, rate_hz: float, stretch: float, span_m: float | None) -> None:
