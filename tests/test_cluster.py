@@ -55,6 +55,9 @@ def test_ray_study_writes_the_in_process_table(small, tmp_path, cluster, capfd):
     # where the time went: the engines' time in the batches is within two engines' span of them
     assert 0 < s["ray_in_engines_s"] <= 2 * s["ray_batches_s"] and s["ray_reference_s"] > 0
     assert s["ray_import_s"] >= 0 and s["ray_connect_s"] > 0
+    # the new first engine's start-up, from the ask to its reference's end, within the study's wall
+    split = [s[f"ray_engine_{k}_s"] for k in ("process", "imports", "context", "reference")]
+    assert split[0] >= 0 and min(split[1:]) > 0 and sum(split) <= s["wall_s"]
     # each names the kernel layout its batches ran (the CPU's one: the fused kernel, a thread a block)
     assert local["engine_layouts"] == s["engine_layouts"] == ["fused:1:1"]
     one, on_ray = pq.read_table(tmp_path / "one.parquet").to_pydict(), pq.read_table(tmp_path / "ray.parquet").to_pydict()
@@ -66,7 +69,7 @@ def test_ray_study_writes_the_in_process_table(small, tmp_path, cluster, capfd):
     # study's context, which a study of another spec replaces): the same rows
     pids = _kept_engine_pids()
     s = study(small, sets, cut, workers=2, ray_address="local")
-    assert s["complete"] and s["batches_run_now"] == 2 and s["ray_actors_kept"]
+    assert s["complete"] and s["batches_run_now"] == 2 and s["ray_actors_kept"] and "ray_engine_imports_s" not in s
     assert pq.read_table(cut).to_pydict() == one and _kept_engine_pids() == pids
     other = study(small, sets[:4], tmp_path / "faster.parquet", workers=2, ray_address="local", speed_m_s=85.0)
     assert other["ray_actors_kept"] and _kept_engine_pids() == pids
@@ -334,6 +337,7 @@ def test_kept_actors_serve_the_next_driver_until_released(small, tmp_path):
         assert r.returncode == 0, r.stderr[-3000:]
         warm = __import__("json").loads(r.stdout)
         assert not warm["ray_actors_kept"] and warm["ray_engines"] == 1 and warm["ray_warm_up_s"] > 0
+        assert warm["ray_engine_imports_s"] > 0 and warm["ray_engine_reference_s"] > 0
         fourth = driver("d.parquet")
         assert fourth["kept"] and fourth["pids"] == warm["ray_engine_pids"]
         assert pq.read_table(tmp_path / "d.parquet").to_pydict() == pq.read_table(tmp_path / "a.parquet").to_pydict()

@@ -42,7 +42,7 @@ import threading
 import time
 from collections import Counter, deque
 
-from .. import code_digest
+from .. import _imported_at, code_digest
 from ..errors import ClusterError
 from ..results import defect_key
 from .batch import StudyContext, analyse_batch, run_batch_on_engine
@@ -195,6 +195,9 @@ class Engine:
     def __init__(self, prepares: bool):
         self.context = _Contexts(prepares)
         self.device = threading.Lock()  # held while a batch is prepared (CPU) and runs on the engine
+        # its start-up on the wall clock (one clock for a machine's processes): oclwarp's import
+        # began, this actor made; the first reference's context and run (`start_up`)
+        self.started = {"imported_at": _imported_at, "made_at": time.time()}
 
     def run(self, spec, k, defect_sets, idx, reference, keys=None, *prepared):
         """Batch k of the study `spec`: (k, rows, timing). reference: the healthy trace; keys,
@@ -223,7 +226,18 @@ class Engine:
     def reference(self, spec):
         """The healthy line's reference run, on this engine (its device and kernels already up)."""
         with self.device:
-            return self.context(spec).reference_run()
+            t0 = time.perf_counter()
+            ctx = self.context(spec)
+            t1 = time.perf_counter()
+            out = ctx.reference_run()
+            self.started.setdefault("context_s", t1 - t0)
+            self.started.setdefault("reference_s", time.perf_counter() - t1)
+            return out
+
+    def start_up(self) -> dict:
+        """When this engine's process began importing oclwarp and when the actor was made (wall
+        clock), and its first reference's context (device, line, kernels) and run, s."""
+        return dict(self.started)
 
     def pid(self):
         import os
@@ -435,6 +449,8 @@ class RayRunner:
         # where the time goes beside the engines' own (`summary`)
         self.seconds = dict.fromkeys(("import", "connect", "actors", "reference", "batches", "in_engines",
                                       "host_wait", "dispatch", "results"), 0.0)
+        self.engine_start_up = {}  # a new first engine's start-up in the reference run (`reference_run`)
+        self.asked_at = None  # the wall clock when the actors were asked for
         self.seconds["import"] = _RAY_IMPORT_S.pop() if _RAY_IMPORT_S else 0.0
         self.kept = False  # the actors were this driver's last study's, or (keep) an earlier driver's
         t0 = time.perf_counter()
@@ -487,6 +503,7 @@ class RayRunner:
             ready, self.told = wait_watching(pending, self.asks, "the actors' warm-up", self.told)
             pending.remove(ready)
         ray.get(refs)
+        self.engine_start_up = self._start_up_of(ray.get(self.engines[0].start_up.remote()))
         return {"ray_warm_up_s": time.perf_counter() - t0, "ray_engine_pids": self.engine_pids(), **self.summary()}
 
     def _shape(self) -> tuple:
@@ -498,7 +515,7 @@ class RayRunner:
         return max(1, self.cpus if self.workers is None else min(self.workers, self.cpus)), 0
 
     def _start(self) -> None:
-        t0 = time.perf_counter()
+        t0, self.asked_at = time.perf_counter(), time.time()
         n_engines, n_hosts = self._shape()
         if self.keep:
             self._take_up_kept(n_engines, n_hosts)
@@ -560,7 +577,21 @@ class RayRunner:
         ref, self.told = wait_watching([ref], self.asks, "the reference run", self.told)
         out = ray.get(ref)
         self.seconds["reference"] = time.perf_counter() - t0
+        self.engine_start_up = self._start_up_of(ray.get(self.engines[0].start_up.remote()))
         return out
+
+    def _start_up_of(self, s: dict) -> dict:
+        """A first engine made for this study (not kept): where its start-up went, from the ask to
+        its reference's end: its worker process started by Ray (scheduling, the interpreter, Ray's
+        worker) until it began importing oclwarp; the imports (oclwarp, Warp, SciPy) until the
+        actor was made (a worker Ray started ahead may have begun them before the ask: only the
+        rest counts); its context (device, line, kernels); the reference run. Empty for a kept
+        engine."""
+        if self.asked_at is None or s["made_at"] < self.asked_at:
+            return {}
+        began = max(s["imported_at"], self.asked_at)
+        return {"process_s": began - self.asked_at, "imports_s": s["made_at"] - began,
+                "context_s": s["context_s"], "reference_s": s["reference_s"]}
 
     def _prepare_ahead(self, queue) -> None:
         """The host preparation of the batches next in `queue` (each batch's distinct samples)
@@ -628,7 +659,8 @@ class RayRunner:
         """The engines, whether they were kept from this driver's last study, and where the time
         went: Ray's import (this process's first study on Ray; before the study's wall, as is
         connecting); connecting to the cluster; asking for the actors; the reference run (a new engine's
-        start-up in it: its process, device, kernels, context); the batches from the first
+        start-up in it: its process, device, kernels, context; for a first engine made for this
+        study, `ray_engine_process_s`, `_imports_s`, `_context_s`, `_reference_s`: `_start_up_of`); the batches from the first
         submitted to the last back; in them, the engines' own time (each batch's hold on the device,
         its rows' analysis beside the next batch left out), their gaps between batches
         waiting for the host actors (host_wait) and the rest of those gaps (dispatch: Ray's
@@ -636,7 +668,8 @@ class RayRunner:
         (results)."""
         return {"ray_engines": len(self.engines), "ray_host_actors": len(self.hosts),
                 "ray_engine_kind": "GPU" if self.on_gpu else "CPU", "ray_actors_kept": self.kept,
-                **{f"ray_{k}_s": v for k, v in self.seconds.items()}}
+                **{f"ray_{k}_s": v for k, v in self.seconds.items()},
+                **{f"ray_engine_{k}": v for k, v in self.engine_start_up.items()}}
 
     def engine_pids(self) -> list:
         return ray.get([e.pid.remote() for e in self.engines])
