@@ -12,7 +12,7 @@ from pathlib import Path as _Path
 
 # the wall clock when this process began importing oclwarp: a new Ray engine's start-up is split
 # at it (`study.cluster.Engine.start_up`: its process and Ray's worker before, oclwarp's imports after)
-_imported_at = _time.time()
+import_started_at = _time.time()
 
 __version__ = "0.1.0"  # as pyproject.toml's; a study's manifest records it
 

@@ -42,7 +42,7 @@ import threading
 import time
 from collections import Counter, deque
 
-from .. import _imported_at, code_digest
+from .. import code_digest, import_started_at
 from ..errors import ClusterError
 from ..results import defect_key
 from .batch import StudyContext, analyse_batch, run_batch_on_engine
@@ -197,7 +197,7 @@ class Engine:
         self.device = threading.Lock()  # held while a batch is prepared (CPU) and runs on the engine
         # its start-up on the wall clock (one clock for a machine's processes): oclwarp's import
         # began, this actor made; the first reference's context and run (`start_up`)
-        self.started = {"imported_at": _imported_at, "made_at": time.time()}
+        self.started = {"imported_at": import_started_at, "made_at": time.time()}
 
     def run(self, spec, k, defect_sets, idx, reference, keys=None, *prepared):
         """Batch k of the study `spec`: (k, rows, timing). reference: the healthy trace; keys,
