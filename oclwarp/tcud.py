@@ -140,6 +140,32 @@ def _hinge_height(mesh: Mesh, X):
     return out
 
 
+# a registration whose design pull-off across the track is under this fraction of its vertical
+# load leaves its steady arm (a cable element) steeper than about 84 degrees: where TCUD then
+# fails, the contact wire's stagger is the likely cause, and its error says so (`_arm_hint`)
+STEEP_ARM_PULL = 0.1
+
+
+def _arm_hint(mesh: Mesh, X) -> str:
+    """Why a design may not solve, where a steady arm stands almost vertical: its pull-off (the
+    contact wire's zigzag about the registration, `mesh.registration_load`) against its vertical
+    load, at the steepest arm; empty where every arm has pull enough."""
+    c, reg = mesh.catenary, mesh.support_node
+    ratio, pull, lift = np.full(len(reg), np.inf), np.zeros(len(reg)), np.zeros(len(reg))
+    for cw in mesh.contact_wires:
+        on = np.flatnonzero(np.isin(reg, cw))
+        pull[on], lift[on] = registration_load(c, X, mesh.status, cw, reg[on], mesh.clamp_mass)
+        ratio[on] = pull[on] / np.abs(lift[on])
+    k = int(np.argmin(ratio))
+    if not ratio[k] < STEEP_ARM_PULL:
+        return ""
+    by = "under 1 N" if pull[k] <= 1.0 else f"only {pull[k]:.1f} N"  # (registration_load's floor)
+    return (f"; the steady arm at support {int(mesh.support_index[k]) + 1} is pulled across the track by {by} "
+            f"against its vertical load of {lift[k]:.1f} N (the contact wire's stagger there "
+            f"{1e3 * X[reg[k], 1]:+.0f} mm): a steady arm is a cable element here, held in tension by the wire's "
+            f"zigzag alone, so give a larger stagger_m, alternating from support to support (en50318's: 200 mm)")
+
+
 def _initial_lengths(mesh: Mesh, X):
     lc = np.linalg.norm(X[mesh.cable_nodes[:, 1]] - X[mesh.cable_nodes[:, 0]], axis=1)
     cable_l0 = lc / (1.0 + mesh.cable_tension_guess / mesh.cable_EA)
@@ -316,30 +342,30 @@ def solve_shape(model: Model, defects=(), *, mesh: Mesh | None = None, tol_N: fl
         raise ShapeError(f"TCUD system is not square: {rows.size + nT} equations, "
                          f"{xcols.size + mc + md} unknowns")
     history = []
-    converged = False
     b = assemble(mesh, X, cable_l0, dropper_l0, f, U=U, bilateral=True)
-    for it in range(max_iter + 1):
-        f = b.cable_force
-        R = _residual(mesh, b, rows)
-        history.append(float(np.abs(R).max()))
-        log.info("TCUD iteration %d: max residual %.3e N", it, history[-1])
-        if history[-1] <= tol_N:
-            converged = True
-            break
-        if it == max_iter:
-            break
-        J = _jacobian(b, rows, xcols, nT)
-        try:
-            delta = spla.splu(J).solve(-R)
-        except RuntimeError as exc:
-            raise ShapeError(f"TCUD Jacobian is singular ({exc}): check the design") from None
-        U, cable_l0, dropper_l0, b = _line_search(mesh, X, U, cable_l0, dropper_l0, f, xcols, rows, delta, history[-1])
+    try:  # a failure says why where a steady arm stands almost vertical (`_arm_hint`)
+        for it in range(max_iter + 1):
+            f = b.cable_force
+            R = _residual(mesh, b, rows)
+            history.append(float(np.abs(R).max()))
+            log.info("TCUD iteration %d: max residual %.3e N", it, history[-1])
+            if history[-1] <= tol_N:
+                break
+            if it == max_iter:
+                raise ShapeError(f"TCUD did not converge in {max_iter} iterations "
+                                 f"(max residual {history[-1]:.3e} N): the design is likely infeasible")
+            J = _jacobian(b, rows, xcols, nT)
+            try:
+                delta = spla.splu(J).solve(-R)
+            except RuntimeError as exc:
+                raise ShapeError(f"TCUD Jacobian is singular ({exc}): check the design") from None
+            U, cable_l0, dropper_l0, b = _line_search(mesh, X, U, cable_l0, dropper_l0, f, xcols, rows, delta,
+                                                      history[-1])
+    except ShapeError as exc:
+        raise ShapeError(f"{exc}{_arm_hint(mesh, X)}", field=exc.field) from None
     shape = Shape(mesh=mesh, X=X + U, cable_l0=cable_l0, dropper_l0=dropper_l0, cable_force=f,
-                  dropper_tension=b.dropper_tension, defects=defects, converged=converged,
+                  dropper_tension=b.dropper_tension, defects=defects, converged=True,
                   residual_history=history, wall_s=time.perf_counter() - t0)
-    if not converged:
-        raise ShapeError(f"TCUD did not converge in {max_iter} iterations "
-                         f"(max residual {history[-1]:.3e} N): the design is likely infeasible")
     check_feasible(shape)
     return shape
 

@@ -178,6 +178,12 @@ MISFITS = {
     "speed too slow": (lambda d: ["simulate", "--speed", "0.5", "--spans", "3"],
                        "--speed 0.5 km/h is too slow for this run"),
     "empty model file": (lambda d: ["shape", "--model", str(d / "empty.toml")], "the file describes nothing"),
+    # a steady arm is a cable: with no zigzag to pull it across the track it stands vertical and TCUD fails
+    "a line without stagger": (lambda d: ["shape", "--model", str(d / "no_stagger.toml")],
+                               "the steady arm at support 1 is pulled across the track by under 1 N against its "
+                               "vertical load of 100.9 N (the contact wire's stagger there +0 mm): a steady arm is a "
+                               "cable element here, held in tension by the wire's zigzag alone, so give a larger "
+                               "stagger_m"),
     "model name with a bell": (lambda d: ["shape", "--model", str(d / "bell.toml")], "printable characters"),
     "grid entry twice": (lambda d: ["montecarlo", "--out", str(d / "mc.parquet"), "--grid", "5:1,1:-5"],
                          "dropper 1 given twice"),
@@ -191,6 +197,7 @@ def misfit_inputs(inputs):
     main(["shape", "--spans", "3", "--out", str(inputs / "s22.npz")])
     (inputs / "t27.toml").write_text('[catenary]\nspans = 3\n[catenary.contact_wire]\ntension_N = 27000.0\n')
     (inputs / "empty.toml").write_text("# nothing but a comment\n")
+    (inputs / "no_stagger.toml").write_text("[catenary]\nspans = 3\nstagger_m = 0.0\nmessenger_stagger_m = 0.0\n")
     (inputs / "bell.toml").write_text('name = "a\\u0007b"\n')
     with open(inputs / "array.npz", "wb") as fh:
         np.save(fh, np.arange(10.0))
