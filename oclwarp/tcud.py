@@ -307,9 +307,19 @@ def _defect_hat(mesh: Mesh, X, X_healthy):
     return out
 
 
+# past max_iter, Newton goes on while it makes headway: the residual must fall below PROGRESS_FACTOR
+# of its value PROGRESS_WINDOW iterations before, up to MAX_TCUD_ITER in all. A feasible design far
+# from the design geometry's start converges slowly under the line search (a contact wire
+# staggered 0.05 m under a messenger's 0.2 m: 105 iterations on en50318); an infeasible one stalls
+PROGRESS_WINDOW = 10
+PROGRESS_FACTOR = 0.98
+MAX_TCUD_ITER = 300
+
+
 def solve_shape(model: Model, defects=(), *, mesh: Mesh | None = None, tol_N: float = 1e-7,
                 max_iter: int = 30, guess: "Shape | None" = None, healthy: HealthyLine | None = None) -> Shape:
-    """Newton iterations on Eq. (11) from the design geometry (or a warm-start shape).
+    """Newton iterations on Eq. (11) from the design geometry (or a warm-start shape): max_iter,
+    then more while the residual still falls (PROGRESS_WINDOW, PROGRESS_FACTOR, MAX_TCUD_ITER).
 
     healthy: the factorised healthy line (of this mesh); a line with defects is then solved as
     its correction (`_correct`), to the same tolerance, and by the full Newton where that fails."""
@@ -344,16 +354,18 @@ def solve_shape(model: Model, defects=(), *, mesh: Mesh | None = None, tol_N: fl
     history = []
     b = assemble(mesh, X, cable_l0, dropper_l0, f, U=U, bilateral=True)
     try:  # a failure says why where a steady arm stands almost vertical (`_arm_hint`)
-        for it in range(max_iter + 1):
+        for it in range(MAX_TCUD_ITER + 1):
             f = b.cable_force
             R = _residual(mesh, b, rows)
             history.append(float(np.abs(R).max()))
             log.info("TCUD iteration %d: max residual %.3e N", it, history[-1])
             if history[-1] <= tol_N:
                 break
-            if it == max_iter:
-                raise ShapeError(f"TCUD did not converge in {max_iter} iterations "
-                                 f"(max residual {history[-1]:.3e} N): the design is likely infeasible")
+            back = min(PROGRESS_WINDOW, it)
+            if it >= max_iter and (it == MAX_TCUD_ITER or not history[-1] < PROGRESS_FACTOR * history[-1 - back]):
+                raise ShapeError(f"TCUD did not converge in {it} iterations (max residual {history[-1]:.3e} N, "
+                                 f"{history[-1 - back]:.3e} N {back} iterations before): the design is likely "
+                                 f"infeasible")
             J = _jacobian(b, rows, xcols, nT)
             try:
                 delta = spla.splu(J).solve(-R)

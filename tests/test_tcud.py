@@ -81,6 +81,25 @@ def test_infeasible_defect_names_the_dropper():
         solve_shape(load_model("en50318"), [Defect(5, 5, -0.010)])
 
 
+def test_slow_but_steady_newton_goes_on_and_a_stalled_one_stops():
+    """A contact wire staggered 0.05 m under its messenger's 0.2 m starts far from its shape and
+    converges under the line search only after max_iter (30) iterations: Newton goes on while the
+    residual falls, to a balance as exact as any (every equation recomputed from scratch). A line
+    without stagger stalls, and stops at max_iter, its error naming the steep steady arm."""
+    import dataclasses
+
+    m = load_model("en50318", 2)
+    c = dataclasses.replace(m.catenary, stagger_m=0.05, messenger_stagger_m=0.2)
+    s = solve_shape(dataclasses.replace(m, catenary=c))
+    assert s.converged and s.iterations > 30 and s.max_residual_N < 1e-6
+    b = assemble(s.mesh, s.X, s.cable_l0, s.dropper_l0, None, bilateral=True, jacobian=False)
+    kept = (s.mesh.status == FREE) | (s.mesh.status == PRESCRIBED)
+    assert np.abs(b.residual[kept]).max() < 1e-6
+    flat = dataclasses.replace(m.catenary, stagger_m=0.0, messenger_stagger_m=0.0)
+    with pytest.raises(ShapeError, match=r"did not converge in 30 iterations.*give a larger stagger_m"):
+        solve_shape(dataclasses.replace(m, catenary=flat))
+
+
 def test_seed18_converges():
     s = shape_of("seed18")
     assert s.converged and s.max_residual_N < 1e-6
