@@ -27,7 +27,8 @@ def log1p_ratio(a):
     a = np.asarray(a, dtype=float)
     small = np.abs(a) < _PHI_SERIES
     safe = np.where(small, 1.0, a)
-    series = 1.0 - a * (1 / 2 - a * (1 / 3 - a * (1 / 4 - a * (1 / 5 - a / 6))))
+    z = np.where(small, a, 0.0)  # (each branch from values it is meant for: no overflow in the one not taken)
+    series = 1.0 - z * (1 / 2 - z * (1 / 3 - z * (1 / 4 - z * (1 / 5 - z / 6))))
     return np.where(small, series, np.log1p(safe) / safe)
 
 
@@ -55,9 +56,10 @@ def _cable_terms(f, l0, w) -> _CableTerms:
     Ti = np.sqrt(h2 + f3 * f3)
     f6 = s - f3
     Tj = np.sqrt(h2 + f6 * f6)
-    # Ti - f3 and Tj + f6 without cancellation when the end force is steep
-    Ti_m = np.where(f3 > 0.0, h2 / (Ti + f3), Ti - f3)
-    Tj_p = np.where(f6 < 0.0, h2 / (Tj - f6), Tj + f6)
+    # Ti - f3 and Tj + f6 without cancellation when the end force is steep (each quotient's
+    # denominator 1 where its branch is not taken: a vertical end force there would divide 0 by 0)
+    Ti_m = np.where(f3 > 0.0, h2 / np.where(f3 > 0.0, Ti + f3, 1.0), Ti - f3)
+    Tj_p = np.where(f6 < 0.0, h2 / np.where(f6 < 0.0, Tj - f6, 1.0), Tj + f6)
     S = Ti + Tj
     c = 1.0 + (s - 2.0 * f3) / S
     Gw = l0 * c * log1p_ratio(s * c / Ti_m) / Ti_m

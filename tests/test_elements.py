@@ -108,6 +108,29 @@ def test_forces_of_a_batch_equal_each_element_solved_alone():
     assert np.abs(g - f).max() / np.abs(f).max() < 1e-9
 
 
+def test_a_vertical_cable_is_the_limit_of_ever_steeper_ones():
+    """An end force with no horizontal part (J straight above I) gives finite lengths and
+    flexibility with no warning (the law's quotients of the branch not taken would divide 0 by 0),
+    the limit of steeper and steeper elements."""
+    import warnings
+
+    l0, f = np.array([1.0]), np.array([[0.0, 0.0, -5000.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        vertical = el.cable_lengths(f, l0, EA, W)
+        F, dl0 = el.cable_flexibility(f, l0, EA, W)
+    assert np.all(np.isfinite(vertical)) and np.all(np.isfinite(F)) and np.all(np.isfinite(dl0))
+    assert vertical[0, 2] > l0[0]  # J above I, the element stretched
+    # across the line a taut string's compliance, its length over its tension (its weight
+    # changes the tension along it by w l0 / T, 0.3 %)
+    assert np.allclose([F[0, 0, 0], F[0, 1, 1]], -l0[0] / 5000.0, rtol=1e-2)
+    for h in (1e-3, 1e-6, 1e-9):
+        steep = el.cable_lengths(np.array([[h, 0.0, -5000.0]]), l0, EA, W)
+        Fs, _ = el.cable_flexibility(np.array([[h, 0.0, -5000.0]]), l0, EA, W)
+        assert np.abs(steep - vertical).max() <= 1e-3 * h
+        assert np.allclose(Fs, F, rtol=1e-6, atol=1e-6 * np.abs(F).max())
+
+
 def test_phi_is_smooth_across_series_switch():
     a = np.array([-1.0000001e-2, -0.99999e-2, 0.99999e-2, 1.0000001e-2, 1e-9, -1e-9])
     assert np.allclose(el.log1p_ratio(a), np.log1p(a) / a, rtol=1e-13)
