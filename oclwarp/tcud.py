@@ -129,15 +129,21 @@ def _hinges(mesh: Mesh):
     return mesh.cable_nodes[mesh.support_arm, 0]
 
 
+def _registration_loads(mesh: Mesh, X) -> tuple:
+    """Every support's design pull-off and vertical load (`mesh.registration_load`) for targets X,
+    each tension section's registrations on its own contact wire."""
+    reg = mesh.support_node
+    pull, lift = np.empty(len(reg)), np.empty(len(reg))
+    for cw in mesh.contact_wires:
+        on = np.isin(reg, cw)
+        pull[on], lift[on] = registration_load(mesh.catenary, X, mesh.status, cw, reg[on], mesh.clamp_mass)
+    return pull, lift
+
+
 def _hinge_height(mesh: Mesh, X):
     """Steady-arm hinge heights that balance the registration loads of targets X."""
-    c, reg = mesh.catenary, mesh.support_node
-    out = np.empty(len(reg))
-    for cw in mesh.contact_wires:  # each tension section's registrations on its own wire
-        on = np.isin(reg, cw)
-        pull, lift = registration_load(c, X, mesh.status, cw, reg[on], mesh.clamp_mass)
-        out[on] = X[reg[on], 2] + c.steady_arm.length_m * lift / pull
-    return out
+    pull, lift = _registration_loads(mesh, X)
+    return X[mesh.support_node, 2] + mesh.catenary.steady_arm.length_m * lift / pull
 
 
 # a registration whose design pull-off across the track is under this fraction of its vertical
@@ -150,12 +156,9 @@ def _arm_hint(mesh: Mesh, X) -> str:
     """Why a design may not solve, where a steady arm stands almost vertical: its pull-off (the
     contact wire's zigzag about the registration, `mesh.registration_load`) against its vertical
     load, at the steepest arm; empty where every arm has pull enough."""
-    c, reg = mesh.catenary, mesh.support_node
-    ratio, pull, lift = np.full(len(reg), np.inf), np.zeros(len(reg)), np.zeros(len(reg))
-    for cw in mesh.contact_wires:
-        on = np.flatnonzero(np.isin(reg, cw))
-        pull[on], lift[on] = registration_load(c, X, mesh.status, cw, reg[on], mesh.clamp_mass)
-        ratio[on] = pull[on] / np.abs(lift[on])
+    reg = mesh.support_node
+    pull, lift = _registration_loads(mesh, X)
+    ratio = pull / np.abs(lift)
     k = int(np.argmin(ratio))
     if not ratio[k] < STEEP_ARM_PULL:
         return ""
