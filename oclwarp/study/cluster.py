@@ -503,7 +503,7 @@ class RayRunner:
             ready, self.told = wait_watching(pending, self.asks, "the actors' warm-up", self.told)
             pending.remove(ready)
         ray.get(refs)
-        self.engine_start_up = self._start_up_of(ray.get(self.engines[0].start_up.remote()))
+        self.engine_start_up = self._first_engine_start_up()
         return {"ray_warm_up_s": time.perf_counter() - t0, "ray_engine_pids": self.engine_pids(), **self.summary()}
 
     def _shape(self) -> tuple:
@@ -577,17 +577,20 @@ class RayRunner:
         ref, self.told = wait_watching([ref], self.asks, "the reference run", self.told)
         out = ray.get(ref)
         self.seconds["reference"] = time.perf_counter() - t0
-        self.engine_start_up = self._start_up_of(ray.get(self.engines[0].start_up.remote()))
+        self.engine_start_up = self._first_engine_start_up()
         return out
 
-    def _start_up_of(self, s: dict) -> dict:
+    def _first_engine_start_up(self) -> dict:
         """A first engine made for this study (not kept): where its start-up went, from the ask to
         its reference's end: its worker process started by Ray (scheduling, the interpreter, Ray's
         worker) until it began importing oclwarp; the imports (oclwarp, Warp, SciPy) until the
         actor was made (a worker Ray started ahead may have begun them before the ask: only the
         rest counts); its context (device, line, kernels); the reference run. Empty for a kept
-        engine."""
-        if self.asked_at is None or s["made_at"] < self.asked_at:
+        engine (not asked: it was made before this study)."""
+        if self.kept or self.asked_at is None:
+            return {}
+        s = ray.get(self.engines[0].start_up.remote())
+        if s["made_at"] < self.asked_at:
             return {}
         began = max(s["imported_at"], self.asked_at)
         return {"process_s": began - self.asked_at, "imports_s": s["made_at"] - began,
@@ -660,7 +663,7 @@ class RayRunner:
         went: Ray's import (this process's first study on Ray; before the study's wall, as is
         connecting); connecting to the cluster; asking for the actors; the reference run (a new engine's
         start-up in it: its process, device, kernels, context; for a first engine made for this
-        study, `ray_engine_process_s`, `_imports_s`, `_context_s`, `_reference_s`: `_start_up_of`); the batches from the first
+        study, `ray_engine_process_s`, `_imports_s`, `_context_s`, `_reference_s`: `_first_engine_start_up`); the batches from the first
         submitted to the last back; in them, the engines' own time (each batch's hold on the device,
         its rows' analysis beside the next batch left out), their gaps between batches
         waiting for the host actors (host_wait) and the rest of those gaps (dispatch: Ray's
