@@ -218,8 +218,8 @@ def test_sample_kernels_equal_three_launch_steps(cpu_blocks, device, pantographs
 
 
 def test_window_kernel_equals_three_launch_step(cpu_blocks, device, monkeypatch):
-    """The window kernel (each block of a cluster its stretch of the line and the hops about it,
-    several steps between cluster barriers): the three-launch step's forces and state, bit for
+    """The window kernel (each block its stretch of the line and the hops about it, several steps
+    between the instance's barriers): the three-launch step's forces and state, bit for
     bit on the CPU (every window a launch, the blocks one after another), within rounding on
     CUDA in 8 and 16 blocks; the head crosses from block to block. A diverging instance is
     taken out alone. A block holding fewer hops than its window's steps reach gives other
@@ -234,7 +234,7 @@ def test_window_kernel_equals_three_launch_step(cpu_blocks, device, monkeypatch)
     steps = _short(m, sc, device, preparation=prep, engine=EngineOptions(kernel="steps"))
     dev = wp.get_device(device)
     if dev.is_cuda and dev.arch < 90:
-        pytest.skip("thread-block clusters need CUDA sm_90")
+        pytest.skip("the window kernel's grid barrier has run on sm_90 devices only")
     cuda = dev.is_cuda
     n_sub = round(1.0 / (steps.rate_hz * steps.dt_s))
     assert n_sub == 5
