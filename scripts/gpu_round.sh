@@ -3,7 +3,7 @@
 # time limit and writes under $OUT as it goes, so a part cut short keeps what it did):
 #   sh scripts/gpu_round.sh OUT_DIR [BASE_CHECKOUT] [PART ...]   (parts: tests bench train prep study identify
 #   irregularity evaluate, and side fine study2 studyside studyfine ray raydrivers rounding fastmath kernelside
-#   mismatch same beams idside window,
+#   mismatch same beams idside window wholerun,
 #   not in the default;
 #   default all; a call is limited to 600 s, so a round is usually split over two calls; PACK=1: what
 #   the parts wrote in one archive, $OUT/round.tar.xz, for a machine that brings back few files)
@@ -150,6 +150,12 @@ if has idside; then
   done
 fi
 has identify && T 120 python scripts/time_identify.py --device cuda:0 --profile 40 --out "$OUT/identify_h100.json" > "$OUT/identify.log" 2>&1
+# wholerun: a whole inspection run identified section by section (scripts/whole_run_lines.py: 10-span
+# en50318 over 110-440 m, the default mesh), twice: the first compiles what the machine lacks
+for k in 1 2; do
+  has wholerun && T 120 python scripts/whole_run_lines.py --device cuda:0 --element-m 0.22 --workers 15 \
+      --out "$OUT/whole_run_$k.json" > "$OUT/whole_run_$k.log" 2>&1
+done
 has irregularity && T 240 python scripts/irregularity_study.py --model en50318 --std-mm 0 2 4 6 8 10 --lines 8 \
     --corr-m 110 --pantographs 1 2 --spacing 100 --device cuda:0 --workers 15 --out "$OUT" > "$OUT/irregularity.log" 2>&1
 has evaluate && T 330 python scripts/evaluate_identify.py --model seed18 --set reported --device cuda:0 --element-m 0.5 \
