@@ -23,11 +23,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from oclwarp.analysis.trace import Trace  # noqa: E402
-from oclwarp.cli.common import add_device_option, add_element_option  # noqa: E402
+from oclwarp.cli.common import add_device_option, add_element_option, model_of  # noqa: E402
 from oclwarp.identify import (PROBE_SPEED_QUANTUM_M_S, SPEED_QUANTUM_M_S, IdentifyOptions, _key, _Lines,  # noqa: E402
                               _parabola_min, _snap, _Target)
 from oclwarp.io import atomic_write_text  # noqa: E402
-from oclwarp.model import Defect, load_model  # noqa: E402
+from oclwarp.model import Defect  # noqa: E402
 from oclwarp.simulate import Scenario, simulate  # noqa: E402
 
 GRID = np.round(np.arange(-0.03, 0.0301, 0.005), 4)
@@ -43,10 +43,9 @@ def main():
     add_element_option(ap)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default=None)
+    ap.set_defaults(model="en50318")
     a = ap.parse_args()
-    m = load_model("en50318")
-    if a.element_m is not None:
-        m = m.with_element_length(a.element_m)
+    m = model_of(a)
     v, o = 320 / 3.6, IdentifyOptions()
     truths = [(Defect(6, 4, -0.005),), (Defect(5, 2, 0.007),), ()]
     runs = simulate(m, [Scenario(v, d) for d in truths], device=a.device, workers=a.workers).runs
