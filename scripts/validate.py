@@ -253,7 +253,10 @@ IDENTIFY_ASSUMES = (
     "more than one interval outside the window are at the design (their irregularity is model error to the "
     "fit, below); the wires bend as the identifier's model says (the `beams` condition: a cable identifier "
     "on a line of beams); positions are exact (registered at the masts), the speed is constant over the "
-    "section and the reported speed right to about 1 %.")
+    "section and the reported speed right to about 1 %. And the trace's run began where the identifier's lines "
+    "begin, `lead_spans` (3) spans before the section, from the line at rest: the section's force depends on "
+    "where the run started by far more than the noise (below, `start_reach.py`), and every synthetic trace here "
+    "starts there.")
 
 IDENTIFY_TRACES = (
     "The synthetic traces (`scripts/evaluate_identify.py`): the engine's run of the true line at 320 km/h "
@@ -564,6 +567,50 @@ def _cost(rows) -> str:
                      for c, r in rows)
 
 
+def _start_reach(d) -> list:
+    """Where the trace's run started (scripts/start_reach.py): the section's band against the run's
+    start, under the model's damping and heavier, and a lone section whose trace started a span
+    earlier than the identifier's lines."""
+    r = _load(d / "start_reach_cpu.json")
+    if not r:
+        return ["### Where the trace's run started", "", "Not measured (`scripts/start_reach.py`).", ""]
+    lead, damp, ident = r["lead"], r["damping"], r["identify"]
+    against, nxt = lead["against_10_spans_lead_N"], lead["next_lead_N"]
+    rows = [("20-span line (0.5 m), section over supports 10-12: the run started " + ", ".join(against)
+             + " spans before it, against 10 (the line's first support)", ", ".join(f"{v:.1f}" for v in against.values())),
+            ("the same, each start against the next (" + ", ".join(k.replace(" -> ", "-") for k in nxt) + " spans)",
+             ", ".join(f"{v:.1f}" for v in nxt.values())),
+            ("the same start before the section (2 or 4 spans), the 10-span line against the 20-span one",
+             ", ".join(f"{v:.1f}" for v in lead["line_behind_the_start_N"].values()))]
+    for name, v in list(damp.items())[1:]:
+        rows.append((f"2 and 4 spans against 10 with {name}", f"{v['lead 2 against 10 N']:.1f}, {v['lead 4 against 10 N']:.1f}"))
+    same, early = ident["trace started 3 spans before"], ident["trace started 4 spans before"]
+    (sp, dr, dz, sig), = same["found"]
+    top = early["top_candidates"][0]
+    return ["### Where the trace's run started (this CPU)", "",
+            "A run starts from the line at rest, the pantograph in static contact at its start; the start sets the "
+            "line vibrating, and the model's Rayleigh damping (`en50318`: 0.0125 /s on the mass, 1e-4 s on the "
+            "stiffness) hardly decays that vibration at the line's low frequencies: the force in a section still "
+            f"carries it after ten spans. `scripts/start_reach.py --device {r['device']}` ({r['date'][:10]}, the tree "
+            f"of {r['commit'].split()[0]}, `measurements/identify/start_reach_cpu.json`; 320 km/h, the healthy "
+            "line's band as identify compares it, rms over the comparison window, whose band's own spread is "
+            f"{lead['band_std_N']:.0f} N):", "",
+            _table(["what differs", "band difference, N rms"], rows), "",
+            "What it does to a lone section (scripts/time_identify.py's case at 1.0 m elements: span 6 dropper 4 "
+            "lowered 5 mm, 5 N noise, the speed reported 1 % high): its trace's run started 3 spans before the "
+            f"section, where the identifier's lines start, gives span {sp} dropper {dr} at {dz:+.2f} +- {sig:.2f} mm "
+            f"with the band's noise judged {same['band_sigma_N']:.1f} N ({same['lines']} lines); the same trace's run "
+            "started one span earlier, at the line's first support, gives "
+            + ("no defect" if not early["found"] else "; ".join(f"span {f[0]} dropper {f[1]} at {f[2]:+.2f} mm" for f in early["found"]))
+            + f": the band's noise is judged {early['band_sigma_N']:.1f} N and the largest candidate's drop is "
+            f"{top[3]:g} ({early['lines']} lines). So the figures of this page hold for a trace whose run started "
+            "where the identifier's lines start. A measured trace's pantograph has run on from far before the "
+            "section, and the line's vibration it meets there is its own history's: on a line as lightly damped as "
+            "`en50318`'s data say, the identifier would judge it model error of the size above and see only defects "
+            "far larger than these sets' (the start's vibration decays within a few spans where the line is damped "
+            "as in the last rows). The conditions below do not vary the start.", ""]
+
+
 def identify_section(meas) -> list:
     """`oclwarp identify` on synthetic traces (scripts/evaluate_identify.py)."""
     md = ["## Defect identification from a trace (scripts/evaluate_identify.py)", "", IDENTIFY_METHOD, "",
@@ -573,6 +620,7 @@ def identify_section(meas) -> list:
           "beams` puts the truth on beams and the identifier on cables.", "",
           IDENTIFY_TRACES, "", IDENTIFY_ASSUMES, ""]
     d = meas / "identify"
+    md += _start_reach(d)
     latest = _default_mesh_conditions(d)
     if latest:
         md += ["### Under mismatch on the default mesh (H100, H200)", "",
