@@ -2,7 +2,7 @@
 
     python scripts/evaluate_identify.py --model en50318 --set reported --device cuda:0 --out DIR
         [--element-m 0.5] [--dz-mm -10 -7 -5 -3 3 5 7 10] [--healthy 20] [--droppers 1 .. 9]
-        [--dz-per-dropper 2] [--condition exact|irregularity|pantograph|tension|fine|coloured|combined|beams|overlap]
+        [--dz-per-dropper 2] [--condition exact|irregularity|pantograph|tension|fine|coloured|combined|beams|overlap|start]
 
 --condition: how the true line differs from the identifier's design (the evaluation under
 mismatch; `exact`, the default, is the same line and mesh):
@@ -21,7 +21,10 @@ mismatch; `exact`, the default, is the same line and mesh):
   OVERLAP_SPANS-span overlap over the central section (`overlap_line`); the droppers searched by
   default those of the wire in running in the set's span (the incoming section's over the
   overlap's second span, the outgoing one's over its first), the others' listed by identify as
-  unseen (not part of `combined`).
+  unseen (not part of `combined`);
+- start: the truth's run starts START_LATER_SPANS spans after the identifier's lines start (they
+  start `lead_spans`, 3, spans before the section, where the line allows it): the line's vibration
+  from the start is the trace's own history's, not the identifier's (not part of `combined`).
 
 Two sets, kept apart: `tuning` (the first span of the model's central section, and healthy
 traces of seeds 1000+) is what the identifier's threshold and model-error floor were set on;
@@ -66,6 +69,7 @@ from oclwarp.irregularity import combine, dropper_points, given_the_others, rand
 from oclwarp.mesh import build_mesh  # noqa: E402
 from oclwarp.model import Defect, Overlap  # noqa: E402
 from oclwarp.prepare import Preparation  # noqa: E402
+from oclwarp.results import run_plan  # noqa: E402
 from oclwarp.simulate import Scenario, simulate  # noqa: E402
 
 NOISE_N = 5.0
@@ -79,7 +83,9 @@ TENSION_ERROR = 0.03
 COLOURED_N = 3.0
 BEAMS_EI = (195.0, 131.7)  # N m^2, contact wire and messenger
 OVERLAP_SPANS = 2
-CONDITIONS = ("exact", "irregularity", "pantograph", "tension", "fine", "coloured", "combined", "beams", "overlap")
+START_LATER_SPANS = 1.0
+CONDITIONS = ("exact", "irregularity", "pantograph", "tension", "fine", "coloured", "combined", "beams", "overlap",
+              "start")
 
 
 def overlap_line(model):
@@ -207,6 +213,9 @@ def main():
         cs.append(case)
         sc.append(Scenario(v, defects, model.pantograph.set_force_N(v) * (1 + case["force_error"]), panto))
     truth_runs = []
+    # the start condition: the truth's run from START_LATER_SPANS after where the identifier's lines start
+    lead = ({"lead_spans": (sec[0] - run_plan(c, v, sec)[1]) / c.typical_span_m - START_LATER_SPANS}
+            if a.condition == "start" else {})
     for tm, (cs, sc) in groups.items():
         # the true line as it is (its irregularity, its tensions) may not be buildable where the
         # defect alone was: left out and listed, as above
@@ -214,7 +223,7 @@ def main():
         built = prep.lines([q.defects for q in sc])
         infeasible += [dict(case, reason=p.error[:200]) for case, p in zip(cs, built) if not p.ok]
         cs, sc = [q for q, p in zip(cs, built) if p.ok], [q for q, p in zip(sc, built) if p.ok]
-        truth = simulate(tm, sc, device=a.device, section_m=sec, workers=a.workers, preparation=prep)
+        truth = simulate(tm, sc, device=a.device, section_m=sec, workers=a.workers, preparation=prep, **lead)
         truth_runs += list(zip(cs, truth.runs))
     feasible = [case for case, _ in truth_runs]
     t_truth = time.perf_counter() - t0

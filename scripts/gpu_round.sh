@@ -173,7 +173,7 @@ done
 # (MISMATCH_S: each condition's limit, default 200 s; JOBS: conditions run at once, default 1, each with
 # 15 / JOBS workers: an identification is mostly host work, so three at once share the GPU well)
 J=${JOBS:-1}; W=$((15 / J)); n=0
-for cond in ${CONDITIONS:-exact irregularity pantograph tension fine coloured combined beams overlap}; do
+for cond in ${CONDITIONS:-exact irregularity pantograph tension fine coloured combined beams overlap start}; do
   has mismatch || break
   T ${MISMATCH_S:-200} env OMP_NUM_THREADS=$W python scripts/evaluate_identify.py --model en50318 --spans 6 --set reported \
       --condition "$cond" --device cuda:0 --healthy 20 --dz-mm -7 -5 -4 -3 3 4 5 7 --dz-per-dropper 4 --workers $W \

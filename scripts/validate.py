@@ -358,6 +358,7 @@ CONDITION_TEXT = {
     "combined": "all of the above at once",
     "beams": "the true wires as beams (EI 195 and 131.7 N m^2), the identifier's pure cables (not in combined)",
     "overlap": "the central section on a 2-span overlap, truth and identifier alike (not in combined)",
+    "start": "the truth's run started a span after the identifier's lines (not in combined)",
 }
 
 
@@ -608,7 +609,26 @@ def _start_reach(d) -> list:
             "section, and the line's vibration it meets there is its own history's: on a line as lightly damped as "
             "`en50318`'s data say, the identifier would judge it model error of the size above and see only defects "
             "far larger than these sets' (the start's vibration decays within a few spans where the line is damped "
-            "as in the last rows). The conditions below do not vary the start.", ""]
+            "as in the last rows). The conditions below do not vary the start.", ""] + _start_condition(d)
+
+
+def _start_condition(d) -> list:
+    """`evaluate_identify.py --condition start` beside `exact` on the same small set (this CPU)."""
+    rows = [(c, _load(d / f"start_condition{tag}_en50318_6spans_10_cpu.json")) for c, tag in (("exact", "_exact"), ("start", ""))]
+    if not all(r for _, r in rows):
+        return []
+    band = lambda r: f"{min(k['band_sigma_N'] for k in r['cases']):.1f}-{max(k['band_sigma_N'] for k in r['cases']):.1f}"  # noqa: E731
+    r = rows[1][1]
+    return ["The same as an evaluation condition (`evaluate_identify.py --condition start`: the truth's run from a "
+            "span after where the identifier's lines start), beside `exact` on the same traces: 6-span `en50318`, "
+            "1.0 m elements, the reported set's droppers at one dz each of -7, -5, +5, +7 mm in turn and "
+            f"{r['summary']['healthy']['traces']} healthy traces, one core each ({r.get('commit') or '?'}; "
+            "`evaluate_identify.py --model en50318 --spans 6 --element-m 1.0 --set reported --condition C --healthy 5 "
+            "--dz-mm -7 -5 5 7 --dz-per-dropper 1 --device cpu --workers 1`; "
+            + "; ".join(f"{c} {q['identify_s']:.0f} s for {q['traces']} traces, {q['lines_simulated']} lines" for c, q in rows)
+            + "):", "",
+            _table(IDENTIFY_HEAD + ("band noise judged (N)",),
+                   [_identify_row(f"{c}: {CONDITION_TEXT[c]}", q) + (band(q),) for c, q in rows]), ""]
 
 
 def identify_section(meas) -> list:
