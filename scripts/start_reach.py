@@ -3,7 +3,7 @@ the lines `identify` simulates start `lead_spans` (3) spans before the section, 
 traces of scripts/evaluate_identify.py do; a measured trace's pantograph has run on from far
 before it.
 
-    python scripts/start_reach.py --device cpu --out start_reach.json [--parts lead damping identify]
+    python scripts/start_reach.py --device cpu --out start_reach.json [--parts lead damping band identify]
 
 The band is identify's comparison (the healthy line's force on a 0.1 m grid, low-passed at 20 Hz
 of 320 km/h, over the section's comparison window); every figure is an rms over that window.
@@ -13,6 +13,9 @@ of 320 km/h, over the section's comparison window); every figure is an rms over 
   shorter behind the start and 4 spans shorter past the section);
 - damping: the same line started 2, 4 and 10 spans before the section under the model's Rayleigh
   damping and heavier (alpha 0.5 and 2.0 /s; beta 1e-3 s): what decays the start's vibration;
+- band: the start's difference (2 and 4 spans against 10) and two droppers' 4 mm probes (span 11's
+  dropper 1 and 5, the run started 10 spans before) with the band's low frequencies taken out
+  (high-passed at 2-10 Hz besides the 20 Hz low-pass): whether another band would tell them apart;
 - identify: the lone section of scripts/time_identify.py (10-span `en50318`, 1.0 m elements, span 6
   dropper 4 lowered 5 mm, 5 N noise, the speed reported 1 % high), its trace's run started 3 spans
   before the section (where the identifier's lines start) and 4 (at the line's first support).
@@ -28,6 +31,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from oclwarp.analysis import lowpass  # noqa: E402
 from oclwarp.analysis.trace import Trace  # noqa: E402
 from oclwarp.cli.common import add_device_option  # noqa: E402
 from oclwarp.identify import IdentifyOptions, _Band, comparison_window, identify  # noqa: E402
@@ -87,6 +91,31 @@ def part_damping(device):
     return out
 
 
+def part_band(device):
+    m = load_model("en50318", 20).with_element_length(0.5)
+    c = m.catenary
+    sec = (c.support_x(10), c.support_x(12))
+    win = comparison_window(sec, c.dropper_interval_m)
+    x = np.arange(win[0] - 60.0, win[1] + 40.0, 0.1)
+    inside = (x >= win[0]) & (x <= win[1])
+    lines = {"2": (2.0, ()), "4": (4.0, ()), "10": (10.0, ()), "dropper 1": (10.0, (Defect(11, 1, 0.004),)),
+             "dropper 5": (10.0, (Defect(11, 5, 0.004),))}
+    force = {}
+    for name, (lead, defects) in lines.items():
+        run = simulate(m, [Scenario(V, defects)], device=device, section_m=sec, lead_spans=lead, workers=2).runs[0]
+        force[name] = np.interp(x, run.x_m, run.contact_force_N)
+    out = {}
+    for lo_hz in (0.0, 2.0, 4.0, 6.0, 8.0, 10.0):
+        def band(f):
+            low = lowpass(f, 10.0, lo_hz / V) if lo_hz > 0 else 0.0
+            return (lowpass(f, 10.0, 20.0 / V) - low)[inside]
+        b = {k: band(f) for k, f in force.items()}
+        out[f"{lo_hz:g}-20 Hz"] = {"start 2 against 10 N": rms(b["2"] - b["10"]), "start 4 against 10 N": rms(b["4"] - b["10"]),
+                                   "dropper 1 probe N": rms(b["dropper 1"] - b["10"]),
+                                   "dropper 5 probe N": rms(b["dropper 5"] - b["10"])}
+    return out
+
+
 def part_identify(device):
     m = load_model("en50318").with_element_length(1.0)
     sec, true = (220.0, 330.0), Defect(6, 4, -0.005)
@@ -106,7 +135,7 @@ def part_identify(device):
     return out
 
 
-PARTS = {"lead": part_lead, "damping": part_damping, "identify": part_identify}
+PARTS = {"lead": part_lead, "damping": part_damping, "band": part_band, "identify": part_identify}
 
 
 def main():

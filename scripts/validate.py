@@ -609,7 +609,21 @@ def _start_reach(d) -> list:
             "section, and the line's vibration it meets there is its own history's: on a line as lightly damped as "
             "`en50318`'s data say, the identifier would judge it model error of the size above and see only defects "
             "far larger than these sets' (the start's vibration decays within a few spans where the line is damped "
-            "as in the last rows). The conditions below do not vary the start.", ""] + _start_condition(d)
+            "as in the last rows). The conditions below do not vary the start.", ""] + _start_band(r) + _start_condition(d)
+
+
+def _start_band(r) -> list:
+    """Whether another band would tell the start's vibration from a dropper's effect."""
+    b = r.get("band")
+    if not b:
+        return []
+    return ["Nor does another band tell the start's vibration from a dropper's effect (`start_reach.py --parts band`, "
+            "the same 20-span line, a 4 mm probe of span 11's dropper 1 and 5 run from 10 spans before): high-passed "
+            "besides the 20 Hz low-pass, the start's difference falls with the droppers' effects, "
+            + "; ".join(f"{k}: the start (2, 4 spans against 10) {v['start 2 against 10 N']:.1f} and "
+                        f"{v['start 4 against 10 N']:.1f} N, the probes {v['dropper 1 probe N']:.1f} and "
+                        f"{v['dropper 5 probe N']:.1f} N" for k, v in b.items() if k in ("0-20 Hz", "4-20 Hz", "10-20 Hz"))
+            + ".", ""]
 
 
 def _start_condition(d) -> list:
