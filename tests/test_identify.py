@@ -333,6 +333,23 @@ def test_over_an_overlap_the_wire_out_of_running_is_unseen():
     assert len(running) == 18 and all(c["detectable_dz_m"] < 0.005 for c in running)
 
 
+def test_the_text_gives_the_sections_detection_limit_from_the_droppers_it_sees():
+    """`identify`'s text says the smallest defect the trace would show, lowest to highest over the
+    searched droppers it sees (the unseen left out, and any without a limit), and the band's noise
+    it stands on: what its "no defect" means; a section whose droppers it sees none of says so."""
+    from oclwarp.cli.identify import _limit, _text
+
+    cand = lambda d, z: {"span": 4, "dropper": d, "detectable_dz_mm": z}  # noqa: E731
+    rep = {"candidates": [cand(1, 3.4), cand(2, 2.3), cand(3, None), cand(4, 1.1)], "unseen": [{"span": 4, "dropper": 4}],
+           "band_sigma_N": 13.34, "defects": [], "speed_kmh": 320.0, "reported_speed_kmh": 323.2, "set_force_N": 169.3,
+           "chi2_healthy": 80.0, "chi2_final": 70.0, "independent_samples": 120.0, "lines_simulated": 66, "wall_s": 9.0}
+    limit = "detection limit 2.3-3.4 mm at the droppers it sees, on the band's noise of 13.3 N"
+    assert _limit(rep) == limit
+    assert _text(rep).splitlines()[0].startswith("no defect: ") and _text(rep).splitlines()[1] == limit
+    rep["unseen"] += [{"span": 4, "dropper": d} for d in (1, 2)]
+    assert _limit(rep) == "the trace sees none of the section's droppers"
+
+
 def test_cli_reads_a_run_and_refuses_what_it_cannot_use(tmp_path, capsys):
     """identify on a run file that does not cover the searched section names what it needs;
     a bad speed is refused by name (exit 2, nothing written)."""

@@ -17,6 +17,20 @@ def _unseen(unseen) -> str:
             f"a wire out of running over an overlap, say): {spans}")
 
 
+def _limit(rep) -> str:
+    """The section's detection limit: the smallest defect that would be found at each dropper the
+    trace sees (candidates' detectable_dz_mm, the unseen left out), lowest to highest, with the
+    band's noise it stands on: where the band is noisy (the line model erring there, its start,
+    damping or tensions), "no defect" says only that there is none above this limit."""
+    unseen = {(u["span"], u["dropper"]) for u in rep["unseen"]}
+    dz = [c["detectable_dz_mm"] for c in rep["candidates"]
+          if (c["span"], c["dropper"]) not in unseen and c["detectable_dz_mm"] is not None]
+    if not dz:
+        return "the trace sees none of the section's droppers"
+    return (f"detection limit {min(dz):.1f}-{max(dz):.1f} mm at the droppers it sees, on the band's noise of "
+            f"{rep['band_sigma_N']:.1f} N")
+
+
 def _text(rep) -> str:
     found = "; ".join(f"span {d['span']} (supports {d['supports'][0]}-{d['supports'][1]}) dropper {d['dropper']} "
                       f"({d['x_m']:.1f} m): dz {d['dz_mm']:+.1f} +- {d['dz_sigma_mm']:.1f} mm, confidence "
@@ -25,7 +39,7 @@ def _text(rep) -> str:
             + f" (speed {rep['speed_kmh']:.1f} km/h, reported {rep['reported_speed_kmh']:.1f}; set force "
               f"{rep['set_force_N']:.1f} N; chi-square {rep['chi2_healthy']:.0f} healthy, {rep['chi2_final']:.0f} "
               f"identified, on {rep['independent_samples']:.0f} samples; {rep['lines_simulated']} lines simulated "
-              f"in {rep['wall_s']:.1f} s)") + (f"\n{_unseen(rep['unseen'])}" if rep["unseen"] else "")
+              f"in {rep['wall_s']:.1f} s)") + f"\n{_limit(rep)}" + (f"\n{_unseen(rep['unseen'])}" if rep["unseen"] else "")
 
 
 def _csv(rows, columns) -> str:
@@ -82,6 +96,7 @@ def run(args):
     lines += [f"  span {row['span']} dropper {row['dropper']} at {row['x_m']:.1f} m (supports {row['support_before']}-"
               f"{row['support_after']}): dz {row['dz_mm']:+.1f} +- {row['dz_sigma_mm']:.1f} mm, confidence "
               f"{100 * row['confidence']:.1f} %" for row in table]
+    lines += [f"  {rep['section_m'][0]:g}-{rep['section_m'][1]:g} m: {_limit(rep)}" for rep in reps]
     unseen = list({(u["span"], u["dropper"]): u for rep in reps for u in rep["unseen"]}.values())
     if unseen:
         lines.append(_unseen(unseen))
