@@ -16,9 +16,10 @@ of 320 km/h, over the section's comparison window); every figure is an rms over 
 - band: the start's difference (2 and 4 spans against 10) and two droppers' 4 mm probes (span 11's
   dropper 1 and 5, the run started 10 spans before) with the band's low frequencies taken out
   (high-passed at 2-10 Hz besides the 20 Hz low-pass): whether another band would tell them apart;
-- identify: the lone section of scripts/time_identify.py (10-span `en50318`, 1.0 m elements, span 6
-  dropper 4 lowered 5 mm, 5 N noise, the speed reported 1 % high), its trace's run started 3 spans
-  before the section (where the identifier's lines start) and 4 (at the line's first support).
+- identify: the lone section of scripts/time_identify.py (10-span `en50318`, elements of
+  --identify-element-m, 1.0 m by default; span 6 dropper 4 lowered 5 mm, 5 N noise, the speed
+  reported 1 % high), its trace's run started 3 spans before the section (where the identifier's
+  lines start) and 4 (at the line's first support).
 """
 import argparse
 import dataclasses
@@ -116,8 +117,8 @@ def part_band(device):
     return out
 
 
-def part_identify(device):
-    m = load_model("en50318").with_element_length(1.0)
+def part_identify(device, element_m=1.0):
+    m = load_model("en50318").with_element_length(element_m)
     sec, true = (220.0, 330.0), Defect(6, 4, -0.005)
     out = {}
     for lead in (3.0, 4.0):
@@ -142,11 +143,12 @@ def main():
     ap = argparse.ArgumentParser()
     add_device_option(ap, "cpu")
     ap.add_argument("--parts", nargs="+", choices=sorted(PARTS), default=list(PARTS))
+    ap.add_argument("--identify-element-m", type=float, default=1.0, help="the part identify's element length, m")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     rep = {"model": "en50318", "speed_kmh": 320.0, "device": a.device}
     for name in a.parts:
-        rep[name] = PARTS[name](a.device)
+        rep[name] = PARTS[name](a.device, a.identify_element_m) if name == "identify" else PARTS[name](a.device)
         print(json.dumps({name: rep[name]}), flush=True)
     if a.out:
         atomic_write_text(a.out, json.dumps(rep, indent=1) + "\n")

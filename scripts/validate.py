@@ -604,12 +604,24 @@ def _start_reach(d) -> list:
             "started one span earlier, at the line's first support, gives "
             + ("no defect" if not early["found"] else "; ".join(f"span {f[0]} dropper {f[1]} at {f[2]:+.2f} mm" for f in early["found"]))
             + f": the band's noise is judged {early['band_sigma_N']:.1f} N and the largest candidate's drop is "
-            f"{top[3]:g} ({early['lines']} lines). So the figures of this page hold for a trace whose run started "
+            f"{top[3]:g} ({early['lines']} lines)." + _start_default_mesh(r) + " So the figures of this page hold for a trace whose run started "
             "where the identifier's lines start. A measured trace's pantograph has run on from far before the "
             "section, and the line's vibration it meets there is its own history's: on a line as lightly damped as "
             "`en50318`'s data say, the identifier would judge it model error of the size above and see only defects "
             "far larger than these sets' (the start's vibration decays within a few spans where the line is damped "
             "as in the last rows). The conditions below do not vary the start.", ""] + _start_band(r) + _start_condition(d)
+
+
+def _start_default_mesh(r) -> str:
+    """The same lone section on the default mesh (`start_reach.py --parts identify --identify-element-m 0.22`)."""
+    q = r.get("identify_default_mesh")
+    if not q:
+        return ""
+    same, early = q["trace started 3 spans before"], q["trace started 4 spans before"]
+    found = lambda f: "; ".join(f"span {a} dropper {b} at {z:+.2f} +- {s:.2f} mm" for a, b, z, s in f) or "no defect"  # noqa: E731
+    return (f" On the default mesh (0.22 m, `--identify-element-m 0.22`): {found(same['found'])}, the band's noise "
+            f"{same['band_sigma_N']:.1f} N ({same['lines']} lines, {same['wall_s']:.0f} s), against {found(early['found'])}, "
+            f"{early['band_sigma_N']:.1f} N ({early['lines']} lines, {early['wall_s']:.0f} s).")
 
 
 def _start_band(r) -> list:
