@@ -437,6 +437,28 @@ def _parabola_min(z, m):
     return float(z[i]), float(m[i]), float("nan")
 
 
+def speed_misfits(measured, bands, force_column) -> np.ndarray:
+    """Stage A's misfit of each speed's band to the measured one: the residual's sum of squares
+    with the set force's column fitted to it."""
+    out = []
+    for b in bands:
+        r = measured - b
+        a = float(r @ force_column / (force_column @ force_column))
+        out.append(float(np.sum((r - a * force_column) ** 2)))
+    return np.array(out)
+
+
+def speed_estimate(ps, misfits) -> float:
+    """Stage A's speed (a fraction off the reported one) from its grid ps and their misfits: the
+    minimum of the parabola through the three points about the grid's least misfit (the grid's
+    end points only as the middle's neighbours)."""
+    m = np.asarray(misfits, float)
+    if len(m) < 3:
+        return float(ps[int(np.argmin(m))])
+    i = int(np.clip(np.argmin(m), 1, len(m) - 2))
+    return _parabola_min(ps[i - 1:i + 2], m[i - 1:i + 2])[0]
+
+
 def _quadratic(dlo, dhi, z_lo, z_hi):
     """(a, c) of the Lagrange quadratic g(z) - g(0) = a z + c z^2 through (z_lo, dlo), (0, 0), (z_hi, dhi)."""
     c = (dhi / z_hi - dlo / z_lo) / (z_hi - z_lo)
@@ -640,14 +662,7 @@ class _Target:
         yield kA + [kF]
         bA = self.bands(kA)
         SF = (self.bands([kF])[0] - bA[i0]) / (self.law(vs[i0]) * o.force_probe)
-        fits = []
-        for b in bA:
-            r = self.measured - b
-            a = float(r @ SF / (SF @ SF))
-            fits.append(float(np.sum((r - a * SF) ** 2)))
-        m = np.array(fits)
-        i = int(np.clip(np.argmin(m), 1, len(m) - 2)) if len(m) >= 3 else int(np.argmin(m))
-        p_star = _parabola_min(ps[i - 1:i + 2], m[i - 1:i + 2])[0] if len(m) >= 3 else float(ps[i])
+        p_star = speed_estimate(ps, speed_misfits(self.measured, bA, SF))
         # the lines from here on run at the set-force law of the estimated speed; the set force
         # itself is a linear nuisance (the force column), so traces of one speed share them
         v = float(_snap(self.v_rep * (1.0 + p_star), PROBE_SPEED_QUANTUM_M_S))

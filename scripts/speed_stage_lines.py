@@ -7,11 +7,12 @@ every estimate from the same simulated lines.
 Three truths on 10-span `en50318` at 320 km/h (span 6 dropper 4 lowered 5 mm, span 5 dropper 2
 raised 7 mm, healthy), 5 N white noise, each reported at 7 speed errors from -2.5 % to +2.1 %;
 for each trace stage A's misfit (the force column fitted, as `identify` does) at p = -3 .. +3 %
-of the reported speed in steps of 0.5 %. The estimators, each a parabola through the three
-points about its grid's minimum (`identify._parabola_min`): `current` (the 1 % grid of
-`IdentifyOptions`: 7 lines), `five` (1.5 %: 5 lines), `three_15` and `three_10` (+-1.5 % and
-+-1 %: 3 lines), `fine` (0.5 %: 13 lines). Written: each trace's misfit curve, every estimate
-(p, probe speed in km/h), and per estimator the traces whose probe speed differs from `current`'s.
+of the reported speed in steps of 0.5 %. The estimators, each identify's own on its grid
+(`identify.speed_estimate`: the parabola through the three points about its minimum): `current`
+(the 1 % grid of `IdentifyOptions`: 7 lines), `five` (1.5 %: 5 lines), `three_15` and `three_10`
+(+-1.5 % and +-1 %: 3 lines), `fine` (0.5 %: 13 lines). Written: each trace's misfit curve, every
+estimate (p, probe speed in km/h), and per estimator the traces whose probe speed differs from
+`current`'s.
 """
 import argparse
 import json
@@ -25,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from oclwarp.analysis.trace import Trace  # noqa: E402
 from oclwarp.cli.common import add_device_option, add_element_option, model_of  # noqa: E402
 from oclwarp.identify import (PROBE_SPEED_QUANTUM_M_S, SPEED_QUANTUM_M_S, IdentifyOptions, _key, _Lines,  # noqa: E402
-                              _parabola_min, _snap, _Target)
+                              _snap, _Target, speed_estimate, speed_misfits)
 from oclwarp.io import atomic_write_text  # noqa: E402
 from oclwarp.model import Defect  # noqa: E402
 from oclwarp.simulate import Scenario, simulate  # noqa: E402
@@ -60,23 +61,20 @@ def main():
                 trace = Trace((run.x_m - run.x_m[0]) / vr, run.x_m, f, 1000.0, vr, SECTION)
                 targets.append((k, e, _Target(trace, m, lines, o, SECTION, vr)))
 
-        def keys_of(t):
+        keys = []  # each trace's stage-A lines on the grid (as `_Target.steps` asks them), its force line
+        for _, _, t in targets:
             vs = _snap(t.v_rep * (1 + GRID), SPEED_QUANTUM_M_S)
-            return [_key(u, t.law(u)) for u in vs], _key(vs[i0], t.law(vs[i0]) * (1 + o.force_probe)), vs[i0]
-
-        lines.simulate([k for _, _, t in targets for ks in [keys_of(t)] for k in ks[0] + [ks[1]]])
+            keys.append(([_key(u, t.law(u)) for u in vs], _key(vs[i0], t.law(vs[i0]) * (1 + o.force_probe)), vs[i0]))
+        lines.simulate([k for kA, kF, _ in keys for k in kA + [kF]])
         cases = []
-        for k, e, t in targets:
-            kA, kF, v0 = keys_of(t)
+        for (k, e, t), (kA, kF, v0) in zip(targets, keys):
             bA = t.bands(kA)
             SF = (t.bands([kF])[0] - bA[i0]) / (t.law(v0) * o.force_probe)
-            mis = np.array([float(np.sum((r - (r @ SF / (SF @ SF)) * SF) ** 2)) for r in (t.measured - b for b in bA)])
+            mis = speed_misfits(t.measured, bA, SF)
             est = {}
             for name, grid in ESTIMATORS.items():
                 sel = np.isin(GRID, np.round(grid, 4))
-                ps, ms = GRID[sel], mis[sel]
-                i = int(np.clip(np.argmin(ms), 1, len(ms) - 2))
-                p = _parabola_min(ps[i - 1:i + 2], ms[i - 1:i + 2])[0]
+                p = speed_estimate(GRID[sel], mis[sel])
                 est[name] = [round(p, 5), round(3.6 * float(_snap(t.v_rep * (1 + p), PROBE_SPEED_QUANTUM_M_S)))]
             cases.append(dict(truth=[[d.span, d.dropper, 1e3 * d.dz_m] for d in truths[k]], reported_error=e,
                               true_p=round(1 / (1 + e) - 1, 5), misfit_over_min=[round(x / mis.min(), 3) for x in mis],
