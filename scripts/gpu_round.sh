@@ -39,8 +39,9 @@ for pkg in warp ray oclwarp; do
   echo "bytecode: $(find "$dir" -name '*.pyc' | wc -l) .pyc files under $dir" >> "$OUT/parts.log"
 done
 python -m compileall -q -j 0 kernels viz scripts > /dev/null 2>&1
-# -o addopts=: the GPU machine has no pytest-xdist (the suite's -n) and runs the CUDA tests alone
-has tests && T 150 python -m pytest -q -o addopts= -m "not slow" tests/test_engine.py -k "cuda" -p no:cacheprovider > "$OUT/tests.log" 2>&1
+# -o addopts=: the GPU machine has no pytest-xdist (the suite's -n) and runs the CUDA tests alone; on a fresh
+# machine they compile every layout's kernels (180-190 s on an H200; TESTS_S, default 300 s, their limit)
+has tests && T ${TESTS_S:-300} python -m pytest -q -o addopts= -m "not slow" tests/test_engine.py -k "cuda" -p no:cacheprovider > "$OUT/tests.log" 2>&1
 has bench && T ${BENCH_S:-420} python scripts/bench_gpu.py --device cuda:0 --out "$OUT" ${BASE:+--base "$BASE"} --element-m 0.5 \
     --batches ${BATCHES:-1 256 1024 4096} --parts throughput ${ONLY:+--only $ONLY} > "$OUT/bench_gpu.log" 2>&1
 has train && T 240 python scripts/bench_train.py --device cuda:0 ${HEAD:+--base "$HEAD"} --pairs 3 \

@@ -438,9 +438,11 @@ def _default_mesh_conditions(d) -> list:
     return rows
 
 
-def _unmeasured(rows) -> str:
+def _unmeasured(rows, d) -> str:
     left = [c for c in CONDITION_TEXT if c not in dict(rows)]
-    return ("conditions " + ", ".join(left) + ": not measured on the default mesh at this code") if left else \
+    elsewhere = " (above, under where the trace's run started)" if "start" in left and _load(
+        d / "mismatch_en50318_6spans_default_h200_exact_start_0ef2e65.json") else ""
+    return ("conditions " + ", ".join(left) + ": not in this table" + elsewhere) if left else \
         "every condition measured"
 
 
@@ -654,7 +656,21 @@ def _start_condition(d) -> list:
             + "; ".join(f"{c} {q['identify_s']:.0f} s for {q['traces']} traces, {q['lines_simulated']} lines" for c, q in rows)
             + "):", "",
             _table(IDENTIFY_HEAD + ("band noise judged (N)",),
-                   [_identify_row(f"{c}: {CONDITION_TEXT[c]}", q) + (band(q),) for c, q in rows]), ""]
+                   [_identify_row(f"{c}: {CONDITION_TEXT[c]}", q) + (band(q),) for c, q in rows]), ""] + _start_condition_gpu(d, band)
+
+
+def _start_condition_gpu(d, band) -> list:
+    """The start condition beside `exact` with the evaluation's whole set on the default mesh (an H200)."""
+    g = _load(d / "mismatch_en50318_6spans_default_h200_exact_start_0ef2e65.json")
+    if not g:
+        return []
+    return ["The same with the evaluation's whole set on the default mesh (an H200, 0ef2e65; the reported set's "
+            "droppers at dz -7, -5, -4, -3, +3, +4, +5, +7 mm, four a dropper, and 20 healthy traces; the two "
+            "conditions at once, 7 workers each, `JOBS=2 CONDITIONS='exact start' sh scripts/gpu_round.sh OUT '' "
+            "mismatch`; " + "; ".join(f"{c} {g[c]['identify_s']:.0f} s for {g[c]['traces']} traces, "
+                                      f"{g[c]['lines_simulated']} lines" for c in ("exact", "start")) + "):", "",
+            _table(IDENTIFY_HEAD + ("band noise judged (N)",),
+                   [_identify_row(f"{c}: {CONDITION_TEXT[c]}", g[c]) + (band(g[c]),) for c in ("exact", "start")]), ""]
 
 
 def identify_section(meas) -> list:
@@ -670,7 +686,7 @@ def identify_section(meas) -> list:
     latest = _default_mesh_conditions(d)
     if latest:
         md += ["### Under mismatch on the default mesh (H100, H200)", "",
-               MISMATCH_INTRO + " " + _unmeasured(latest).capitalize()
+               MISMATCH_INTRO + " " + _unmeasured(latest, d).capitalize()
                + ". Height error: the found dropper's whole fitted "
                "height against its true departure (defect and irregularity). It is larger than the dz error, "
                "on the identifier's own line too: the contact force tells a dropper's departure from its "
