@@ -155,6 +155,11 @@ class IdentifyOptions:
     cutoff_hz: float = _field(20.0, 1.0, 200.0, "low-pass of the comparison, Hz at the reported speed")
     speed_probe: float = _field(0.005, 0.0005, 0.05, "speed step of the speed sensitivity, fraction")
     force_probe: float = _field(0.05, 0.001, 0.5, "set-force step of the force sensitivity, fraction")
+    # the line's vibration in a section is its run's history (en50318's light damping keeps it for
+    # spans): the lines reproduce a trace only from where its pantograph began on this wire
+    lead_spans: float = _field(3.0, 0.0, 1000.0, "spans between where the lines' run starts and the section (the "
+                               "first one), clipped at the line's first support: where the trace's pantograph began "
+                               "on this line")
 
     def check(self) -> None:
         for f in self.__dataclass_fields__.values():
@@ -246,9 +251,9 @@ class _Lines:
     distinct one simulated once; shapes and starts from one `prepare.Preparation` per tension (the
     healthy line first, the others as its corrections); infeasible lines found before a batch."""
 
-    def __init__(self, model: Model, section, device, precision, workers, engine):
+    def __init__(self, model: Model, section, device, precision, workers, engine, lead_spans):
         self.model, self.section, self.device, self.precision = model, section, device, precision
-        self.engine, self.workers = engine, workers
+        self.engine, self.workers, self.lead_spans = engine, workers, lead_spans
         # one pool of host processes for the design's preparation and every tension variant's
         self.pool = RunnerPool.open(host_workers(workers))
         self.prep = Preparation(model, workers=workers, share_starts=True, pool=self.pool)
@@ -299,7 +304,7 @@ class _Lines:
                 scenarios = [Scenario(v, d, f, p) for v, f, d, p, _ in part]
                 t0 = time.perf_counter()
                 res = simulate(model, scenarios, device=self.device, precision=self.precision, section_m=self.section,
-                               preparation=prep, engine=self.engine)
+                               lead_spans=self.lead_spans, preparation=prep, engine=self.engine)
                 self.seconds["simulate"] += time.perf_counter() - t0
                 self.seconds["engine"] += res.engine_wall_s
                 for k, run in zip(part, res.runs):
@@ -942,7 +947,8 @@ def identify_many(traces, model: Model, *, section_m=None, sections_m=None, spee
         if abs(own - v) > SPEED_AGREEMENT * v:
             raise OptionError(f"speed {3.6 * v:g} km/h is far from the trace's own x over t ({3.6 * own:.4g} km/h): "
                               f"allowed within {100 * SPEED_AGREEMENT:g} %", field="speed_m_s")
-    lines = _Lines(model, (min(s[0] for s in sections), max(s[1] for s in sections)), device, precision, workers, engine)
+    lines = _Lines(model, (min(s[0] for s in sections), max(s[1] for s in sections)), device, precision, workers, engine,
+                   o.lead_spans)
     targets = [_Target(tr, model, lines, o, sec, v) for tr, sec, v in zip(traces, sections, speeds)]
     t0 = time.perf_counter()
     try:

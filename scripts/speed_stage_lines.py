@@ -50,7 +50,7 @@ def main():
     v, o = 320 / 3.6, IdentifyOptions()
     truths = [(Defect(6, 4, -0.005),), (Defect(5, 2, 0.007),), ()]
     runs = simulate(m, [Scenario(v, d) for d in truths], device=a.device, workers=a.workers).runs
-    lines = _Lines(m, SECTION, a.device, 64, a.workers, None)
+    lines = _Lines(m, SECTION, a.device, 64, a.workers, None, o.lead_spans)
     i0 = int(np.argmin(np.abs(GRID)))
     try:
         targets = []

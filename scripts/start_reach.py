@@ -3,7 +3,7 @@ the lines `identify` simulates start `lead_spans` (3) spans before the section, 
 traces of scripts/evaluate_identify.py do; a measured trace's pantograph has run on from far
 before it.
 
-    python scripts/start_reach.py --device cpu --out start_reach.json [--parts lead damping band identify]
+    python scripts/start_reach.py --device cpu --out start_reach.json [--parts lead longlead damping band identify]
 
 The band is identify's comparison (the healthy line's force on a 0.1 m grid, low-passed at 20 Hz
 of 320 km/h, over the section's comparison window); every figure is an rms over that window.
@@ -11,6 +11,11 @@ of 320 km/h, over the section's comparison window); every figure is an rms over 
   4, 6, 8 and 10 spans before it (10: at the line's first support); each against the longest, and
   a 10-span line's section over supports 4-6 against it, started as far before (its line 6 spans
   shorter behind the start and 4 spans shorter past the section);
+- longlead: 30-span `en50318` (0.5 m), the section over supports 24-26, the run started 4, 8, 12,
+  16, 20 and 24 spans before it, each against the next and the longest: whether the band settles;
+  in the same runs the section a span earlier against it (whether the line answers each span
+  alike), and a dropper's 4 mm probe against the same dropper's a span earlier, started 4 and 24
+  spans before: whether one span's probes could serve the next;
 - damping: the same line started 2, 4 and 10 spans before the section under the model's Rayleigh
   damping and heavier (alpha 0.5 and 2.0 /s; beta 1e-3 s): what decays the start's vibration;
 - band: the start's difference (2 and 4 spans against 10) and two droppers' 4 mm probes (span 11's
@@ -47,15 +52,24 @@ def rms(e) -> float:
     return round(float(np.sqrt(np.mean(np.square(e)))), 3)
 
 
-def bands(model, first_support, leads, device):
-    """The healthy line's band over the section from support first_support to the one 2 spans on,
-    run from each lead; on a grid relative to the window, so that lines of other lengths compare."""
+def section_band(model, first_support):
+    """identify's band of a run over the section from support first_support to the one 2 spans
+    on, on a grid relative to the section's window, so that lines of other lengths, and sections
+    of one line a span apart, compare."""
     c, o = model.catenary, IdentifyOptions()
     sec = (c.support_x(first_support), c.support_x(first_support + 2))
     win = comparison_window(sec, c.dropper_interval_m)
     band = _Band(win[0] - 20.0, win[1] + 20.0, win, o.grid_m, o.cutoff_hz / V)
     band.x = win[0] + np.round(np.arange(-200, round(10 * (win[1] - win[0])) + 200) * 0.1, 6)
     band.inside = (band.x >= win[0]) & (band.x <= win[1])
+    return band
+
+
+def bands(model, first_support, leads, device):
+    """The healthy line's band over the section from support first_support to the one 2 spans on
+    (`section_band`), run from each lead."""
+    c = model.catenary
+    sec, band = (c.support_x(first_support), c.support_x(first_support + 2)), section_band(model, first_support)
     out = {}
     for lead in leads:
         run = simulate(model, [Scenario(V)], device=device, section_m=sec, lead_spans=lead, workers=2).runs[0]
@@ -78,6 +92,38 @@ def part_lead(device):
             "band_std_N": rms(B[10.0] - B[10.0].mean()),
             "line_behind_the_start_N": {f"lead {lead:g}: 10 against 20 spans": rms(short[lead] - B[lead])
                                         for lead in (2.0, 4.0)}}
+
+
+def part_longlead(device):
+    """Whether the band settles as the run starts further back, and whether the line then answers
+    each span alike: 30-span `en50318` (0.5 m), the section over supports 24-26, the run started 4
+    to 24 spans before it (24: the first support), each against the next and the longest; in the
+    same runs the band over the section a span earlier (supports 23-25, on a grid relative to its
+    own window) against it: the line's periodicity; and 4 mm probes of dropper 4 of spans 24 and
+    25, started 4 and 24 spans before the section, each probe's effect against the one a span
+    earlier: whether a span's probes could serve the next, shifted by a span."""
+    m = load_model("en50318", 30).with_element_length(0.5)
+    leads = [4.0, 8.0, 12.0, 16.0, 20.0, 24.0]
+    here, before = section_band(m, 24), section_band(m, 23)
+    sec = (m.catenary.support_x(24), m.catenary.support_x(26))
+    probes = (Defect(25, 4, 0.004), Defect(24, 4, 0.004))
+    B, period, shift = {}, {}, {}
+    for lead in leads:
+        probed = lead in (leads[0], leads[-1])
+        runs = simulate(m, [Scenario(V)] + ([Scenario(V, (d,)) for d in probes] if probed else []), device=device,
+                        section_m=sec, lead_spans=lead, workers=2).runs
+        h = runs[0]
+        B[lead] = here(h.x_m, h.contact_force_N)
+        period[f"{lead:g}"] = rms(B[lead] - before(h.x_m, h.contact_force_N))
+        if probed:
+            e_here = here(runs[1].x_m, runs[1].contact_force_N) - B[lead]
+            e_before = before(runs[2].x_m, runs[2].contact_force_N) - before(h.x_m, h.contact_force_N)
+            shift[f"{lead:g}"] = {"probe_N": rms(e_here), "shifted_difference_N": rms(e_here - e_before),
+                                  "ratio": round(rms(e_here - e_before) / rms(e_here), 3)}
+    return {"against_24_spans_lead_N": {f"{lead:g}": rms(B[lead] - B[24.0]) for lead in leads[:-1]},
+            "next_lead_N": {f"{a:g} -> {b:g}": rms(B[a] - B[b]) for a, b in zip(leads, leads[1:])},
+            "a_span_earlier_N": period, "probe_a_span_earlier": shift,
+            "band_std_N": rms(B[24.0] - B[24.0].mean())}
 
 
 def part_damping(device):
@@ -136,7 +182,7 @@ def part_identify(device, element_m=1.0):
     return out
 
 
-PARTS = {"lead": part_lead, "damping": part_damping, "band": part_band, "identify": part_identify}
+PARTS = {"lead": part_lead, "longlead": part_longlead, "damping": part_damping, "band": part_band, "identify": part_identify}
 
 
 def main():

@@ -585,6 +585,18 @@ def _start_reach(d) -> list:
              ", ".join(f"{v:.1f}" for v in nxt.values())),
             ("the same start before the section (2 or 4 spans), the 10-span line against the 20-span one",
              ", ".join(f"{v:.1f}" for v in lead["line_behind_the_start_N"].values()))]
+    long = r.get("longlead")
+    if long:
+        la, ln, lp = long["against_24_spans_lead_N"], long["next_lead_N"], long["a_span_earlier_N"]
+        rows += [("30-span line (0.5 m), section over supports 24-26: the run started " + ", ".join(la)
+                  + " spans before it, against 24 (the line's first support)", ", ".join(f"{v:.1f}" for v in la.values())),
+                 ("the same, each start against the next (" + ", ".join(k.replace(" -> ", "-") for k in ln) + " spans)",
+                  ", ".join(f"{v:.1f}" for v in ln.values())),
+                 ("the same runs (started " + ", ".join(lp) + " spans before), the section a span earlier "
+                  "(supports 23-25) against it", ", ".join(f"{v:.1f}" for v in lp.values()))]
+        rows += [(f"span 25 dropper 4's 4 mm probe against span 24 dropper 4's (each in its section's window), the run "
+                  f"started {k} spans before: their difference (the probe itself)", f"{v['shifted_difference_N']:.1f} ({v['probe_N']:.1f})")
+                 for k, v in long["probe_a_span_earlier"].items()]
     for name, v in list(damp.items())[1:]:
         rows.append((f"2 and 4 spans against 10 with {name}", f"{v['lead 2 against 10 N']:.1f}, {v['lead 4 against 10 N']:.1f}"))
     same, early = ident["trace started 3 spans before"], ident["trace started 4 spans before"]
@@ -607,11 +619,18 @@ def _start_reach(d) -> list:
             + ("no defect" if not early["found"] else "; ".join(f"span {f[0]} dropper {f[1]} at {f[2]:+.2f} mm" for f in early["found"]))
             + f": the band's noise is judged {early['band_sigma_N']:.1f} N and the largest candidate's drop is "
             f"{top[3]:g} ({early['lines']} lines)." + _start_default_mesh(r) + " So the figures of this page hold for a trace whose run started "
-            "where the identifier's lines start. A measured trace's pantograph has run on from far before the "
-            "section, and the line's vibration it meets there is its own history's: on a line as lightly damped as "
-            "`en50318`'s data say, the identifier would judge it model error of the size above and see only defects "
-            "far larger than these sets' (the start's vibration decays within a few spans where the line is damped "
-            "as in the last rows). The conditions below do not vary the start.", ""] + _start_band(r) + _start_condition(d)
+            "where the identifier's lines start (`IdentifyOptions.lead_spans`, `--lead-spans`, 3 spans before the "
+            "section by default, as every synthetic trace here). A measured trace's pantograph has run on this "
+            "line since it entered the wire, and the vibration it meets in the section is that run's history: "
+            "the lines must start where it entered (the section's spans from the first support of its tension "
+            "section), or the identifier judges the difference model error of the size above and sees only "
+            "defects far larger than these sets'. The 30-span rows say how far that history reaches: the band "
+            "settles to about 2 N only when the run starts some 20 spans before the section, and the line then "
+            "answers each span more alike (a span earlier the band differs by 3 N, a dropper's probe by 0.17 of "
+            "itself, against 9 N and 0.36 four spans into the run), as sharing one span's probes with the next "
+            "would need (docs/performance.md, the lines a section simulates). The start's vibration decays within "
+            "a few spans where the line is damped as in the damping rows. The conditions below do not vary the "
+            "start.", ""] + _start_band(r) + _start_condition(d)
 
 
 def _start_default_mesh(r) -> str:

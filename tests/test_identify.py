@@ -192,6 +192,34 @@ def test_options_out_of_range_are_refused_by_name():
         ident.IdentifyOptions(threshold=-1.0).check()
     with pytest.raises(OptionError, match="max_defects"):
         ident.IdentifyOptions(max_defects=99).check()
+    with pytest.raises(OptionError, match="lead_spans"):
+        ident.IdentifyOptions(lead_spans=-1.0).check()
+
+
+def test_the_lines_start_where_lead_spans_says_and_the_start_moves_the_sections_force():
+    """The identifier's line is the run a trace started lead_spans before the section gives (to the
+    static start's correction); a start a span later (at 55 m, not the first support) moves the
+    section's force by far more than the band's usual noise (1-2 N): the lines must start where
+    the trace's run did."""
+    m = load_model("en50318", 4).with_element_length(1.0)
+    sec, v, f_set = (110.0, 165.0), 320 / 3.6, 150.0
+    key = ident._key(v, f_set)
+    got = {}
+    for lead in (1.0, 3.0):
+        lines = ident._Lines(m, sec, "cpu", 64, 1, None, lead)
+        try:
+            lines.simulate([key])
+        finally:
+            lines.close()
+        got[lead] = lines.runs[key]
+    run = simulate(m, [Scenario(v, (), f_set)], device="cpu", section_m=sec, lead_spans=1.0, workers=1).runs[0]
+    # the identifier's static start is a correction of its basis start (docs/model.md): 1e-7 N apart
+    np.testing.assert_allclose(got[1.0].contact_force_N, run.contact_force_N, rtol=0.0, atol=1e-5)
+    step = 1.01 * v / 1000.0  # the first sample, a sample's travel from the start
+    assert 55.0 < got[1.0].x_m[0] < 55.0 + step
+    assert 0.0 < got[3.0].x_m[0] < step  # three spans before the section: clipped at the first support
+    inside = lambda r: np.interp(np.arange(sec[0], sec[1], 0.1), r.x_m, r.contact_force_N)  # noqa: E731
+    assert np.sqrt(np.mean((inside(got[1.0]) - inside(got[3.0])) ** 2)) > 3.0
 
 
 SHORT = dict(spans=6, element_m=0.5, section=(165.0, 220.0))  # the 4th span searched: 9 candidates
@@ -352,7 +380,7 @@ def test_the_text_gives_the_sections_detection_limit_from_the_droppers_it_sees()
 
 def test_cli_reads_a_run_and_refuses_what_it_cannot_use(tmp_path, capsys):
     """identify on a run file that does not cover the searched section names what it needs;
-    a bad speed is refused by name (exit 2, nothing written)."""
+    a bad speed or lead is refused by name (exit 2, nothing written)."""
     model = short_line()
     path = tmp_path / "model.toml"
     path.write_text(model_to_toml(model))
@@ -363,6 +391,9 @@ def test_cli_reads_a_run_and_refuses_what_it_cannot_use(tmp_path, capsys):
     assert "the trace covers" in capsys.readouterr().err
     assert main(["identify", str(tmp_path / "run.npz"), "--model", str(path), "--speed", "-5", "--device", "cpu"]) == 2
     assert "--speed -5 km/h is out of range" in capsys.readouterr().err
+    assert main(["identify", str(tmp_path / "run.npz"), "--model", str(path), "--lead-spans", "-1", "--device",
+                 "cpu"]) == 2
+    assert "--lead-spans -1.0 is out of range: allowed 0 .. 1000 spans" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["model.toml", "run.npz"]
 
 

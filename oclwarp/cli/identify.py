@@ -70,7 +70,9 @@ def run(args):
     trace = load_trace(args.trace)
     speed = None if args.speed is None else speed_kmh(args.speed)
     check_range("--irregularity-mm", args.irregularity_mm, 0.0, 1e3 * MAX_PRIOR_M, "mm")
-    opts = IdentifyOptions(max_defects=args.max_defects, irregularity_std_m=args.irregularity_mm / 1e3)
+    check_range("--lead-spans", args.lead_spans, 0.0, 1000.0, "spans")
+    opts = IdentifyOptions(max_defects=args.max_defects, irregularity_std_m=args.irregularity_mm / 1e3,
+                           lead_spans=args.lead_spans)
     common = dict(options=opts, device=engine_device(args.device), precision=args.precision)
     if args.whole_run:
         results = identify_line(trace, model, speed_m_s=speed, **common)
@@ -120,6 +122,10 @@ def register(sub) -> None:
                    help="the line's normal height irregularity at the droppers, mm rms, correlated over 20 m: the "
                         "prior a defect must depart from (0 .. 50; 0: the line as designed, each dropper within "
                         "0.5 mm)")
+    p.add_argument("--lead-spans", type=float, default=3.0,
+                   help="spans before the section where the identifier's lines start, clipped at the first "
+                        "support: where the trace's pantograph began on this line (0 .. 1000; a run measured from "
+                        "the wire's entry: the section's spans from the first support, or any larger number)")
     add_device_option(p)
     add_precision_option(p, 64)
     p.add_argument("--whole-run", action="store_true",
