@@ -618,7 +618,7 @@ def _start_reach(d) -> list:
             "started one span earlier, at the line's first support, gives "
             + ("no defect" if not early["found"] else "; ".join(f"span {f[0]} dropper {f[1]} at {f[2]:+.2f} mm" for f in early["found"]))
             + f": the band's noise is judged {early['band_sigma_N']:.1f} N and the largest candidate's drop is "
-            f"{top[3]:g} ({early['lines']} lines)." + _start_default_mesh(r) + " So the figures of this page hold for a trace whose run started "
+            f"{top[3]:g} ({early['lines']} lines)." + _start_default_mesh(r) + _start_from_entry(d) + " So the figures of this page hold for a trace whose run started "
             "where the identifier's lines start (`IdentifyOptions.lead_spans`, `--lead-spans`, 3 spans before the "
             "section by default, as every synthetic trace here). A measured trace's pantograph has run on this "
             "line since it entered the wire, and the vibration it meets in the section is that run's history: "
@@ -657,6 +657,30 @@ def _start_band(r) -> list:
                         f"{v['start 4 against 10 N']:.1f} N, the probes {v['dropper 1 probe N']:.1f} and "
                         f"{v['dropper 5 probe N']:.1f} N" for k, v in b.items() if k in ("0-20 Hz", "4-20 Hz", "10-20 Hz"))
             + ".", ""]
+
+
+def _start_from_entry(d) -> str:
+    """The lone section with the trace's run and the identifier's lines both from the line's first
+    support (`time_identify.py --lead-spans 4`) beside both at 3 spans, and with the speed reported
+    exact, then pinned."""
+    e = _load(d / "lone_section_lead_cpu.json")
+    if not e:
+        return ""
+    three, four = e["runs"]["3"], e["runs"]["4"]
+    ex, pin = e["runs"]["4, speed reported exact"], e["runs"]["4, speed reported exact and pinned (speed_span 0, speed_prior 1e-4)"]
+    (f3,), (f4,) = three["answer"], four["answer"]
+    return (f" With the trace's run and the identifier's lines both started at the line's first support (4 spans "
+            f"before the section, `time_identify.py --lead-spans 4`, this CPU, 1.0 m): span {f4['span']} dropper "
+            f"{f4['dropper']} at {f4['dz_mm']:+.2f} +- {f4['dz_sigma_mm']:.2f} mm, its drop {f4['chi2_drop']:g} against "
+            f"the threshold of 12, the band's noise judged {four['band_sigma_N']:.1f} N ({four['lines_simulated']} lines, "
+            f"{four['wall_s']:.0f} s), against {f3['dz_mm']:+.2f} +- {f3['dz_sigma_mm']:.2f} mm, drop {f3['chi2_drop']:g}, "
+            f"{three['band_sigma_N']:.1f} N ({three['lines_simulated']} lines, {three['wall_s']:.0f} s) with both at 3 "
+            "spans. It is the speed: reported exact, the speed came out "
+            f"{ex['speed_kmh']:.2f} km/h for 320 and the band's noise {ex['band_sigma_N']:.1f} N; pinned to it as well "
+            f"(`--option speed_span=0 --option speed_prior=0.0001`), {pin['band_sigma_N']:.1f} N and dz "
+            f"{pin['answer'][0]['dz_mm']:+.2f} mm: from the line's end the section's force moves with the speed more "
+            "steeply or less linearly than the speed stage's lines (1 % apart, then 0.5 % either side) resolve, and a "
+            "fitted speed 0.03 % off leaves the rest in the band.")
 
 
 def _start_condition(d) -> list:
