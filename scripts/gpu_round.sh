@@ -150,7 +150,12 @@ if has idside; then
     done
   done
 fi
+# identify: the lone section three times: the first compiles what the machine lacks, the second warm, the
+# third with the trace's run and the lines from the line's first support (--lead-spans 4, the wire's entry)
 has identify && T 120 python scripts/time_identify.py --device cuda:0 --profile 40 --out "$OUT/identify_h100.json" > "$OUT/identify.log" 2>&1
+has identify && T 120 python scripts/time_identify.py --device cuda:0 --out "$OUT/identify_warm.json" > "$OUT/identify_warm.log" 2>&1
+has identify && T 120 python scripts/time_identify.py --device cuda:0 --lead-spans 4 --out "$OUT/identify_lead4.json" \
+    > "$OUT/identify_lead4.log" 2>&1
 # wholerun: a whole inspection run identified section by section (scripts/whole_run_lines.py: 10-span
 # en50318 over 110-440 m, the default mesh), twice: the first compiles what the machine lacks
 for k in 1 2; do
