@@ -161,6 +161,24 @@ class IdentifyOptions:
                                "first one), clipped at the line's first support: where the trace's pantograph began "
                                "on this line")
 
+    @classmethod
+    def parse(cls, pairs, **given) -> "IdentifyOptions":
+        """The options of `given` and of "name=value" pairs (a script's --option), each value of its
+        default's type; a name that is no option is refused, naming the options."""
+        default, values = cls(), dict(given)
+        for pair in pairs:
+            name, _, value = pair.partition("=")
+            if name not in cls.__dataclass_fields__ or not value:
+                raise OptionError(f"identify option {pair!r}: give name=value, the name one of "
+                                  f"{', '.join(cls.__dataclass_fields__)}", field="option")
+            try:
+                values[name] = type(getattr(default, name))(float(value))
+            except ValueError:
+                raise OptionError(f"identify option {pair!r}: {value!r} is not a number", field=name) from None
+        opts = cls(**values)
+        opts.check()
+        return opts
+
     def check(self) -> None:
         for f in self.__dataclass_fields__.values():
             lo, hi = f.metadata["range"]

@@ -158,6 +158,8 @@ def main():
     ap.add_argument("--condition", choices=CONDITIONS, default="exact",
                     help="how the true line differs from the identifier's (see the module)")
     add_workers_option(ap, None)
+    ap.add_argument("--option", action="append", default=[], metavar="NAME=VALUE",
+                    help="an IdentifyOptions field for the identifier (repeatable), e.g. speed_probe=0.001")
     ap.add_argument("--out", default=".")
     a = ap.parse_args()
     try:  # the code this run loads (read now: the checkout may move on while it runs)
@@ -237,7 +239,8 @@ def main():
             f = f + COLOURED_N * col / np.std(col)
         traces.append(Trace((run.x_m - run.x_m[0]) / vr, run.x_m.copy(), f, truth.rate_hz, vr, sec))
     t1 = time.perf_counter()
-    opts = IdentifyOptions() if a.irregularity_mm is None else IdentifyOptions(irregularity_std_m=a.irregularity_mm / 1e3)
+    opts = IdentifyOptions.parse(a.option, **({} if a.irregularity_mm is None else
+                                              {"irregularity_std_m": a.irregularity_mm / 1e3}))
     found = identify_many(traces, model, device=a.device, workers=a.workers, options=opts)
     t_id = time.perf_counter() - t1
     rows = []
@@ -265,7 +268,7 @@ def main():
     summary = summarise(rows)
     rep = dict(model=a.model, set=a.set, condition=a.condition, commit=commit, element_m=c.max_element_length_m,
                irregularity_prior_mm=1e3 * opts.irregularity_std_m, section_m=list(sec), speed_kmh=SPEED_KMH,
-               noise_N=NOISE_N, speed_error=SPEED_ERROR, force_error=FORCE_ERROR, device=truth.device,
+               options=a.option, noise_N=NOISE_N, speed_error=SPEED_ERROR, force_error=FORCE_ERROR, device=truth.device,
                traces=len(rows), infeasible=infeasible, truth_s=round(t_truth, 1), identify_s=round(t_id, 1),
                lines_simulated=found[0].lines_simulated if found else 0,
                identify_seconds={k: round(v, 1) for k, v in found[0].seconds.items()} if found else {},
@@ -273,7 +276,8 @@ def main():
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     prior = "" if a.irregularity_mm is None else f"_prior{a.irregularity_mm:g}mm"
-    path = out / f"identify_{a.model}_{a.set}_{a.condition}{prior}.json"
+    options = "".join(f"_{o}" for o in a.option)
+    path = out / f"identify_{a.model}_{a.set}_{a.condition}{prior}{options}.json"
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(rep, indent=1))
     os.replace(tmp, path)

@@ -56,21 +56,19 @@ def main():
     vr = v * (1.0 + a.speed_error)
     f = run.contact_force_N + np.random.default_rng(0).normal(0, 5.0, run.contact_force_N.shape)
     trace = Trace((run.x_m - run.x_m[0]) / vr, run.x_m, f, 1000.0, vr, (220.0, 330.0))
-    default = IdentifyOptions()  # each option's type is its default's (int or float)
-    opts = dict(lead_spans=a.lead_spans, **{name: type(getattr(default, name))(float(value))
-                                            for name, value in (o.split("=", 1) for o in a.option)})
+    opts = IdentifyOptions.parse(a.option, lead_spans=a.lead_spans)
     prof = cProfile.Profile() if a.profile else None
     t0, c0 = time.perf_counter(), time.process_time()
     if prof:
         prof.enable()
-    res = identify(trace, m, device=a.device, workers=a.workers, options=IdentifyOptions(**opts))
+    res = identify(trace, m, device=a.device, workers=a.workers, options=opts)
     if prof:
         prof.disable()
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     # on the CPU with --workers 1 everything runs in this process on one core: its CPU time is
     # the section's cost on one core even where other work shares the machine
     rep = dict(device=a.device, element_m=m.catenary.max_element_length_m, lead_spans=a.lead_spans,
-               speed_error=a.speed_error, options=opts, wall_s=wall, process_cpu_s=cpu,
+               speed_error=a.speed_error, options=a.option, wall_s=wall, process_cpu_s=cpu,
                lines_simulated=res.lines_simulated, true=[true.span, true.dropper, 1e3 * true.dz_m],
                answer=res.report()["defects"], speed_kmh=3.6 * res.speed_m_s, seconds=res.report()["seconds"])
     if prof:

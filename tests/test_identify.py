@@ -194,6 +194,15 @@ def test_options_out_of_range_are_refused_by_name():
         ident.IdentifyOptions(max_defects=99).check()
     with pytest.raises(OptionError, match="lead_spans"):
         ident.IdentifyOptions(lead_spans=-1.0).check()
+    # a script's --option NAME=VALUE: typed as the default, checked, a wrong name or value refused
+    got = ident.IdentifyOptions.parse(["speed_probe=0.001", "max_defects=2"], lead_spans=4.0)
+    assert (got.speed_probe, got.max_defects, got.lead_spans) == (0.001, 2, 4.0) and isinstance(got.max_defects, int)
+    with pytest.raises(OptionError, match="the name one of speed_span"):
+        ident.IdentifyOptions.parse(["speed=1"])
+    with pytest.raises(OptionError, match="'x' is not a number"):
+        ident.IdentifyOptions.parse(["threshold=x"])
+    with pytest.raises(OptionError, match="threshold"):
+        ident.IdentifyOptions.parse(["threshold=-1"])
 
 
 def test_the_lines_start_where_lead_spans_says_and_the_start_moves_the_sections_force():
