@@ -668,6 +668,8 @@ def _start_from_entry(d) -> str:
         return ""
     three, four = e["runs"]["3"], e["runs"]["4"]
     ex, pin = e["runs"]["4, speed reported exact"], e["runs"]["4, speed reported exact and pinned (speed_span 0, speed_prior 1e-4)"]
+    four_p, three_p = e["runs"]["4, speed_probe 0.001"], e["runs"]["3, speed_probe 0.001"]
+    (f4p,), (f3p,) = four_p["answer"], three_p["answer"]
     (f3,), (f4,) = three["answer"], four["answer"]
     return (f" With the trace's run and the identifier's lines both started at the line's first support (4 spans "
             f"before the section, `time_identify.py --lead-spans 4`, this CPU, 1.0 m): span {f4['span']} dropper "
@@ -678,9 +680,29 @@ def _start_from_entry(d) -> str:
             "spans. It is the speed: reported exact, the speed came out "
             f"{ex['speed_kmh']:.2f} km/h for 320 and the band's noise {ex['band_sigma_N']:.1f} N; pinned to it as well "
             f"(`--option speed_span=0 --option speed_prior=0.0001`), {pin['band_sigma_N']:.1f} N and dz "
-            f"{pin['answer'][0]['dz_mm']:+.2f} mm: from the line's end the section's force moves with the speed more "
-            "steeply or less linearly than the speed stage's lines (1 % apart, then 0.5 % either side) resolve, and a "
-            "fitted speed 0.03 % off leaves the rest in the band.")
+            f"{pin['answer'][0]['dz_mm']:+.2f} mm. Its column: the speed's sensitivity from lines 0.1 % either side "
+            f"(`--option speed_probe=0.001`; 0.5 % by default) gives {f4p['dz_mm']:+.2f} +- {f4p['dz_sigma_mm']:.2f} mm, "
+            f"drop {f4p['chi2_drop']:g}, {four_p['band_sigma_N']:.1f} N from the line's first support and "
+            f"{f3p['dz_mm']:+.2f} +- {f3p['dz_sigma_mm']:.2f} mm, drop {f3p['chi2_drop']:g}, {three_p['band_sigma_N']:.1f} N "
+            "at 3 spans: from the line's end the section's force moves with the speed less linearly than a column "
+            "from 0.5 % either side follows, over the 0.16 % that the probes' speed (rounded to 1 km/h) leaves to it."
+            + _finer_speed_column(d))
+
+
+def _finer_speed_column(d) -> str:
+    """The same-model reported set with the speed's column from lines 0.1 % either side, against the
+    default's record (f8a5f18, the same cases)."""
+    new, old = (_load(d / f"same_en50318_reported_05_cpu{tag}.json") for tag in ("_speed_probe_0.001", "_f8a5f18"))
+    if not (new and old):
+        return ""
+    same = sum([(f["span"], f["dropper"]) for f in a["found"]] == [(f["span"], f["dropper"]) for f in b["found"]]
+               for a, b in zip(old["cases"], new["cases"]))
+    five_new, five_old = new["summary"]["|dz| >= 5 mm"], old["summary"]["|dz| >= 5 mm"]
+    return (f" On the same-model reported set (`en50318`, 0.5 m, `--option speed_probe=0.001`, this CPU, "
+            f"{new['commit']}) the finer column finds the same droppers in {same} of its {len(new['cases'])} cases, "
+            f"{five_new['found_pct']:g} % of abs(dz) >= 5 mm exactly (dz within {five_new['dz_error_mm_max_abs']:g} mm, "
+            f"against {five_old['dz_error_mm_max_abs']:g}), {new['summary']['healthy']['false_defects']} false defects, "
+            f"{new['lines_simulated']} lines as before; the default stays 0.5 % until the other sets have run with it.")
 
 
 def _start_condition(d) -> list:
