@@ -176,13 +176,14 @@ for set in ${SAME_SETS:-reported}; do
         --out "$OUT/same" > "$TMP/same_${m}_$set.log" 2>&1 &
   done
 done
-# (MISMATCH_S: each condition's limit, default 200 s; JOBS: conditions run at once, default 1, each with
+# (ID_OPTIONS: the identifier's options for every condition, e.g. "--option speed_probe=0.001";
+# MISMATCH_S: each condition's limit, default 200 s; JOBS: conditions run at once, default 1, each with
 # 15 / JOBS workers: an identification is mostly host work, so three at once share the GPU well)
 J=${JOBS:-1}; W=$((15 / J)); n=0
 for cond in ${CONDITIONS:-exact irregularity pantograph tension fine coloured combined beams overlap start}; do
   has mismatch || break
   T ${MISMATCH_S:-200} env OMP_NUM_THREADS=$W python scripts/evaluate_identify.py --model en50318 --spans 6 --set reported \
-      --condition "$cond" --device cuda:0 --healthy 20 --dz-mm -7 -5 -4 -3 3 4 5 7 --dz-per-dropper 4 --workers $W \
+      --condition "$cond" --device cuda:0 --healthy 20 --dz-mm -7 -5 -4 -3 3 4 5 7 --dz-per-dropper 4 --workers $W ${ID_OPTIONS:-} \
       --out "$TMP/mismatch" > "$TMP/mismatch_$cond.log" 2>&1 &
   n=$((n + 1)); [ $((n % J)) -eq 0 ] && wait
 done

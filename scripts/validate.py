@@ -690,19 +690,24 @@ def _start_from_entry(d) -> str:
 
 
 def _finer_speed_column(d) -> str:
-    """The same-model reported set with the speed's column from lines 0.1 % either side, against the
-    default's record (f8a5f18, the same cases)."""
-    new, old = (_load(d / f"same_en50318_reported_05_cpu{tag}.json") for tag in ("_speed_probe_0.001", "_f8a5f18"))
-    if not (new and old):
+    """The same-model sets with the speed's column from lines 0.1 % either side, against the
+    default's records (f8a5f18, the same cases)."""
+    said = []
+    for name in ("reported", "tuning"):
+        new, old = (_load(d / f"same_en50318_{name}_05_cpu{tag}.json") for tag in ("_speed_probe_0.001", "_f8a5f18"))
+        if not (new and old):
+            continue
+        same = sum([(f["span"], f["dropper"]) for f in a["found"]] == [(f["span"], f["dropper"]) for f in b["found"]]
+                   for a, b in zip(old["cases"], new["cases"]))
+        five_new, five_old = new["summary"]["|dz| >= 5 mm"], old["summary"]["|dz| >= 5 mm"]
+        said.append(f"the {name} set ({new['commit']}) the same droppers in {same} of its {len(new['cases'])} cases, "
+                    f"{five_new['found_pct']:g} % of abs(dz) >= 5 mm exactly (dz within {five_new['dz_error_mm_max_abs']:g} "
+                    f"mm, against {five_old['dz_error_mm_max_abs']:g}), {new['summary']['healthy']['false_defects']} false "
+                    f"defects, {new['lines_simulated']} lines (the default {old['lines_simulated']})")
+    if not said:
         return ""
-    same = sum([(f["span"], f["dropper"]) for f in a["found"]] == [(f["span"], f["dropper"]) for f in b["found"]]
-               for a, b in zip(old["cases"], new["cases"]))
-    five_new, five_old = new["summary"]["|dz| >= 5 mm"], old["summary"]["|dz| >= 5 mm"]
-    return (f" On the same-model reported set (`en50318`, 0.5 m, `--option speed_probe=0.001`, this CPU, "
-            f"{new['commit']}) the finer column finds the same droppers in {same} of its {len(new['cases'])} cases, "
-            f"{five_new['found_pct']:g} % of abs(dz) >= 5 mm exactly (dz within {five_new['dz_error_mm_max_abs']:g} mm, "
-            f"against {five_old['dz_error_mm_max_abs']:g}), {new['summary']['healthy']['false_defects']} false defects, "
-            f"{new['lines_simulated']} lines as before; the default stays 0.5 % until the other sets have run with it.")
+    return (" With the finer column the same-model sets (`en50318`, 0.5 m, `--option speed_probe=0.001`, this CPU) "
+            "give: " + "; ".join(said) + ". The default stays 0.5 % until the default mesh's sets have run with it.")
 
 
 def _start_condition(d) -> list:
