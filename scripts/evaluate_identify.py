@@ -23,7 +23,8 @@ mismatch; `exact`, the default, is the same line and mesh):
   overlap's second span, the outgoing one's over its first), the others' listed by identify as
   unseen (not part of `combined`);
 - start: the truth's run starts START_LATER_SPANS spans after the identifier's lines start (they
-  start `lead_spans`, 3, spans before the section, where the line allows it): the line's vibration
+  start `lead_spans`, 3, spans before the section, where the line allows it; in every other
+  condition the truth's run starts there too): the line's vibration
   from the start is the trace's own history's, not the identifier's (not part of `combined`).
 
 Two sets, kept apart: `tuning` (the first span of the model's central section, and healthy
@@ -215,9 +216,12 @@ def main():
         cs.append(case)
         sc.append(Scenario(v, defects, model.pantograph.set_force_N(v) * (1 + case["force_error"]), panto))
     truth_runs = []
-    # the start condition: the truth's run from START_LATER_SPANS after where the identifier's lines start
-    lead = ({"lead_spans": (sec[0] - run_plan(c, v, sec)[1]) / c.typical_span_m - START_LATER_SPANS}
-            if a.condition == "start" else {})
+    opts = IdentifyOptions.parse(a.option, **({} if a.irregularity_mm is None else
+                                              {"irregularity_std_m": a.irregularity_mm / 1e3}))
+    # the truth's run starts where the identifier's lines do; the start condition's START_LATER_SPANS after
+    lead = opts.lead_spans
+    if a.condition == "start":
+        lead = (sec[0] - run_plan(c, v, sec, lead)[1]) / c.typical_span_m - START_LATER_SPANS
     for tm, (cs, sc) in groups.items():
         # the true line as it is (its irregularity, its tensions) may not be buildable where the
         # defect alone was: left out and listed, as above
@@ -225,7 +229,8 @@ def main():
         built = prep.lines([q.defects for q in sc])
         infeasible += [dict(case, reason=p.error[:200]) for case, p in zip(cs, built) if not p.ok]
         cs, sc = [q for q, p in zip(cs, built) if p.ok], [q for q, p in zip(sc, built) if p.ok]
-        truth = simulate(tm, sc, device=a.device, section_m=sec, workers=a.workers, preparation=prep, **lead)
+        truth = simulate(tm, sc, device=a.device, section_m=sec, workers=a.workers, preparation=prep,
+                         lead_spans=lead)
         truth_runs += list(zip(cs, truth.runs))
     feasible = [case for case, _ in truth_runs]
     t_truth = time.perf_counter() - t0
@@ -239,8 +244,6 @@ def main():
             f = f + COLOURED_N * col / np.std(col)
         traces.append(Trace((run.x_m - run.x_m[0]) / vr, run.x_m.copy(), f, truth.rate_hz, vr, sec))
     t1 = time.perf_counter()
-    opts = IdentifyOptions.parse(a.option, **({} if a.irregularity_mm is None else
-                                              {"irregularity_std_m": a.irregularity_mm / 1e3}))
     found = identify_many(traces, model, device=a.device, workers=a.workers, options=opts)
     t_id = time.perf_counter() - t1
     rows = []

@@ -51,12 +51,12 @@ def main():
         m = m.with_element_length(a.element_m)
     v = 320 / 3.6
     true = Defect(6, 4, -0.005)
-    run = simulate(m, [Scenario(v, (true,))], device=a.device, workers=a.workers, lead_spans=a.lead_spans).runs[0]
+    opts = IdentifyOptions.parse(a.option, lead_spans=a.lead_spans)  # the truth's run starts where its lines do
+    run = simulate(m, [Scenario(v, (true,))], device=a.device, workers=a.workers, lead_spans=opts.lead_spans).runs[0]
     simulate(m, [Scenario(v)] * 2, device=a.device, duration_s=0.01)  # compile outside the timing
     vr = v * (1.0 + a.speed_error)
     f = run.contact_force_N + np.random.default_rng(0).normal(0, 5.0, run.contact_force_N.shape)
     trace = Trace((run.x_m - run.x_m[0]) / vr, run.x_m, f, 1000.0, vr, (220.0, 330.0))
-    opts = IdentifyOptions.parse(a.option, lead_spans=a.lead_spans)
     prof = cProfile.Profile() if a.profile else None
     t0, c0 = time.perf_counter(), time.process_time()
     if prof:
@@ -67,7 +67,7 @@ def main():
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     # on the CPU with --workers 1 everything runs in this process on one core: its CPU time is
     # the section's cost on one core even where other work shares the machine
-    rep = dict(device=a.device, element_m=m.catenary.max_element_length_m, lead_spans=a.lead_spans,
+    rep = dict(device=a.device, element_m=m.catenary.max_element_length_m, lead_spans=opts.lead_spans,
                speed_error=a.speed_error, options=a.option, wall_s=wall, process_cpu_s=cpu,
                lines_simulated=res.lines_simulated, true=[true.span, true.dropper, 1e3 * true.dz_m],
                answer=res.report()["defects"], speed_kmh=3.6 * res.speed_m_s, seconds=res.report()["seconds"])

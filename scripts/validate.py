@@ -438,10 +438,13 @@ def _default_mesh_conditions(d) -> list:
     return rows
 
 
+START_GPU_FILE = "mismatch_en50318_6spans_default_h200_exact_start_0ef2e65.json"  # the start condition, default mesh
+
+
 def _unmeasured(rows, d) -> str:
     left = [c for c in CONDITION_TEXT if c not in dict(rows)]
     elsewhere = " (above, under where the trace's run started)" if "start" in left and _load(
-        d / "mismatch_en50318_6spans_default_h200_exact_start_0ef2e65.json") else ""
+        d / START_GPU_FILE) else ""
     return ("conditions " + ", ".join(left) + ": not in this table" + elsewhere) if left else \
         "every condition measured"
 
@@ -731,7 +734,7 @@ def _start_condition(d) -> list:
 
 def _start_condition_gpu(d, band) -> list:
     """The start condition beside `exact` with the evaluation's whole set on the default mesh (an H200)."""
-    g = _load(d / "mismatch_en50318_6spans_default_h200_exact_start_0ef2e65.json")
+    g = _load(d / START_GPU_FILE)
     if not g:
         return []
     return ["The same with the evaluation's whole set on the default mesh (an H200, 0ef2e65; the reported set's "

@@ -70,7 +70,8 @@ def run(args):
     trace = load_trace(args.trace)
     speed = None if args.speed is None else speed_kmh(args.speed)
     check_range("--irregularity-mm", args.irregularity_mm, 0.0, 1e3 * MAX_PRIOR_M, "mm")
-    check_range("--lead-spans", args.lead_spans, 0.0, 1000.0, "spans")
+    check_range("--lead-spans", args.lead_spans, *IdentifyOptions.__dataclass_fields__["lead_spans"].metadata["range"],
+                "spans")
     opts = IdentifyOptions(max_defects=args.max_defects, irregularity_std_m=args.irregularity_mm / 1e3,
                            lead_spans=args.lead_spans)
     common = dict(options=opts, device=engine_device(args.device), precision=args.precision)
