@@ -55,8 +55,8 @@ def owned_threads(n_cables: int, n_droppers: int, n_nodes: int) -> int:
 
 def cpu_sums(block_dim: int, parts: int, owned: bool, threaded: bool) -> bool:
     """Whether the kernel of this layout is the CPU's (one thread an instance, or `threaded`),
-    which adds the end forces to Scratch.node_force as it goes and evaluates the chords that the
-    bending law reads in a pass of their own, into Scratch.bending_chord (see `make`)."""
+    which adds the end forces to Scratch.node_force as it goes and evaluates the bending law in
+    passes of its own, into Scratch.bending_chord and bending_shear (see `make`)."""
     return threaded or (parts * block_dim == 1 and not owned)
 
 
@@ -87,11 +87,15 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
 
     On the CPU the bending law's inputs, every cable's chord with beta times its end-velocity
     difference, are evaluated in a pass of their own before the elements (`cpu_sums`;
-    Scratch.bending_chord), each once, where the other layouts evaluate three a cable; run by
-    run, a neighbour outside the run evaluated where it is read (no barrier). A pass that
-    carried the neighbours' chords from one cable to the next kept more values live than the
-    CPU's registers hold: a step 1.3 times the cables' alone, against 1.1 times with the pass
-    (docs/performance.md)."""
+    Scratch.bending_chord), each once, where the other layouts evaluate three a cable, and from
+    them each cable's shear in a second pass (Scratch.bending_shear), which the element loop
+    reads: the cable law's loop, whose values fill the CPU's registers, keeps none of the bending
+    law's; run by run, a neighbour outside the run evaluated where it is read (no barrier). A
+    pass that carried the neighbours' chords from one cable to the next kept more values live
+    than the CPU's registers hold: a step 1.3 times the cables' alone, against 1.1 times with the
+    pass (docs/performance.md). The CPU's node loop adds the heads' contact loads only to the
+    contact-wire nodes between the elements under them (`contact_range`), where the other layouts
+    take every node's slots through selects: the other nodes' sums are the same, bit for bit."""
     p = pantograph.make(dtype)
     vec3, Wire, Numerics, Pantograph = p["vec3"], p["Wire"], p["Numerics"], p["Pantograph"]
     State, Scratch, Samples = p["State"], p["Scratch"], p["Samples"]
@@ -99,7 +103,7 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
     flex_t = p["flex_t"]
     zero = dtype(0.0)
     element_force, store_end_forces, gathered_force = p["element_force"], p["store_end_forces"], p["gathered_force"]
-    node_update = p["node_update"]
+    node_update, node_advance, contact_range = p["node_update"], p["node_advance"], p["contact_range"]
     cpu = cpu_sums(block_dim, parts, owned, threaded)
     cable_end_forces, dropper_end_forces, flexibility = p["cable_end_forces"], p["dropper_end_forces"], p["flexibility"]
     owned_element, owned_node = p["owned_element"], p["owned_node"]
@@ -141,18 +145,26 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
         return damped_chord(b, e, w, num, s)
 
     @wp.func
-    def cable_force(b: int, e: int, lo: int, hi: int, w: Wire, num: Numerics, s: State, sc: Scratch, cached: int):
-        """`element_force` of cable e, its neighbours' chords for the bending law from
-        Scratch.bending_chord where they are cables lo .. hi-1 (`neighbour_chord`): the same
-        arithmetic bit for bit."""
+    def store_bending_shears(b: int, lo: int, hi: int, w: Wire, num: Numerics, s: State, sc: Scratch):
+        """`bending_shear` of cables lo .. hi-1 of instance b, into Scratch.bending_shear, from their
+        chords in Scratch.bending_chord (`store_bending_chords`) and their neighbours'."""
+        for e in range(lo, hi):
+            sc.bending_shear[b, e] = bending_shear(w.cable_bending[e],
+                                                   neighbour_chord(b, w.cable_neighbours[e, 0], lo, hi, w, num, s, sc),
+                                                   sc.bending_chord[b, e],
+                                                   neighbour_chord(b, w.cable_neighbours[e, 1], lo, hi, w, num, s, sc))
+
+    @wp.func
+    def cable_force(b: int, e: int, w: Wire, num: Numerics, s: State, sc: Scratch, cached: int):
+        """`element_force` of cable e, its bending shear from Scratch.bending_shear
+        (`store_bending_shears`): the same arithmetic bit for bit."""
         i = w.cable_nodes[e, 0]
         j = w.cable_nodes[e, 1]
         l = w.cable_chord[b, e] + (s.u[b, j] - s.u[b, i])
         dv = s.v[b, j] - s.v[b, i]
         sb = vec3()
         if num.bending != 0:
-            sb = bending_shear(w.cable_bending[e], neighbour_chord(b, w.cable_neighbours[e, 0], lo, hi, w, num, s, sc),
-                               l + num.beta * dv, neighbour_chord(b, w.cable_neighbours[e, 1], lo, hi, w, num, s, sc))
+            sb = sc.bending_shear[b, e]
         fi, fj = cable_update(b, e, l, dv, sb, w, num, s, s, cached)
         return i, j, fi, fj
 
@@ -245,13 +257,14 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
                     c1 = wp.min(e1, mc)
                     if num.bending != 0:
                         store_bending_chords(b, c0, c1, w, num, s, sc)
+                        store_bending_shears(b, c0, c1, w, num, s, sc)
                     for e in range(e0, e1):
                         i = int(0)
                         j = int(0)
                         fi = vec3()
                         fj = vec3()
                         if e < mc:
-                            i, j, fi, fj = cable_force(b, e, c0, c1, w, num, s, sc, wp.static(int(cached)))
+                            i, j, fi, fj = cable_force(b, e, w, num, s, sc, wp.static(int(cached)))
                         else:
                             i, j, fi, fj = element_force(b, e, w, num, s, s, wp.static(int(cached)))
                         add_end_force(b, 2 * e, i, fi, sc)
@@ -285,13 +298,20 @@ def make(dtype, block_dim: int, parts: int = 1, owned: bool = False, cached: boo
                     if runaway(un, num):
                         s.blown[b] = 1
             elif wp.static(cpu):
+                # the heads load a few contact-wire nodes: the others skip the slots' selects (5.9 %
+                # of a one-thread run's kernel instructions)
+                c_lo, c_hi = contact_range(b, P, sc)
                 for k in range(sc.node_run_start[t], sc.node_run_start[t + 1]):
                     for i in range(sc.node_run[k, 0], sc.node_run[k, 1]):
                         F = sc.node_force[b, i]
                         if sc.shared_node[i] != 0:
                             F = gathered_force(b, i, w, sc)
                         sc.node_force[b, i] = w.dead_load[i]
-                        node_update(b, i, P, F, w, num, dt, s, s, sc)
+                        if w.moving[i] != 0:
+                            cwi = w.cw_index[i]
+                            if cwi >= c_lo and cwi <= c_hi:
+                                F = F + contact_loads(cwi, b, P, sc)
+                            node_advance(b, i, F, w, num, dt, s, s)
             else:
                 for i in range(t, n_nodes, nt):
                     node_update(b, i, P, gathered_force(b, i, w, sc), w, num, dt, s, s, sc)

@@ -131,6 +131,8 @@ def make(dtype):
         bending_chord: wp.array2d(dtype=vec3)  # (B, m cables) chord plus beta times the end-velocity
         # difference, the bending law's input, where the CPU's fused kernel evaluates it in a pass
         # of its own (kernels/fused.py, cpu_sums), else empty
+        bending_shear: wp.array2d(dtype=vec3)  # (B, m cables) the bending law's shear of each cable, from
+        # those chords, where the same pass evaluates it, else empty
         # a pantograph's two contact slots, row (b P + q) 2 + j: slot j on the contact wire of
         # tension section contact_wire[b P + q] + j (over an overlap both wires are under the head)
         contact_wire: wp.array(dtype=wp.int32)  # (B P,) the lowest section whose contact wire spans the head

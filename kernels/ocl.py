@@ -308,6 +308,21 @@ def make(dtype):
         return F
 
     @wp.func
+    def contact_range(b: int, P: int, sc: Scratch):
+        """The contact-wire indices (into cw_x) that instance b's P heads load, lo .. hi (lo > hi:
+        none): `contact_loads` gives every other node nothing, which a CPU layout's node loop
+        then skips (the same sums, bit for bit: a node off them adds zeros)."""
+        lo = int(2147483647)
+        hi = int(-1)
+        for q in range(b * P, b * P + P):
+            for j in range(wp.static(SLOTS)):
+                k = sc.contact_element[q * SLOTS + j]
+                if k >= 0:
+                    lo = wp.min(lo, k)
+                    hi = wp.max(hi, k + 1)
+        return lo, hi
+
+    @wp.func
     def leapfrog(F: vec3, u: vec3, v: vec3, inv_mass: vec3, alpha: dtype, dt: dtype):
         """Central differences: v at half steps, mass-proportional damping on the lagged velocity.
         inv_mass per coordinate, zero where a support holds it (that coordinate never moves)."""
@@ -381,18 +396,23 @@ def make(dtype):
         return not (wp.dot(u, u) < num.max_displacement * num.max_displacement)
 
     @wp.func
+    def node_advance(b: int, i: int, F: vec3, w: Wire, num: Numerics, dt: dtype, s: State, o: State):
+        """Moving node i of instance b under F, every load on it, the contact's included (s to o;
+        o may be s)."""
+        un, vn = leapfrog(F, s.u[b, i], s.v[b, i], w.inv_mass[b, i], num.alpha, dt)
+        o.v[b, i] = vn
+        o.u[b, i] = un
+        if runaway(un, num):
+            s.blown[b] = 1
+
+    @wp.func
     def node_update(b: int, i: int, P: int, F: vec3, w: Wire, num: Numerics, dt: dtype, s: State, o: State,
                     sc: Scratch):
         """Update node i of instance b (P pantographs) under F, its dead load and end forces
         (s to o; o may be s)."""
         if w.moving[i] == 0:
             return
-        un, vn = leapfrog(F + contact_loads(w.cw_index[i], b, P, sc), s.u[b, i], s.v[b, i], w.inv_mass[b, i],
-                          num.alpha, dt)
-        o.v[b, i] = vn
-        o.u[b, i] = un
-        if runaway(un, num):
-            s.blown[b] = 1
+        node_advance(b, i, F + contact_loads(w.cw_index[i], b, P, sc), w, num, dt, s, o)
 
     @wp.kernel(module="unique", module_options=OPTIONS)
     def eval_elements(w: Wire, num: Numerics, s: State, o: State, sc: Scratch):
@@ -420,6 +440,6 @@ def make(dtype):
                 cable_end_forces=cable_end_forces, bending_shear=bending_shear, bending_chord=bending_chord,
                 bending_force=bending_force, cable_update=cable_update,
                 dropper_end_forces=dropper_end_forces, dropper_tension=dropper_tension, dropper_weight=dropper_weight,
-                slot_force=slot_force, cable_damping=cable_damping, contact_load=contact_load, train_size=train_size, contact_loads=contact_loads, leapfrog=leapfrog, runaway=runaway, element_force=element_force, store_end_forces=store_end_forces, gathered_force=gathered_force,
-                node_update=node_update,
+                slot_force=slot_force, cable_damping=cable_damping, contact_load=contact_load, train_size=train_size, contact_loads=contact_loads, contact_range=contact_range, leapfrog=leapfrog, runaway=runaway, element_force=element_force, store_end_forces=store_end_forces, gathered_force=gathered_force,
+                node_update=node_update, node_advance=node_advance,
                 eval_elements=eval_elements, init_flex=init_flex, integrate_nodes=integrate_nodes)

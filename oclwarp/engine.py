@@ -822,6 +822,7 @@ class ExplicitSolver:
         sc.node_force = wp.zeros((B, mesh.n_nodes if self.node_sums else 0), dtype=bm.vec3, device=dev)
         sc.bending_chord = wp.zeros((B, mesh.n_cables if self.node_sums and mesh.has_bending else 0), dtype=bm.vec3,
                                     device=dev)
+        sc.bending_shear = wp.zeros_like(sc.bending_chord)
         none = np.zeros(0, np.int32)
         shares = (thread_shares(mesh, self.split_threads) if self.node_sums else
                   dict(element_run=none.reshape(0, 2), element_run_start=none, node_run=none.reshape(0, 2),
