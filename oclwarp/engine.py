@@ -801,7 +801,7 @@ class ExplicitSolver:
                 raise OptionError(f"parts (blocks per instance) {layout.parts} is out of range: allowed 1 .. "
                                   f"{most} on {bm.device}", field="parts")
         self.cached = False  # the kernel carries State.cable_flex
-        self.node_sums = False  # the CPU's kernel: Scratch.node_force, bending_chord, shared_node
+        self.node_sums = False  # the CPU's kernel: Scratch.node_force, bending_chord, bending_shear, shared_node
         self.split_threads = 1  # host threads that share each instance (the CPU's threaded kernel)
         self.impl = KERNELS[layout.kernel]()
         self.numerics = bm.numerics(self.newton_iters)
