@@ -39,7 +39,7 @@ def main():
     ap.add_argument("--out", default=None)
     ap.add_argument("--png", default=None, help="draw the worked example (identify.png) into this folder")
     add_workers_option(ap, None)
-    ap.add_argument("--lead-spans", type=float, default=3.0, help="the run's and the lines' start, spans before the section")
+    ap.add_argument("--lead-spans", type=float, default=IdentifyOptions().lead_spans, help="the run's and the lines' start, spans before the section")
     ap.add_argument("--speed-error", type=float, default=0.01, help="the reported speed's error, fraction")
     ap.add_argument("--option", action="append", default=[], metavar="NAME=VALUE",
                     help="an IdentifyOptions field for the identifier (repeatable), e.g. speed_span=0")

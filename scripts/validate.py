@@ -713,37 +713,45 @@ def _finer_speed_column(d) -> str:
             "give: " + "; ".join(said) + ". The default stays 0.5 % until the default mesh's sets have run with it.")
 
 
+def _band_range(r) -> str:
+    """The band's noise judged over a record's cases, lowest-highest (N)."""
+    return f"{min(k['band_sigma_N'] for k in r['cases']):.1f}-{max(k['band_sigma_N'] for k in r['cases']):.1f}"
+
+
+def _exact_and_start(rows) -> tuple:
+    """The exact and start conditions' records (condition, record): their seconds and lines said in
+    a line, and their table."""
+    said = "; ".join(f"{c} {q['identify_s']:.0f} s for {q['traces']} traces, {q['lines_simulated']} lines" for c, q in rows)
+    return said, _table(IDENTIFY_HEAD + ("band noise judged (N)",),
+                        [_identify_row(f"{c}: {CONDITION_TEXT[c]}", q) + (_band_range(q),) for c, q in rows])
+
+
 def _start_condition(d) -> list:
     """`evaluate_identify.py --condition start` beside `exact` on the same small set (this CPU)."""
     rows = [(c, _load(d / f"start_condition{tag}_en50318_6spans_10_cpu.json")) for c, tag in (("exact", "_exact"), ("start", ""))]
     if not all(r for _, r in rows):
         return []
-    band = lambda r: f"{min(k['band_sigma_N'] for k in r['cases']):.1f}-{max(k['band_sigma_N'] for k in r['cases']):.1f}"  # noqa: E731
     r = rows[1][1]
+    said, table = _exact_and_start(rows)
     return ["The same as an evaluation condition (`evaluate_identify.py --condition start`: the truth's run from a "
             "span after where the identifier's lines start), beside `exact` on the same traces: 6-span `en50318`, "
             "1.0 m elements, the reported set's droppers at one dz each of -7, -5, +5, +7 mm in turn and "
             f"{r['summary']['healthy']['traces']} healthy traces, one core each ({r.get('commit') or '?'}; "
             "`evaluate_identify.py --model en50318 --spans 6 --element-m 1.0 --set reported --condition C --healthy 5 "
-            "--dz-mm -7 -5 5 7 --dz-per-dropper 1 --device cpu --workers 1`; "
-            + "; ".join(f"{c} {q['identify_s']:.0f} s for {q['traces']} traces, {q['lines_simulated']} lines" for c, q in rows)
-            + "):", "",
-            _table(IDENTIFY_HEAD + ("band noise judged (N)",),
-                   [_identify_row(f"{c}: {CONDITION_TEXT[c]}", q) + (band(q),) for c, q in rows]), ""] + _start_condition_gpu(d, band)
+            "--dz-mm -7 -5 5 7 --dz-per-dropper 1 --device cpu --workers 1`; " + said + "):", "",
+            table, ""] + _start_condition_gpu(d)
 
 
-def _start_condition_gpu(d, band) -> list:
+def _start_condition_gpu(d) -> list:
     """The start condition beside `exact` with the evaluation's whole set on the default mesh (an H200)."""
     g = _load(d / START_GPU_FILE)
     if not g:
         return []
+    said, table = _exact_and_start([(c, g[c]) for c in ("exact", "start")])
     return ["The same with the evaluation's whole set on the default mesh (an H200, 0ef2e65; the reported set's "
             "droppers at dz -7, -5, -4, -3, +3, +4, +5, +7 mm, four a dropper, and 20 healthy traces; the two "
             "conditions at once, 7 workers each, `JOBS=2 CONDITIONS='exact start' sh scripts/gpu_round.sh OUT '' "
-            "mismatch`; " + "; ".join(f"{c} {g[c]['identify_s']:.0f} s for {g[c]['traces']} traces, "
-                                      f"{g[c]['lines_simulated']} lines" for c in ("exact", "start")) + "):", "",
-            _table(IDENTIFY_HEAD + ("band noise judged (N)",),
-                   [_identify_row(f"{c}: {CONDITION_TEXT[c]}", g[c]) + (band(g[c]),) for c in ("exact", "start")]), ""]
+            "mismatch`; " + said + "):", "", table, ""]
 
 
 def identify_section(meas) -> list:

@@ -70,10 +70,10 @@ def run(args):
     trace = load_trace(args.trace)
     speed = None if args.speed is None else speed_kmh(args.speed)
     check_range("--irregularity-mm", args.irregularity_mm, 0.0, 1e3 * MAX_PRIOR_M, "mm")
-    check_range("--lead-spans", args.lead_spans, *IdentifyOptions.__dataclass_fields__["lead_spans"].metadata["range"],
-                "spans")
-    opts = IdentifyOptions(max_defects=args.max_defects, irregularity_std_m=args.irregularity_mm / 1e3,
-                           lead_spans=args.lead_spans)
+    # (the default is IdentifyOptions', read here: the identifier is imported only when it runs)
+    lead = IdentifyOptions().lead_spans if args.lead_spans is None else args.lead_spans
+    check_range("--lead-spans", lead, *IdentifyOptions.__dataclass_fields__["lead_spans"].metadata["range"], "spans")
+    opts = IdentifyOptions(max_defects=args.max_defects, irregularity_std_m=args.irregularity_mm / 1e3, lead_spans=lead)
     common = dict(options=opts, device=engine_device(args.device), precision=args.precision)
     if args.whole_run:
         results = identify_line(trace, model, speed_m_s=speed, **common)
@@ -123,7 +123,7 @@ def register(sub) -> None:
                    help="the line's normal height irregularity at the droppers, mm rms, correlated over 20 m: the "
                         "prior a defect must depart from (0 .. 50; 0: the line as designed, each dropper within "
                         "0.5 mm)")
-    p.add_argument("--lead-spans", type=float, default=3.0,
+    p.add_argument("--lead-spans", type=float, default=None,
                    help="spans before the section where the identifier's lines start, clipped at the first "
                         "support: where the trace's pantograph began on this line (0 .. 1000; a run measured from "
                         "the wire's entry: the section's spans from the first support, or any larger number)")
